@@ -154,6 +154,7 @@ def _simulate_sampled(loop, timepts, U, X0, max_state, progress, t_after):
     y = np.empty((sysm.noutputs, K + 1))
     xs = np.empty((sysm.nstates, K + 1))
     x = np.asarray(X0, dtype=float)
+    fast = _one_pass(loop)
     t_start = _time.perf_counter()
     for k, t in enumerate(tk):
         if not (np.all(np.isfinite(x)) and
@@ -165,9 +166,14 @@ def _simulate_sampled(loop, timepts, U, X0, max_state, progress, t_after):
                 f"magnitude); try a smaller step h (now {h:g} s), check the "
                 f"gains, the graph and the protocol", time=float(t))
         xs[:, k] = x
-        y[:, k] = sysm.output(t, x, u[:, k])
-        if k < K:
-            x = np.asarray(sysm.dynamics(t, x, u[:, k]), dtype=float)
+        if fast is None:
+            y[:, k] = sysm.output(t, x, u[:, k])
+            if k < K:
+                x = np.asarray(sysm.dynamics(t, x, u[:, k]), dtype=float)
+        else:
+            y[:, k], xnext = fast.output_and_update(t, x, u[:, k])
+            if k < K:
+                x = xnext
         if progress and k % 100 == 0:
             watch._show(t)
     watch.close()
@@ -188,6 +194,22 @@ def _simulate_sampled(loop, timepts, U, X0, max_state, progress, t_after):
         settings=dict(horizon=float(horizon), dt=float(dt), method="sampled",
                       h=h, substeps=getattr(loop, "substeps", None),
                       elapsed_s=elapsed))
+
+
+def _one_pass(loop):
+    """The loop's `masndo.sweep.OnePass` evaluator (each block once per
+    sample), or None to use python-control's own sweeps (a system that is
+    not a masndo loop, or one with an algebraic loop)."""
+    from masndo.sweep import OnePass
+    sysm = loop.system
+    if not hasattr(sysm, "syslist") or not hasattr(loop, "blocks"):
+        return None
+    plants = {blks["plant"].name for agent, blks in loop.blocks.items()
+              if isinstance(blks, dict) and "plant" in blks}
+    try:
+        return OnePass(sysm, plants)
+    except ValueError:
+        return None
 
 
 def _sampled_inputs(U, timepts, tk, ninputs):
