@@ -21,12 +21,11 @@ import os
 import platform
 import shutil
 import sys
-import tempfile
 import time
 
 import numpy as np
 
-from masndo.errors import MasndoError
+from masndo.outdir import OutputDirectory, OutputDirectoryError
 
 __all__ = ["reproduce", "OutputDirectoryError", "PROTOCOL_ORDER",
            "NDO_PEAK_FACTOR", "NDO_PEAK_TOLERANCE", "GENERATOR"]
@@ -48,10 +47,6 @@ _FIG7_AGENT = "A1"
 
 _RUNS = (("corrected", True), ("paper", True), ("corrected", False),
          ("paper", False))   # longest first, to balance two workers
-
-
-class OutputDirectoryError(MasndoError, ValueError):
-    """``out_dir`` cannot be used (exists with other content)."""
 
 
 def reproduce(out_dir, progress=True, workers=2, scenario="paper"):
@@ -81,15 +76,12 @@ def reproduce(out_dir, progress=True, workers=2, scenario="paper"):
         If ``out_dir`` exists and holds something else.
     """
     t_start = time.perf_counter()
-    out_dir = os.path.abspath(os.fspath(out_dir))
-    _check_out_dir(out_dir)
+    target = OutputDirectory(out_dir, GENERATOR, "report.json")
+    out_dir = target.path
     if not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f"`workers` must be an int >= 1, got {workers!r}; "
                          f"e.g. reproduce(out_dir, workers=2)")
-    parent = os.path.dirname(out_dir)
-    os.makedirs(parent, exist_ok=True)
-    tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.partial-",
-                           dir=parent)
+    tmp = target.partial()
     try:
         # load the scenario here first, so a bad file fails before any work
         from masndo.scenario import load_scenario
@@ -107,7 +99,7 @@ def reproduce(out_dir, progress=True, workers=2, scenario="paper"):
             json.dump(report, f, indent=2)
         with open(os.path.join(tmp, "report.md"), "w") as f:
             f.write(_markdown(report))
-        _move_into_place(tmp, out_dir)
+        target.move_into_place(tmp)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -123,11 +115,10 @@ def _run_one(scenario, protocol, use_ndo, run_dir):
     """Worker: load the scenario, simulate, save; return the data needed
     for figures and the report (a picklable dict)."""
     from masndo.scenario import load_scenario
-    from masndo.simulate import simulate
     t0 = time.perf_counter()
     sc = load_scenario(scenario).with_options(protocol=protocol,
                                               use_ndo=use_ndo)
-    res = simulate(sc.network, **sc.simulation)
+    res = sc.run()
     res.save(run_dir)
     with open(os.path.join(run_dir, "metrics.json")) as f:
         metrics = json.load(f)
@@ -552,51 +543,6 @@ def _markdown(rep):
 
 
 # -- files --------------------------------------------------------------------
-
-def _is_reproduce_output(path):
-    try:
-        with open(os.path.join(path, "report.json")) as f:
-            return json.load(f).get("generator") == GENERATOR
-    except (OSError, ValueError, AttributeError):
-        return False
-
-
-def _check_out_dir(out_dir):
-    if not os.path.exists(out_dir):
-        return
-    if not os.path.isdir(out_dir):
-        raise OutputDirectoryError(
-            f"`out_dir` {out_dir!r} exists and is not a directory; give a "
-            f"new directory, e.g. --out reproduction")
-    if os.listdir(out_dir) and not _is_reproduce_output(out_dir):
-        raise OutputDirectoryError(
-            f"`out_dir` {out_dir!r} exists, is not empty and is not the "
-            f"output of an earlier `masndo reproduce`; refusing to replace "
-            f"it.  Give a new directory or remove it first")
-
-
-def _move_into_place(tmp, out_dir):
-    _check_out_dir(out_dir)
-    old = None
-    if os.path.isdir(out_dir):
-        if os.listdir(out_dir):
-            old = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.old-",
-                                   dir=os.path.dirname(out_dir))
-            os.rmdir(old)
-            os.rename(out_dir, old)
-        else:
-            os.rmdir(out_dir)
-    os.rename(tmp, out_dir)
-    os.chmod(out_dir, 0o755 & ~_umask())
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-
-
-def _umask():
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
 
 def _say(progress, msg):
     if progress:

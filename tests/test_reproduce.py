@@ -55,7 +55,8 @@ def test_cli_refusal_exits_2(tmp_path):
 
 
 def test_a_previous_reproduction_is_replaced_atomically(tmp_path):
-    from masndo.reproduce import GENERATOR, _move_into_place
+    from masndo.outdir import OutputDirectory
+    from masndo.reproduce import GENERATOR
     out = tmp_path / "out"
     out.mkdir()
     (out / "report.json").write_text(json.dumps({"generator": GENERATOR}))
@@ -64,7 +65,7 @@ def test_a_previous_reproduction_is_replaced_atomically(tmp_path):
     new.mkdir()
     (new / "report.json").write_text(json.dumps({"generator": GENERATOR,
                                                  "new": True}))
-    _move_into_place(str(new), str(out))
+    OutputDirectory(out, GENERATOR, "report.json").move_into_place(str(new))
     assert sorted(p.name for p in out.iterdir()) == ["report.json"]
     assert json.loads((out / "report.json").read_text())["new"] is True
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
