@@ -8,6 +8,7 @@
     masndo models                              the shipped agent models
     masndo export-fmu MODEL --out FILE.fmu [--param k=v ...] [--cs-step H]
     masndo verify-fmu MODEL FILE.fmu [--scenario S] [--agents A1,A2] [--tol]
+    masndo sample-study SCENARIO --steps H1,H2,... --out DIR [--fmu FILE.fmu]
 
 ``SCENARIO`` is a TOML file or the name of a shipped scenario (``paper``).
 Any masndo error (a bad scenario file, a bad graph, a simulation that blows
@@ -157,6 +158,50 @@ def build_parser():
     p.add_argument("--quiet", action="store_true",
                    help="no progress on stderr")
     p.set_defaults(func=_cmd_verify_fmu)
+
+    p = sub.add_parser(
+        "sample-study", help="run the loop sampled at several steps h and "
+                             "show what each h costs in tracking",
+        description="Run the scenario's loop in sampled form at each step h "
+                    "(controllers, observers and filters discretised, "
+                    "agents exchanging data every h seconds) and the "
+                    "continuous loop as reference, and write "
+                    "sample_study.csv/.md/.json and sample_study.png "
+                    "(tracking and consensus errors against h) into DIR, "
+                    "marking the h from which the loop no longer tracks "
+                    "within 1 % (a loop that blows up is a result, not an "
+                    "error).  With --fmu the agents' plants are an FMU, in "
+                    "Co-Simulation by default (one fmi2DoStep per sample).")
+    p.add_argument("scenario", metavar="SCENARIO", help=scen_help)
+    p.add_argument("--steps", required=True, metavar="H1,H2,...",
+                   help="the sample steps in seconds, e.g. "
+                        "0.001,0.002,0.005,0.01,0.02")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output directory; it must not exist, be empty, or "
+                        "hold an earlier sample study, which is replaced")
+    p.add_argument("--fmu", default=None, metavar="FILE.fmu",
+                   help="swap the plants of --agents (default: all) for "
+                        "this FMI 2.0 FMU")
+    p.add_argument("--agents", default=None, metavar="A1,A2",
+                   help="the agents whose plant --fmu replaces (default: "
+                        "every agent)")
+    p.add_argument("--interface", choices=("co-simulation", "model-exchange"),
+                   default="co-simulation",
+                   help="the FMU interface to use (default: co-simulation)")
+    p.add_argument("--start", action="append", default=[], metavar="K=V",
+                   help="a start value of the Co-Simulation FMU, e.g. "
+                        "--start cs_step=0.0005 (repeatable)")
+    p.add_argument("--substeps", type=int, default=None, metavar="K",
+                   help="RK4 steps per sample in the observers and the "
+                        "native and Model Exchange plants (default: the "
+                        "scenario's, else 1)")
+    p.add_argument("--horizon", type=float, default=None,
+                   help="override the scenario's horizon (s)")
+    p.add_argument("--workers", type=int, default=2, metavar="N",
+                   help="worker processes (default: 2)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr")
+    p.set_defaults(func=_cmd_sample_study)
     return parser
 
 
@@ -197,7 +242,6 @@ def _cmd_reproduce(args):
 def _cmd_simulate(args):
     from masndo.errors import ScenarioError
     from masndo.scenario import load_scenario
-    from masndo.simulate import simulate
     out = os.path.abspath(args.out)
     if os.path.exists(out) and not os.path.isdir(out):
         raise ScenarioError(f"`--out` {args.out!r} exists and is not a "
@@ -205,7 +249,7 @@ def _cmd_simulate(args):
     sc = load_scenario(args.scenario)
     sc = sc.with_options(protocol=args.protocol,
                          use_ndo=False if args.no_ndo else None)
-    res = simulate(sc.network, **sc.simulation, progress=not args.quiet)
+    res = sc.run(progress=not args.quiet)
     names = ["timeseries.csv", "metrics.json"]
     writers = []
     if args.plot:
@@ -214,8 +258,10 @@ def _cmd_simulate(args):
             os.path.basename(p) for p in plot_result(res, directory)))
     res.save(out, writers=writers)
     net = sc.network
+    loop = (f"sampled at h = {sc.sampling['step']:g} s" if sc.sampling
+            else "continuous")
     print(f"scenario {sc.name!r}: protocol {net.protocol!r}, NDO "
-          f"{'on' if net.use_ndo else 'off'}, horizon "
+          f"{'on' if net.use_ndo else 'off'}, {loop}, horizon "
           f"{sc.simulation['horizon']:g} s")
     metrics = res.metrics
     width = max(map(len, metrics))
@@ -251,21 +297,47 @@ def _cmd_models(args):
     return 0
 
 
-def _cmd_export_fmu(args):
+def _key_values(items, flag, example):
+    """``["k=v", ...]`` of a repeatable option as ``{k: float(v)}``."""
     from masndo.errors import FMUError
-    from masndo.fmu.export import DEFAULT_CS_STEP, export_fmu
-    params = {}
-    for item in args.param:
+    out = {}
+    for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
-            raise FMUError(f"--param {item!r} must be NAME=VALUE, e.g. "
-                           f"--param c=0.2")
+            raise FMUError(f"{flag} {item!r} must be NAME=VALUE, e.g. "
+                           f"{flag} {example}")
         try:
-            params[key.strip()] = float(value)
+            out[key.strip()] = float(value)
         except ValueError:
-            raise FMUError(f"--param {item!r}: the value {value!r} is not a"
-                           f" number; e.g. --param {key.strip()}=0.2") \
-                from None
+            raise FMUError(f"{flag} {item!r}: the value {value!r} is not a"
+                           f" number; e.g. {flag} {example}") from None
+    return out
+
+
+def _select_agents(net, agents, scenario, model=None):
+    """The agents named by ``--agents A1,A2``; without it, every agent of
+    `model` (or every agent if `model` is None)."""
+    from masndo.errors import FMUError
+    if agents:
+        chosen = [a.strip() for a in agents.split(",") if a.strip()]
+        unknown = [a for a in chosen if a not in net.names]
+        if unknown:
+            raise FMUError(f"--agents: no agent(s) {unknown} in scenario "
+                           f"{scenario!r}; its agents are {net.names}")
+        return chosen
+    if model is None:
+        return list(net.names)
+    chosen = [nm for nm, ag in zip(net.names, net.agents)
+              if ag.model.name == model]
+    if not chosen:
+        raise FMUError(f"scenario {scenario!r} has no agent of model "
+                       f"{model!r}; give --scenario or --agents")
+    return chosen
+
+
+def _cmd_export_fmu(args):
+    from masndo.fmu.export import DEFAULT_CS_STEP, export_fmu
+    params = _key_values(args.param, "--param", "c=0.2")
     cs_step = DEFAULT_CS_STEP if args.cs_step is None else args.cs_step
     path = export_fmu(args.model, args.out, params=params, cs_step=cs_step)
     print(f"wrote {path} (model {args.model!r}, FMI 2.0 Model Exchange and "
@@ -274,31 +346,63 @@ def _cmd_export_fmu(args):
 
 
 def _cmd_verify_fmu(args):
-    from masndo.errors import FMUError
     from masndo.fmu.archive import check_fmu
     from masndo.scenario import load_scenario
     from masndo.verify import verify_swap
     check_fmu(args.fmu)                 # a bad FMU fails before any run
     sc = load_scenario(args.scenario)
-    net = sc.network
-    if args.agents:
-        agents = [a.strip() for a in args.agents.split(",") if a.strip()]
-        unknown = [a for a in agents if a not in net.names]
-        if unknown:
-            raise FMUError(f"--agents: no agent(s) {unknown} in scenario "
-                           f"{sc.name!r}; its agents are {net.names}")
-    else:
-        agents = [nm for nm, ag in zip(net.names, net.agents)
-                  if ag.model.name == args.model]
-        if not agents:
-            raise FMUError(f"scenario {sc.name!r} has no agent of model "
-                           f"{args.model!r}; give --scenario or --agents")
+    agents = _select_agents(sc.network, args.agents, sc.name, args.model)
     rep = verify_swap(sc, {a: args.fmu for a in agents}, tol=args.tol,
                       rtol=args.rtol, atol=args.atol, horizon=args.horizon,
                       progress=not args.quiet)
     print(json.dumps(rep.to_dict(), indent=2) if args.json
           else rep.to_text())
     return 0 if rep.passed else 1
+
+
+def _cmd_sample_study(args):
+    from masndo.errors import FMUError, MasndoError, ScenarioError
+    from masndo.sample_study import sample_study
+    from masndo.scenario import load_scenario
+    try:
+        steps = [float(h) for h in args.steps.split(",") if h.strip()]
+    except ValueError:
+        raise ScenarioError(f"--steps {args.steps!r} must be numbers "
+                            f"separated by commas, e.g. --steps "
+                            f"0.001,0.002,0.005") from None
+    sc = load_scenario(args.scenario)
+    plants = {}
+    start = _key_values(args.start, "--start", "cs_step=0.0005")
+    if args.fmu is None:
+        if args.agents or args.start:
+            raise FMUError("--agents and --start choose where --fmu goes; "
+                           "give --fmu FILE.fmu")
+    else:
+        from masndo.fmu.archive import check_fmu
+        from masndo.sampled import CoSimulationPlant
+        cs = args.interface == "co-simulation"
+        check_fmu(args.fmu, "CoSimulation" if cs else "ModelExchange")
+        if start and not cs:
+            raise FMUError("--start applies to --interface co-simulation "
+                           "only; export the Model Exchange FMU with the "
+                           "values you need (masndo export-fmu --param)")
+        spec = CoSimulationPlant(os.path.abspath(args.fmu),
+                                 start_values=start) if cs else \
+            os.path.abspath(args.fmu)
+        plants = {a: spec for a in _select_agents(sc.network, args.agents,
+                                                  sc.name)}
+    try:
+        study = sample_study(sc, steps, args.out, plants=plants,
+                             substeps=args.substeps, horizon=args.horizon,
+                             workers=args.workers, progress=not args.quiet)
+    except ValueError as exc:
+        if isinstance(exc, MasndoError):
+            raise
+        raise ScenarioError(str(exc)) from None
+    with open(os.path.join(args.out, "sample_study.md")) as f:
+        print(f.read())
+    print(f"verdict: {study['verdict']['text']}")
+    return 0
 
 
 def _fmt(v):

@@ -18,14 +18,20 @@ callers and tests can inspect what was drawn.
 `plot_disturbances`        Fig. 6: Dhat_i^q against D_i^q
 `plot_ndo_comparison`      Fig. 7: one agent's e and z^1, with vs without NDO
 `plot_result`              writes the standard PNGs of one run
+`plot_sample_study`        a sample study's errors against the step h
 =========================  ===================================================
+
+`plot_sample_study` takes the dict `masndo.sample_study.sample_study`
+returns (the content of ``sample_study.json``) instead of a run.
 """
 
+import math
 import os
 import re
 import sys
 
 import matplotlib
+import matplotlib.ticker
 
 if (sys.platform.startswith("linux") and not os.environ.get("DISPLAY")
         and not os.environ.get("WAYLAND_DISPLAY")
@@ -37,7 +43,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import control as ct  # noqa: E402
 
-__all__ = ["plot_outputs", "plot_tracking_errors", "plot_consensus_errors",
+__all__ = ["plot_sample_study", "plot_outputs", "plot_tracking_errors", "plot_consensus_errors",
            "plot_inputs", "plot_disturbances", "plot_ndo_comparison",
            "plot_result", "save_figure", "FIGURES", "DPI"]
 
@@ -314,6 +320,74 @@ def plot_result(result, out_dir, prefix="", dpi=DPI):
         path = os.path.join(out_dir, prefix + FIGURES[num])
         paths.append(save_figure(fn(result), path, dpi=dpi))
     return paths
+
+
+def plot_sample_study(study, title=None):
+    """Tracking and consensus errors against the sample step h (log-log).
+
+    One line per metric (``tracking_error_max_after``,
+    ``consensus_error_max_after``) over the steps where the loop ran; the
+    continuous reference as a dashed line of the same colour; the 1 %
+    band dotted; steps where the loop blew up marked with a red x at the
+    top and their time; the region from the first step that does not track
+    shaded.
+
+    Parameters
+    ----------
+    study : dict
+        As returned by `masndo.sample_study.sample_study`.
+    title : str, optional
+    """
+    rows, ref, verdict = study["rows"], study["reference"], study["verdict"]
+    fig, axes = _figure(1, 1, (9.5, 4.6))
+    ax = axes[0, 0]
+    lines = _empty(axes)
+    keys = (("tracking_error_max_after", "tracking error max|e|", "C0", "o"),
+            ("consensus_error_max_after", "consensus error max|z1|", "C1",
+             "s"))
+    ran = [r for r in rows if r.get("tracking_error_max_after") is not None]
+    values = [r[k] for r in ran for k, *_ in keys] + \
+        [ref[k] for k, *_ in keys if ref and ref.get(k) is not None]
+    top = max(values + [verdict["band"]]) * 3.0
+    for key, label, color, marker in keys:
+        hs = [r["h"] for r in ran]
+        lines[0, 0] += ax.loglog(hs, [r[key] for r in ran], marker=marker,
+                                 color=color, lw=1.5, label=label)
+        if ref and ref.get(key) is not None:
+            lines[0, 0].append(ax.axhline(ref[key], color=color, ls="--",
+                                          lw=1.0, label=f"{label}, "
+                                          f"continuous loop"))
+    lines[0, 0].append(ax.axhline(verdict["band"], color="k", ls=":", lw=1.2,
+                                  label=f"{verdict['band']:.0%} band"))
+    bad = [r for r in rows if r["status"] in ("unstable", "refused")]
+    if bad:
+        lines[0, 0] += ax.plot([r["h"] for r in bad], [top] * len(bad),
+                               "x", color="r", ms=9, mew=2,
+                               label="unstable / refused")
+        for r in bad:
+            note = r["status"] if r.get("blew_up_at_s") is None else \
+                f"blew up at {r['blew_up_at_s']:.3g} s"
+            ax.annotate(note, (r["h"], top), textcoords="offset points",
+                        xytext=(0, -14), ha="center", fontsize=7, color="r")
+    hs_all = [r["h"] for r in rows]
+    if verdict["fails_from_h"] is not None:
+        lo = verdict["tracks_up_to_h"] or verdict["fails_from_h"]
+        split = math.sqrt(lo * verdict["fails_from_h"]) \
+            if verdict["tracks_up_to_h"] else verdict["fails_from_h"] / 1.2
+        ax.axvspan(split, max(hs_all) * 1.5, color="r", alpha=0.08,
+                   label="does not track within the band")
+    ax.set_xlim(min(hs_all) / 1.5, max(hs_all) * 1.5)
+    ax.set_ylim(top=top * 1.6)
+    ax.set_xticks(hs_all, [f"{h:g}" for h in hs_all])
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    ax.set_xlabel("sample step h (s)")
+    ax.set_ylabel(f"max over t >= {study['t_after']:g} s")
+    ax.grid(True, which="both", alpha=0.3)
+    legends = np.array([ax.legend(fontsize=7, loc="center left",
+                                  bbox_to_anchor=(1.02, 0.5))], dtype=object)
+    ax.set_title(title or f"scenario {study['scenario']!r}: "
+                          f"{verdict['text']}", fontsize=9)
+    return ct.ControlPlot(lines, axes, fig, legends)
 
 
 # -- helpers ------------------------------------------------------------------

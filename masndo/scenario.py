@@ -8,6 +8,20 @@ as tables ``{amplitude, frequency, phase, basis}`` (``basis`` "sin" or
 table ``{offset = c, terms = [...]}``.  Nothing in a file is evaluated as
 code.  See ``masndo/scenarios/paper.toml`` for a complete example.
 
+Sampled loops.  A ``[sampling]`` table (``step = h`` in seconds, optional
+``substeps``, RK4 steps per sample, default 1) makes the scenario run as
+the sampled loop of `masndo.sampled` at communication step h instead of the
+continuous loop; ``simulation.dt`` must then be a multiple of h and the
+solver keys are not used.
+
+FMU plants.  An agent's ``fmu`` key swaps its plant for an FMI 2.0 FMU,
+either a path (its Model Exchange interface) or a table ``{path = "...",
+interface = "model-exchange" | "co-simulation", start_values = {...}}``;
+paths are relative to the scenario file.  A Co-Simulation plant
+(`masndo.sampled.CoSimulationPlant`, its states started at the agent's
+``x0``, ``start_values`` such as ``cs_step`` for an FMU exported by
+masndo) needs ``[sampling]``.
+
 `load_scenario` validates the whole file and raises one `ScenarioError`
 listing every problem, each with its key, the rule and what was found.
 """
@@ -31,12 +45,15 @@ __all__ = ["Scenario", "load_scenario", "parse_scenario", "shipped_scenario",
 SHIPPED = ("paper",)
 
 _TOP = {"name", "description", "protocol", "ndo", "graph", "leader",
-        "simulation", "defaults", "agents"}
+        "simulation", "sampling", "defaults", "agents"}
 _AGENT = {"name", "model", "params", "x0", "C", "tau", "ndo", "disturbance",
           "fmu",
           "Dhat0"}
 _SIMULATION = {"horizon": 20.0, "dt": 0.01, "method": "RK45", "rtol": 1e-6,
                "atol": 1e-8, "t_after": 3.0}
+_SAMPLING = {"step", "substeps"}
+_FMU = {"path", "interface", "start_values"}
+FMU_INTERFACES = ("model-exchange", "co-simulation")
 
 
 @dataclass
@@ -49,16 +66,58 @@ class Scenario:
     description: str = ""
     source: dict = field(default_factory=dict, repr=False)
     base_dir: str = "."
+    sampling: dict = None
 
-    def with_options(self, protocol=None, use_ndo=None):
-        """The same scenario with another protocol or with/without NDO."""
+    def with_options(self, protocol=None, use_ndo=None, step=None,
+                     substeps=None):
+        """The same scenario with another protocol, with/without NDO, or
+        sampled at another step.
+
+        Parameters
+        ----------
+        protocol : str, optional
+        use_ndo : bool, optional
+        step : float or False, optional
+            ``sampling.step`` (the sampled loop at step h); False removes
+            ``[sampling]`` (the continuous loop).
+        substeps : int, optional
+            ``sampling.substeps``.
+        """
         data = copy.deepcopy(self.source)
         if protocol is not None:
             data["protocol"] = protocol
         if use_ndo is not None:
             data["ndo"] = bool(use_ndo)
+        if step is False:
+            data.pop("sampling", None)
+        elif step is not None:
+            data.setdefault("sampling", {})["step"] = step
+        if substeps is not None:
+            data.setdefault("sampling", {})["substeps"] = substeps
         return parse_scenario(data, origin=f"{self.name} (modified)",
                               base_dir=self.base_dir)
+
+    def closed_loop(self):
+        """The loop this scenario runs: ``network.sampled_loop(step,
+        substeps)`` with ``[sampling]``, ``network.closed_loop()``
+        without.  Close it after use (it may hold FMU plants)."""
+        if self.sampling:
+            return self.network.sampled_loop(self.sampling["step"],
+                                             self.sampling["substeps"])
+        return self.network.closed_loop()
+
+    def run(self, progress=False, **settings):
+        """Simulate the scenario's loop with its settings (`settings`
+        override ``[simulation]`` keys) and release its FMU plants;
+        returns the `SimulationResult`."""
+        from masndo.simulate import simulate
+        unknown = sorted(set(settings) - set(_SIMULATION))
+        if unknown:
+            raise ScenarioError(f"Scenario.run: unknown setting(s) {unknown}"
+                                f"; known: {sorted(_SIMULATION)}")
+        with self.closed_loop() as loop:
+            return simulate(loop, **{**self.simulation, **settings},
+                            progress=progress)
 
 
 def shipped_scenario(name="paper"):
@@ -138,6 +197,8 @@ def parse_scenario(data, origin="<scenario>", base_dir="."):
         if sim["t_after"] >= sim["horizon"]:
             p.add("simulation.t_after", f"must be < simulation.horizon = "
                   f"{sim['horizon']}", sim["t_after"])
+    sampling = _sampling(p.table(data, "sampling"), sim, p) \
+        if "sampling" in data else None
     defaults = p.table(data, "defaults")
     for k in sorted(set(defaults) - (_AGENT - {"name", "x0"})):
         p.add(f"defaults.{k}", f"unknown key (known: "
@@ -158,7 +219,7 @@ def parse_scenario(data, origin="<scenario>", base_dir="."):
                   raw[k])
         merged = {**defaults, **raw}
         names.append(raw.get("name", f"A{i + 1}"))
-        agents.append(_agent(merged, key, p, base_dir))
+        agents.append(_agent(merged, key, p, base_dir, sampling))
     gnames = graph.get("names")
     if gnames is not None and gnames != names:
         p.add("graph.names", f"must list the agents in order; the agents "
@@ -172,10 +233,47 @@ def parse_scenario(data, origin="<scenario>", base_dir="."):
     return Scenario(name=data.get("name", Path(origin).stem),
                     network=network, simulation=sim,
                     description=data.get("description", ""), source=data,
-                    base_dir=str(base_dir))
+                    base_dir=str(base_dir), sampling=sampling)
 
 
-def _agent(raw, key, p, base_dir):
+def _sampling(table, sim, p):
+    """The ``[sampling]`` table: ``{"step": h, "substeps": k}``."""
+    for k in sorted(set(table) - _SAMPLING):
+        p.add(f"sampling.{k}", f"unknown key (known: {sorted(_SAMPLING)})",
+              table[k])
+    step = table.get("step")
+    if step is None:
+        p.add("sampling.step", "is required in [sampling]: the sample step "
+              "h in seconds (remove [sampling] for the continuous loop)",
+              None)
+        step = None
+    elif not _is_number(step) or step <= 0:
+        p.add("sampling.step", "must be a number > 0 (seconds)", step)
+        step = None
+    substeps = table.get("substeps", 1)
+    if isinstance(substeps, bool) or not isinstance(substeps, int) or \
+            substeps < 1:
+        p.add("sampling.substeps", "must be an integer >= 1 (RK4 steps per "
+              "sample)", substeps)
+        substeps = 1
+    if step is None:
+        return {"step": None, "substeps": substeps}
+    step = float(step)
+    if _is_number(sim["dt"]):
+        every = sim["dt"] / step
+        if abs(every - round(every)) > 1e-9 * max(1.0, every) or \
+                round(every) < 1:
+            p.add("sampling.step", f"must divide simulation.dt = "
+                  f"{sim['dt']:g} (outputs exist at the samples only); "
+                  f"e.g. step = {sim['dt'] / max(1, round(1 / every)):g} or "
+                  f"simulation.dt = {step * max(1, round(every)):g}", step)
+    if _is_number(sim["horizon"]) and step > sim["horizon"]:
+        p.add("sampling.step", f"must not exceed simulation.horizon = "
+              f"{sim['horizon']:g}", step)
+    return {"step": step, "substeps": substeps}
+
+
+def _agent(raw, key, p, base_dir, sampling=None):
     model = raw.get("model")
     if not isinstance(model, str):
         p.add(f"{key}.model", "is required (a model name, see `masndo "
@@ -221,16 +319,56 @@ def _agent(raw, key, p, base_dir):
             _is_number(v) for v in params.values()):
         p.add(f"{key}.params", "must be a table of numbers", params)
         params = {}
-    fmu = raw.get("fmu")
-    if fmu is not None:
-        if not isinstance(fmu, str) or not fmu:
-            p.add(f"{key}.fmu", "must be a path to an FMI 2.0 Model Exchange "
-                  "FMU (relative to the scenario file)", fmu)
-            fmu = None
-        else:
-            fmu = str(Path(base_dir) / fmu)
+    fmu = _fmu(raw.get("fmu"), f"{key}.fmu", p, base_dir, sampling)
     return _LazyAgent(model, x0, C, raw.get("tau", 0.02), gains, levels,
                       params, raw.get("Dhat0"), key, fmu)
+
+
+def _fmu(fmu, key, p, base_dir, sampling):
+    """An agent's ``fmu`` key: None, a path (Model Exchange) or a table;
+    returns the `Agent.plant` (a path or a `CoSimulationPlant`)."""
+    if fmu is None:
+        return None
+    if isinstance(fmu, str):
+        fmu = {"path": fmu}
+    if not isinstance(fmu, dict):
+        p.add(key, "must be a path to an FMI 2.0 FMU (relative to the "
+              "scenario file) or a table {path, interface, start_values}",
+              fmu)
+        return None
+    for k in sorted(set(fmu) - _FMU):
+        p.add(f"{key}.{k}", f"unknown key (known: {sorted(_FMU)})", fmu[k])
+    path = fmu.get("path")
+    if not isinstance(path, str) or not path:
+        p.add(f"{key}.path", "is required: the .fmu file, relative to the "
+              "scenario file", path)
+        return None
+    path = str(Path(base_dir) / path)
+    interface = fmu.get("interface", "model-exchange")
+    if interface not in FMU_INTERFACES:
+        p.add(f"{key}.interface", f"must be one of {list(FMU_INTERFACES)}",
+              interface)
+        return None
+    start = fmu.get("start_values", {})
+    if not isinstance(start, dict) or not all(
+            _is_number(v) for v in start.values()):
+        p.add(f"{key}.start_values", "must be a table of numbers "
+              "{variable name = value}", start)
+        return None
+    if interface == "model-exchange":
+        if start:
+            p.add(f"{key}.start_values", "apply to the co-simulation "
+                  "interface only; export the Model Exchange FMU with the "
+                  "values you need (masndo export-fmu --param)", start)
+        return path
+    if sampling is None:
+        p.add(f"{key}.interface", "\"co-simulation\" needs a [sampling] table"
+              " (step = h): a Co-Simulation FMU only runs in the sampled "
+              "loop", interface)
+        return None
+    from masndo.sampled import CoSimulationPlant
+    return CoSimulationPlant(path, start_values={
+        k: float(v) for k, v in start.items()})
 
 
 class _LazyAgent(Agent):

@@ -7,9 +7,13 @@
   session: each 20 s run at rtol 1e-6 costs 20-40 s, so every test that
   needs a full run shares one of ``run_corrected_ndo``,
   ``run_corrected_no_ndo`` and ``run_paper_ndo``.
+- `fmu_variant` copies an FMU with its model description edited (the bad
+  and restricted FMUs of the FMU tests).
 """
 
 import copy
+import xml.etree.ElementTree as ET
+import zipfile
 
 import control as ct
 import pytest
@@ -56,3 +60,26 @@ def run_corrected_no_ndo(paper_scenario):
 def run_paper_ndo(paper_scenario):
     """Paper scenario, the paper's protocol (Eqs. 11-26 as printed)."""
     return _run(paper_scenario, "paper", True)
+
+
+def _fmu_variant(src, dst, edit):
+    """Copy the FMU zip `src` to `dst` with its description edited by
+    ``edit(root)`` (an ElementTree root, changed in place)."""
+    with zipfile.ZipFile(src) as zin:
+        root = ET.fromstring(zin.read("modelDescription.xml"))
+        edit(root)
+        xml = ET.tostring(root, encoding="unicode")
+        with zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+            for item in zin.infolist():
+                data = (xml.encode("utf-8")
+                        if item.filename == "modelDescription.xml"
+                        else zin.read(item))
+                zout.writestr(item, data)
+    return dst
+
+
+@pytest.fixture(scope="session")
+def fmu_variant():
+    """``fmu_variant(src, dst, edit)``: the FMU `src` copied to `dst` with
+    ``edit(root)`` applied to its modelDescription.xml (ElementTree)."""
+    return _fmu_variant

@@ -28,9 +28,6 @@ Every test opens its blocks in a per-test folder that must be empty at the
 end (no unzip folder left behind, after errors too).
 """
 
-import xml.etree.ElementTree as ET
-import zipfile
-
 import numpy as np
 import pytest
 import control as ct
@@ -80,47 +77,31 @@ def paper_fmu(fmu_dir):
     return export_fmu("paper", fmu_dir / "paper.fmu", cs_step=CS_STEP)
 
 
-def _variant(src, dst, edit):
-    """Copy the FMU zip `src` to `dst` with its description edited by
-    ``edit(root)`` (an ElementTree root, changed in place)."""
-    with zipfile.ZipFile(src) as zin:
-        root = ET.fromstring(zin.read("modelDescription.xml"))
-        edit(root)
-        xml = ET.tostring(root, encoding="unicode")
-        with zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
-            for item in zin.infolist():
-                data = (xml.encode("utf-8")
-                        if item.filename == "modelDescription.xml"
-                        else zin.read(item))
-                zout.writestr(item, data)
-    return dst
-
-
 @pytest.fixture(scope="module")
-def fixed_step_fmu(paper_fmu, fmu_dir):
+def fixed_step_fmu(paper_fmu, fmu_dir, fmu_variant):
     """Declares a fixed step of 2 ms it cannot vary."""
     def edit(root):
         root.find("CoSimulation").set(
             "canHandleVariableCommunicationStepSize", "false")
         root.find("DefaultExperiment").set("stepSize", "0.002")
-    return _variant(paper_fmu, fmu_dir / "fixed_step.fmu", edit)
+    return fmu_variant(paper_fmu, fmu_dir / "fixed_step.fmu", edit)
 
 
 @pytest.fixture(scope="module")
-def me_only_fmu(paper_fmu, fmu_dir):
+def me_only_fmu(paper_fmu, fmu_dir, fmu_variant):
     """The <CoSimulation> element removed: Model Exchange only."""
     def edit(root):
         root.remove(root.find("CoSimulation"))
-    return _variant(paper_fmu, fmu_dir / "me_only.fmu", edit)
+    return fmu_variant(paper_fmu, fmu_dir / "me_only.fmu", edit)
 
 
 @pytest.fixture(scope="module")
-def no_state_fmu(paper_fmu, fmu_dir):
+def no_state_fmu(paper_fmu, fmu_dir, fmu_variant):
     """Co-Simulation without fmi2Get/SetFMUstate (canGetAndSetFMUstate
     false): the block must re-instantiate."""
     def edit(root):
         root.find("CoSimulation").set("canGetAndSetFMUstate", "false")
-    return _variant(paper_fmu, fmu_dir / "no_state.fmu", edit)
+    return fmu_variant(paper_fmu, fmu_dir / "no_state.fmu", edit)
 
 
 @pytest.fixture

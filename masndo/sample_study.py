@@ -1,0 +1,346 @@
+"""How much tracking accuracy each communication step h costs.
+
+`sample_study` runs a scenario's loop in sampled form (`masndo.sampled`)
+at each step h of a list, and the continuous loop once as the reference,
+and writes into ``out_dir``::
+
+    sample_study.csv    one row per h: status and the metrics.json keys
+    sample_study.md     the same table, and the verdict
+    sample_study.json   rows, reference, verdict and settings
+    sample_study.png    tracking and consensus errors against h
+    runs/<h>/metrics.json   each run's metrics (as `masndo simulate`)
+
+A run *tracks* when ``tracking_error_max_after`` (max |y_i - y_r| over
+t >= t_after) is within `TRACKING_BAND` (1 %, the paper's band).  A run
+whose state blows up is recorded as ``unstable`` with the time it blew up
+(a result, not a crash), one that masndo refuses (a Co-Simulation FMU that
+cannot take the step, say) as ``refused`` with the message.  The verdict
+names the largest h up to which every run of the list tracks, and the
+smallest h at which the loop stops tracking.
+
+The continuous reference runs the scenario without ``[sampling]``, with
+the native plant for every agent whose plant is a Co-Simulation FMU (which
+has no continuous form).  Runs go to worker processes, longest (smallest
+h) first; the output directory is written whole at the end or not at all
+(`masndo.outdir`).
+"""
+
+import concurrent.futures as cf
+import csv
+import json
+import math
+import os
+import shutil
+import sys
+import time
+
+from masndo.errors import MasndoError, ScenarioError
+from masndo.metrics import METRIC_KEYS, SETTLING_BAND
+from masndo.outdir import OutputDirectory
+
+__all__ = ["sample_study", "TRACKING_BAND", "GENERATOR", "STATUSES"]
+
+#: A run tracks if max |e| after t_after is within this band (1 %).
+TRACKING_BAND = SETTLING_BAND
+
+#: Marks a directory written by `sample_study` (so it may be replaced).
+GENERATOR = "masndo sample-study"
+
+#: A run's status: ``tracks``, ``does not track``, ``unstable``, ``refused``.
+STATUSES = ("tracks", "does not track", "unstable", "refused")
+
+_COLUMNS = ("h", "status") + METRIC_KEYS + ("blew_up_at_s", "elapsed_s",
+                                            "message")
+
+
+def sample_study(scenario, steps, out_dir, plants=None, substeps=None,
+                 horizon=None, workers=2, progress=True):
+    """Run `scenario` sampled at each step of `steps`, and continuously.
+
+    Parameters
+    ----------
+    scenario : Scenario, str or path-like
+        A `masndo.scenario.Scenario`, a scenario file or a shipped name.
+    steps : sequence of float
+        The sample steps h (s), each > 0 and dividing the output step
+        ``simulation.dt`` (or ``simulation.dt`` is raised to the next
+        multiple of h for that run, which the table reports).
+    out_dir : str or path-like
+        The directory to write; it must not exist, be empty, or hold an
+        earlier sample study (which is replaced).
+    plants : dict, optional
+        ``{agent: plant}`` swapped in every sampled run, e.g.
+        ``{"A1": CoSimulationPlant("paper.fmu")}``.
+    substeps : int, optional
+        RK4 steps per sample (default: the scenario's, else 1).
+    horizon : float, optional
+        Override ``simulation.horizon``.
+    workers : int
+        Worker processes.
+    progress : bool
+        Report each finished run on stderr.
+
+    Returns
+    -------
+    dict
+        The content of ``sample_study.json``.
+    """
+    from masndo.scenario import Scenario, load_scenario
+    t_start = time.perf_counter()
+    sc = scenario if isinstance(scenario, Scenario) else \
+        load_scenario(scenario)
+    steps = _check_steps(steps)
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"`workers` must be an int >= 1, got {workers!r}")
+    if horizon is not None:
+        sc = _with_simulation(sc, horizon=horizon)
+    plants = dict(plants or {})
+    unknown = sorted(set(plants) - set(sc.network.names))
+    if unknown:
+        raise ScenarioError(f"`plants`: no agent(s) {unknown}; the agents "
+                            f"are {sc.network.names}")
+    if substeps is None:
+        substeps = (sc.sampling or {}).get("substeps", 1)
+    for h in steps:
+        dt = _output_step(h, sc.simulation["dt"])
+        n = sc.simulation["horizon"] / dt
+        if abs(n - round(n)) > 1e-9 * max(1.0, n):
+            raise ValueError(
+                f"`steps`: h = {h:g} s needs the output step {dt:g} s (the "
+                f"smallest multiple of h not below simulation.dt = "
+                f"{sc.simulation['dt']:g}), which does not divide the "
+                f"horizon {sc.simulation['horizon']:g} s; choose steps that "
+                f"divide simulation.dt")
+    target = OutputDirectory(out_dir, GENERATOR, "sample_study.json")
+    jobs = [("continuous", None)] + [("sampled", h) for h in steps]
+    tmp = target.partial()
+    try:
+        rows, reference = _run_all(sc, jobs, plants, substeps, tmp, workers,
+                                   progress)
+        study = _study(sc, rows, reference, substeps, plants, workers,
+                       time.perf_counter() - t_start)
+        _write(study, tmp)
+        target.move_into_place(tmp)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _say(progress, f"wrote {target.path} in "
+                   f"{time.perf_counter() - t_start:.1f} s")
+    return study
+
+
+# -- the runs -----------------------------------------------------------------
+
+def _check_steps(steps):
+    try:
+        steps = [float(h) for h in steps]
+    except (TypeError, ValueError):
+        raise ValueError(f"`steps` must be a list of numbers (seconds), got "
+                         f"{steps!r}; e.g. steps=[0.001, 0.005]") from None
+    bad = [h for h in steps if not (math.isfinite(h) and h > 0)]
+    if not steps or bad:
+        raise ValueError(f"`steps` must be a non-empty list of numbers > 0, "
+                         f"got {steps!r}; e.g. steps=[0.001, 0.005]")
+    if len(set(steps)) != len(steps):
+        raise ValueError(f"`steps` lists a step twice: {steps!r}")
+    return sorted(steps)
+
+
+def _with_simulation(sc, **settings):
+    from masndo.scenario import parse_scenario
+    data = dict(sc.source)
+    data["simulation"] = {**data.get("simulation", {}), **settings}
+    return parse_scenario(data, origin=sc.name, base_dir=sc.base_dir)
+
+
+
+def _run_one(source, base_dir, name, kind, h, plants, substeps, run_dir):
+    """Worker: one run; returns its row (a picklable dict)."""
+    from masndo.sampled import is_sampled_plant
+    from masndo.scenario import parse_scenario
+    from masndo.simulate import simulate
+    t0 = time.perf_counter()
+    row = {"h": h, "message": "", "blew_up_at_s": None}
+    sim = {}
+    try:
+        sc = parse_scenario(source, origin=name, base_dir=base_dir)
+        sim = dict(sc.simulation)
+        if kind == "continuous":
+            own = {a: None for a, ag in zip(sc.network.names,
+                                            sc.network.agents)
+                   if is_sampled_plant(ag.plant)}
+            swap = {a: (None if is_sampled_plant(p) else p)
+                    for a, p in plants.items()}
+            res = simulate(sc.network.with_plants({**own, **swap}), **sim)
+        else:
+            sim["dt"] = _output_step(h, sim["dt"])
+            net = sc.network.with_plants(plants) if plants else sc.network
+            with net.sampled_loop(h, substeps) as loop:
+                res = simulate(loop, **sim)
+        res.save(run_dir)
+        row.update({k: res.metrics[k] for k in METRIC_KEYS})
+        ok = res.metrics["tracking_error_max_after"] <= TRACKING_BAND
+        row["status"] = "tracks" if ok else "does not track"
+    except (MasndoError, ValueError) as exc:
+        from masndo.errors import SimulationError
+        row.update({k: None for k in METRIC_KEYS})
+        row["status"] = ("unstable" if isinstance(exc, SimulationError)
+                         else "refused")
+        row["message"] = str(exc).splitlines()[0][:300]
+        row["blew_up_at_s"] = getattr(exc, "time", None)
+    row["dt"] = sim.get("dt")
+    row["elapsed_s"] = round(time.perf_counter() - t0, 3)
+    return kind, row
+
+
+def _output_step(h, dt):
+    """`dt` if h divides it, else the smallest multiple of h above it."""
+    every = dt / h
+    if abs(every - round(every)) <= 1e-9 * max(1.0, every) and \
+            round(every) >= 1:
+        return dt
+    return h * math.ceil(every)
+
+
+def _run_all(sc, jobs, plants, substeps, tmp, workers, progress):
+    rows, reference = [], None
+    _say(progress, f"sample study of {sc.name!r}: {len(jobs) - 1} step(s) "
+                   f"and the continuous reference, {workers} worker(s)")
+    with cf.ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = []
+        for kind, h in jobs:
+            run_dir = os.path.join(tmp, "runs", _run_key(h))
+            futures.append(pool.submit(_run_one, sc.source, sc.base_dir,
+                                       sc.name, kind, h, plants, substeps,
+                                       run_dir))
+        try:
+            for k, fut in enumerate(cf.as_completed(futures), 1):
+                kind, row = fut.result()
+                if kind == "continuous":
+                    reference = row
+                else:
+                    rows.append(row)
+                label = "continuous" if kind == "continuous" else \
+                    f"h = {row['h']:g} s"
+                _say(progress, f"  [{k}/{len(jobs)}] {label}: "
+                               f"{row['status']} ({row['elapsed_s']:.1f} s)")
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            raise
+    rows.sort(key=lambda r: r["h"])
+    return rows, reference
+
+
+def _run_key(h):
+    return "continuous" if h is None else f"h={h:g}"
+
+
+# -- the verdict and the files -----------------------------------------------
+
+def _verdict(rows):
+    """The largest h up to which every run tracks, and the first h (in
+    increasing order) at which the loop does not."""
+    last_ok, first_bad = None, None
+    for r in rows:
+        if r["status"] == "tracks":
+            last_ok = r["h"]
+        else:
+            first_bad = r["h"]
+            break
+    if first_bad is None:
+        text = (f"the loop tracks within {TRACKING_BAND:.0%} at every step "
+                f"studied (up to h = {last_ok:g} s)")
+    elif last_ok is None:
+        text = (f"the loop does not track within {TRACKING_BAND:.0%} even "
+                f"at the smallest step h = {first_bad:g} s")
+    else:
+        text = (f"the loop tracks within {TRACKING_BAND:.0%} up to h = "
+                f"{last_ok:g} s and not from h = {first_bad:g} s on")
+    return {"tracks_up_to_h": last_ok, "fails_from_h": first_bad,
+            "band": TRACKING_BAND, "text": text}
+
+
+def _study(sc, rows, reference, substeps, plants, workers, wall):
+    return {
+        "generator": GENERATOR,
+        "scenario": sc.name,
+        "protocol": sc.network.protocol,
+        "ndo": sc.network.use_ndo,
+        "horizon": sc.simulation["horizon"],
+        "t_after": sc.simulation["t_after"],
+        "substeps": substeps,
+        "plants": {a: _describe_plant(p) for a, p in plants.items()},
+        "rows": rows,
+        "reference": reference,
+        "verdict": _verdict(rows),
+        "timing": {"wall_time_s": round(wall, 2), "workers": workers},
+        "command": "masndo sample-study SCENARIO --steps H1,H2,... "
+                   "--out DIR",
+    }
+
+
+def _describe_plant(p):
+    from masndo.sampled import CoSimulationPlant
+    if isinstance(p, CoSimulationPlant):
+        return f"co-simulation FMU {os.path.basename(os.fspath(p.path))}"
+    if p is None:
+        return "native"
+    if isinstance(p, (str, os.PathLike)):
+        return f"model-exchange FMU {os.path.basename(os.fspath(p))}"
+    return getattr(p, "name", type(p).__name__)
+
+
+def _write(study, tmp):
+    with open(os.path.join(tmp, "sample_study.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(_COLUMNS)
+        for r in [dict(study["reference"], h="continuous")] + study["rows"]:
+            w.writerow(["" if r.get(c) is None else r.get(c)
+                        for c in _COLUMNS])
+    with open(os.path.join(tmp, "sample_study.md"), "w") as f:
+        f.write(_markdown(study))
+    from masndo.plot import plot_sample_study, save_figure
+    save_figure(plot_sample_study(study),
+                os.path.join(tmp, "sample_study.png"))
+    with open(os.path.join(tmp, "sample_study.json"), "w") as f:
+        json.dump(study, f, indent=2)
+
+
+def _markdown(study):
+    def fmt(v):
+        if v is None:
+            return "-"
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    keys = ("tracking_error_max_after", "consensus_error_max_after",
+            "settling_time_1pct", "u_max_after")
+    lines = [f"# Sample study: scenario `{study['scenario']}`", "",
+             f"Protocol `{study['protocol']}`, NDO "
+             f"{'on' if study['ndo'] else 'off'}, horizon "
+             f"{study['horizon']:g} s, metrics after t = "
+             f"{study['t_after']:g} s, {study['substeps']} RK4 substep(s) "
+             f"per sample.", ""]
+    if study["plants"]:
+        lines += ["Plants swapped in the sampled runs: " + ", ".join(
+            f"{a}: {d}" for a, d in study["plants"].items()) + ".", ""]
+    lines += [f"**Verdict:** {study['verdict']['text']}.", "",
+              "| h (s) | status | " + " | ".join(keys) + " | run (s) |",
+              "|---" * (len(keys) + 3) + "|"]
+    for r in [dict(study["reference"], h="continuous")] + study["rows"]:
+        status = r["status"]
+        if status == "unstable" and r.get("blew_up_at_s") is not None:
+            status += f" at t = {r['blew_up_at_s']:.3g} s"
+        lines.append(f"| {fmt(r['h'])} | {status} | " + " | ".join(
+            fmt(r[k]) for k in keys) + f" | {fmt(r['elapsed_s'])} |")
+    refused = [r for r in study["rows"] if r["status"] == "refused"]
+    for r in refused:
+        lines += ["", f"h = {r['h']:g} s refused: {r['message']}"]
+    lines += ["", f"Written by `{study['command']}` in "
+                  f"{study['timing']['wall_time_s']:.1f} s.", ""]
+    return "\n".join(lines)
+
+
+def _say(progress, msg):
+    if progress:
+        print(msg, file=sys.stderr, flush=True)

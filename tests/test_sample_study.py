@@ -1,0 +1,351 @@
+"""Sampled loops from scenario files (``[sampling]``, Co-Simulation FMU
+plants), the one-pass evaluator the sampled simulation uses, and the sample
+study (`masndo.sample_study`, ``masndo sample-study``).
+
+Oracles: python-control's own evaluation of the same interconnect
+(``system.output`` / ``system.dynamics``) for the one-pass evaluator; a
+sampled loop built and simulated directly from Python for the scenario
+keys; a direct run at each h for every row of a study.
+"""
+
+import copy
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import masndo
+from masndo.errors import ScenarioError, SimulationError
+from masndo.fmu import export_fmu
+from masndo.outdir import OutputDirectoryError
+from masndo.sample_study import TRACKING_BAND, sample_study
+from masndo.sampled import CoSimulationPlant
+from masndo.scenario import parse_scenario
+from masndo.sweep import OnePass
+
+H = 1e-3
+SAME_TOL = 1e-12                # the same RK4 in native and CS plants
+
+
+@pytest.fixture(scope="module")
+def paper_fmu(tmp_path_factory):
+    return export_fmu("paper", tmp_path_factory.mktemp("study") /
+                      "paper.fmu", cs_step=H)
+
+
+@pytest.fixture(scope="module")
+def source(paper_scenario):
+    return copy.deepcopy(paper_scenario.source)
+
+
+def _with(source, **tables):
+    data = copy.deepcopy(source)
+    for key, val in tables.items():
+        if val is None:
+            data.pop(key, None)
+        else:
+            data[key] = val
+    return data
+
+
+def _plants(loop):
+    return {blks["plant"].name for a, blks in loop.blocks.items()
+            if isinstance(blks, dict)}
+
+
+# ------------------------------------------------------ one-pass evaluator
+
+def test_one_pass_is_python_controls_evaluation(network_cases):
+    """Output and next state (or derivative) equal python-control's own
+    Jacobi sweeps at random points, for a sampled loop with a Model
+    Exchange FMU plant and for the continuous loop.  (A Co-Simulation
+    plant only steps in order from its own state: the full runs below
+    compare it.)"""
+    rng = np.random.default_rng(3)
+    for loop in network_cases:
+        sysm = loop.system
+        fast = OnePass(sysm, _plants(loop))
+        calls = [0]
+        for blk, *_ in fast._steps:
+            orig = blk._out
+
+            def counted(t, x, u, orig=orig):
+                calls[0] += 1
+                return orig(t, x, u)
+            blk._out = counted
+        for _ in range(4):
+            t = rng.uniform(0, 5)
+            X = loop.initial_state() + rng.normal(scale=0.1,
+                                                  size=sysm.nstates)
+            U = rng.normal(scale=0.3, size=sysm.ninputs)
+            calls[0] = 0
+            y, xn = fast.output_and_update(t, X, U)
+            assert calls[0] == len(sysm.syslist)     # each block once
+            np.testing.assert_allclose(y, sysm.output(t, X, U), rtol=1e-14,
+                                       atol=1e-14)
+            np.testing.assert_allclose(xn, sysm.dynamics(t, X, U),
+                                       rtol=1e-14, atol=1e-13)
+            assert calls[0] > 4 * len(sysm.syslist)  # python-control sweeps
+
+
+@pytest.fixture
+def network_cases(paper_scenario, paper_fmu, tmp_path):
+    net = paper_scenario.network
+    loops = [net.with_plants({"A3": str(paper_fmu)}).sampled_loop(H),
+             net.closed_loop()]
+    yield loops
+    for loop in loops:
+        loop.close()
+
+
+def test_feedthrough_cycle_is_refused():
+    import control as ct
+    a = ct.nlsys(None, lambda t, x, u, p: u, inputs=["a"], outputs=["b"],
+                 name="A", dt=0.1)
+    b = ct.nlsys(None, lambda t, x, u, p: 0.5 * u, inputs=["b"],
+                 outputs=["a"], name="B", dt=0.1)
+    loop = ct.interconnect([a, b], connections=[["A.a", "B.a"],
+                                                ["B.b", "A.b"]],
+                           outlist=["A.b"], outputs=["y"], dt=0.1)
+    with pytest.raises(ValueError, match="algebraic loop"):
+        OnePass(loop)
+
+
+# ------------------------------------------------------ scenario files
+
+def test_sampling_table_builds_the_sampled_loop(source, paper_scenario):
+    data = _with(source, sampling={"step": 0.002, "substeps": 2},
+                 simulation={**source["simulation"], "horizon": 0.2,
+                             "t_after": 0.1})
+    sc = parse_scenario(data)
+    assert sc.sampling == {"step": 0.002, "substeps": 2}
+    with sc.closed_loop() as loop:
+        assert loop.system.dt == 0.002 and loop.substeps == 2
+    got = sc.run()
+    with paper_scenario.network.sampled_loop(0.002, 2) as loop:
+        want = masndo.simulate(loop, horizon=0.2, dt=0.01, t_after=0.1)
+    assert got.settings["method"] == "sampled"
+    assert np.array_equal(got.response.outputs, want.response.outputs)
+    # and back: without [sampling] the loop is continuous
+    cont = sc.with_options(step=False)
+    assert cont.sampling is None
+    with cont.closed_loop() as loop:
+        assert loop.system.dt == 0
+
+
+@pytest.mark.parametrize("sampling, key, rule", [
+    ({"step": 0.0}, "sampling.step", "must be a number > 0"),
+    ({"step": "1ms"}, "sampling.step", "must be a number > 0"),
+    ({"step": 0.003}, "sampling.step", "must divide simulation.dt = 0.01"),
+    ({}, "sampling.step", "is required"),
+    ({"step": 0.001, "substeps": 0}, "sampling.substeps", "integer >= 1"),
+    ({"step": 0.001, "substeps": 1.5}, "sampling.substeps", "integer >= 1"),
+    ({"step": 0.001, "order": 4}, "sampling.order", "unknown key"),
+])
+def test_bad_sampling_is_refused(source, sampling, key, rule):
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(_with(source, sampling=sampling))
+    msg = str(info.value)
+    assert f"`{key}` " in msg and rule in msg, msg
+
+
+@pytest.mark.parametrize("fmu, sampling, key, rule", [
+    ({"path": "p.fmu", "interface": "co-simulation"}, None,
+     "agents[0].fmu.interface", "needs a [sampling] table"),
+    ({"path": "p.fmu", "interface": "cs"}, {"step": 0.001},
+     "agents[0].fmu.interface", "must be one of"),
+    ({"interface": "co-simulation"}, {"step": 0.001},
+     "agents[0].fmu.path", "is required"),
+    ({"path": "p.fmu", "start_values": {"cs_step": 1e-3}}, None,
+     "agents[0].fmu.start_values", "co-simulation interface only"),
+    ({"path": "p.fmu", "interface": "co-simulation",
+      "start_values": {"cs_step": "fine"}}, {"step": 0.001},
+     "agents[0].fmu.start_values", "table of numbers"),
+    ({"path": "p.fmu", "kind": "cs"}, None, "agents[0].fmu.kind",
+     "unknown key"),
+    (42, None, "agents[0].fmu", "must be a path"),
+])
+def test_bad_fmu_table_is_refused(source, fmu, sampling, key, rule):
+    data = _with(source, sampling=sampling)
+    data["agents"][0]["fmu"] = fmu
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(data)
+    msg = str(info.value)
+    assert f"`{key}` " in msg and rule in msg, msg
+
+
+def test_co_simulation_plants_from_a_scenario_file(source, paper_fmu,
+                                                   paper_scenario, tmp_path):
+    """A scenario file with every plant the exported FMU in Co-Simulation
+    (paths relative to the file) runs the sampled loop, and equals the
+    loop with native plants; `masndo simulate` runs it too."""
+    d = tmp_path / "case"
+    d.mkdir()
+    os.symlink(paper_fmu, d / "plant.fmu")
+    text = (masndo.scenario.shipped_scenario("paper").read_text()
+            .replace("horizon = 20.0", "horizon = 0.2")
+            .replace("t_after = 3.0", "t_after = 0.1")
+            .replace("[defaults]", "[sampling]\nstep = 0.001\n\n[defaults]\n"
+                     'fmu = { path = "plant.fmu", interface = '
+                     '"co-simulation", start_values = { cs_step = 0.001 } }'))
+    path = d / "cs.toml"
+    path.write_text(text)
+    sc = masndo.load_scenario(path)
+    assert all(isinstance(a.plant, CoSimulationPlant)
+               for a in sc.network.agents)
+    assert sc.network.agents[0].plant.path == str(d / "plant.fmu")
+    got = sc.run()
+    with paper_scenario.network.sampled_loop(H) as loop:
+        want = masndo.simulate(loop, horizon=0.2, dt=0.01, t_after=0.1)
+    y = [f"{a}_y" for a in sc.network.names]
+    rows = [k for k, lab in enumerate(got.labels)
+            if any(lab.startswith(p) for p in y)]
+    assert np.max(np.abs(got.response.outputs[rows] -
+                         want.response.outputs[rows])) <= SAME_TOL
+    r = subprocess.run([sys.executable, "-m", "masndo", "simulate",
+                        str(path), "--out", str(tmp_path / "out"),
+                        "--quiet"], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "sampled at h = 0.001 s" in r.stdout
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["settings"]["h"] == 0.001
+
+
+# ------------------------------------------------------ the study
+
+STUDY_HORIZON = 3.5             # t_after = 3 s: a short but real window
+
+
+@pytest.fixture(scope="module")
+def study(paper_fmu, fmu_variant, tmp_path_factory):
+    """A study with A1's plant a Co-Simulation FMU of fixed step 2 ms:
+    h = 2 ms runs, 5 ms is refused (not a multiple), 50 ms blows up."""
+    d = tmp_path_factory.mktemp("study_out")
+
+    def edit(root):
+        root.find("CoSimulation").set(
+            "canHandleVariableCommunicationStepSize", "false")
+        root.find("DefaultExperiment").set("stepSize", "0.002")
+    fixed = fmu_variant(paper_fmu, d / "fixed.fmu", edit)
+    plants = {"A1": CoSimulationPlant(fixed, start_values={"cs_step": 0.002},
+                                      tempdir=d)}
+    out = d / "out"
+    result = sample_study("paper", [0.05, 0.002, 0.005], out, plants=plants,
+                          horizon=STUDY_HORIZON, progress=False)
+    return result, out, plants
+
+
+def test_study_rows_are_direct_runs(study, paper_scenario):
+    result, out, plants = study
+    rows = {r["h"]: r for r in result["rows"]}
+    assert sorted(rows) == [0.002, 0.005, 0.05]
+    net = paper_scenario.network.with_plants(plants)
+    with net.sampled_loop(0.002) as loop:
+        direct = masndo.simulate(loop, horizon=STUDY_HORIZON, dt=0.01)
+    from masndo.metrics import METRIC_KEYS
+    for k in METRIC_KEYS:
+        assert rows[0.002][k] == direct.metrics[k], k
+    ok = direct.metrics["tracking_error_max_after"] <= TRACKING_BAND
+    assert rows[0.002]["status"] == ("tracks" if ok else "does not track")
+    # refused, with the FMU's reason, as a result
+    assert rows[0.005]["status"] == "refused"
+    assert "not a multiple" in rows[0.005]["message"]
+    # unstable, at the time a direct run blows up
+    with net.sampled_loop(0.05) as loop:
+        with pytest.raises(SimulationError) as info:
+            masndo.simulate(loop, horizon=STUDY_HORIZON, dt=0.05)
+    assert rows[0.05]["status"] == "unstable"
+    assert rows[0.05]["blew_up_at_s"] == info.value.time
+    assert rows[0.05]["dt"] == 0.05        # output step raised to h
+    # the reference is the continuous loop with native plants
+    ref = masndo.simulate(paper_scenario.network, horizon=STUDY_HORIZON,
+                          dt=0.01)
+    assert result["reference"]["tracking_error_max_after"] == \
+        ref.metrics["tracking_error_max_after"]
+
+
+def test_study_verdict_and_files(study):
+    result, out, _ = study
+    v = result["verdict"]
+    first = result["rows"][0]
+    if first["status"] == "tracks":
+        assert v["tracks_up_to_h"] == 0.002 and v["fails_from_h"] == 0.005
+    else:
+        assert v["tracks_up_to_h"] is None and v["fails_from_h"] == 0.002
+    assert sorted(os.listdir(out)) == [
+        "runs", "sample_study.csv", "sample_study.json", "sample_study.md",
+        "sample_study.png"]
+    with open(out / "sample_study.csv") as f:
+        table = list(csv.DictReader(f))
+    assert [r["h"] for r in table] == ["continuous", "0.002", "0.005",
+                                       "0.05"]
+    assert float(table[1]["tracking_error_max_after"]) == \
+        first["tracking_error_max_after"]
+    assert table[2]["status"] == "refused" and \
+        table[2]["tracking_error_max_after"] == ""
+    md = (out / "sample_study.md").read_text()
+    assert v["text"] in md and "unstable at t = " in md
+    assert json.loads((out / "sample_study.json").read_text()) == \
+        json.loads(json.dumps(result))
+    assert (out / "runs" / "h=0.002" / "metrics.json").exists()
+
+
+def test_study_refuses_a_foreign_directory_before_running(tmp_path):
+    out = tmp_path / "busy"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    with pytest.raises(OutputDirectoryError, match="not empty"):
+        sample_study("paper", [0.01], out, progress=False)
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["busy"]
+
+
+@pytest.mark.parametrize("steps, rule", [
+    ([], "non-empty"), ([0.01, -1.0], "> 0"), (["fast"], "list of numbers"),
+    ([0.01, 0.01], "twice"), ([0.003], "does not divide the horizon"),
+])
+def test_study_bad_steps(tmp_path, steps, rule):
+    with pytest.raises(ValueError, match=rule):
+        sample_study("paper", steps, tmp_path / "out", horizon=3.5,
+                     progress=False)
+    assert not (tmp_path / "out").exists()
+
+
+def _cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "masndo", *args],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_cli_sample_study(tmp_path, paper_fmu):
+    out = tmp_path / "study"
+    r = _cli("sample-study", "paper", "--steps", "0.02,0.05", "--horizon",
+             "3.5", "--fmu", str(paper_fmu), "--agents", "A2", "--start",
+             "cs_step=0.001", "--out", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert "verdict: " in r.stdout and "| continuous | tracks |" in r.stdout
+    study = json.loads((out / "sample_study.json").read_text())
+    assert study["plants"] == {"A2": "co-simulation FMU paper.fmu"}
+    assert [row["status"] for row in study["rows"]] == ["unstable"] * 2
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--steps", "1ms"], "--steps '1ms' must be numbers"),
+    (["--steps", "0.01", "--agents", "A1"], "give --fmu FILE.fmu"),
+    (["--steps", "0.01", "--fmu", "missing.fmu"], "missing.fmu"),
+    (["--steps", "0.01", "--fmu", "PAPER", "--agents", "A9"],
+     "--agents: no agent(s) ['A9']"),
+    (["--steps", "0.003", "--horizon", "3.5"], "does not divide"),
+])
+def test_cli_sample_study_bad_input(tmp_path, paper_fmu, args, says):
+    args = [str(paper_fmu) if a == "PAPER" else a for a in args]
+    out = tmp_path / "out"
+    r = _cli("sample-study", "paper", *args, "--out", str(out), "--quiet")
+    assert r.returncode == 2
+    assert r.stderr.startswith("masndo: error: ") and says in r.stderr, \
+        r.stderr
+    assert not out.exists()
