@@ -592,3 +592,90 @@ def test_fmi_work_per_right_hand_side(me_fmu, unzip):
     assert calls["out"] == 3 * evaluations     # what python-control asks
     assert calls["real"] <= 2 * evaluations    # what reaches the FMU
     assert calls["der"] <= nfev[0]
+
+
+# ------------------------------------- Co-Simulation through FMUSlave
+
+CS_H = 0.01                      # communication step of the CS tests
+CS_TIMES = np.arange(201) * CS_H
+# nonlinear, off rest; the input's start value is F(0), since the block
+# reports the outputs of the last step (at t = 0: of initialisation), and
+# acc reads F directly
+CS_PARAMS = {"eps": 0.5, "x": 0.8, "v": -0.3, "F": 0.2}
+
+
+def _cs_input(times=CS_TIMES):
+    return np.atleast_2d(0.6 * np.sin(1.7 * times) + 0.2)
+
+
+def test_cs_slave_matches_fmpy_simulate_fmu(cs_fmu, unzip):
+    """The hand-written Co-Simulation FMU gives the same trajectory through
+    the discrete block as through fmpy's own Co-Simulation driver with the
+    same communication step and the same held input."""
+    from masndo.fmu import FMUSlave
+    F = _cs_input()
+    with FMUSlave(cs_fmu, CS_H, "osc", start_values=CS_PARAMS,
+                  tempdir=unzip) as osc:
+        assert ct.isdtime(osc, strict=True) and osc.dt == CS_H
+        assert list(osc.input_labels) == ["F"]
+        Y = ct.input_output_response(osc, CS_TIMES, F,
+                                     osc.initial_state()).outputs
+        names = list(osc.output_labels)
+    signals = np.zeros(len(CS_TIMES), dtype=[("time", float), ("F", float)])
+    signals["time"], signals["F"] = CS_TIMES, F[0]
+    res = fmpy.simulate_fmu(str(cs_fmu), fmi_type="CoSimulation",
+                            stop_time=CS_TIMES[-1], output_interval=CS_H,
+                            input=signals, start_values=CS_PARAMS,
+                            output=names)
+    assert np.array_equal(res["time"], CS_TIMES)
+    Y_ref = np.vstack([res[n] for n in names])
+    assert np.max(np.abs(Y - Y_ref)) <= 1e-12
+    assert np.ptp(Y[names.index("pos")]) > 0.5        # it moves
+
+
+def test_cs_slave_matches_rk4_written_here(cs_fmu, unzip):
+    """Against the oscillator's equations (`_f`) under RK4 with the FMU's
+    n_sub = 10 sub-steps per communication step, input held."""
+    from masndo.fmu import FMUSlave
+    F = _cs_input()
+    with FMUSlave(cs_fmu, CS_H, "osc", start_values=CS_PARAMS,
+                  tempdir=unzip) as osc:
+        Y = ct.input_output_response(osc, CS_TIMES, F,
+                                     osc.initial_state()).outputs
+        names = list(osc.output_labels)
+    eps, sub = CS_PARAMS["eps"], CS_H / 10
+    x = np.array([CS_PARAMS["x"], CS_PARAMS["v"]])
+    want = np.zeros((2, len(CS_TIMES)))
+    u_prev = F[:, 0]                 # the acc output reads the held input
+    for k in range(len(CS_TIMES)):
+        y = _f(x, u_prev, eps=eps)[1]
+        want[:, k] = [y[0], y[1]]
+        u = F[:, k]
+        for _ in range(10):
+            k1 = _f(x, u, eps=eps)[0]
+            k2 = _f(x + 0.5 * sub * k1, u, eps=eps)[0]
+            k3 = _f(x + 0.5 * sub * k2, u, eps=eps)[0]
+            k4 = _f(x + sub * k3, u, eps=eps)[0]
+            x = x + sub / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        u_prev = u
+    got = np.vstack([Y[names.index("pos")], Y[names.index("acc")]])
+    assert np.max(np.abs(got - want)) <= 1e-12
+
+
+def test_cs_slave_without_fmu_state_reinstantiates(cs_fmu, unzip):
+    """This FMU cannot save its state (canGetAndSetFMUstate false): the
+    block resets by re-instantiating, so a second simulation is identical,
+    and asking the outputs again does not advance the FMU."""
+    from masndo.fmu import FMUSlave
+    F = _cs_input(CS_TIMES[:51])
+    with FMUSlave(cs_fmu, CS_H, "osc", start_values=CS_PARAMS,
+                  tempdir=unzip) as osc:
+        assert osc.reset_method == "instantiate"
+        x0 = osc.initial_state()
+        first = ct.input_output_response(osc, CS_TIMES[:51], F, x0).outputs
+        xk = ct.input_output_response(osc, CS_TIMES[:51], F, x0).states[:, -1]
+        y1 = osc.output(CS_TIMES[50], xk, F[:, 50])
+        y2 = osc.output(CS_TIMES[50], xk, F[:, 50])
+        second = ct.input_output_response(osc, CS_TIMES[:51], F, x0).outputs
+    assert np.array_equal(first, second)
+    assert np.array_equal(y1, y2) and np.array_equal(y1, first[:, 50])

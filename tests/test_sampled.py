@@ -265,3 +265,38 @@ def test_discrete_plant_must_start_at_x0_and_have_step_h(network, paper_fmu):
         net = network.with_plants({"A1": slave})
         with pytest.raises(ValueError, match="not the loop's step h"):
             net.sampled_loop(H)
+
+
+# ------------------------------------------ the paper's scenario, in full
+
+@pytest.mark.slow
+def test_paper_scenario_with_cs_fmu_plants(paper_scenario, paper_fmu,
+                                           run_corrected_ndo):
+    """The paper's scenario, 20 s, every plant the exported FMU in
+    Co-Simulation at h = 1 ms (its RK4 sub-step 1 ms): the native sampled
+    loop (the same RK4) to 1e-9, and the continuous loop within the
+    method's error estimate.  The loop is first order in h, so Richardson's
+    estimate of the error at h is |y(2h) - y(h)|; the error against the
+    continuous loop (rtol 1e-6, whose own error is ~1e-7 here) must lie
+    within [0.5, 1] of it."""
+    net = paper_scenario.network
+    sim = dict(paper_scenario.simulation)
+    cs = net.with_plants({a: CoSimulationPlant(paper_fmu) for a in net.names})
+    with cs.sampled_loop(H) as loop:
+        assert all(type(loop.blocks[a]["plant"]).__name__ == "FMUSlave"
+                   for a in net.names)
+        r_cs = masndo.simulate(loop, horizon=sim["horizon"], dt=sim["dt"])
+    with net.sampled_loop(H) as loop:
+        r_h = masndo.simulate(loop, horizon=sim["horizon"], dt=sim["dt"])
+    with net.sampled_loop(2 * H) as loop:
+        r_2h = masndo.simulate(loop, horizon=sim["horizon"], dt=sim["dt"])
+    names = net.names
+    assert np.max(np.abs(_y(r_cs, names) - _y(r_h, names))) <= 1e-9
+    assert _max_diff(r_cs, r_h, skip_D=True) <= 1e-9
+    estimate = np.max(np.abs(_y(r_2h, names) - _y(r_h, names)))
+    error = np.max(np.abs(_y(r_cs, names) - _y(run_corrected_ndo, names)))
+    print(f"h = 1 ms: max|y_cs - y_continuous| = {error:.4g}, Richardson "
+          f"estimate |y(2h) - y(h)| = {estimate:.4g}")
+    assert 0.5 * estimate <= error <= estimate
+    # and it tracks as the continuous loop does
+    assert r_cs.metrics["tracking_error_max_after"] <= 0.01
