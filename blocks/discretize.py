@@ -27,7 +27,8 @@ releases them as the continuous loop does.
 import numpy as np
 import control as ct
 
-__all__ = ["discretize", "SampledBlock", "rk4_step", "DISCRETIZE_METHODS"]
+__all__ = ["discretize", "SampledBlock", "rk4_step", "DISCRETIZE_METHODS",
+           "samples_per"]
 
 #: Methods for blocks that are neither linear nor static.
 DISCRETIZE_METHODS = ("rk4",)
@@ -86,6 +87,10 @@ class SampledBlock(ct.NonlinearIOSystem):
                          outputs=list(sys.output_labels),
                          states=list(sys.state_labels) if sys.nstates else None,
                          params=dict(sys.params), dt=h, name=sys.name)
+        # what the loop's evaluation order knows of the continuous block
+        for attr in ("direct_feedthrough", "jacobian_method"):
+            if hasattr(sys, attr):
+                setattr(self, attr, getattr(sys, attr))
 
     @property
     def closed(self):
@@ -173,3 +178,12 @@ def _check_step(h, substeps):
                          f"per sample step), got {substeps!r}; e.g. "
                          f"substeps=1")
     return h, int(substeps)
+
+
+def samples_per(dt, h):
+    """The number of steps h in `dt` if `dt` is a whole multiple (>= 1) of
+    h (to a relative 1e-9), else None."""
+    every = dt / h
+    if abs(every - round(every)) > 1e-9 * max(1.0, every) or round(every) < 1:
+        return None
+    return int(round(every))

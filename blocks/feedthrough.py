@@ -7,19 +7,24 @@ function, until no input changes (`InterconnectedSystem`): a signal that
 passes through k feedthrough blocks listed "backwards" costs k more sweeps
 of all blocks.  Listing the blocks so that every block comes after the
 blocks whose outputs it passes straight through (a topological order of the
-feedthrough graph) lets one sweep compute every signal, and a second
-confirm it.  The order only changes how fast python-control reaches the
-same fixed point, not the values: python-control still iterates until the
-inputs stop changing.
+feedthrough graph) lets one pass compute every signal from the values
+python-control's sweeps converge to (`masndo.sweep.OnePass`).
 
 A block's direct feedthrough (the inputs its outputs depend on at the same
-instant) is read from ``D`` for a `control.StateSpace`, taken from the
-plant interface for a plant (its outputs are its states ``x^q`` and the
-compound disturbances ``D^q``, which read only the disturbance inputs
-``d^q`` at the same instant), and probed numerically for any other block:
-an input is feedthrough if perturbing it changes an output at a random
-point.  A probe that fails counts every input as feedthrough, which is
-always safe.
+instant) is
+
+- read from ``D`` for a `control.StateSpace`;
+- declared by the block's ``direct_feedthrough`` attribute: masndo's
+  native plant (the disturbance inputs ``d^q`` only: its outputs are its
+  states and ``D^q = DeltaF^q(x) + d^q``), a Model Exchange FMU block
+  (from the FMU's ModelStructure), a Co-Simulation slave (none: its outputs
+  are the values after the last step);
+- probed numerically for masndo's other blocks (the NDOs, laws and
+  message, smooth functions of their inputs): an input is feedthrough if
+  perturbing it changes an output at a random point;
+- every input, for a block masndo does not know (a user's own), which is
+  always safe: a loop that then has a cycle is evaluated by
+  python-control's own sweeps.
 """
 
 import warnings
@@ -30,26 +35,26 @@ import control as ct
 __all__ = ["direct_feedthrough", "evaluation_order"]
 
 
-def direct_feedthrough(sys, plant=False, seed=0):
+def direct_feedthrough(sys, seed=0):
     """The input labels of `sys` that its outputs read at the same instant.
 
     Parameters
     ----------
     sys : control.InputOutputSystem
-    plant : bool
-        `sys` is an agent's plant: only its disturbance inputs ``d...``
-        pass through (see the module docstring).
     seed : int
         Seed of the random probe point.
     """
     labels = list(sys.input_labels)
-    if plant:
-        return {lab for lab in labels if lab.startswith("d")}
     if isinstance(sys, ct.StateSpace):
         D = np.asarray(sys.D)
         return {lab for j, lab in enumerate(labels) if np.any(D[:, j] != 0)}
     if sys.ninputs == 0:
         return set()
+    declared = getattr(sys, "direct_feedthrough", None)
+    if declared is not None:           # the native plant, FMU blocks
+        return set(declared) & set(labels)
+    if getattr(sys, "jacobian_method", None) is None:
+        return set(labels)          # a block masndo does not know: all
     rng = np.random.default_rng(seed)
     x = rng.normal(scale=0.3, size=sys.nstates)
     u = rng.normal(scale=0.3, size=sys.ninputs)
@@ -71,7 +76,7 @@ def direct_feedthrough(sys, plant=False, seed=0):
     return found
 
 
-def evaluation_order(syslist, connections, plants=()):
+def evaluation_order(syslist, connections):
     """`syslist` reordered so one sweep evaluates every signal.
 
     Parameters
@@ -80,8 +85,6 @@ def evaluation_order(syslist, connections, plants=()):
     connections : list of ``[(dst system, dst input), (src system, src
         output)]``
         The loop's connections, by system name.
-    plants : collection of str
-        Names of the systems that are agents' plants.
 
     Returns
     -------
@@ -92,11 +95,12 @@ def evaluation_order(syslist, connections, plants=()):
         feedthrough graph has a cycle (an algebraic loop).
     """
     index = {sys.name: k for k, sys in enumerate(syslist)}
-    through = {sys.name: direct_feedthrough(sys, plant=sys.name in plants)
-               for sys in syslist}
+    through = {sys.name: direct_feedthrough(sys) for sys in syslist}
     deps = {name: set() for name in index}
     for (dst, sig), (src, _) in connections:
-        if sig in through[dst] and src != dst:
+        if sig in through[dst]:
+            if src == dst:
+                return None         # a block feeding itself: algebraic loop
             deps[dst].add(src)
     users = {name: set() for name in index}
     for dst, srcs in deps.items():

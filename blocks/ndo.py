@@ -16,6 +16,7 @@ import numpy as np
 import control as ct
 
 from masndo.blocks.gains import as_matrix, as_vector
+from masndo.blocks.jacobian import mark_complex_step
 from masndo.blocks.signals import vec
 
 __all__ = ["LinearGain", "NonlinearGain", "ndo_block", "ndo_initial_state",
@@ -63,10 +64,17 @@ class NonlinearGain:
         self._P, self._L = P, L
 
     def P(self, xbar):
-        return np.asarray(self._P(xbar), dtype=float).reshape(self.m)
+        return _real_unless_complex(self._P(xbar)).reshape(self.m)
 
     def L(self, xbar):
-        return np.asarray(self._L(xbar), dtype=float).reshape(self.m, self.m)
+        return _real_unless_complex(self._L(xbar)).reshape(self.m, self.m)
+
+
+def _real_unless_complex(value):
+    """A float array, or a complex one for complex arguments (the
+    complex-step Jacobians of `masndo.linearize`)."""
+    out = np.asarray(value)
+    return out if np.iscomplexobj(out) else out.astype(float, copy=False)
 
 
 def ndo_block(compiled_model, q, gain, name=None):
@@ -88,9 +96,9 @@ def ndo_block(compiled_model, q, gain, name=None):
 
     inputs = [v for k in range(1, q + 1) for v in vec(f"x{k}", m)]
     inputs += vec(f"x{q + 1}", m) if q < n else vec("u", s)
-    return ct.nlsys(updfcn, outfcn, inputs=inputs,
-                    outputs=vec(f"Dhat{q}", m), states=vec(f"eta{q}", m),
-                    name=name or f"ndo{q}")
+    return mark_complex_step(ct.nlsys(
+        updfcn, outfcn, inputs=inputs, outputs=vec(f"Dhat{q}", m),
+        states=vec(f"eta{q}", m), name=name or f"ndo{q}"))
 
 
 def ndo_initial_state(gain, xbar0, Dhat0=None):

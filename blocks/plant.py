@@ -8,6 +8,7 @@ disturbance ``Dq[l] = DeltaF^q(xbar^q) + d^q`` (for observer assessment).
 import numpy as np
 import control as ct
 
+from masndo.blocks.jacobian import set_jacobian
 from masndo.blocks.signals import vec
 
 __all__ = ["plant_block"]
@@ -31,5 +32,18 @@ def plant_block(model, name="plant", params=None):
     inputs = vec("u", s) + [v for q in range(1, n + 1)
                             for v in vec(f"d{q}", m)]
     outputs = states + [v for q in range(1, n + 1) for v in vec(f"D{q}", m)]
-    return ct.nlsys(updfcn, outfcn, inputs=inputs, outputs=outputs,
-                    states=states, name=name)
+    nx = n * m
+
+    def jacobian(t, x, u):
+        """Exact, from the model's SymPy definition."""
+        fx, fu = cm.jacobians(x, u[:s])
+        B = np.hstack([fu, np.eye(nx)])                  # df/dd = I
+        C = np.vstack([np.eye(nx), cm.DeltaF_jacobian(x)])
+        D = np.zeros((2 * nx, s + nx))
+        D[nx:, s:] = np.eye(nx)                          # D^q = ... + d^q
+        return fx, B, C, D
+
+    sys = ct.nlsys(updfcn, outfcn, inputs=inputs, outputs=outputs,
+                   states=states, name=name)
+    sys.direct_feedthrough = tuple(v for v in inputs if v.startswith("d"))
+    return set_jacobian(sys, jacobian)

@@ -149,6 +149,7 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
                          states=[v.name for v in states],
                          inputs=[v.name for v in inputs],
                          outputs=[v.name for v in outputs], dt=0)
+        self.direct_feedthrough = _feedthrough(md, inputs)
 
         self._buffers()
         folder = extract_fmu(self.path, tempdir)
@@ -484,3 +485,15 @@ class _Instance(FMUInstance):
     def __init__(self, folder, debug_logging=False):
         super().__init__(folder, debug_logging)
         self.error = None
+
+
+def _feedthrough(md, inputs):
+    """The input names the outputs depend on at the same instant, from the
+    ModelStructure (every input if an output declares no dependencies)."""
+    names = {v.name for v in inputs}
+    found = set()
+    for unknown in md.outputs:
+        if unknown.dependencies is None:
+            return tuple(sorted(names))
+        found |= {v.name for v in unknown.dependencies} & names
+    return tuple(sorted(found))

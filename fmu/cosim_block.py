@@ -193,6 +193,9 @@ class FMUSlave(FMUBlockLifecycle, ct.NonlinearIOSystem):
         super().__init__(self._updfcn, self._outfcn, name=name,
                          states=names, inputs=[v.name for v in inputs],
                          outputs=names, dt=h)
+        # the outputs are the values after the last step: no input reaches
+        # them within a sample
+        self.direct_feedthrough = ()
 
         self._buffers()
         self._k = 0                 # doSteps since the initial state

@@ -13,9 +13,10 @@ feedthrough (`masndo.blocks.feedthrough.evaluation_order`), with each
 block's inputs formed from the interconnect's own ``connect_map`` and
 ``input_map`` as soon as their sources are known.  The signals, outputs
 and next state are the ones python-control computes (the same functions
-on the same inputs; `tests/test_sampled.py` checks them against
+on the same inputs; `tests/test_sweep.py` checks them against
 ``system.output`` and ``system.dynamics``), from one visit per block
-instead of 14.  The sampled loop's `masndo.simulate` uses it.
+instead of 14.  `masndo.simulate` uses it for sampled loops and, through
+python-control's own `input_output_response`, for continuous ones.
 """
 
 import numpy as np
@@ -31,9 +32,6 @@ class OnePass:
     Parameters
     ----------
     system : control.InterconnectedSystem
-    plants : collection of str
-        Names of the subsystems that are agents' plants (their outputs
-        read only their ``d`` inputs at the same instant).
 
     Raises
     ------
@@ -42,7 +40,7 @@ class OnePass:
         system's own ``output`` and ``dynamics``.
     """
 
-    def __init__(self, system, plants=()):
+    def __init__(self, system):
         syslist = list(system.syslist)
         names = [s.name for s in syslist]
         connections = []
@@ -54,7 +52,7 @@ class OnePass:
                     src = int(np.searchsorted(system.output_offset, col,
                                               side="right")) - 1
                     connections.append([(sys.name, lab), (names[src], None)])
-        order = evaluation_order(syslist, connections, plants)
+        order = evaluation_order(syslist, connections)
         if order is None:
             raise ValueError("the loop has an algebraic loop; evaluate it "
                              "with its own output and dynamics")
@@ -92,14 +90,25 @@ class OnePass:
         ylist[self.noutputs:] = ulist
         return ulist, ylist
 
-    def output_and_update(self, t, x, u):
-        """The system's output at ``(t, x, u)`` and its next state (a
-        discrete system) or state derivative (a continuous one)."""
-        ulist, ylist = self.signals(t, x, u)
+    def output(self, t, x, u):
+        """The system's output at ``(t, x, u)``."""
+        return self.output_map @ self.signals(t, x, u)[1]
+
+    def update(self, t, x, u):
+        """The next state (discrete) or state derivative (continuous)."""
+        return self._update(t, x, self.signals(t, x, u)[0])
+
+    def _update(self, t, x, ulist):
         xnext = np.zeros(self.system.nstates)
         for sys, ins, outs, states, _, _ in self._steps:
             if sys.nstates:
                 xnext[states] = np.asarray(
                     sys._rhs(t, x[states], ulist[ins])).reshape(-1)
-        return self.output_map @ ylist, xnext
+        return xnext
+
+    def output_and_update(self, t, x, u):
+        """The system's output at ``(t, x, u)`` and its next state (a
+        discrete system) or state derivative (a continuous one)."""
+        ulist, ylist = self.signals(t, x, u)
+        return self.output_map @ ylist, self._update(t, x, ulist)
 

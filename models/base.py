@@ -220,6 +220,9 @@ class CompiledModel:
         self._jac = _lambdify(
             [xflat, list(u)],
             sp.Matrix.hstack(rhs.jacobian(xflat), rhs.jacobian(list(u))))
+        dF = sp.Matrix.vstack(*[sym["DeltaF"][q].xreplace(subs)
+                                for q in range(self.n)])
+        self._dF_jac = _lambdify([xflat], dF.jacobian(xflat))
 
     def F(self, q, xbar):
         """``F^q(xbar^q)``, shape (m,); ``q`` is 1-based."""
@@ -247,6 +250,10 @@ class CompiledModel:
     def rhs(self, x, u, d):
         """The plant's right-hand side, shape (n*m,)."""
         return self._rhs(x, u, d).reshape(-1)
+
+    def DeltaF_jacobian(self, x):
+        """Exact ``d(DeltaF^1, ..., DeltaF^n)/dx``, shape (n*m, n*m)."""
+        return self._dF_jac(x)
 
     def jacobians(self, x, u):
         """Exact ``(df/dx, df/du)``; ``df/dd`` is the identity."""
@@ -276,6 +283,10 @@ def _lambdify(args, expr):
     shape = expr.shape
 
     def wrapped(*arrays):
-        return np.asarray(fn(*arrays), dtype=float).reshape(shape)
+        # float, unless the arguments are complex (complex-step Jacobians)
+        out = np.asarray(fn(*arrays))
+        if not np.iscomplexobj(out):
+            out = out.astype(float, copy=False)
+        return out.reshape(shape)
 
     return wrapped

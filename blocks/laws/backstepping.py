@@ -15,6 +15,7 @@ with ``G^+ = G^T (G G^T)^{-1}``.  The paper's printed form
 import numpy as np
 import control as ct
 
+from masndo.blocks.jacobian import mark_complex_step
 from masndo.blocks.signals import vec
 
 __all__ = ["backstepping_law"]
@@ -50,5 +51,6 @@ def backstepping_law(compiled_model, q, Cq, name=None):
     outputs = (vec("u", s) if final else vec(f"alpha{q}", m)) + vec(f"z{q}", m)
     if not final:
         outputs += vec(f"c{q}", m)
-    return ct.nlsys(None, outfcn, inputs=inputs, outputs=outputs,
-                    name=name or f"law{q}")
+    return mark_complex_step(ct.nlsys(None, outfcn, inputs=inputs,
+                                      outputs=outputs,
+                                      name=name or f"law{q}"))

@@ -18,6 +18,7 @@ with ``b = sum_j a_ij + h`` and each neighbour's estimated output velocity
 import numpy as np
 import control as ct
 
+from masndo.blocks.jacobian import mark_complex_step
 from masndo.blocks.signals import neighbour_signal, vec
 
 __all__ = ["corrected_first_law", "paper_first_law", "velocity_message"]
@@ -32,9 +33,9 @@ def velocity_message(compiled_model, name="message"):
         x1, x2, Dhat = u[:m], u[m:2 * m], u[2 * m:]
         return cm.F(1, x1) + cm.G(1, x1) @ x2 + Dhat
 
-    return ct.nlsys(None, outfcn,
-                    inputs=vec("x1", m) + vec("x2", m) + vec("Dhat1", m),
-                    outputs=vec("v", m), name=name)
+    return mark_complex_step(ct.nlsys(
+        None, outfcn, inputs=vec("x1", m) + vec("x2", m) + vec("Dhat1", m),
+        outputs=vec("v", m), name=name))
 
 
 def corrected_first_law(compiled_model, C1, neighbours, h, name="law1"):
@@ -61,9 +62,9 @@ def corrected_first_law(compiled_model, C1, neighbours, h, name="law1"):
         inputs += vec(neighbour_signal(j, "v"), m)
     if h > 0:
         inputs += vec("dyr", m)
-    return ct.nlsys(None, outfcn, inputs=inputs,
-                    outputs=vec("alpha1", m) + vec("c1", m),
-                    name=name)
+    return mark_complex_step(ct.nlsys(
+        None, outfcn, inputs=inputs, outputs=vec("alpha1", m) + vec("c1", m),
+        name=name))
 
 
 def paper_first_law(compiled_model, C1, h, name="law1"):
@@ -82,6 +83,6 @@ def paper_first_law(compiled_model, C1, h, name="law1"):
     inputs = vec("x1", m) + vec("Dhat1", m) + vec("z1", m)
     if h > 0:
         inputs += vec("yr", m)
-    return ct.nlsys(None, outfcn, inputs=inputs,
-                    outputs=vec("alpha1", m) + vec("c1", m),
-                    name=name)
+    return mark_complex_step(ct.nlsys(
+        None, outfcn, inputs=inputs, outputs=vec("alpha1", m) + vec("c1", m),
+        name=name))
