@@ -4,19 +4,20 @@
 at each step h of a list, and the continuous loop once as the reference,
 and writes into ``out_dir``::
 
-    sample_study.csv    one row per h: status and the metrics.json keys
+    sample_study.csv    one row per h: status, the metrics.json keys, dt
     sample_study.md     the same table, and the verdict
     sample_study.json   rows, reference, verdict and settings
     sample_study.png    tracking and consensus errors against h
-    runs/<h>/metrics.json   each run's metrics (as `masndo simulate`)
+    runs/h=<h>/         each run's timeseries.csv and metrics.json
 
 A run *tracks* when ``tracking_error_max_after`` (max |y_i - y_r| over
 t >= t_after) is within `TRACKING_BAND` (1 %, the paper's band).  A run
 whose state blows up is recorded as ``unstable`` with the time it blew up
 (a result, not a crash), one that masndo refuses (a Co-Simulation FMU that
 cannot take the step, say) as ``refused`` with the message.  The verdict
-names the largest h up to which every run of the list tracks, and the
-smallest h at which the loop stops tracking.
+names, among the steps that ran, the largest h up to which every run
+tracks and the smallest h at which one first does not; refused steps are
+listed apart.
 
 The continuous reference runs the scenario without ``[sampling]``, with
 the native plant for every agent whose plant is a Co-Simulation FMU (which
@@ -34,6 +35,7 @@ import shutil
 import sys
 import time
 
+from masndo.blocks.discretize import _check_step, samples_per
 from masndo.errors import MasndoError, ScenarioError
 from masndo.metrics import METRIC_KEYS, SETTLING_BAND
 from masndo.outdir import OutputDirectory
@@ -49,8 +51,8 @@ GENERATOR = "masndo sample-study"
 #: A run's status: ``tracks``, ``does not track``, ``unstable``, ``refused``.
 STATUSES = ("tracks", "does not track", "unstable", "refused")
 
-_COLUMNS = ("h", "status") + METRIC_KEYS + ("blew_up_at_s", "elapsed_s",
-                                            "message")
+_COLUMNS = ("h", "status") + METRIC_KEYS + ("blew_up_at_s", "dt",
+                                            "elapsed_s", "message")
 
 
 def sample_study(scenario, steps, out_dir, plants=None, substeps=None,
@@ -61,10 +63,14 @@ def sample_study(scenario, steps, out_dir, plants=None, substeps=None,
     ----------
     scenario : Scenario, str or path-like
         A `masndo.scenario.Scenario`, a scenario file or a shipped name.
+        The worker processes rebuild it from its file content
+        (``Scenario.source``): change a scenario through `with_options` or
+        its file, not by editing its `network`; swap plants with
+        `plants`.
     steps : sequence of float
         The sample steps h (s), each > 0 and dividing the output step
         ``simulation.dt`` (or ``simulation.dt`` is raised to the next
-        multiple of h for that run, which the table reports).
+        multiple of h for that run, which the table's ``dt`` reports).
     out_dir : str or path-like
         The directory to write; it must not exist, be empty, or hold an
         earlier sample study (which is replaced).
@@ -101,6 +107,8 @@ def sample_study(scenario, steps, out_dir, plants=None, substeps=None,
                             f"are {sc.network.names}")
     if substeps is None:
         substeps = (sc.sampling or {}).get("substeps", 1)
+    _check_step(steps[0], substeps)
+    _check_plants(plants)
     for h in steps:
         dt = _output_step(h, sc.simulation["dt"])
         n = sc.simulation["horizon"] / dt
@@ -109,8 +117,9 @@ def sample_study(scenario, steps, out_dir, plants=None, substeps=None,
                 f"`steps`: h = {h:g} s needs the output step {dt:g} s (the "
                 f"smallest multiple of h not below simulation.dt = "
                 f"{sc.simulation['dt']:g}), which does not divide the "
-                f"horizon {sc.simulation['horizon']:g} s; choose steps that "
-                f"divide simulation.dt")
+                f"horizon {sc.simulation['horizon']:g} s; choose a step "
+                f"that divides simulation.dt, or a horizon that is a "
+                f"multiple of {dt:g} s")
     target = OutputDirectory(out_dir, GENERATOR, "sample_study.json")
     jobs = [("continuous", None)] + [("sampled", h) for h in steps]
     tmp = target.partial()
@@ -144,6 +153,17 @@ def _check_steps(steps):
     if len(set(steps)) != len(steps):
         raise ValueError(f"`steps` lists a step twice: {steps!r}")
     return sorted(steps)
+
+
+def _check_plants(plants):
+    """Refuse a plant that no run could use, before any run starts."""
+    from masndo.fmu.archive import check_fmu
+    from masndo.sampled import CoSimulationPlant
+    for agent, p in plants.items():
+        if isinstance(p, CoSimulationPlant):
+            check_fmu(p.path, "CoSimulation")
+        elif isinstance(p, (str, os.PathLike)):
+            check_fmu(p, "ModelExchange")
 
 
 def _with_simulation(sc, **settings):
@@ -195,11 +215,9 @@ def _run_one(source, base_dir, name, kind, h, plants, substeps, run_dir):
 
 def _output_step(h, dt):
     """`dt` if h divides it, else the smallest multiple of h above it."""
-    every = dt / h
-    if abs(every - round(every)) <= 1e-9 * max(1.0, every) and \
-            round(every) >= 1:
+    if samples_per(dt, h) is not None:
         return dt
-    return h * math.ceil(every)
+    return h * math.ceil(dt / h)
 
 
 def _run_all(sc, jobs, plants, substeps, tmp, workers, progress):
@@ -233,32 +251,41 @@ def _run_all(sc, jobs, plants, substeps, tmp, workers, progress):
 
 
 def _run_key(h):
-    return "continuous" if h is None else f"h={h:g}"
+    return "continuous" if h is None else f"h={h!r}"
 
 
 # -- the verdict and the files -----------------------------------------------
 
 def _verdict(rows):
-    """The largest h up to which every run tracks, and the first h (in
-    increasing order) at which the loop does not."""
+    """Among the steps that ran (not refused), the largest h up to which
+    every run tracks, and the first h (increasing) at which one does not."""
     last_ok, first_bad = None, None
     for r in rows:
+        if r["status"] == "refused":
+            continue
         if r["status"] == "tracks":
             last_ok = r["h"]
         else:
             first_bad = r["h"]
             break
-    if first_bad is None:
-        text = (f"the loop tracks within {TRACKING_BAND:.0%} at every step "
-                f"studied (up to h = {last_ok:g} s)")
+    refused = [r["h"] for r in rows if r["status"] == "refused"]
+    band = f"{TRACKING_BAND:.0%}"
+    if last_ok is None and first_bad is None:
+        text = "no step ran (every step was refused)"
+    elif first_bad is None:
+        text = (f"the loop tracks within {band} at every step that ran "
+                f"(up to h = {last_ok:g} s)")
     elif last_ok is None:
-        text = (f"the loop does not track within {TRACKING_BAND:.0%} even "
-                f"at the smallest step h = {first_bad:g} s")
+        text = (f"the loop does not track within {band} even at the "
+                f"smallest step that ran, h = {first_bad:g} s")
     else:
-        text = (f"the loop tracks within {TRACKING_BAND:.0%} up to h = "
-                f"{last_ok:g} s and not from h = {first_bad:g} s on")
+        text = (f"the loop tracks within {band} up to h = {last_ok:g} s "
+                f"and first fails at h = {first_bad:g} s")
+    if refused:
+        text += "; refused: h = " + ", ".join(f"{h:g}" for h in refused) + \
+            " s"
     return {"tracks_up_to_h": last_ok, "fails_from_h": first_bad,
-            "band": TRACKING_BAND, "text": text}
+            "refused_h": refused, "band": TRACKING_BAND, "text": text}
 
 
 def _study(sc, rows, reference, substeps, plants, workers, wall):
@@ -325,14 +352,16 @@ def _markdown(study):
         lines += ["Plants swapped in the sampled runs: " + ", ".join(
             f"{a}: {d}" for a, d in study["plants"].items()) + ".", ""]
     lines += [f"**Verdict:** {study['verdict']['text']}.", "",
-              "| h (s) | status | " + " | ".join(keys) + " | run (s) |",
-              "|---" * (len(keys) + 3) + "|"]
+              "| h (s) | status | " + " | ".join(keys) +
+              " | output dt (s) | run (s) |",
+              "|---" * (len(keys) + 4) + "|"]
     for r in [dict(study["reference"], h="continuous")] + study["rows"]:
         status = r["status"]
         if status == "unstable" and r.get("blew_up_at_s") is not None:
             status += f" at t = {r['blew_up_at_s']:.3g} s"
         lines.append(f"| {fmt(r['h'])} | {status} | " + " | ".join(
-            fmt(r[k]) for k in keys) + f" | {fmt(r['elapsed_s'])} |")
+            fmt(r[k]) for k in keys) +
+            f" | {fmt(r.get('dt'))} | {fmt(r['elapsed_s'])} |")
     refused = [r for r in study["rows"] if r["status"] == "refused"]
     for r in refused:
         lines += ["", f"h = {r['h']:g} s refused: {r['message']}"]

@@ -27,6 +27,7 @@ listing every problem, each with its key, the rule and what was found.
 """
 
 import copy
+import math
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -35,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from masndo.blocks import LinearGain, PROTOCOLS, Sinusoid, SumOfSinusoids
+from masndo.blocks.discretize import samples_per
 from masndo.errors import MasndoError, ScenarioError
 from masndo.network import Agent, Network
 from masndo.simulate import SOLVER_METHODS
@@ -259,14 +261,12 @@ def _sampling(table, sim, p):
     if step is None:
         return {"step": None, "substeps": substeps}
     step = float(step)
-    if _is_number(sim["dt"]):
-        every = sim["dt"] / step
-        if abs(every - round(every)) > 1e-9 * max(1.0, every) or \
-                round(every) < 1:
-            p.add("sampling.step", f"must divide simulation.dt = "
-                  f"{sim['dt']:g} (outputs exist at the samples only); "
-                  f"e.g. step = {sim['dt'] / max(1, round(1 / every)):g} or "
-                  f"simulation.dt = {step * max(1, round(every)):g}", step)
+    if _is_number(sim["dt"]) and samples_per(sim["dt"], step) is None:
+        p.add("sampling.step", f"must divide simulation.dt = "
+              f"{sim['dt']:g} (outputs exist at the samples only); e.g. "
+              f"step = {sim['dt'] / math.ceil(sim['dt'] / step):g} or "
+              f"simulation.dt = {step * math.ceil(sim['dt'] / step):g}",
+              step)
     if _is_number(sim["horizon"]) and step > sim["horizon"]:
         p.add("sampling.step", f"must not exceed simulation.horizon = "
               f"{sim['horizon']:g}", step)

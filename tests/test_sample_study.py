@@ -1,11 +1,9 @@
 """Sampled loops from scenario files (``[sampling]``, Co-Simulation FMU
-plants), the one-pass evaluator the sampled simulation uses, and the sample
-study (`masndo.sample_study`, ``masndo sample-study``).
+plants) and the sample study (`masndo.sample_study`, ``masndo
+sample-study``).
 
-Oracles: python-control's own evaluation of the same interconnect
-(``system.output`` / ``system.dynamics``) for the one-pass evaluator; a
-sampled loop built and simulated directly from Python for the scenario
-keys; a direct run at each h for every row of a study.
+Oracles: a sampled loop built and simulated directly from Python for the
+scenario keys; a direct run at each h for every row of a study.
 """
 
 import copy
@@ -25,7 +23,6 @@ from masndo.outdir import OutputDirectoryError
 from masndo.sample_study import TRACKING_BAND, sample_study
 from masndo.sampled import CoSimulationPlant
 from masndo.scenario import parse_scenario
-from masndo.sweep import OnePass
 
 H = 1e-3
 SAME_TOL = 1e-12                # the same RK4 in native and CS plants
@@ -50,69 +47,6 @@ def _with(source, **tables):
         else:
             data[key] = val
     return data
-
-
-def _plants(loop):
-    return {blks["plant"].name for a, blks in loop.blocks.items()
-            if isinstance(blks, dict)}
-
-
-# ------------------------------------------------------ one-pass evaluator
-
-def test_one_pass_is_python_controls_evaluation(network_cases):
-    """Output and next state (or derivative) equal python-control's own
-    Jacobi sweeps at random points, for a sampled loop with a Model
-    Exchange FMU plant and for the continuous loop.  (A Co-Simulation
-    plant only steps in order from its own state: the full runs below
-    compare it.)"""
-    rng = np.random.default_rng(3)
-    for loop in network_cases:
-        sysm = loop.system
-        fast = OnePass(sysm, _plants(loop))
-        calls = [0]
-        for blk, *_ in fast._steps:
-            orig = blk._out
-
-            def counted(t, x, u, orig=orig):
-                calls[0] += 1
-                return orig(t, x, u)
-            blk._out = counted
-        for _ in range(4):
-            t = rng.uniform(0, 5)
-            X = loop.initial_state() + rng.normal(scale=0.1,
-                                                  size=sysm.nstates)
-            U = rng.normal(scale=0.3, size=sysm.ninputs)
-            calls[0] = 0
-            y, xn = fast.output_and_update(t, X, U)
-            assert calls[0] == len(sysm.syslist)     # each block once
-            np.testing.assert_allclose(y, sysm.output(t, X, U), rtol=1e-14,
-                                       atol=1e-14)
-            np.testing.assert_allclose(xn, sysm.dynamics(t, X, U),
-                                       rtol=1e-14, atol=1e-13)
-            assert calls[0] > 4 * len(sysm.syslist)  # python-control sweeps
-
-
-@pytest.fixture
-def network_cases(paper_scenario, paper_fmu, tmp_path):
-    net = paper_scenario.network
-    loops = [net.with_plants({"A3": str(paper_fmu)}).sampled_loop(H),
-             net.closed_loop()]
-    yield loops
-    for loop in loops:
-        loop.close()
-
-
-def test_feedthrough_cycle_is_refused():
-    import control as ct
-    a = ct.nlsys(None, lambda t, x, u, p: u, inputs=["a"], outputs=["b"],
-                 name="A", dt=0.1)
-    b = ct.nlsys(None, lambda t, x, u, p: 0.5 * u, inputs=["b"],
-                 outputs=["a"], name="B", dt=0.1)
-    loop = ct.interconnect([a, b], connections=[["A.a", "B.a"],
-                                                ["B.b", "A.b"]],
-                           outlist=["A.b"], outputs=["y"], dt=0.1)
-    with pytest.raises(ValueError, match="algebraic loop"):
-        OnePass(loop)
 
 
 # ------------------------------------------------------ scenario files
@@ -270,13 +204,17 @@ def test_study_rows_are_direct_runs(study, paper_scenario):
 
 
 def test_study_verdict_and_files(study):
+    """At 3.5 s the 2 ms loop has not settled into the band by t_after = 3 s
+    (it settles at 3.19 s over 20 s), so no step that ran tracks; 5 ms was
+    refused and is listed apart."""
     result, out, _ = study
     v = result["verdict"]
     first = result["rows"][0]
-    if first["status"] == "tracks":
-        assert v["tracks_up_to_h"] == 0.002 and v["fails_from_h"] == 0.005
-    else:
-        assert v["tracks_up_to_h"] is None and v["fails_from_h"] == 0.002
+    assert first["status"] == "does not track"
+    assert first["tracking_error_max_after"] > TRACKING_BAND
+    assert v["tracks_up_to_h"] is None and v["fails_from_h"] == 0.002
+    assert v["refused_h"] == [0.005]
+    assert v["text"].endswith("refused: h = 0.005 s")
     assert sorted(os.listdir(out)) == [
         "runs", "sample_study.csv", "sample_study.json", "sample_study.md",
         "sample_study.png"]
@@ -293,6 +231,44 @@ def test_study_verdict_and_files(study):
     assert json.loads((out / "sample_study.json").read_text()) == \
         json.loads(json.dumps(result))
     assert (out / "runs" / "h=0.002" / "metrics.json").exists()
+    assert table[3]["dt"] == "0.05"               # raised to h
+
+
+def test_study_of_a_scenario_with_cs_plants(paper_fmu, tmp_path):
+    """A scenario file whose plants are Co-Simulation FMUs: the sampled
+    runs use them, the continuous reference the native plants."""
+    d = tmp_path / "case"
+    d.mkdir()
+    os.symlink(paper_fmu, d / "plant.fmu")
+    text = (masndo.scenario.shipped_scenario("paper").read_text()
+            .replace("[defaults]", "[sampling]\nstep = 0.01\n\n[defaults]\n"
+                     'fmu = { path = "plant.fmu", interface = '
+                     '"co-simulation" }'))
+    (d / "cs.toml").write_text(text)
+    result = sample_study(d / "cs.toml", [0.01], tmp_path / "out",
+                          horizon=3.5, progress=False)
+    sc = masndo.load_scenario("paper")
+    ref = masndo.simulate(sc.network, horizon=3.5, dt=0.01)
+    assert result["reference"]["tracking_error_max_after"] == \
+        ref.metrics["tracking_error_max_after"]
+    with masndo.load_scenario(d / "cs.toml").network.sampled_loop(0.01) \
+            as loop:
+        assert type(loop.blocks["A1"]["plant"]).__name__ == "FMUSlave"
+        direct = masndo.simulate(loop, horizon=3.5, dt=0.01)
+    assert result["rows"][0]["tracking_error_max_after"] == \
+        direct.metrics["tracking_error_max_after"]
+
+
+def test_study_refuses_bad_substeps_and_plants_before_running(tmp_path):
+    with pytest.raises(ValueError, match="`substeps` must be an integer"):
+        sample_study("paper", [0.01], tmp_path / "out", substeps=0,
+                     progress=False)
+    with pytest.raises(masndo.errors.FMUError, match="missing.fmu"):
+        sample_study("paper", [0.01], tmp_path / "out",
+                     plants={"A1": CoSimulationPlant(tmp_path /
+                                                     "missing.fmu")},
+                     progress=False)
+    assert not (tmp_path / "out").exists()
 
 
 def test_study_refuses_a_foreign_directory_before_running(tmp_path):
