@@ -9,6 +9,7 @@
     masndo export-fmu MODEL --out FILE.fmu [--param k=v ...] [--cs-step H]
     masndo verify-fmu MODEL FILE.fmu [--scenario S] [--agents A1,A2] [--tol]
     masndo sample-study SCENARIO --steps H1,H2,... --out DIR [--fmu FILE.fmu]
+    masndo linearize SCENARIO --times T1,T2,... | START:STOP:STEP --out DIR
 
 ``SCENARIO`` is a TOML file or the name of a shipped scenario (``paper``).
 Any masndo error (a bad scenario file, a bad graph, a simulation that blows
@@ -20,6 +21,8 @@ import argparse
 import json
 import os
 import sys
+
+import numpy as np
 
 __all__ = ["main", "build_parser"]
 
@@ -202,6 +205,32 @@ def build_parser():
     p.add_argument("--quiet", action="store_true",
                    help="no progress on stderr")
     p.set_defaults(func=_cmd_sample_study)
+
+    p = sub.add_parser(
+        "linearize", help="linearise the closed loop along a simulated "
+                          "trajectory: matrices and eigenvalues",
+        description="Simulate the scenario's continuous loop up to the "
+                    "last of --times, linearise it at each time (exact "
+                    "Jacobians assembled from the blocks) and write "
+                    "linearization.npz (times, A, B, C, D, operating "
+                    "points, signal names, how each block was "
+                    "linearised), eigenvalues.png (frozen-time "
+                    "eigenvalues) and linearization.json (a summary) into "
+                    "DIR.")
+    p.add_argument("scenario", metavar="SCENARIO", help=scen_help)
+    p.add_argument("--times", required=True, metavar="T1,T2,...",
+                   help="the times in seconds, a list (0,1,2.5) or a range "
+                        "START:STOP:STEP (0:20:0.1, STOP included)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output directory; it must not exist, be empty, or "
+                        "hold an earlier linearisation, which is replaced")
+    p.add_argument("--protocol", choices=PROTOCOLS, default=None,
+                   help="override the scenario's protocol")
+    p.add_argument("--no-ndo", action="store_true",
+                   help="run without the disturbance observers")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr")
+    p.set_defaults(func=_cmd_linearize)
     return parser
 
 
@@ -402,6 +431,82 @@ def _cmd_sample_study(args):
     with open(os.path.join(args.out, "sample_study.md")) as f:
         print(f.read())
     print(f"verdict: {study['verdict']['text']}")
+    return 0
+
+
+def _parse_times(text):
+    from masndo.errors import ScenarioError
+    try:
+        if ":" in text:
+            start, stop, step = (float(v) for v in text.split(":"))
+            if step <= 0 or stop < start:
+                raise ValueError
+            n = int(round((stop - start) / step))
+            times = start + step * np.arange(n + 1)
+        else:
+            times = np.array([float(v) for v in text.split(",") if v.strip()])
+    except ValueError:
+        raise ScenarioError(f"--times {text!r} must be numbers separated by "
+                            f"commas (0,1,2.5) or START:STOP:STEP with "
+                            f"STEP > 0 (0:20:0.1)") from None
+    if times.size == 0 or np.any(times < 0) or not np.all(np.isfinite(times)):
+        raise ScenarioError(f"--times {text!r}: give one or more times >= 0")
+    return np.unique(times)
+
+
+def _cmd_linearize(args):
+    import shutil
+    from masndo.errors import ScenarioError
+    from masndo.linearize import linearize_along
+    from masndo.outdir import OutputDirectory
+    from masndo.plot import plot_eigenvalues, save_figure
+    from masndo.scenario import load_scenario
+    from masndo.simulate import simulate
+    times = _parse_times(args.times)
+    target = OutputDirectory(args.out, "masndo linearize",
+                             "linearization.json")
+    sc = load_scenario(args.scenario).with_options(
+        protocol=args.protocol, use_ndo=False if args.no_ndo else None)
+    if sc.sampling:
+        raise ScenarioError("masndo linearize linearises the continuous "
+                            "loop; remove [sampling] from the scenario")
+    sim = dict(sc.simulation)
+    dt = sim["dt"]
+    horizon = dt * max(1, int(np.ceil(times[-1] / dt - 1e-9)))
+    sim.update(horizon=horizon, t_after=0.0)
+    tmp = target.partial()
+    try:
+        with sc.network.closed_loop() as loop:
+            res = simulate(loop, progress=not args.quiet, **sim)
+            lin = linearize_along(loop, res, timepts=times)
+        lin.save(os.path.join(tmp, "linearization.npz"))
+        save_figure(plot_eigenvalues(lin),
+                    os.path.join(tmp, "eigenvalues.png"))
+        ev = lin.eigenvalues()
+        summary = {
+            "generator": "masndo linearize", "scenario": sc.name,
+            "protocol": sc.network.protocol, "ndo": sc.network.use_ndo,
+            "times": times.tolist(), "states": len(lin.state_labels),
+            "inputs": len(lin.input_labels),
+            "outputs": len(lin.output_labels),
+            "max_real_eigenvalue": ev.real[:, 0].tolist(),
+            "methods": lin.methods}
+        with open(os.path.join(tmp, "linearization.json"), "w") as f:
+            json.dump(summary, f, indent=2)
+        target.move_into_place(tmp)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    worst = int(np.argmax(ev.real[:, 0]))
+    print(f"scenario {sc.name!r}: {len(times)} linearisation(s) of the "
+          f"{len(lin.state_labels)}-state closed loop")
+    print(f"  largest real part of a frozen-time eigenvalue: "
+          f"{ev.real[worst, 0]:.6g} at t = {times[worst]:g} s")
+    print("  blocks: " + ", ".join(
+        f"{m} {sum(v == m for v in lin.methods.values())}"
+        for m in sorted(set(lin.methods.values()))))
+    print(f"wrote linearization.npz, eigenvalues.png, linearization.json to "
+          f"{target.path}")
     return 0
 
 

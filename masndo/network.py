@@ -444,6 +444,36 @@ class ClosedLoop:
             outputs.append(f"yr[{k}]")
         return outlist, outputs
 
+    def agent_subsystem(self, agent):
+        """Agent `agent`'s blocks interconnected on their own (a
+        `control.InterconnectedSystem` named after the agent): what the
+        agent reads from elsewhere (its neighbours' signals ``A2__v[0]``,
+        the leader's ``yr[0]``, ...) becomes an input of that name, and
+        every block output is an output ``<block>_<signal>``.  Its states
+        are those of the agent's blocks; `masndo.linearize.linearize_along`
+        linearises it along a run of this loop."""
+        if agent not in self.network.names:
+            raise KeyError(f"no agent {agent!r}; the agents are "
+                           f"{self.network.names}")
+        blocks = list(self.blocks[agent].values())
+        own = {b.name for b in blocks}
+        connections, external = [], {}
+        for sys in blocks:
+            for sig in sys.input_labels:
+                src = self._source(agent, sig, sys.name)
+                if src[0] in own:
+                    connections.append([(sys.name, sig), src])
+                else:
+                    external.setdefault(sig, []).append((sys.name, sig))
+        names = list(external)
+        outlist = [(b.name, y) for b in blocks for y in b.output_labels]
+        return ct.interconnect(
+            blocks, connections=connections,
+            inplist=[external[n] for n in names], inputs=names,
+            outlist=outlist, outputs=[f"{b}_{y}" for b, y in outlist],
+            check_unused=False, name=agent,
+            **({} if not self.system.dt else {"dt": self.system.dt}))
+
     # -- initial state -----------------------------------------------------
 
     def state_slice(self, agent, block):

@@ -19,10 +19,14 @@ callers and tests can inspect what was drawn.
 `plot_ndo_comparison`      Fig. 7: one agent's e and z^1, with vs without NDO
 `plot_result`              writes the standard PNGs of one run
 `plot_sample_study`        a sample study's errors against the step h
+`plot_eigenvalues`         frozen-time eigenvalues along a trajectory
+`plot_attenuation`         disturbance-to-error gain with and without NDO
 =========================  ===================================================
 
 `plot_sample_study` takes the dict `masndo.sample_study.sample_study`
-returns (the content of ``sample_study.json``) instead of a run.
+returns (the content of ``sample_study.json``) instead of a run;
+`plot_eigenvalues` a `masndo.linearize.Linearization`; `plot_attenuation` a
+`masndo.analysis.DisturbanceAttenuation`.
 """
 
 import math
@@ -43,7 +47,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import control as ct  # noqa: E402
 
-__all__ = ["plot_sample_study", "plot_outputs", "plot_tracking_errors", "plot_consensus_errors",
+__all__ = ["plot_sample_study", "plot_eigenvalues", "plot_attenuation",
+           "plot_outputs", "plot_tracking_errors", "plot_consensus_errors",
            "plot_inputs", "plot_disturbances", "plot_ndo_comparison",
            "plot_result", "save_figure", "FIGURES", "DPI"]
 
@@ -387,6 +392,71 @@ def plot_sample_study(study, title=None):
                                   bbox_to_anchor=(1.02, 0.5))], dtype=object)
     ax.set_title(title or f"scenario {study['scenario']!r}: "
                           f"{verdict['text']}", fontsize=9)
+    return ct.ControlPlot(lines, axes, fig, legends)
+
+
+def plot_eigenvalues(lin, title=None):
+    """Frozen-time eigenvalues of A(t_k) along a trajectory: the real parts
+    of all eigenvalues against t (top, symmetric-log scale) and the
+    largest real part (bottom).
+
+    Parameters
+    ----------
+    lin : masndo.linearize.Linearization
+    """
+    ev = lin.eigenvalues()
+    t = lin.times
+    fig, axes = _figure(2, 1, (8.0, 6.4))
+    lines = _empty(axes)
+    ax = axes[0, 0]
+    lines[0, 0] += ax.plot(np.repeat(t, ev.shape[1]), ev.real.ravel(), ".",
+                           ms=2, color="C0", label="Re(lambda_i(A(t)))")
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_ylabel("Re(lambda)")
+    ax.set_title("frozen-time eigenvalues of the closed loop")
+    ax.grid(True, alpha=0.3)
+    ax = axes[1, 0]
+    lines[1, 0] += ax.plot(t, ev.real[:, 0], color="C3", lw=1.5,
+                           label="max Re(lambda)")
+    lines[1, 0].append(ax.axhline(0.0, color="k", lw=0.8, ls=":"))
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("max Re(lambda)")
+    ax.grid(True, alpha=0.3)
+    legends = _legends(axes[:, 0])
+    fig.suptitle(title or f"{lin.system.name}: {len(t)} linearisations, "
+                          f"{ev.shape[1]} states")
+    return ct.ControlPlot(lines, axes, fig, legends)
+
+
+def plot_attenuation(att, title=None):
+    """The largest singular value from one agent's disturbances to all
+    agents' tracking errors, with and without the NDO (top), and their
+    ratio, the attenuation the NDO buys (bottom).
+
+    Parameters
+    ----------
+    att : masndo.analysis.DisturbanceAttenuation
+    """
+    fig, axes = _figure(2, 1, (8.0, 6.4))
+    lines = _empty(axes)
+    ax = axes[0, 0]
+    lines[0, 0] += ax.loglog(att.omega, att.sigma_no_ndo, color="C1",
+                             label="without NDO")
+    lines[0, 0] += ax.loglog(att.omega, att.sigma_ndo, color="C0",
+                             label="with NDO")
+    ax.set_ylabel("max singular value")
+    ax.set_title(f"{att.agent}'s disturbances -> every agent's e, frozen at "
+                 f"t = {att.time:g} s")
+    ax.grid(True, which="both", alpha=0.3)
+    ax = axes[1, 0]
+    lines[1, 0] += ax.semilogx(att.omega, att.attenuation, color="C2",
+                               label="without / with NDO")
+    lines[1, 0].append(ax.axhline(1.0, color="k", lw=0.8, ls=":"))
+    ax.set_xlabel("frequency (rad/s)")
+    ax.set_ylabel("attenuation")
+    ax.grid(True, which="both", alpha=0.3)
+    legends = _legends(axes[:, 0])
+    fig.suptitle(title or "disturbance attenuation of the NDO")
     return ct.ControlPlot(lines, axes, fig, legends)
 
 

@@ -1,0 +1,394 @@
+"""Linearisation of the closed loop and its blocks along a trajectory.
+
+`linearize_along(sys, response, timepts)` takes, at each time t_k, the
+operating point ``(x(t_k), u(t_k), t_k)`` of a simulated response and
+returns the linearisation there, as a `Linearization`: a sequence of named
+`control.StateSpace` models (python-control's own tools apply to each) that
+also holds the stacked arrays ``A (K, n, n)``, ``B``, ``C``, ``D`` and can
+simulate a small perturbation as a linear time-varying system.
+
+`sys` is the closed loop (a `ClosedLoop` or its ``system``), one of its
+blocks (``loop.blocks["A1"]["ndo1"]``, or its name ``"A1_ndo1"``), or an
+interconnect of some of its blocks (``loop.agent_subsystem("A1")``: one
+agent with its neighbours' and the leader's signals as inputs); the
+operating point of a block or part is its states and the signals the loop
+feeds it at t_k.  A standalone system with its own
+``control.input_output_response`` is linearised at that response's states
+and inputs.
+
+The closed loop's Jacobian is assembled from its blocks' Jacobians
+(`masndo.blocks.jacobian.block_jacobian`: exact, directional derivative,
+complex step, or central difference, reported per block in
+`Linearization.methods`) and the interconnection, never by differencing
+the whole loop.  With block matrices ``A_b, B_b, C_b, D_b`` (block
+diagonal), internal inputs ``u_i = M y_i + N w`` (python-control's
+``connect_map`` M and ``input_map`` N) and outputs ``y = P1 y_i + P2 u_i``
+(``output_map``):
+
+    S = (I - M D_b)^-1,  du_i = S (M C_b dx + N dw)
+    A = A_b + B_b S M C_b          B = B_b S N
+    C = P1 (C_b + D_b S M C_b) + P2 S M C_b
+    D = P1 D_b S N + P2 S N
+"""
+
+from collections.abc import Sequence
+
+import numpy as np
+import control as ct
+from scipy.integrate import solve_ivp
+
+from masndo.blocks.jacobian import block_jacobian
+
+__all__ = ["linearize_along", "linearize_at", "Linearization",
+           "loop_jacobian"]
+
+
+def loop_jacobian(system, t, x, w, method="auto"):
+    """``(A, B, C, D, methods)`` of an interconnected system at ``(t, x,
+    w)``, assembled from its blocks (module docstring); ``methods`` maps
+    each block's name to how it was linearised."""
+    fast = _one_pass(system)
+    ulist, _ = fast.signals(t, x, w) if fast else \
+        system._compute_static_io(t, x, w)
+    return _assemble(system, t, x, ulist, method)
+
+
+def _one_pass(system):
+    """The one-pass evaluator of `system`, or None (an algebraic loop:
+    python-control's own sweeps)."""
+    from masndo.sweep import OnePass
+    try:
+        return OnePass(system)
+    except ValueError:
+        return None
+
+
+def _assemble(system, t, x, ulist, method="auto"):
+    syslist = system.syslist
+    nx, ni = system.nstates, system.connect_map.shape[0]
+    no = system.connect_map.shape[1]
+    Ab, Bb = np.zeros((nx, nx)), np.zeros((nx, ni))
+    Cb, Db = np.zeros((no, nx)), np.zeros((no, ni))
+    methods = {}
+    for k, sys in enumerate(syslist):
+        xs = slice(system.state_offset[k], system.state_offset[k] + sys.nstates)
+        us = slice(system.input_offset[k], system.input_offset[k] + sys.ninputs)
+        ys = slice(system.output_offset[k],
+                   system.output_offset[k] + sys.noutputs)
+        A, B, C, D, how = block_jacobian(sys, t, x[xs], ulist[us], method)
+        Ab[xs, xs], Bb[xs, us], Cb[ys, xs], Db[ys, us] = A, B, C, D
+        methods[sys.name] = how
+    M = np.asarray(system.connect_map)
+    N = np.asarray(system.input_map)
+    P = np.asarray(system.output_map)
+    P1, P2 = P[:, :no], P[:, no:]
+    SX = np.linalg.solve(np.eye(ni) - M @ Db, np.hstack([M @ Cb, N]))
+    SMC, SN = SX[:, :nx], SX[:, nx:]
+    A = Ab + Bb @ SMC
+    B = Bb @ SN
+    C = P1 @ (Cb + Db @ SMC) + P2 @ SMC
+    D = P1 @ (Db @ SN) + P2 @ SN
+    return A, B, C, D, methods
+
+
+def linearize_at(sys, t, x, u, method="auto"):
+    """The linearisation of `sys` at ``(t, x, u)`` as a named
+    `control.StateSpace` (a block's own Jacobians, or the assembled ones of
+    an interconnected system)."""
+    A, B, C, D, _ = _jacobian(sys, t, np.asarray(x, float),
+                              np.asarray(u, float), method)
+    return _named(sys, A, B, C, D)
+
+
+def _jacobian(sys, t, x, u, method):
+    if isinstance(sys, ct.InterconnectedSystem):
+        return loop_jacobian(sys, t, x, u, method)
+    A, B, C, D, how = block_jacobian(sys, t, x, u, method)
+    return A, B, C, D, {sys.name: how}
+
+
+def _named(sys, A, B, C, D):
+    return ct.ss(A, B, C, D, inputs=list(sys.input_labels),
+                 outputs=list(sys.output_labels),
+                 states=list(sys.state_labels), name=sys.name,
+                 dt=sys.dt)
+
+
+class Linearization(Sequence):
+    """Linearisations of one system at the times ``t_k`` of a trajectory.
+
+    A sequence of `control.StateSpace` (``lin[k]``; signal and state names
+    are the system's), with the stacked matrices for numerical work.
+
+    Attributes
+    ----------
+    times : array (K,)
+    A, B, C, D : arrays (K, n, n), (K, n, p), (K, q, n), (K, q, p)
+    states, inputs, outputs : arrays (K, n), (K, p), (K, q)
+        The operating points (outputs from the nonlinear system).
+    methods : dict
+        ``{block name: method}`` (see `masndo.blocks.jacobian`).
+    system : control.InputOutputSystem
+    """
+
+    def __init__(self, system, times, A, B, C, D, states, inputs, outputs,
+                 methods):
+        self.system = system
+        self.times = np.asarray(times, float)
+        self.A, self.B, self.C, self.D = map(np.asarray, (A, B, C, D))
+        self.states, self.inputs, self.outputs = states, inputs, outputs
+        self.methods = methods
+        self._cache = {}
+
+    def __len__(self):
+        return len(self.times)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        k = range(len(self))[k]
+        if k not in self._cache:
+            self._cache[k] = _named(self.system, self.A[k], self.B[k],
+                                    self.C[k], self.D[k])
+        return self._cache[k]
+
+    @property
+    def state_labels(self):
+        return list(self.system.state_labels)
+
+    @property
+    def input_labels(self):
+        return list(self.system.input_labels)
+
+    @property
+    def output_labels(self):
+        return list(self.system.output_labels)
+
+    def save(self, path):
+        """Write the stacked matrices, operating points, times, labels and
+        methods to an ``.npz`` file (`numpy.load` reads it back)."""
+        np.savez_compressed(
+            path, times=self.times, A=self.A, B=self.B, C=self.C, D=self.D,
+            states=self.states, inputs=self.inputs, outputs=self.outputs,
+            state_labels=np.array(self.state_labels),
+            input_labels=np.array(self.input_labels),
+            output_labels=np.array(self.output_labels),
+            blocks=np.array(list(self.methods)),
+            methods=np.array(list(self.methods.values())))
+        return path
+
+    def eigenvalues(self):
+        """Frozen-time eigenvalues of A(t_k), shape (K, n), each row
+        sorted by decreasing real part."""
+        ev = np.linalg.eigvals(self.A)
+        order = np.argsort(-ev.real, axis=1)
+        return np.take_along_axis(ev, order, axis=1)
+
+    def matrices_at(self, t):
+        """``(A, B, C, D)`` at time `t`, linear in t between the t_k (the
+        linear time-varying model `simulate` integrates)."""
+        t = float(t)
+        ts = self.times
+        if not ts[0] - 1e-12 <= t <= ts[-1] + 1e-12:
+            raise ValueError(f"t = {t} is outside the linearised times "
+                             f"[{ts[0]}, {ts[-1]}]")
+        k = int(np.clip(np.searchsorted(ts, t, side="right") - 1, 0,
+                        len(ts) - 2))
+        s = (t - ts[k]) / (ts[k + 1] - ts[k])
+        return tuple((1 - s) * M[k] + s * M[k + 1]
+                     for M in (self.A, self.B, self.C, self.D))
+
+    def simulate(self, dx0, du=None, timepts=None, rtol=1e-9, atol=1e-12):
+        """Propagate a perturbation through the linear time-varying model
+        ``d(dx)/dt = A(t) dx + B(t) du(t)``, ``dy = C(t) dx + D(t) du``,
+        with A..D linear in t between the t_k.
+
+        Parameters
+        ----------
+        dx0 : array (n,)
+        du : callable or None
+            ``du(t) -> (p,)``; zero by default.
+        timepts : array, optional
+            Output times within the linearised span (default: `times`).
+        rtol, atol : float
+            Of the integration (scipy's DOP853).
+
+        Returns
+        -------
+        control.TimeResponseData
+            States dx and outputs dy at `timepts`, named as the system.
+        """
+        if len(self) < 2:
+            raise ValueError("a linear time-varying model needs at least "
+                             "two linearisation times")
+        if self.system.dt not in (0, None):
+            raise ValueError("`simulate` integrates a continuous-time "
+                             "model; this linearisation is discrete")
+        n, p = self.A.shape[1], self.B.shape[2]
+        dx0 = np.asarray(dx0, float).reshape(n)
+        timepts = self.times if timepts is None else np.asarray(timepts)
+        zero = np.zeros(p)
+
+        def u(t):
+            return zero if du is None else np.asarray(du(t), float).reshape(p)
+
+        def rhs(t, x):
+            A, B, _, _ = self.matrices_at(t)
+            return A @ x + B @ u(t)
+
+        sol = solve_ivp(rhs, (timepts[0], timepts[-1]), dx0, t_eval=timepts,
+                        method="DOP853", rtol=rtol, atol=atol)
+        if not sol.success:
+            raise RuntimeError(f"linear time-varying simulation failed: "
+                               f"{sol.message}")
+        Y = np.empty((self.C.shape[1], len(timepts)))
+        U = np.empty((p, len(timepts)))
+        for k, t in enumerate(timepts):
+            _, _, C, D = self.matrices_at(t)
+            U[:, k] = u(t)
+            Y[:, k] = C @ sol.y[:, k] + D @ U[:, k]
+        return ct.TimeResponseData(
+            timepts, Y, sol.y, U, issiso=False,
+            output_labels=self.output_labels, input_labels=self.input_labels,
+            state_labels=self.state_labels, sysname=self.system.name,
+            title=f"Linear time-varying response of {self.system.name}")
+
+
+def linearize_along(sys, response, timepts=None, method="auto"):
+    """Linearise `sys` at the times `timepts` of a simulated `response`.
+
+    Parameters
+    ----------
+    sys : ClosedLoop, control.InterconnectedSystem, control block or str
+        The closed loop, one of its blocks (the system or its name, e.g.
+        ``"A1_ndo1"``), or an interconnect of its blocks
+        (`ClosedLoop.agent_subsystem`).
+    response : SimulationResult or control.TimeResponseData
+        A run of the closed loop (`masndo.simulate`) for the loop and its
+        blocks, or a standalone system's own response.
+    timepts : array, optional
+        The times t_k (each within the response; its output times by
+        default).  The state and inputs are interpolated linearly between
+        output times.
+    method : {'auto', 'central-difference'}
+        As `masndo.blocks.jacobian.block_jacobian`.
+
+    Returns
+    -------
+    Linearization
+    """
+    loop, data = _loop_and_data(response)
+    top = loop.system if loop is not None else None
+    if hasattr(sys, "system") and hasattr(sys, "blocks"):     # ClosedLoop
+        sys = sys.system
+    if isinstance(sys, str):
+        if top is None:
+            raise ValueError(f"block {sys!r} given by name needs a "
+                             f"closed-loop response (masndo.simulate)")
+        found = [s for s in top.syslist if s.name == sys]
+        if not found:
+            raise KeyError(f"no block {sys!r} in the loop; its blocks are "
+                           f"{[s.name for s in top.syslist]}")
+        sys = found[0]
+    t_all = np.asarray(data.time, float)
+    timepts = t_all if timepts is None else np.atleast_1d(
+        np.asarray(timepts, float))
+    if timepts.size == 0 or timepts.min() < t_all[0] - 1e-12 or \
+            timepts.max() > t_all[-1] + 1e-12:
+        raise ValueError(f"`timepts` must lie within the response "
+                         f"[{t_all[0]}, {t_all[-1]}]")
+    X = _interp(t_all, np.asarray(data.states), timepts)
+    U = _interp(t_all, np.asarray(data.inputs).reshape(-1, len(t_all)),
+                timepts)
+    whole = top is not None and sys is top
+    block = part = None
+    if top is not None and not whole and \
+            isinstance(sys, ct.InterconnectedSystem):
+        part = _part_map(top, sys)              # e.g. one agent's subsystem
+    elif top is not None and not whole:
+        ks = [k for k, s in enumerate(top.syslist) if s is sys or
+              s.name == sys.name]
+        if not ks:
+            raise ValueError(f"{sys.name!r} is not a block of the response's "
+                             f"loop; give the loop's own block "
+                             f"(loop.blocks[agent][block]) or its name")
+        block = ks[0]
+        sys = top.syslist[block]
+    if top is None and X.shape[0] != sys.nstates:
+        raise ValueError(f"the response has {X.shape[0]} states, "
+                         f"{sys.name!r} has {sys.nstates}; give the response "
+                         f"of this system")
+    fast = _one_pass(top) if top is not None else None
+    K = len(timepts)
+    mats, ops, methods = [], [], {}
+    for k, t in enumerate(timepts):
+        if top is not None:
+            ulist, ylist = fast.signals(t, X[:, k], U[:, k]) if fast else \
+                top._compute_static_io(t, X[:, k], U[:, k])
+        if whole:
+            A, B, C, D, how = _assemble(top, t, X[:, k], ulist, method)
+            x, u = X[:, k], U[:, k]
+            y = np.asarray(top.output_map) @ ylist
+        elif part is not None:
+            x, u = X[part[0], k], ulist[part[1]]
+            A, B, C, D, how = loop_jacobian(sys, t, x, u, method)
+            y = np.asarray(sys.output(t, x, u)).reshape(-1)
+        elif block is not None:
+            xs = slice(top.state_offset[block],
+                       top.state_offset[block] + sys.nstates)
+            us = slice(top.input_offset[block],
+                       top.input_offset[block] + sys.ninputs)
+            x, u = X[xs, k], ulist[us]
+            A, B, C, D, how = _jacobian(sys, t, x, u, method)
+            ys = slice(top.output_offset[block],
+                       top.output_offset[block] + sys.noutputs)
+            y = ylist[ys]
+        else:
+            x, u = X[:, k], U[:, k]
+            A, B, C, D, how = _jacobian(sys, t, x, u, method)
+            y = np.asarray(sys.output(t, x, u)).reshape(-1)
+        methods.update(how)
+        mats.append((A, B, C, D))
+        ops.append((x, u, y))
+    A, B, C, D = (np.array([m[i] for m in mats]) for i in range(4))
+    xs, us, ys = (np.array([o[i] for o in ops]) for i in range(3))
+    return Linearization(sys, timepts, A, B, C, D, xs, us, ys, methods) \
+        if K else None
+
+
+def _part_map(top, sub):
+    """For an interconnect `sub` of some of `top`'s blocks: the indices of
+    its states in top's state vector and of its inputs in top's internal
+    input vector (each input of `sub` feeds block inputs that top drives)."""
+    index = {s.name: k for k, s in enumerate(top.syslist)}
+    missing = [s.name for s in sub.syslist if s.name not in index]
+    if missing:
+        raise ValueError(f"{sub.name!r} holds block(s) {missing} that are not "
+                         f"in the response's loop; build it from the loop's "
+                         f"blocks (ClosedLoop.agent_subsystem)")
+    states, top_in = [], []
+    for s in sub.syslist:
+        k = index[s.name]
+        states += range(top.state_offset[k], top.state_offset[k] + s.nstates)
+        top_in += range(top.input_offset[k], top.input_offset[k] + s.ninputs)
+    imap = np.asarray(sub.input_map)
+    inputs = []
+    for j, lab in enumerate(sub.input_labels):
+        rows = np.flatnonzero(imap[:, j])
+        if rows.size == 0:
+            raise ValueError(f"input {lab!r} of {sub.name!r} drives no block")
+        inputs.append(top_in[rows[0]])
+    return np.array(states, dtype=int), np.array(inputs, dtype=int)
+
+
+def _loop_and_data(response):
+    if hasattr(response, "response") and hasattr(response, "loop"):
+        return response.loop, response.response        # SimulationResult
+    return None, response
+
+
+def _interp(t_all, values, timepts):
+    values = np.atleast_2d(values)
+    if values.shape[0] == 0:
+        return np.zeros((0, len(timepts)))
+    return np.array([np.interp(timepts, t_all, row) for row in values])

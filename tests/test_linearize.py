@@ -1,0 +1,431 @@
+"""Linearisation along trajectories (masndo.linearize) and the blocks'
+Jacobians (masndo.blocks.jacobian).
+
+Oracles: central differences of each block's own functions (property test
+over random points), a linear system's own matrices, central differences
+of the whole interconnect (python-control's evaluation), the nonlinear
+difference of two tight simulations for the linear time-varying model, and
+the native plant's SymPy Jacobian for an FMU's directional derivatives.
+"""
+
+import numpy as np
+import pytest
+import control as ct
+from hypothesis import given, settings, strategies as st, HealthCheck
+
+import masndo
+from masndo.blocks.jacobian import (
+    block_jacobian, central_difference_jacobian)
+from masndo.linearize import Linearization, linearize_along, linearize_at
+
+MODELS = ("paper", "arm", "flexible_joint", "overactuated")
+
+
+def _ring(model, protocol="corrected", N=3):
+    """A small ring of `model` agents, one pinned."""
+    from masndo.models import get_model
+    mdl = get_model(model)
+    n, m = mdl.n, mdl.m
+    A = np.zeros((N, N))
+    for i in range(N):
+        A[i, (i + 1) % N] = A[(i + 1) % N, i] = 1.0
+    leader = [masndo.blocks.SumOfSinusoids([masndo.blocks.Sinusoid(
+        0.5, 0.5, 0.3 * l)]) for l in range(m)]
+    rng = np.random.default_rng(0)
+    agents = [masndo.Agent(model, x0=list(rng.normal(scale=0.2,
+                                                     size=n * m)),
+                           C=[10.0] * n, tau=0.01)
+              for _ in range(N)]
+    return masndo.Network(A, agents, leader, pinning=[1] + [0] * (N - 1),
+                          protocol=protocol)
+
+
+@pytest.fixture(scope="module")
+def loops():
+    out = {}
+    for model in MODELS:
+        for protocol in ("corrected", "paper"):
+            out[model, protocol] = _ring(model, protocol).closed_loop()
+    return out
+
+
+def _rel(a, b):
+    scale = max(1.0, float(np.max(np.abs(b)))) if b.size else 1.0
+    return float(np.max(np.abs(a - b))) / scale if a.size else 0.0
+
+
+# ------------------------------------------------------ block Jacobians
+
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2 ** 32 - 1),
+       case=st.sampled_from([(m, p) for m in MODELS
+                             for p in ("corrected", "paper")]))
+def test_block_jacobians_agree_with_central_differences(loops, seed, case):
+    """Every block of every model's loop: its exact / complex-step
+    Jacobians equal central differences of its own functions to 1e-6
+    relative at a random point."""
+    rng = np.random.default_rng(seed)
+    loop = loops[case]
+    for sys in loop.system.syslist:
+        x = rng.normal(scale=0.5, size=sys.nstates)
+        u = rng.normal(scale=0.5, size=sys.ninputs)
+        t = rng.uniform(0.0, 10.0)
+        *J, method = block_jacobian(sys, t, x, u)
+        assert method != "central-difference", sys.name
+        K = central_difference_jacobian(sys, t, x, u)
+        for name, a, b in zip("ABCD", J, K):
+            assert _rel(a, b) <= 1e-6, (sys.name, name, method, _rel(a, b))
+
+
+def test_every_masndo_block_is_linearised_exactly(loops):
+    methods = {}
+    for loop in loops.values():
+        for sys in loop.system.syslist:
+            *_, how = block_jacobian(sys, 0.3, np.zeros(sys.nstates),
+                                     0.1 * np.ones(sys.ninputs))
+            methods.setdefault(sys.name.split("_", 1)[-1], set()).add(how)
+    assert methods["plant"] == {"exact"}          # SymPy
+    assert methods["filter1"] == {"exact"}        # StateSpace
+    for blk in ("ndo1", "ndo2", "law1", "law2"):
+        assert methods[blk] == {"complex-step"}, blk
+
+
+def test_linear_block_gives_its_own_matrices():
+    """A StateSpace wrapped as a NonlinearIOSystem (no closed-form Jacobian)
+    returns its own A, B, C, D to 1e-10: its numpy code carries a complex
+    step, verified against central differences."""
+    rng = np.random.default_rng(7)
+    A, B = rng.normal(size=(4, 4)), rng.normal(size=(4, 2))
+    C, D = rng.normal(size=(3, 4)), rng.normal(size=(3, 2))
+    wrapped = [
+        ct.nlsys(ct.ss(A, B, C, D), name="converted"),
+        ct.nlsys(lambda t, x, u, p: A @ x + B @ u,
+                 lambda t, x, u, p: C @ x + D @ u, states=4, inputs=2,
+                 outputs=3, name="mine"),
+    ]
+    for sys in wrapped:
+        x, u = 10 * rng.normal(size=4), rng.normal(size=2)
+        *J, method = block_jacobian(sys, 0.0, x, u)
+        assert method == "complex-step"
+        for a, b in zip(J, (A, B, C, D)):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
+        lin = linearize_at(sys, 0.0, x, u)
+        assert isinstance(lin, ct.StateSpace)
+        np.testing.assert_allclose(lin.A, A, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("marked", [True, False])
+def test_complex_step_falls_back_when_a_block_casts_to_float(marked):
+    """A block marked complex-step whose code drops the imaginary part is
+    caught and differenced instead (and says so)."""
+    from masndo.blocks.jacobian import mark_complex_step
+    sys = ct.nlsys(
+        lambda t, x, u, p: np.asarray(np.sin(x) + u, dtype=float), None,
+        states=2, inputs=2, outputs=2, name="caster")
+    if marked:
+        mark_complex_step(sys)
+    x, u = np.array([0.3, -0.2]), np.array([0.1, 0.4])
+    *J, method = block_jacobian(sys, 0.0, x, u)
+    assert method == "central-difference"
+    np.testing.assert_allclose(J[0], np.diag(np.cos(x)), rtol=1e-8)
+
+
+def test_a_silently_wrong_complex_step_is_caught():
+    """abs() takes the modulus of a complex number, so the complex step of
+    ``|x|`` is 0 with no error; the comparison with central differences
+    rejects it."""
+    sys = ct.nlsys(lambda t, x, u, p: np.abs(x) * u, None, states=2,
+                   inputs=2, outputs=2, name="modulus")
+    x, u = np.array([0.3, -0.2]), np.array([0.5, 2.0])
+    *J, method = block_jacobian(sys, 0.0, x, u)
+    assert method == "central-difference"
+    np.testing.assert_allclose(J[0], np.diag(np.sign(x) * u), rtol=1e-8)
+
+
+# ------------------------------------------------------ the closed loop
+
+@pytest.fixture(scope="module")
+def paper_run(paper_scenario):
+    loop = paper_scenario.network.closed_loop()
+    res = masndo.simulate(loop, horizon=5.0, dt=0.01, rtol=1e-10,
+                          atol=1e-12, method="DOP853")
+    yield loop, res
+    loop.close()
+
+
+def _whole_loop_cd(sysm, t, x, u):
+    eps = np.finfo(float).eps ** (1 / 3)
+    n = sysm.nstates
+    A = np.zeros((n, n))
+    for j in range(n):
+        h = eps * max(1.0, abs(x[j]))
+        xp, xm = x.copy(), x.copy()
+        xp[j] += h
+        xm[j] -= h
+        A[:, j] = (sysm._rhs(t, xp, u) - sysm._rhs(t, xm, u)) / (xp[j] - xm[j])
+    return A
+
+
+def test_closed_loop_jacobian_is_the_interconnects(paper_run):
+    """A(t_k) assembled from the blocks equals the central-difference
+    linearisation of the whole interconnect, to 1e-6 relative."""
+    loop, res = paper_run
+    lin = linearize_along(loop, res, timepts=[0.0, 0.5, 1.7, 4.2])
+    assert isinstance(lin, Linearization) and len(lin) == 4
+    for k in range(4):
+        A = _whole_loop_cd(loop.system, lin.times[k], lin.states[k],
+                           lin.inputs[k])
+        assert _rel(lin.A[k], A) <= 1e-6, (k, _rel(lin.A[k], A))
+    # a sequence of named StateSpace models
+    ss = lin[2]
+    assert isinstance(ss, ct.StateSpace)
+    assert ss.input_labels == loop.system.input_labels
+    assert ss.output_labels == loop.system.output_labels
+    assert ss.state_labels == loop.system.state_labels
+    assert "A1_y[0]" in ss.output_labels and "A1_d1[0]" in ss.input_labels
+    np.testing.assert_array_equal(lin.B[2], ss.B)
+    assert set(lin.methods.values()) == {"exact", "complex-step"}
+
+
+def test_a_block_along_the_loops_trajectory(paper_run):
+    """A block is linearised at its own state and the inputs the loop fed
+    it: the same as `linearize_at` of the block at those values."""
+    loop, res = paper_run
+    lin = linearize_along("A2_ndo1", res, timepts=[1.0, 2.0])
+    blk = loop.blocks["A2"]["ndo1"]
+    assert lin.input_labels == list(blk.input_labels)
+    k = list(res.time).index(2.0) if 2.0 in list(res.time) else None
+    X = res.response.states[:, k]
+    x_blk = X[loop.state_slice("A2", "ndo1")]
+    np.testing.assert_allclose(lin.states[1], x_blk, rtol=0, atol=0)
+    # the inputs are the loop's signals: x1 of A2 is the plant's state
+    x1 = X[loop.state_slice("A2", "plant")][:2]
+    np.testing.assert_allclose(lin.inputs[1][:2], x1, rtol=0, atol=1e-15)
+    ref = linearize_at(blk, 2.0, lin.states[1], lin.inputs[1])
+    np.testing.assert_allclose(lin[1].A, ref.A, rtol=1e-14)
+    assert lin.methods == {"A2_ndo1": "complex-step"}
+
+
+def test_one_agents_subsystem(paper_run):
+    """An agent's subsystem (its blocks, neighbours' and leader's signals
+    as inputs) linearised along the loop's run: its A is the loop's A
+    restricted to the agent's states, and its B is the central difference
+    of the subsystem's own right-hand side (python-control's evaluation)
+    with respect to its inputs at the operating point."""
+    loop, res = paper_run
+    sub = loop.agent_subsystem("A2")
+    assert "A1__x1[0]" in sub.input_labels and "yr[0]" in sub.input_labels
+    lin_sub = linearize_along(sub, res, timepts=[0.7, 3.3])
+    lin = linearize_along(loop, res, timepts=[0.7, 3.3])
+    rows = np.concatenate([np.arange(loop.system.nstates)[
+        loop.state_slice("A2", b)] for b in loop.blocks["A2"]])
+    assert lin_sub.state_labels == [loop.system.state_labels[r]
+                                    for r in rows]
+    eps = np.finfo(float).eps ** (1 / 3)
+    for k in range(2):
+        np.testing.assert_allclose(lin_sub.A[k], lin.A[k][np.ix_(rows, rows)],
+                                   rtol=1e-12, atol=1e-12)
+        t, x, u = lin_sub.times[k], lin_sub.states[k], lin_sub.inputs[k]
+        B = np.zeros_like(lin_sub.B[k])
+        for j in range(u.size):
+            h = eps * max(1.0, abs(u[j]))
+            up, um = u.copy(), u.copy()
+            up[j] += h
+            um[j] -= h
+            B[:, j] = (sub._rhs(t, x, up) - sub._rhs(t, x, um)) / (2 * h)
+        assert _rel(lin_sub.B[k], B) <= 1e-6
+
+
+def test_perturbation_through_the_time_varying_model(paper_run,
+                                                     paper_scenario):
+    """dx(0) of size 1e-4 propagated through the linear time-varying model
+    stays within 1 % of the difference of two nonlinear simulations over
+    5 s (both at rtol 1e-10)."""
+    loop, res = paper_run
+    lin = linearize_along(loop, res)              # every 0.01 s
+    rng = np.random.default_rng(11)
+    dx0 = rng.normal(size=loop.system.nstates)
+    dx0 *= 1e-4 / np.linalg.norm(dx0)
+    X0 = res.response.states[:, 0]
+    pert = masndo.simulate(loop, horizon=5.0, dt=0.01, rtol=1e-10,
+                           atol=1e-12, method="DOP853", X0=X0 + dx0)
+    want = pert.response.states - res.response.states
+    got = lin.simulate(dx0).states
+    err = np.linalg.norm(got - want, axis=0) / np.linalg.norm(want, axis=0)
+    print(f"LTV vs nonlinear difference: max relative error "
+          f"{err.max():.3g}")
+    assert err.max() <= 0.01
+
+
+def test_bad_times_and_blocks(paper_run):
+    loop, res = paper_run
+    with pytest.raises(ValueError, match="within the response"):
+        linearize_along(loop, res, timepts=[6.0])
+    with pytest.raises(KeyError, match="no block 'A9_plant'"):
+        linearize_along("A9_plant", res)
+    lin = linearize_along(loop, res, timepts=[1.0])
+    with pytest.raises(ValueError, match="at least two"):
+        lin.simulate(np.zeros(loop.system.nstates))
+
+
+# ------------------------------------------------------ FMU plants
+
+def test_fmu_plant_directional_derivatives_match_the_native_plant(
+        tmp_path, paper_scenario):
+    from masndo.fmu import FMUPlant, export_fmu
+    path = export_fmu("paper", tmp_path / "paper.fmu")
+    native = paper_scenario.network.agent_blocks(0)["plant"]
+    rng = np.random.default_rng(5)
+    with FMUPlant(path, name="fmu") as fmu:
+        assert fmu.provides_directional_derivative
+        for _ in range(5):
+            x = rng.normal(size=native.nstates)
+            u = rng.normal(size=native.ninputs)
+            *Jf, how = block_jacobian(fmu, 0.2, x, u)
+            *Jn, _ = block_jacobian(native, 0.2, x, u)
+            assert how == "directional-derivative"
+            # the FMU lists outputs x then D, as the native block
+            assert list(fmu.output_labels) == list(native.output_labels)
+            assert list(fmu.input_labels) == list(native.input_labels)
+            for a, b in zip(Jf, Jn):
+                assert _rel(a, b) <= 1e-8
+
+
+# ------------------------------------------------------ analyses
+
+def test_frozen_eigenvalues_are_the_state_space_poles(paper_run):
+    from masndo.analysis import frozen_eigenvalues
+    loop, res = paper_run
+    lin = linearize_along(loop, res, timepts=[0.5, 3.0])
+    t, ev = frozen_eigenvalues(lin)
+    assert ev.shape == (2, loop.system.nstates)
+    for k in range(2):
+        poles = np.sort_complex(lin[k].poles())     # python-control's
+        np.testing.assert_allclose(np.sort_complex(ev[k]), poles,
+                                   rtol=1e-9, atol=1e-9)
+        assert np.all(np.diff(ev[k].real) <= 0)
+    # the loop is contracting at these times: every frozen mode decays
+    assert ev.real[:, 0].max() < 0
+
+
+def test_disturbance_attenuation(paper_scenario):
+    """The frozen models' singular values are those of C (jwI - A)^-1 B + D
+    computed here, and the NDO lowers the gain from A1's disturbances to
+    the tracking errors at the disturbances' frequencies (0.05-0.8 rad/s)
+    by what a first-order observer of gain L predicts."""
+    from masndo.analysis import disturbance_attenuation
+    omega = np.array([0.05, 0.1, 0.3, 0.5, 0.8, 5.0, 50.0])
+    att = disturbance_attenuation(paper_scenario, "A1", 5.0, omega=omega)
+    assert att.inputs == ["A1_d1[0]", "A1_d1[1]", "A1_d2[0]", "A1_d2[1]"]
+    assert len(att.outputs) == 8 and att.outputs[0] == "A1_e[0]"
+    for key, sigma in (("ndo", att.sigma_ndo), ("no_ndo", att.sigma_no_ndo)):
+        sys = att.systems[key]
+        A, B, C, D = (np.asarray(M) for M in (sys.A, sys.B, sys.C, sys.D))
+        for w, s in zip(omega, sigma):
+            G = C @ np.linalg.solve(1j * w * np.eye(A.shape[0]) - A, B) + D
+            np.testing.assert_allclose(s, np.linalg.svd(G,
+                                                        compute_uv=False)[0],
+                                       rtol=1e-8)
+    # A1's observers have L = 0.8 I: the estimation error of a
+    # disturbance at w is jw / (jw + L) of it, so the NDO should divide the
+    # error by |jw + L| / |w| = sqrt(1 + (L / w)^2), the analytic oracle
+    low = omega <= 0.8
+    want = np.sqrt(1.0 + (0.8 / omega[low]) ** 2)
+    print("attenuation at", omega[low], "rad/s:", att.attenuation[low],
+          "first-order observer:", want)
+    np.testing.assert_allclose(att.attenuation[low], want, rtol=0.1)
+    np.testing.assert_allclose(att.attenuation,
+                               att.sigma_no_ndo / att.sigma_ndo)
+
+
+def test_common_period(paper_scenario):
+    from masndo.analysis import common_period
+    assert common_period(paper_scenario.network) == pytest.approx(20 * np.pi,
+                                                                  rel=1e-12)
+    net = _ring("paper")               # leader only, 0.5 rad/s
+    assert common_period(net) == pytest.approx(4 * np.pi, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_floquet_multipliers_of_the_paper_loop(paper_scenario):
+    """The corrected protocol's paper loop settles onto a stable periodic
+    orbit: every Floquet multiplier over one period (20 pi s) lies inside
+    the unit circle, and the slowest Floquet exponent matches the decay of
+    a small perturbation of the nonlinear loop."""
+    from masndo.analysis import common_period, floquet, perturbation_decay
+    net = paper_scenario.network
+    T = common_period(net)
+    t0 = 10.0
+    with net.closed_loop() as loop:
+        horizon = 0.01 * np.ceil((t0 + T) / 0.01)    # a multiple of dt
+        run = masndo.simulate(loop, horizon=horizon, dt=0.01)
+        fl = floquet(loop, run, T, t0)
+        rate, _, _ = perturbation_decay(loop, run, t0, t0 + 8.0)
+    print(f"largest |Floquet multiplier| {fl.max_modulus:.4g}, exponent "
+          f"{fl.exponent:.4g} 1/s; perturbation decay {rate:.4g} 1/s")
+    assert fl.stable and np.all(np.abs(fl.multipliers) < 1.0)
+    # the largest multiplier: from the QR exponents and from the
+    # eigenvalues of the monodromy product, two computations that agree
+    assert abs(fl.multipliers[0]) == pytest.approx(fl.max_modulus, rel=1e-3)
+    assert fl.exponent == pytest.approx(rate, rel=0.1)
+
+
+# ------------------------------------------------------ command line
+
+def _cli(*args):
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-m", "masndo", *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_cli_linearize(tmp_path, paper_scenario):
+    out = tmp_path / "lin"
+    r = _cli("linearize", "paper", "--times", "0:1:0.5", "--out", str(out),
+             "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert "3 linearisation(s) of the 40-state closed loop" in r.stdout
+    assert sorted(p.name for p in out.iterdir()) == [
+        "eigenvalues.png", "linearization.json", "linearization.npz"]
+    data = np.load(out / "linearization.npz")
+    assert data["A"].shape == (3, 40, 40)
+    np.testing.assert_array_equal(data["times"], [0.0, 0.5, 1.0])
+    assert list(data["input_labels"][:1]) == ["A1_d1[0]"]
+    with paper_scenario.network.closed_loop() as loop:
+        res = masndo.simulate(loop, horizon=1.0, dt=0.01, t_after=0.0)
+        lin = linearize_along(loop, res, timepts=[0.5])
+    np.testing.assert_allclose(data["A"][1], lin.A[0], rtol=1e-12,
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize("times, says", [
+    ("soon", "--times 'soon' must be numbers"),
+    ("0:1:0", "STEP > 0"), ("-1,2", "times >= 0")])
+def test_cli_linearize_bad_times(tmp_path, times, says):
+    out = tmp_path / "lin"
+    r = _cli("linearize", "paper", f"--times={times}", "--out", str(out))
+    assert r.returncode == 2 and says in r.stderr, r.stderr
+    assert not out.exists()
+
+
+def test_loop_with_an_fmu_plant_is_linearised_by_its_derivatives(
+        tmp_path, paper_scenario):
+    """The closed loop with A2's plant an FMU: that block is linearised by
+    fmi2GetDirectionalDerivative, and the loop's A(t_k) equals the native
+    loop's to 1e-8."""
+    from masndo.fmu import export_fmu
+    path = export_fmu("paper", tmp_path / "paper.fmu")
+    net = paper_scenario.network
+    times = [0.3, 1.0]
+    with net.with_plants({"A2": path}).closed_loop() as loop:
+        res = masndo.simulate(loop, horizon=1.0, dt=0.01, t_after=0.5)
+        lin_fmu = linearize_along(loop, res, timepts=times)
+    with net.closed_loop() as loop:
+        res = masndo.simulate(loop, horizon=1.0, dt=0.01, t_after=0.5)
+        lin = linearize_along(loop, res, timepts=times)
+    assert lin_fmu.methods["A2_plant"] == "directional-derivative"
+    assert lin.methods["A2_plant"] == "exact"
+    assert lin_fmu.state_labels == lin.state_labels
+    for k in range(len(times)):
+        assert _rel(lin_fmu.A[k], lin.A[k]) <= 1e-8
