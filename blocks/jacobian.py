@@ -16,8 +16,11 @@ way is reported (`block_jacobian` returns it as `method`):
     `mark_complex_step`): ``df/dv_j = Im f(v + i h e_j) / h`` with
     ``h = 1e-20``.  It differentiates the block's own code with no
     subtraction, so the result is exact to rounding (Squire and Trapp,
-    SIAM Review 40, 1998).  A block that turns out not to accept complex
-    arguments falls back to central differences.
+    SIAM Review 40, 1998).  Such a block still runs user code (its model's
+    functions, a `NonlinearGain`), where ``abs`` would give a wrong complex
+    step silently: its first complex-step Jacobian is checked against
+    central differences, and a block that fails (or does not accept
+    complex arguments) falls back to central differences.
 ``"central-difference"``
     Any other block (a user's own): ``(f(v + h_j e_j) - f(v - h_j e_j)) /
     (2 h_j)`` with the scaled step ``h_j = eps**(1/3) * max(1, |v_j|)``, as
@@ -98,14 +101,26 @@ def block_jacobian(sys, t, x, u, method="auto"):
             return (*J, "directional-derivative")
     J = _complex_step(sys, t, x, u)
     if getattr(sys, "jacobian_method", None) == "complex-step" and \
-            J is not None:
+            J is not None and getattr(sys, "_complex_step_checked", False):
         return (*J, "complex-step")
     K = central_difference_jacobian(sys, t, x, u)
-    if J is not None and all(
-            np.all(np.abs(a - b) <= _AGREE * np.maximum(1.0, np.abs(b)))
-            for a, b in zip(J, K)):
+    if getattr(sys, "jacobian_method", None) == "complex-step":
+        # a marked block runs user code too (its model, a NonlinearGain):
+        # checked against central differences once
+        ok = J is not None and _agree(J, K)
+        sys._complex_step_checked = ok
+        if not ok:
+            sys.jacobian_method = "central-difference"
+        return (*(J if ok else K), "complex-step" if ok else
+                "central-difference")
+    if J is not None and _agree(J, K):
         return (*J, "complex-step")         # verified: the more exact one
     return (*K, "central-difference")
+
+
+def _agree(J, K):
+    return all(np.all(np.abs(a - b) <= _AGREE * np.maximum(1.0, np.abs(b)))
+               for a, b in zip(J, K))
 
 
 def _empty(sys):
@@ -147,8 +162,8 @@ def _complex_step(sys, t, x, u):
                 w[j] += 1j * _COMPLEX_STEP
                 Jf[:, j] = np.imag(f(w)) / _COMPLEX_STEP
                 Jh[:, j] = np.imag(h(w)) / _COMPLEX_STEP
-    except Exception:             # ComplexWarning, TypeError, ...: no
-        return None
+    except (np.exceptions.ComplexWarning, TypeError, ValueError):
+        return None                 # the block does not carry complex
     return _split(Jf, Jh, sys.nstates)
 
 

@@ -26,7 +26,7 @@ from masndo.linearize import linearize_along
 
 __all__ = ["frozen_eigenvalues", "disturbance_attenuation",
            "DisturbanceAttenuation", "common_period", "floquet",
-           "FloquetResult", "perturbation_decay"]
+           "FloquetResult", "qr_exponents", "perturbation_decay"]
 
 
 def frozen_eigenvalues(lin):
@@ -150,7 +150,16 @@ def common_period(network, max_denominator=1000):
     for f in fr:
         num = math.gcd(num, f.numerator * (den // f.denominator))
     g = num / den                                  # gcd of the frequencies
-    return 2.0 * np.pi / g
+    T = 2.0 * np.pi / g
+    off = [f for f in freqs if abs(f * T / (2 * np.pi) -
+                                   round(f * T / (2 * np.pi))) > 1e-9]
+    if off:
+        raise ValueError(f"the forcing frequencies {sorted(set(freqs))} "
+                         f"rad/s share no common period (e.g. {off[0]} is "
+                         f"not a rational multiple of the others within "
+                         f"denominator {max_denominator}); the loop is not "
+                         f"periodic, so it has no Floquet multipliers")
+    return T
 
 
 @dataclass
@@ -170,7 +179,7 @@ class FloquetResult:
         `exponents` for the spectrum.
     exponents : array (n,)
         Floquet (Lyapunov) exponents ``log|mu_i| / period`` (1/s), by the
-        QR method over the segments, decreasing; accurate at every scale.
+        QR method iterated over repeated periods, decreasing.
     max_modulus : float
         ``exp(period * exponents[0])``, the largest multiplier's modulus.
     exponent : float
@@ -190,16 +199,18 @@ class FloquetResult:
 
 
 def floquet(loop, result, period, t0, step=0.05, segment=1.0, rtol=1e-9,
-            atol=1e-12):
+            atol=1e-12, periods=20):
     """The monodromy matrix over ``[t0, t0 + period]`` along `result`.
 
     The closed loop is linearised at ``t0, t0 + step, ...`` (exact
     Jacobians from the blocks), and ``Phi' = A(t) Phi`` is integrated from
     the identity over each `segment` seconds, A linear in t between the
     linearisation times.  The monodromy matrix is the product of the
-    segments' transition matrices; the exponents come from the QR method
-    (``Phi_j Q_{j-1} = Q_j R_j``, exponents = sum log|diag R_j| / period),
-    which keeps decays of 1e-20 and more over a period resolved.
+    segments' transition matrices.  The exponents come from the QR method
+    iterated over `periods` repetitions of the period (``Phi_j Q_{j-1} =
+    Q_j R_j``; the average of log|diag R| per period over the second half
+    converges to log|mu_i|), which keeps decays of 1e-20 and more over a
+    period resolved where the eigenvalues of the product lose them.
 
     Parameters
     ----------
@@ -213,7 +224,12 @@ def floquet(loop, result, period, t0, step=0.05, segment=1.0, rtol=1e-9,
         Spacing of the linearisation times (s).
     segment : float
         Length of the integration segments (s).
+    periods : int
+        Repetitions of the period in the QR iteration.
     """
+    if ct.isdtime(loop.system, strict=True):
+        raise ValueError("floquet integrates a continuous-time loop; this "
+                         "loop is sampled: use network.closed_loop()")
     if result.time[-1] < t0 + period - 1e-9:
         raise ValueError(f"the run ends at t = {result.time[-1]:g} s, before "
                          f"t0 + period = {t0 + period:g} s; simulate longer")
@@ -228,7 +244,7 @@ def floquet(loop, result, period, t0, step=0.05, segment=1.0, rtol=1e-9,
 
     J = max(1, int(math.ceil(period / segment)))
     edges = np.linspace(t0, t0 + period, J + 1)
-    M, Q, logs = np.eye(n), np.eye(n), np.zeros(n)
+    M, segments = np.eye(n), []
     for a, b in zip(edges[:-1], edges[1:]):
         sol = solve_ivp(rhs, (a, b), np.eye(n).reshape(-1), method="DOP853",
                         rtol=rtol, atol=atol)
@@ -236,10 +252,9 @@ def floquet(loop, result, period, t0, step=0.05, segment=1.0, rtol=1e-9,
             raise RuntimeError(f"monodromy integration failed on "
                                f"[{a:g}, {b:g}]: {sol.message}")
         Phi = sol.y[:, -1].reshape(n, n)
+        segments.append(Phi)
         M = Phi @ M
-        Q, R = np.linalg.qr(Phi @ Q)
-        logs += np.log(np.abs(np.diag(R)))
-    exponents = np.sort(logs / period)[::-1]
+    exponents = qr_exponents(segments, period, periods)
     mu = np.linalg.eigvals(M)
     mu = mu[np.argsort(-np.abs(mu))]
     top = float(exponents[0])
@@ -247,6 +262,26 @@ def floquet(loop, result, period, t0, step=0.05, segment=1.0, rtol=1e-9,
                          multipliers=mu, exponents=exponents,
                          max_modulus=math.exp(period * top), exponent=top,
                          stable=bool(top < 0.0))
+
+
+def qr_exponents(segments, period, periods=20):
+    """Floquet exponents ``log|mu_i| / period`` (decreasing) of the
+    periodic linear system whose transition matrices over the consecutive
+    segments of one period are `segments`, by the QR method iterated over
+    `periods` periods: ``Phi_j Q_{j-1} = Q_j R_j``, and the mean of
+    ``log|diag R|`` per period over the second half of the iteration."""
+    n = segments[0].shape[0]
+    Q, logs = np.eye(n), np.zeros(n)
+    keep = periods - periods // 2
+    with np.errstate(divide="ignore"):
+        for p in range(periods):
+            last = np.zeros(n)
+            for Phi in segments:
+                Q, R = np.linalg.qr(Phi @ Q)
+                last += np.log(np.abs(np.diag(R)))
+            if p >= periods // 2:       # after the iteration's transient
+                logs += last
+    return np.sort(logs / (keep * period))[::-1]
 
 
 def perturbation_decay(loop, result, t0, t1, size=1e-4, seed=0, rtol=1e-9,

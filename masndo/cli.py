@@ -441,14 +441,15 @@ def _parse_times(text):
             start, stop, step = (float(v) for v in text.split(":"))
             if step <= 0 or stop < start:
                 raise ValueError
-            n = int(round((stop - start) / step))
-            times = start + step * np.arange(n + 1)
+            n = int(np.floor((stop - start) / step + 1e-9))
+            times = start + step * np.arange(n + 1)     # none past STOP
         else:
             times = np.array([float(v) for v in text.split(",") if v.strip()])
     except ValueError:
         raise ScenarioError(f"--times {text!r} must be numbers separated by "
                             f"commas (0,1,2.5) or START:STOP:STEP with "
-                            f"STEP > 0 (0:20:0.1)") from None
+                            f"STEP > 0 and STOP >= START (0:20:0.1)") \
+            from None
     if times.size == 0 or np.any(times < 0) or not np.all(np.isfinite(times)):
         raise ScenarioError(f"--times {text!r}: give one or more times >= 0")
     return np.unique(times)

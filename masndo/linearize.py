@@ -54,13 +54,8 @@ def loop_jacobian(system, t, x, w, method="auto"):
 
 
 def _one_pass(system):
-    """The one-pass evaluator of `system`, or None (an algebraic loop:
-    python-control's own sweeps)."""
-    from masndo.sweep import OnePass
-    try:
-        return OnePass(system)
-    except ValueError:
-        return None
+    from masndo.sweep import one_pass_or_none
+    return one_pass_or_none(system)
 
 
 def _assemble(system, t, x, ulist, method="auto"):
@@ -223,7 +218,8 @@ class Linearization(Sequence):
                              "two linearisation times")
         if self.system.dt not in (0, None):
             raise ValueError("`simulate` integrates a continuous-time "
-                             "model; this linearisation is discrete")
+                             "model; this linearisation is discrete: "
+                             "iterate dx[k+1] = A[k] dx[k] + B[k] du[k]")
         n, p = self.A.shape[1], self.B.shape[2]
         dx0 = np.asarray(dx0, float).reshape(n)
         timepts = self.times if timepts is None else np.asarray(timepts)
@@ -290,13 +286,23 @@ def linearize_along(sys, response, timepts=None, method="auto"):
             raise KeyError(f"no block {sys!r} in the loop; its blocks are "
                            f"{[s.name for s in top.syslist]}")
         sys = found[0]
+    if ct.isdtime(sys, strict=True) or (top is not None and
+                                        ct.isdtime(top, strict=True)):
+        raise ValueError(
+            "linearize_along linearises continuous-time systems; this one is"
+            " discrete (a sampled loop or a Co-Simulation block).  Linearise "
+            "the continuous loop (network.closed_loop()) instead")
     t_all = np.asarray(data.time, float)
     timepts = t_all if timepts is None else np.atleast_1d(
         np.asarray(timepts, float))
-    if timepts.size == 0 or timepts.min() < t_all[0] - 1e-12 or \
-            timepts.max() > t_all[-1] + 1e-12:
-        raise ValueError(f"`timepts` must lie within the response "
-                         f"[{t_all[0]}, {t_all[-1]}]")
+    if timepts.size == 0:
+        raise ValueError("`timepts` is empty; give at least one time")
+    outside = timepts[(timepts < t_all[0] - 1e-12) |
+                      (timepts > t_all[-1] + 1e-12)]
+    if outside.size:
+        raise ValueError(f"`timepts`: t = {outside[0]:g} is outside the "
+                         f"response [{t_all[0]:g}, {t_all[-1]:g}]; give "
+                         f"times within the run, or simulate longer")
     X = _interp(t_all, np.asarray(data.states), timepts)
     U = _interp(t_all, np.asarray(data.inputs).reshape(-1, len(t_all)),
                 timepts)
@@ -314,12 +320,14 @@ def linearize_along(sys, response, timepts=None, method="auto"):
                              f"(loop.blocks[agent][block]) or its name")
         block = ks[0]
         sys = top.syslist[block]
-    if top is None and X.shape[0] != sys.nstates:
-        raise ValueError(f"the response has {X.shape[0]} states, "
-                         f"{sys.name!r} has {sys.nstates}; give the response "
-                         f"of this system")
+    if top is None and (X.shape[0] != sys.nstates or
+                        U.shape[0] != sys.ninputs):
+        raise ValueError(f"the response has {X.shape[0]} states and "
+                         f"{U.shape[0]} inputs, {sys.name!r} has "
+                         f"{sys.nstates} and {sys.ninputs}; give the response"
+                         f" of this system (control.input_output_response)")
     fast = _one_pass(top) if top is not None else None
-    K = len(timepts)
+    sub_fast = _one_pass(sys) if part is not None else None
     mats, ops, methods = [], [], {}
     for k, t in enumerate(timepts):
         if top is not None:
@@ -330,8 +338,14 @@ def linearize_along(sys, response, timepts=None, method="auto"):
             x, u = X[:, k], U[:, k]
             y = np.asarray(top.output_map) @ ylist
         elif part is not None:
-            x, u = X[part[0], k], ulist[part[1]]
-            A, B, C, D, how = loop_jacobian(sys, t, x, u, method)
+            states, from_u, from_w = part
+            x = X[states, k]
+            u = np.where(from_w >= 0, U[np.maximum(from_w, 0), k],
+                         ulist[np.maximum(from_u, 0)])
+            fsub = sub_fast if sub_fast is not None else None
+            ul = fsub.signals(t, x, u)[0] if fsub else \
+                sys._compute_static_io(t, x, u)[0]
+            A, B, C, D, how = _assemble(sys, t, x, ul, method)
             y = np.asarray(sys.output(t, x, u)).reshape(-1)
         elif block is not None:
             xs = slice(top.state_offset[block],
@@ -352,14 +366,15 @@ def linearize_along(sys, response, timepts=None, method="auto"):
         ops.append((x, u, y))
     A, B, C, D = (np.array([m[i] for m in mats]) for i in range(4))
     xs, us, ys = (np.array([o[i] for o in ops]) for i in range(3))
-    return Linearization(sys, timepts, A, B, C, D, xs, us, ys, methods) \
-        if K else None
+    return Linearization(sys, timepts, A, B, C, D, xs, us, ys, methods)
 
 
 def _part_map(top, sub):
     """For an interconnect `sub` of some of `top`'s blocks: the indices of
-    its states in top's state vector and of its inputs in top's internal
-    input vector (each input of `sub` feeds block inputs that top drives)."""
+    its states in top's state vector, and for each of its inputs where its
+    value comes from: a loop input of top of the same name (``from_w``),
+    else the internal input of top that the sub-input drives, which must
+    then have one source of gain 1 in top (``from_u``); -1 where unused."""
     index = {s.name: k for k, s in enumerate(top.syslist)}
     missing = [s.name for s in sub.syslist if s.name not in index]
     if missing:
@@ -372,13 +387,27 @@ def _part_map(top, sub):
         states += range(top.state_offset[k], top.state_offset[k] + s.nstates)
         top_in += range(top.input_offset[k], top.input_offset[k] + s.ninputs)
     imap = np.asarray(sub.input_map)
-    inputs = []
+    cmap, tmap = np.asarray(top.connect_map), np.asarray(top.input_map)
+    top_inputs = list(top.input_labels)
+    from_u = np.full(sub.ninputs, -1)
+    from_w = np.full(sub.ninputs, -1)
     for j, lab in enumerate(sub.input_labels):
+        if lab in top_inputs:
+            from_w[j] = top_inputs.index(lab)
+            continue
         rows = np.flatnonzero(imap[:, j])
         if rows.size == 0:
-            raise ValueError(f"input {lab!r} of {sub.name!r} drives no block")
-        inputs.append(top_in[rows[0]])
-    return np.array(states, dtype=int), np.array(inputs, dtype=int)
+            raise ValueError(f"input {lab!r} of {sub.name!r} drives no "
+                             f"block; remove it from the subsystem")
+        r = top_in[rows[0]]
+        gains = np.concatenate([cmap[r][cmap[r] != 0], tmap[r][tmap[r] != 0]])
+        if gains.size != 1 or gains[0] != 1.0:
+            raise ValueError(f"input {lab!r} of {sub.name!r} feeds a block "
+                             f"input that the loop drives from {gains.size} "
+                             f"source(s) (gains {gains.tolist()}); give the "
+                             f"subsystem that input under the loop's name")
+        from_u[j] = r
+    return np.array(states, dtype=int), from_u, from_w
 
 
 def _loop_and_data(response):

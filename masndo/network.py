@@ -448,7 +448,8 @@ class ClosedLoop:
         """Agent `agent`'s blocks interconnected on their own (a
         `control.InterconnectedSystem` named after the agent): what the
         agent reads from elsewhere (its neighbours' signals ``A2__v[0]``,
-        the leader's ``yr[0]``, ...) becomes an input of that name, and
+        the leader's ``yr[0]``, ...) becomes an input of that name, the
+        loop's inputs into the agent (``A1_d1[0]`` ...) stay inputs, and
         every block output is an output ``<block>_<signal>``.  Its states
         are those of the agent's blocks; `masndo.linearize.linearize_along`
         linearises it along a run of this loop."""
@@ -465,6 +466,13 @@ class ClosedLoop:
                     connections.append([(sys.name, sig), src])
                 else:
                     external.setdefault(sig, []).append((sys.name, sig))
+        # the loop's own inputs into this agent (the additive disturbance
+        # channels of its plant), under the loop's names
+        for sys in blocks:
+            for sig in sys.input_labels:
+                lab = closed_loop_label(agent, sig)
+                if lab in self.system.input_labels:
+                    external.setdefault(lab, []).append((sys.name, sig))
         names = list(external)
         outlist = [(b.name, y) for b in blocks for y in b.output_labels]
         return ct.interconnect(

@@ -203,14 +203,10 @@ def _one_pass(loop):
     """The loop's `masndo.sweep.OnePass` evaluator (each block once per
     sample), or None to use python-control's own sweeps (a system that is
     not a masndo loop, or one with an algebraic loop)."""
-    from masndo.sweep import OnePass
-    sysm = loop.system
-    if not hasattr(sysm, "syslist") or not hasattr(loop, "blocks"):
+    from masndo.sweep import one_pass_or_none
+    if not hasattr(loop, "blocks"):
         return None
-    try:
-        return OnePass(sysm)
-    except ValueError:
-        return None
+    return one_pass_or_none(loop.system)
 
 
 @contextlib.contextmanager

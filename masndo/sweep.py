@@ -23,7 +23,7 @@ import numpy as np
 
 from masndo.blocks.feedthrough import evaluation_order
 
-__all__ = ["OnePass"]
+__all__ = ["OnePass", "one_pass_or_none"]
 
 
 class OnePass:
@@ -112,3 +112,14 @@ class OnePass:
         ulist, ylist = self.signals(t, x, u)
         return self.output_map @ ylist, self._update(t, x, ulist)
 
+
+
+def one_pass_or_none(system):
+    """`OnePass` of `system`, or None if it cannot be evaluated in one pass
+    (not an interconnect, or an algebraic loop): use its own sweeps."""
+    if not hasattr(system, "syslist"):
+        return None
+    try:
+        return OnePass(system)
+    except ValueError:
+        return None

@@ -78,7 +78,7 @@ def test_block_jacobians_agree_with_central_differences(loops, seed, case):
             assert _rel(a, b) <= 1e-6, (sys.name, name, method, _rel(a, b))
 
 
-def test_every_masndo_block_is_linearised_exactly(loops):
+def test_every_masndo_block_has_its_own_way(loops):
     methods = {}
     for loop in loops.values():
         for sys in loop.system.syslist:
@@ -86,7 +86,8 @@ def test_every_masndo_block_is_linearised_exactly(loops):
                                      0.1 * np.ones(sys.ninputs))
             methods.setdefault(sys.name.split("_", 1)[-1], set()).add(how)
     assert methods["plant"] == {"exact"}          # SymPy
-    assert methods["filter1"] == {"exact"}        # StateSpace
+    for blk in ("filter1", "consensus", "monitor"):
+        assert methods[blk] == {"exact"}, blk     # StateSpace
     for blk in ("ndo1", "ndo2", "law1", "law2"):
         assert methods[blk] == {"complex-step"}, blk
 
@@ -167,6 +168,54 @@ def _whole_loop_cd(sysm, t, x, u):
     return A
 
 
+def _whole_loop_cd_bcd(sysm, t, x, u):
+    """B, C, D of the whole interconnect by central differences of
+    python-control's own evaluation."""
+    eps = np.finfo(float).eps ** (1 / 3)
+    B = np.zeros((sysm.nstates, sysm.ninputs))
+    D = np.zeros((sysm.noutputs, sysm.ninputs))
+    C = np.zeros((sysm.noutputs, sysm.nstates))
+    for j in range(sysm.ninputs):
+        h = eps * max(1.0, abs(u[j]))
+        up, um = u.copy(), u.copy()
+        up[j] += h
+        um[j] -= h
+        B[:, j] = (sysm._rhs(t, x, up) - sysm._rhs(t, x, um)) / (2 * h)
+        D[:, j] = (sysm._out(t, x, up) - sysm._out(t, x, um)) / (2 * h)
+    for j in range(sysm.nstates):
+        h = eps * max(1.0, abs(x[j]))
+        xp, xm = x.copy(), x.copy()
+        xp[j] += h
+        xm[j] -= h
+        C[:, j] = (sysm._out(t, xp, u) - sysm._out(t, xm, u)) / (2 * h)
+    return B, C, D
+
+
+def test_assembly_with_feedthrough_chain_gains_and_input_outputs():
+    """A small interconnect exercising every term of the assembly: a chain
+    of feedthrough blocks, connection gains other than 1, and an output
+    taken from a block input (python-control's output_map P2 part)."""
+    a = ct.nlsys(lambda t, x, u, p: -x + np.sin(u), lambda t, x, u, p:
+                 np.array([x[0] ** 2 + u[0]]), states=1, inputs=["r"],
+                 outputs=["y"], name="a")
+    b = ct.nlsys(None, lambda t, x, u, p: np.array([np.tanh(u[0]) * 3.0]),
+                 inputs=["w"], outputs=["v"], name="b")
+    c = ct.nlsys(lambda t, x, u, p: u - x ** 3, lambda t, x, u, p: x * 1.5,
+                 states=1, inputs=["q"], outputs=["z"], name="c")
+    sysm = ct.interconnect(
+        [a, b, c], connections=[["b.w", (("a", "y", 2.0))],
+                                ["c.q", ("b", "v", -0.5)],
+                                ["a.r", ("c", "z", 0.3)]],
+        inplist=[["a.r"], ["c.q"]], inputs=["in1", "in2"],
+        outlist=["c.z", "b.w", "a.r"], outputs=["o1", "o2", "o3"])
+    x, u = np.array([0.4, -0.7]), np.array([0.2, 0.5])
+    lin = linearize_at(sysm, 0.3, x, u)
+    B, C, D = _whole_loop_cd_bcd(sysm, 0.3, x, u)
+    A = _whole_loop_cd(sysm, 0.3, x, u)
+    for got, want in ((lin.A, A), (lin.B, B), (lin.C, C), (lin.D, D)):
+        np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-8)
+
+
 def test_closed_loop_jacobian_is_the_interconnects(paper_run):
     """A(t_k) assembled from the blocks equals the central-difference
     linearisation of the whole interconnect, to 1e-6 relative."""
@@ -177,6 +226,11 @@ def test_closed_loop_jacobian_is_the_interconnects(paper_run):
         A = _whole_loop_cd(loop.system, lin.times[k], lin.states[k],
                            lin.inputs[k])
         assert _rel(lin.A[k], A) <= 1e-6, (k, _rel(lin.A[k], A))
+        B, C, D = _whole_loop_cd_bcd(loop.system, lin.times[k],
+                                     lin.states[k], lin.inputs[k])
+        for name, got, want in (("B", lin.B[k], B), ("C", lin.C[k], C),
+                                ("D", lin.D[k], D)):
+            assert _rel(got, want) <= 1e-6, (k, name, _rel(got, want))
     # a sequence of named StateSpace models
     ss = lin[2]
     assert isinstance(ss, ct.StateSpace)
@@ -199,9 +253,13 @@ def test_a_block_along_the_loops_trajectory(paper_run):
     X = res.response.states[:, k]
     x_blk = X[loop.state_slice("A2", "ndo1")]
     np.testing.assert_allclose(lin.states[1], x_blk, rtol=0, atol=0)
-    # the inputs are the loop's signals: x1 of A2 is the plant's state
-    x1 = X[loop.state_slice("A2", "plant")][:2]
-    np.testing.assert_allclose(lin.inputs[1][:2], x1, rtol=0, atol=1e-15)
+    # the inputs are the loop's signals, as python-control computes them
+    ulist, _ = loop.system._compute_static_io(2.0, X, res.response.inputs[
+        :, k])
+    kb = [s.name for s in loop.system.syslist].index("A2_ndo1")
+    i0 = loop.system.input_offset[kb]
+    np.testing.assert_allclose(lin.inputs[1], ulist[i0:i0 + blk.ninputs],
+                               rtol=1e-13, atol=1e-15)
     ref = linearize_at(blk, 2.0, lin.states[1], lin.inputs[1])
     np.testing.assert_allclose(lin[1].A, ref.A, rtol=1e-14)
     assert lin.methods == {"A2_ndo1": "complex-step"}
@@ -260,7 +318,7 @@ def test_perturbation_through_the_time_varying_model(paper_run,
 
 def test_bad_times_and_blocks(paper_run):
     loop, res = paper_run
-    with pytest.raises(ValueError, match="within the response"):
+    with pytest.raises(ValueError, match="t = 6 is outside the response"):
         linearize_along(loop, res, timepts=[6.0])
     with pytest.raises(KeyError, match="no block 'A9_plant'"):
         linearize_along("A9_plant", res)
@@ -337,6 +395,35 @@ def test_disturbance_attenuation(paper_scenario):
     np.testing.assert_allclose(att.attenuation[low], want, rtol=0.1)
     np.testing.assert_allclose(att.attenuation,
                                att.sigma_no_ndo / att.sigma_ndo)
+
+
+def test_qr_exponents_are_the_multipliers():
+    """The QR exponents equal log|eig(M)| of the monodromy product, also
+    where one QR pass over one period would not (non-normal M)."""
+    from masndo.analysis import qr_exponents
+    cases = [[np.array([[0.01, 100.0], [1e-4, 1.0]])],
+             [np.array([[0.0, 1.0], [0.01, 0.0]])],
+             [np.array([[0.5, 3.0], [0.0, 0.2]]),
+              np.array([[0.9, 0.0], [2.0, 0.1]])]]
+    for segs in cases:
+        M = np.eye(2)
+        for P in segs:
+            M = P @ M
+        want = np.sort(np.abs(np.linalg.eigvals(M)))[::-1]
+        got = np.exp(qr_exponents(segs, 2.0, periods=40) * 2.0)
+        np.testing.assert_allclose(got[0], want[0], rtol=1e-9)
+        if want[1] > 1e-12:
+            np.testing.assert_allclose(got[1], want[1], rtol=1e-6)
+
+
+def test_incommensurate_forcing_has_no_period():
+    from masndo.analysis import common_period
+    net = _ring("paper")
+    net.leader[0] = masndo.blocks.SumOfSinusoids(
+        [masndo.blocks.Sinusoid(1.0, 0.5), masndo.blocks.Sinusoid(0.1,
+                                                                  np.sqrt(2))])
+    with pytest.raises(ValueError, match="share no common period"):
+        common_period(net)
 
 
 def test_common_period(paper_scenario):
