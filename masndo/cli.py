@@ -4,6 +4,7 @@
 
     masndo reproduce [--out DIR]               the paper's figures and report
     masndo simulate SCENARIO --out DIR [--plot] [--protocol P] [--no-ndo]
+                    [--engine auto|interconnect|fused]
     masndo check SCENARIO                      the design check (Eq. 11, Thm 1)
     masndo models                              the shipped agent models
     masndo export-fmu MODEL --out FILE.fmu [--param k=v ...] [--cs-step H]
@@ -83,6 +84,12 @@ def build_parser():
                    help="override the scenario's protocol")
     p.add_argument("--no-ndo", action="store_true",
                    help="run without the disturbance observers (Dhat = 0)")
+    p.add_argument("--engine", choices=("auto", "interconnect", "fused"),
+                   default="auto",
+                   help="interconnect: the python-control blocks; fused: "
+                        "one vectorised right-hand side (native plants, "
+                        "continuous loop); auto (default): fused from 200 "
+                        "agents on")
     p.add_argument("--quiet", action="store_true",
                    help="no progress on stderr")
     p.set_defaults(func=_cmd_simulate)
@@ -278,7 +285,7 @@ def _cmd_simulate(args):
     sc = load_scenario(args.scenario)
     sc = sc.with_options(protocol=args.protocol,
                          use_ndo=False if args.no_ndo else None)
-    res = sc.run(progress=not args.quiet)
+    res = sc.run(progress=not args.quiet, engine=args.engine)
     names = ["timeseries.csv", "metrics.json"]
     writers = []
     if args.plot:
@@ -289,6 +296,7 @@ def _cmd_simulate(args):
     net = sc.network
     loop = (f"sampled at h = {sc.sampling['step']:g} s" if sc.sampling
             else "continuous")
+    loop += f", {res.settings.get('engine', 'interconnect')} engine"
     print(f"scenario {sc.name!r}: protocol {net.protocol!r}, NDO "
           f"{'on' if net.use_ndo else 'off'}, {loop}, horizon "
           f"{sc.simulation['horizon']:g} s")

@@ -15,6 +15,7 @@ channels (zero in a plain simulation; the scenario's disturbances are
 generated inside the loop by each agent's disturbance block).
 """
 
+import os
 import re
 from dataclasses import dataclass, field
 
@@ -264,8 +265,46 @@ class Network:
             raise
         return out
 
+    def interconnect_bytes(self):
+        """An estimate of the memory python-control's interconnect of this
+        network needs: its dense ``connect_map`` (internal inputs x
+        internal outputs), ``input_map`` and ``output_map``, 8 bytes an
+        entry.  Counted from one agent's blocks per model, adjusted for
+        each agent's neighbours and pinning; no block of the others is
+        built."""
+        top = self.topology
+        deg = np.asarray((top.A > 0).sum(axis=1)).ravel()
+        pinned = np.asarray(top.h) > 0
+        per_model = {}
+        NI = NO = NW = NY = 0
+        for i, ag in enumerate(self.agents):
+            key = ag.model.name
+            if key not in per_model:
+                blks = self.agent_blocks(i)
+                per_model[key] = (sum(b.ninputs for b in blks.values()),
+                                  sum(b.noutputs for b in blks.values()),
+                                  deg[i], pinned[i])
+                for b in blks.values():
+                    if hasattr(b, "close"):
+                        b.close()
+            ni, no, d0, p0 = per_model[key]
+            m, n, s = ag.model.m, ag.model.n, ag.model.s
+            neighbour_inputs = m * (2 if self.protocol == "corrected" else 1)
+            ni += (deg[i] - d0) * neighbour_inputs + \
+                (int(pinned[i]) - int(p0)) * 2 * m
+            NI, NO = NI + ni, NO + no
+            NW += n * m
+            NY += m * (3 * n + 3) + s + 2 * m * (n - 1)
+        NO += 3 * self.m                                  # the leader
+        return 8 * (NI * NO + NI * NW + NY * (NO + NI))
+
     def closed_loop(self, replace=None):
         """Interconnect the blocks.
+
+        Refuses (`MemoryError`, before building anything) a network whose
+        interconnect would need more memory than the machine has available
+        (`interconnect_bytes`); the fused path (`masndo.fused.FusedLoop`)
+        simulates such networks.
 
         Parameters
         ----------
@@ -275,6 +314,7 @@ class Network:
             the same signal names.  A value ``(sys, x0)`` also gives the
             replacement's initial state (zeros otherwise).
         """
+        _check_interconnect_memory(self)
         blocks = self.blocks()
         try:
             return self._close_loop(blocks, replace)
@@ -302,6 +342,32 @@ class Network:
             blocks[agent][blk] = sys
             init[sys.name] = x0
         return ClosedLoop(self, blocks, init)
+
+
+#: Networks with fewer agents are not estimated (their maps are small).
+_ESTIMATE_FROM_AGENTS = 200
+
+
+def _available_bytes():
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):   # pragma: no cover
+        return None
+
+
+def _check_interconnect_memory(network, available=None):
+    if network.topology.N < _ESTIMATE_FROM_AGENTS:
+        return
+    need = network.interconnect_bytes()
+    have = _available_bytes() if available is None else available
+    if have is not None and need > have:
+        raise MemoryError(
+            f"the interconnect of {network.topology.N} agents would need "
+            f"about {need / 1e9:.1f} GB (python-control's dense connection "
+            f"maps), more than the {have / 1e9:.1f} GB this machine has "
+            f"available; simulate it with the fused path: "
+            f"masndo.fused.FusedLoop(network).simulate(...) or "
+            f"`masndo simulate SCENARIO --engine fused`")
 
 
 def _close_blocks(blocks):

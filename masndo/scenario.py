@@ -108,18 +108,57 @@ class Scenario:
                                              self.sampling["substeps"])
         return self.network.closed_loop()
 
-    def run(self, progress=False, **settings):
+    def run(self, progress=False, engine="auto", **settings):
         """Simulate the scenario's loop with its settings (`settings`
         override ``[simulation]`` keys) and release its FMU plants;
-        returns the `SimulationResult`."""
+        returns the `SimulationResult`.
+
+        `engine` is ``"interconnect"`` (the python-control blocks),
+        ``"fused"`` (`masndo.fused.FusedLoop`, one vectorised right-hand
+        side; native plants and linear NDO gains, continuous loops) or
+        ``"auto"``: fused for networks of `FUSED_FROM_AGENTS` agents or
+        more when it applies, the interconnect otherwise."""
         from masndo.simulate import simulate
         unknown = sorted(set(settings) - set(_SIMULATION))
         if unknown:
             raise ScenarioError(f"Scenario.run: unknown setting(s) {unknown}"
                                 f"; known: {sorted(_SIMULATION)}")
+        if engine not in ENGINES:
+            raise ScenarioError(f"Scenario.run: `engine` must be one of "
+                                f"{list(ENGINES)}, not {engine!r}")
+        if engine == "auto":
+            engine = "fused" if (self.network.topology.N >= FUSED_FROM_AGENTS
+                                 and not self.sampling
+                                 and _fusable(self.network)) \
+                else "interconnect"
+        if engine == "fused":
+            if self.sampling:
+                raise ScenarioError("the fused engine runs the continuous "
+                                    "loop; remove [sampling] or use "
+                                    "engine='interconnect'")
+            from masndo.fused import FusedLoop
+            try:
+                fused = FusedLoop(self.network)
+            except ValueError as exc:
+                raise ScenarioError(str(exc)) from None
+            sim = {**self.simulation, **settings}
+            return fused.simulate(**sim)
         with self.closed_loop() as loop:
             return simulate(loop, **{**self.simulation, **settings},
                             progress=progress)
+
+
+#: The simulation engines of `Scenario.run`.
+ENGINES = ("auto", "interconnect", "fused")
+
+#: `Scenario.run(engine="auto")` fuses networks of this many agents or more.
+FUSED_FROM_AGENTS = 200
+
+
+def _fusable(network):
+    from masndo.blocks import LinearGain
+    return all(a.plant is None and (not network.use_ndo or all(
+        isinstance(g, LinearGain) for g in a.ndo)) for a in network.agents)
 
 
 def shipped_scenario(name="paper"):

@@ -130,7 +130,8 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
     return SimulationResult(resp, loop, t_after=t_after,
                             settings=dict(horizon=horizon, dt=dt,
                                           method=method, rtol=rtol,
-                                          atol=atol, elapsed_s=elapsed))
+                                          atol=atol, engine="interconnect",
+                                          elapsed_s=elapsed))
 
 
 def _simulate_sampled(loop, timepts, U, X0, max_state, progress, t_after):

@@ -1,0 +1,507 @@
+"""The fused fast path: the whole closed loop as one vectorised function.
+
+`FusedLoop(network)` builds, from the same `Network` that
+`Network.closed_loop` interconnects, one right-hand side that evaluates all
+agents at once: agents grouped by model (each group's parameters stacked,
+so agents may differ in parameters), every level vectorised over the
+group's agents, and the graph coupling as sparse matrix products.  It
+integrates with scipy's `solve_ivp` and returns a `SimulationResult` with
+the interconnect's signal names (``A1_y[0]`` ...), so metrics, plots,
+reports and saving work on either path.
+
+Equations (the blocks', `masndo.blocks`), for agent i with neighbours j:
+
+    z1 = sum_j a_ij (x1_i - x1_j) + h_i (x1_i - y_r)         consensus
+    Dhat^q = eta^q + L^q x^q + p^q                            NDO output
+    eta^q' = -L^q (eta^q + P^q + F^q + G^q x^{q+1} (or u))    NDO
+    corrected: v_i = F^1 + G^1 x^2 + Dhat^1,  b_i = d_i + h_i
+               alpha^1 = (G^1)^-1 (-F^1 - Dhat^1 + (sum_j a_ij v_j
+                          + h_i dy_r - C^1 z1) / b_i),  c^1 = b_i G^1' z1
+    paper:     w = z1 + h_i y_r,  alpha^1 = -(G^1)^-1 (C^1 w + F^1 + Dhat^1),
+               c^1 = G^1' w
+    abar^q' = (alpha^q - abar^q) / tau^q,  dabar^q = abar^q'  filters
+    z^q = x^q - abar^{q-1},  v = (G^q)^-1 (-C^q z^q - c^{q-1} - F^q - Dhat^q
+          + dabar^{q-1}): alpha^q (q < n, c^q = G^q' z^q) or u (q = n)
+    x' = F + G x^{next} + DeltaF + d                           plant
+
+Only native plants with `LinearGain` observers are fused; a network with
+FMU or other swapped plants, or nonlinear observer gains, is refused with
+a message pointing to the interconnect path.
+"""
+
+import time as _time
+
+import numpy as np
+import scipy.sparse as sps
+import sympy as sp
+import control as ct
+from scipy.integrate import solve_ivp
+
+from masndo.blocks.ndo import LinearGain
+from masndo.blocks.signals import closed_loop_label, vec
+from masndo.errors import SimulationError
+
+__all__ = ["FusedLoop"]
+
+
+# -- the model, vectorised over agents ------------------------------------------
+
+class _VectorModel:
+    """A model's ``F^q, G^q, DeltaF^q`` as numpy functions broadcasting
+    over agents: ``xbar`` (q*m, N), parameters (k, N)."""
+
+    def __init__(self, model):
+        x, u, d, p = model.symbols
+        self.n, self.m, self.s = model.n, model.m, model.s
+        self.param_names = sorted(p)
+        psyms = [p[k] for k in self.param_names]
+        xflat = [xi for xq in x for xi in xq]
+        sym = model.symbolic
+        self._F, self._G, self._dF = [], [], []
+        self.G_constant = []
+        for q in range(self.n):
+            xbar = xflat[:(q + 1) * self.m]
+            self._F.append(_vector_fn(xbar, psyms, sym["F"][q]))
+            self._G.append(_vector_fn(xbar, psyms, sym["G"][q]))
+            self._dF.append(_vector_fn(xbar, psyms, sym["DeltaF"][q]))
+            self.G_constant.append(not (sym["G"][q].free_symbols - set(psyms)))
+
+    def params(self, agents):
+        """The group's parameter values, shape (k, N)."""
+        rows = []
+        for a in agents:
+            vals = a.model.parameter_values(a.params)
+            rows.append([vals[k] for k in self.param_names])
+        return np.array(rows, dtype=float).T.reshape(len(self.param_names),
+                                                     len(agents))
+
+    def F(self, q, xbar, P):
+        return self._F[q - 1](xbar, P)[:, 0]             # (m, N)
+
+    def G(self, q, xbar, P):
+        return self._G[q - 1](xbar, P)                    # (m, m|s, N)
+
+    def DeltaF(self, q, xbar, P):
+        return self._dF[q - 1](xbar, P)[:, 0]
+
+
+def _vector_fn(xbar, psyms, expr):
+    """``f(xbar (k, N), P (np, N)) -> (rows, cols, N)`` of a sympy Matrix,
+    constants broadcast."""
+    rows, cols = expr.shape
+    fn = sp.lambdify([list(xbar), list(psyms)], list(expr), modules="numpy",
+                     cse=True)
+
+    def wrapped(X, P):
+        N = X.shape[1] if X.ndim == 2 else P.shape[1]
+        vals = fn(X, P)
+        out = np.empty((rows * cols, N))
+        for k, v in enumerate(vals):
+            out[k] = v
+        return out.reshape(rows, cols, N)
+
+    return wrapped
+
+
+# -- one group of agents of the same model --------------------------------------
+
+class _Group:
+    def __init__(self, model, index, agents, use_ndo):
+        self.model = model
+        self.vm = _VectorModel(model)
+        self.index = np.asarray(index)            # agent indices in network
+        self.N = len(index)
+        n, m, s = model.n, model.m, model.s
+        self.n, self.m, self.s = n, m, s
+        self.P = self.vm.params(agents)
+        self.C = [np.stack([a.C[q] for a in agents]) for q in range(n)]
+        self.tau = [np.stack([a.tau[q] for a in agents]).T
+                    for q in range(n - 1)]                    # (m, N)
+        self.use_ndo = use_ndo
+        if use_ndo:
+            self.L = [np.stack([a.ndo[q].L_matrix for a in agents])
+                      for q in range(n)]                      # (N, m, m)
+            self.p = [np.stack([a.ndo[q].p for a in agents]).T
+                      for q in range(n)]                      # (m, N)
+        # the disturbances: sums of sinusoids, padded to one term count
+        terms = [[sig for lv in a.disturbance for sig in lv] for a in agents]
+        K = max([len(sig.terms) for ts in terms for sig in ts] + [1])
+        nm = n * m
+        self.d_amp = np.zeros((nm, K, self.N))
+        self.d_freq = np.zeros((nm, K, self.N))
+        self.d_phase = np.zeros((nm, K, self.N))
+        self.d_offset = np.zeros((nm, self.N))
+        for i, ts in enumerate(terms):
+            for r, sig in enumerate(ts):
+                for k, t in enumerate(sig.terms):
+                    self.d_amp[r, k, i] = t.amplitude
+                    self.d_freq[r, k, i] = t.frequency
+                    self.d_phase[r, k, i] = t.phase
+                self.d_offset[r, i] = sig.offset
+        # state layout within the group: plant, eta, abar (each (rows, N))
+        self.n_plant = nm
+        self.n_eta = nm if use_ndo else 0
+        self.n_abar = (n - 1) * m
+        self.nstates = (self.n_plant + self.n_eta + self.n_abar) * self.N
+
+    def disturbance(self, t):
+        return np.einsum("rkn,rkn->rn", self.d_amp,
+                         np.sin(self.d_freq * t + self.d_phase)) + \
+            self.d_offset
+
+    def split(self, X):
+        """The group's state block as (plant, eta, abar), each (rows, N)."""
+        N = self.N
+        a, b = self.n_plant * N, (self.n_plant + self.n_eta) * N
+        plant = X[:a].reshape(self.n_plant, N)
+        eta = X[a:b].reshape(self.n_eta, N)
+        abar = X[b:].reshape(self.n_abar, N)
+        return plant, eta, abar
+
+
+def _solve(G, rhs, final, s, m):
+    """``G^-1 rhs`` (square) or ``G^+ rhs`` (q = n with s > m), batched:
+    G (m, k, N), rhs (m, N) -> (k, N)."""
+    Gt = np.moveaxis(G, -1, 0)                          # (N, m, k)
+    r = rhs.T[:, :, None]                               # (N, m, 1)
+    if Gt.shape[1] == Gt.shape[2]:
+        return np.linalg.solve(Gt, r)[:, :, 0].T
+    GGt = Gt @ np.swapaxes(Gt, 1, 2)
+    y = np.linalg.solve(GGt, r)
+    return (np.swapaxes(Gt, 1, 2) @ y)[:, :, 0].T
+
+
+def _matvec(M, v):
+    """Batched ``M @ v``: M (N, a, b), v (b, N) -> (a, N)."""
+    return np.einsum("nab,bn->an", M, v)
+
+
+def _tmatvec(G, v):
+    """Batched ``G^T @ v``: G (m, k, N), v (m, N) -> (k, N)."""
+    return np.einsum("mkn,mn->kn", G, v)
+
+
+# -- the fused loop ------------------------------------------------------------
+
+class FusedLoop:
+    """The closed loop of `network` as one vectorised right-hand side.
+
+    Attributes
+    ----------
+    network : Network
+    nstates : int
+    state_labels, output_labels : list of str
+        As the interconnect's (``A1_plant_x1[0]`` ..., ``A1_y[0]`` ...).
+    """
+
+    def __init__(self, network):
+        from masndo.sampled import is_sampled_plant
+        problems = []
+        for nm, ag in zip(network.names, network.agents):
+            if ag.plant is not None or is_sampled_plant(ag.plant):
+                problems.append(f"agent {nm} has a swapped plant")
+            if network.use_ndo and not all(isinstance(g, LinearGain)
+                                           for g in ag.ndo):
+                problems.append(f"agent {nm} has a nonlinear NDO gain")
+        if problems:
+            raise ValueError(
+                "the fused path simulates native plants with linear NDO "
+                "gains only: " + "; ".join(problems) + ".  Use the "
+                "interconnect (engine='interconnect', network.closed_loop())")
+        self.network = network
+        top = network.topology
+        self.N, self.m = top.N, network.m
+        self.protocol, self.use_ndo = network.protocol, network.use_ndo
+        A = top.A if sps.issparse(top.A) else sps.csr_matrix(top.A)
+        self.A = sps.csr_matrix(A, dtype=float)
+        self.deg = np.asarray(self.A.sum(axis=1)).ravel()
+        self.h = np.asarray(top.h, dtype=float)
+        self.b = self.deg + self.h
+        groups = {}
+        for i, ag in enumerate(network.agents):
+            groups.setdefault(ag.model.name, []).append(i)
+        self.groups = []
+        offset = 0
+        self._offsets = []
+        for name, idx in groups.items():
+            g = _Group(network.agents[idx[0]].model, idx,
+                       [network.agents[i] for i in idx], self.use_ndo)
+            self.groups.append(g)
+            self._offsets.append(offset)
+            offset += g.nstates
+        self.nstates = offset
+        self.leader = network.leader
+        self._leader_arrays()
+
+    # -- signals -----------------------------------------------------------
+
+    def _leader_arrays(self):
+        m = self.m
+        K = max([len(c.terms) for c in self.leader] + [1])
+        self._lr = np.zeros((3, m, K))                  # amplitude * w^k
+        self._lw = np.zeros((m, K))
+        self._lp = np.zeros((3, m, K))
+        self._lo = np.array([c.offset for c in self.leader])
+        for l, c in enumerate(self.leader):
+            for k, t in enumerate(c.terms):
+                for j in range(3):
+                    self._lr[j, l, k] = t.amplitude * t.frequency ** j
+                    self._lp[j, l, k] = t.phase + j * np.pi / 2
+                self._lw[l, k] = t.frequency
+
+    def leader_signals(self, t):
+        """``(yr, dyr, ddyr)``, each (m,)."""
+        out = np.sum(self._lr * np.sin(self._lw * t + self._lp), axis=-1)
+        out[0] += self._lo
+        return out
+
+    def signals(self, t, X):
+        """Every signal of the loop at ``(t, X)``: a dict of arrays
+        (components, N) in agent order (plus ``xdot``, the derivative)."""
+        m, N = self.m, self.N
+        yr, dyr, _ = self.leader_signals(t)
+        parts = [g.split(X[o:o + g.nstates])
+                 for g, o in zip(self.groups, self._offsets)]
+        x1 = np.empty((m, N))
+        for g, (plant, _, _) in zip(self.groups, parts):
+            x1[:, g.index] = plant[:m]
+        z1 = (x1 * self.deg - (self.A @ x1.T).T) + self.h * (x1 - yr[:, None])
+        Dhat1 = np.empty((m, N))
+        v = np.empty((m, N))
+        work = []
+        for g, (plant, eta, abar) in zip(self.groups, parts):
+            n = g.n
+            xs = [plant[q * m:(q + 1) * m] for q in range(n)]
+            if self.use_ndo:
+                Dhat = [eta[q * m:(q + 1) * m] + _matvec(g.L[q], xs[q]) +
+                        g.p[q] for q in range(n)]
+            else:
+                Dhat = [np.zeros((m, g.N)) for _ in range(n)]
+            F1 = g.vm.F(1, plant[:m], g.P)
+            G1 = g.vm.G(1, plant[:m], g.P)
+            Dhat1[:, g.index] = Dhat[0]
+            if self.protocol == "corrected":
+                v[:, g.index] = F1 + np.einsum("mkn,kn->mn", G1, xs[1]) + \
+                    Dhat[0]
+            work.append((g, plant, eta, abar, xs, Dhat, F1, G1))
+        feed = (self.A @ v.T).T + self.h * dyr[:, None] \
+            if self.protocol == "corrected" else None
+        out = {"yr": yr, "x1": x1, "z1": z1, "e": x1 - yr[:, None]}
+        xdot = np.empty(self.nstates)
+        per = {k: [] for k in ("u", "alpha", "z", "Dhat", "D", "x")}
+        for (g, plant, eta, abar, xs, Dhat, F1, G1), o in zip(work,
+                                                             self._offsets):
+            n, idx = g.n, g.index
+            zi = z1[:, idx]
+            Cz = _matvec(g.C[0], zi)
+            if self.protocol == "corrected":
+                b = self.b[idx]
+                alpha1 = _solve(G1, -F1 - Dhat[0] + (feed[:, idx] - Cz) / b,
+                                False, g.s, m)
+                c = b * _tmatvec(G1, zi)
+            else:
+                w = zi + self.h[idx] * yr[:, None]
+                alpha1 = -_solve(G1, _matvec(g.C[0], w) + F1 + Dhat[0],
+                                 False, g.s, m)
+                c = _tmatvec(G1, w)
+            alphas = [alpha1]
+            zs = []
+            abars = [abar[q * m:(q + 1) * m] for q in range(n - 1)]
+            dabars = []
+            u = None
+            for q in range(2, n + 1):
+                dab = (alphas[q - 2] - abars[q - 2]) / g.tau[q - 2]
+                dabars.append(dab)
+                xbar = plant[:q * m]
+                zq = xs[q - 1] - abars[q - 2]
+                zs.append(zq)
+                Fq = g.vm.F(q, xbar, g.P)
+                Gq = g.vm.G(q, xbar, g.P)
+                rhs = -_matvec(g.C[q - 1], zq) - c - Fq - Dhat[q - 1] + dab
+                vq = _solve(Gq, rhs, q == n, g.s, m)
+                if q < n:
+                    alphas.append(vq)
+                    c = _tmatvec(Gq, zq)
+                else:
+                    u = vq
+            d = g.disturbance(t)
+            nxt = xs[1:] + [u]
+            dx, D, deta = [], [], []
+            for q in range(1, n + 1):
+                xbar = plant[:q * m]
+                Fq = F1 if q == 1 else g.vm.F(q, xbar, g.P)
+                Gq = G1 if q == 1 else g.vm.G(q, xbar, g.P)
+                dF = g.vm.DeltaF(q, xbar, g.P)
+                dq = d[(q - 1) * m:q * m]
+                Gn = np.einsum("mkn,kn->mn", Gq, nxt[q - 1])
+                dx.append(Fq + Gn + dF + dq)
+                D.append(dF + dq)
+                if self.use_ndo:
+                    P = _matvec(g.L[q - 1], xs[q - 1]) + g.p[q - 1]
+                    deta.append(-_matvec(g.L[q - 1],
+                                         eta[(q - 1) * m:q * m] + P + Fq + Gn))
+            blocks = [np.concatenate(dx)]
+            if self.use_ndo:
+                blocks.append(np.concatenate(deta))
+            if n > 1:
+                blocks.append(np.concatenate(dabars))
+            xdot[o:o + g.nstates] = np.concatenate(
+                [b_.reshape(-1) for b_ in blocks])
+            per["u"].append((idx, u))
+            per["alpha"].append((idx, alphas[:n - 1]))
+            per["z"].append((idx, zs))
+            per["Dhat"].append((idx, Dhat))
+            per["D"].append((idx, D))
+            per["x"].append((idx, xs))
+        out["xdot"] = xdot
+        out["per"] = per
+        return out
+
+    def rhs(self, t, X):
+        """``dX/dt`` at ``(t, X)``."""
+        return self.signals(t, X)["xdot"]
+
+    # -- states and outputs in the interconnect's names ---------------------
+
+    @property
+    def state_labels(self):
+        labels = [None] * self.nstates
+        for g, o in zip(self.groups, self._offsets):
+            names = [self.network.names[i] for i in g.index]
+            n, m, N = g.n, g.m, g.N
+            rows = ([f"plant_x{q}[{l}]" for q in range(1, n + 1)
+                     for l in range(m)] +
+                    ([f"ndo{q}_eta{q}[{l}]" for q in range(1, n + 1)
+                      for l in range(m)] if self.use_ndo else []) +
+                    [f"filter{q}_abar{q}[{l}]" for q in range(1, n)
+                     for l in range(m)])
+            for r, row in enumerate(rows):
+                for j in range(N):
+                    labels[o + r * N + j] = f"{names[j]}_{row}"
+        return labels
+
+    def initial_state(self):
+        """The interconnect's consistent initial state, in this layout:
+        plants at x0, ``eta(0) = Dhat0 - P(x0)``, filters at
+        ``abar^q(0) = alpha^q(0)`` level by level."""
+        X = np.zeros(self.nstates)
+        for g, o in zip(self.groups, self._offsets):
+            N, m, n = g.N, g.m, g.n
+            ags = [self.network.agents[i] for i in g.index]
+            plant = np.stack([a.x0 for a in ags]).T            # (nm, N)
+            X[o:o + g.n_plant * N] = plant.reshape(-1)
+            if self.use_ndo:
+                eta = np.zeros((n * m, N))
+                for j, a in enumerate(ags):
+                    for q in range(n):
+                        D0 = np.zeros(m) if a.Dhat0 is None else a.Dhat0[q]
+                        eta[q * m:(q + 1) * m, j] = D0 - a.ndo[q].P(
+                            a.x0[:(q + 1) * m])
+                a0 = o + g.n_plant * N
+                X[a0:a0 + g.n_eta * N] = eta.reshape(-1)
+        nmax = max(g.n for g in self.groups)
+        for q in range(1, nmax):
+            sig = self.signals(0.0, X)["per"]["alpha"]
+            for g, o, (idx, alphas) in zip(self.groups, self._offsets, sig):
+                if q >= g.n:
+                    continue
+                N, m = g.N, g.m
+                a0 = o + (g.n_plant + g.n_eta) * N + (q - 1) * m * N
+                X[a0:a0 + m * N] = alphas[q - 1].reshape(-1)
+        return X
+
+    def output_labels(self):
+        """The interconnect's output labels (`ClosedLoop` order)."""
+        net = self.network
+        labels = []
+        for i, name in enumerate(net.names):
+            model = net.agents[i].model
+            n, m, s = model.n, model.m, model.s
+            base = (vec("y", m) + [v for q in range(1, n + 1)
+                                   for v in vec(f"x{q}", m)] + vec("u", s) +
+                    [v for q in range(1, n + 1) for v in vec(f"Dhat{q}", m)] +
+                    [v for q in range(1, n + 1) for v in vec(f"D{q}", m)] +
+                    vec("z1", m) + vec("e", m) +
+                    [v for q in range(1, n) for v in vec(f"alpha{q}", m)] +
+                    [v for q in range(2, n + 1) for v in vec(f"z{q}", m)])
+            labels += [closed_loop_label(name, v) for v in base]
+        return labels + vec("yr", net.m)
+
+    def _output_positions(self):
+        """For each group, the output index of each (row, agent): rows in
+        the per-agent order of `output_labels`."""
+        if getattr(self, "_positions", None) is not None:
+            return self._positions
+        net = self.network
+        start, k = {}, 0
+        for i, ag in enumerate(net.agents):
+            n, m, s = ag.model.n, ag.model.m, ag.model.s
+            start[i] = k
+            k += m * (3 * n + 3) + s + 2 * m * (n - 1)
+        self._positions = [np.array([[start[i] + r for i in g.index]
+                                     for r in range(g.m * (3 * g.n + 3) + g.s
+                                                    + 2 * g.m * (g.n - 1))])
+                           for g in self.groups]
+        self._yr_position = k
+        return self._positions
+
+    def outputs(self, t, X):
+        """The interconnect's outputs at ``(t, X)``, in `output_labels`
+        order."""
+        sig = self.signals(t, X)
+        pos = self._output_positions()
+        Y = np.empty(self._yr_position + self.m)
+        per = sig["per"]
+        for gi, g in enumerate(self.groups):
+            idx = g.index
+            rows = [sig["x1"][:, idx], *per["x"][gi][1], per["u"][gi][1],
+                    *per["Dhat"][gi][1], *per["D"][gi][1], sig["z1"][:, idx],
+                    sig["e"][:, idx], *per["alpha"][gi][1], *per["z"][gi][1]]
+            Y[pos[gi]] = np.concatenate(rows)
+        Y[self._yr_position:] = sig["yr"]
+        return Y
+
+    # -- simulation --------------------------------------------------------
+
+    def simulate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
+                 atol=1e-8, t_after=3.0, X0=None, max_state=1e6):
+        """Integrate with scipy's `solve_ivp` and return a
+        `masndo.simulate.SimulationResult` named as the interconnect's."""
+        from masndo.simulate import SimulationResult
+        timepts = np.linspace(0.0, horizon, int(round(horizon / dt)) + 1)
+        X0 = self.initial_state() if X0 is None else np.asarray(X0, float)
+        calls = [0]
+
+        def f(t, x):
+            calls[0] += 1
+            return self.rhs(t, x)
+
+        def blown(t, x):
+            return max_state - np.max(np.abs(x))
+        blown.terminal = True
+        t0 = _time.perf_counter()
+        sol = solve_ivp(f, (0.0, horizon), X0, method=method, t_eval=timepts,
+                        rtol=rtol, atol=atol, events=blown)
+        elapsed = _time.perf_counter() - t0
+        if sol.status == 1:
+            t_bad = float(sol.t_events[0][0])
+            raise SimulationError(
+                f"the closed loop blew up at t = {t_bad:.6g} s (a state "
+                f"exceeded max_state = {max_state:g} in magnitude); check "
+                f"the gains, the graph and the protocol", time=t_bad)
+        if not sol.success:
+            t_bad = float(sol.t[-1]) if sol.t.size else 0.0
+            raise SimulationError(f"the solver failed at t = {t_bad:.6g} s: "
+                                  f"{sol.message}", time=t_bad)
+        Y = np.column_stack([self.outputs(t, sol.y[:, k])
+                             for k, t in enumerate(sol.t)])
+        resp = ct.TimeResponseData(
+            sol.t, Y, sol.y, np.zeros((0, len(sol.t))), issiso=False,
+            output_labels=self.output_labels(),
+            state_labels=self.state_labels, sysname="closed_loop",
+            title="Fused closed loop")
+        return SimulationResult(
+            resp, self, t_after=t_after,
+            settings=dict(horizon=horizon, dt=dt, method=method, rtol=rtol,
+                          atol=atol, engine="fused", elapsed_s=elapsed,
+                          rhs_evaluations=calls[0]))

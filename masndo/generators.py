@@ -1,0 +1,127 @@
+"""Large networks for studies of scale: graphs and heterogeneous agents.
+
+- `ring_graph(N)`, `grid_graph(rows, cols)`: unit weights;
+- `random_geometric_graph(N, radius, seed)`: N points uniform in the unit
+  square, an edge between points closer than `radius` (networkx's
+  generator); redrawn until connected;
+- `pinned(N, k, seed)`: pinning weights with k agents pinned;
+- `draw_agents(N, model, seed, spread)`: agents of one model whose
+  parameters, initial states and disturbance phases are drawn around the
+  model's defaults (parameters scaled by ``1 + spread * U(-1, 1)``);
+- `large_network(...)`: the above together, as a `Network`.
+
+Every generator takes a seed, so the same call always gives the same
+network.
+"""
+
+import numpy as np
+
+from masndo.blocks import LinearGain, Sinusoid, SumOfSinusoids
+from masndo.errors import GraphError
+
+__all__ = ["ring_graph", "grid_graph", "random_geometric_graph", "pinned",
+           "draw_agents", "large_network"]
+
+
+def ring_graph(N):
+    """The cycle of N >= 3 agents, unit weights (a networkx graph)."""
+    import networkx as nx
+    if N < 3:
+        raise GraphError(f"`N` must be >= 3 for a ring, got {N}")
+    return nx.cycle_graph(N)
+
+
+def grid_graph(rows, cols):
+    """The rows x cols grid (4-neighbour), unit weights, nodes 0..N-1."""
+    import networkx as nx
+    if rows < 1 or cols < 1 or rows * cols < 2:
+        raise GraphError(f"a grid needs at least 2 nodes, got {rows} x "
+                         f"{cols}")
+    return nx.convert_node_labels_to_integers(nx.grid_2d_graph(rows, cols))
+
+
+def random_geometric_graph(N, radius=None, seed=0, max_tries=100):
+    """A connected random geometric graph of N nodes in the unit square.
+
+    `radius` defaults to ``1.5 * sqrt(log(N) / (pi N))``, above the
+    connectivity threshold; the graph is redrawn (seed + 1, ...) until it
+    is connected, at most `max_tries` times."""
+    import networkx as nx
+    if N < 2:
+        raise GraphError(f"`N` must be >= 2, got {N}")
+    if radius is None:
+        radius = 1.5 * np.sqrt(np.log(N) / (np.pi * N))
+    for k in range(max_tries):
+        g = nx.random_geometric_graph(N, radius, seed=seed + k)
+        if nx.is_connected(g):
+            for _, _, d in g.edges(data=True):
+                d["weight"] = 1.0
+            return g
+    raise GraphError(f"no connected random geometric graph of {N} nodes "
+                     f"with radius {radius:g} in {max_tries} draws; give a "
+                     f"larger `radius`")
+
+
+def pinned(N, k=1, seed=0, weight=1.0):
+    """Pinning weights h (length N) with `k` agents, drawn at random,
+    pinned at `weight`."""
+    if not 1 <= k <= N:
+        raise GraphError(f"`k` pinned agents must be in 1..{N}, got {k}")
+    h = np.zeros(N)
+    h[np.random.default_rng(seed).choice(N, size=k, replace=False)] = weight
+    return h
+
+
+def draw_agents(N, model="paper", seed=0, spread=0.2, C=(100.0, 10.0),
+                tau=0.02, L=1.0, x0_scale=0.3, disturbance=0.3):
+    """N agents of `model` with parameters drawn around its defaults.
+
+    Each parameter is ``default * (1 + spread * U(-1, 1))``; initial
+    states ``U(-x0_scale, x0_scale)``; the disturbance at every level and
+    component a sinusoid of amplitude `disturbance`, frequency 0.5 rad/s
+    and a random phase."""
+    from masndo.models import get_model
+    from masndo.network import Agent
+    mdl = get_model(model)
+    n, m = mdl.n, mdl.m
+    rng = np.random.default_rng(seed)
+    defaults = mdl.parameter_values()
+    C = list(C) if len(C) == n else [C[0]] * n
+    agents = []
+    for _ in range(N):
+        params = {k: v * (1.0 + spread * rng.uniform(-1.0, 1.0))
+                  for k, v in defaults.items()}
+        dist = [[SumOfSinusoids([Sinusoid(disturbance, 0.5,
+                                          rng.uniform(0, 2 * np.pi))])
+                 for _ in range(m)] for _ in range(n)]
+        agents.append(Agent(model, x0=rng.uniform(-x0_scale, x0_scale,
+                                                  n * m),
+                            C=C, tau=tau, params=params,
+                            ndo=[LinearGain(L, m=m)] * n, disturbance=dist))
+    return agents
+
+
+def large_network(N, graph="ring", pinned_agents=None, seed=0, **agents):
+    """A `Network` of N agents: ``graph`` one of ``"ring"``, ``"grid"``
+    (as square as N allows), ``"geometric"``; ``pinned_agents`` defaults to
+    ``max(1, N // 100)``; keywords go to `draw_agents`."""
+    from masndo.network import Network
+    if graph == "ring":
+        g = ring_graph(N)
+    elif graph == "grid":
+        rows = int(np.floor(np.sqrt(N)))
+        while N % rows:
+            rows -= 1
+        g = grid_graph(rows, N // rows)
+    elif graph == "geometric":
+        g = random_geometric_graph(N, seed=seed)
+    else:
+        raise GraphError(f"`graph` must be 'ring', 'grid' or 'geometric', "
+                         f"not {graph!r}")
+    k = max(1, N // 100) if pinned_agents is None else pinned_agents
+    leader = [SumOfSinusoids([Sinusoid(1.0, 0.5)]),
+              SumOfSinusoids([Sinusoid.cos(1.0, 0.5)])]
+    ags = draw_agents(N, seed=seed, **agents)
+    m = ags[0].resolved("A1").model.m
+    leader = (leader * m)[:m]
+    return Network(g, ags, leader, pinning=pinned(N, k, seed))

@@ -1,0 +1,200 @@
+"""The fused fast path (masndo.fused.FusedLoop) against the interconnect.
+
+Oracle: the interconnect built from the same network (python-control's
+evaluation of the blocks).  The right-hand sides and outputs agree to
+rounding at random points; whole runs agree to a scaled error below 5 at
+rtol 1e-8 (``e = |y_f - y_i| / (atol + rtol |y_i|)``, RMS over signals,
+max over time).
+"""
+
+import numpy as np
+import pytest
+
+import masndo
+from masndo.fused import FusedLoop
+
+RTOL, ATOL = 1e-8, 1e-10
+
+
+def _ring(model, N=4, C=10.0, tau=0.01):
+    from masndo.models import get_model
+    mdl = get_model(model)
+    n, m = mdl.n, mdl.m
+    A = np.zeros((N, N))
+    for i in range(N):
+        A[i, (i + 1) % N] = A[(i + 1) % N, i] = 1.0
+    leader = [masndo.blocks.SumOfSinusoids([masndo.blocks.Sinusoid(
+        0.5, 0.5, 0.3 * l)]) for l in range(m)]
+    rng = np.random.default_rng(1)
+    dist = [[masndo.blocks.SumOfSinusoids([masndo.blocks.Sinusoid(
+        0.1, 0.3 + 0.1 * q, 0.2 * l)]) for l in range(m)] for q in range(n)]
+    agents = [masndo.Agent(model, x0=list(rng.normal(scale=0.2,
+                                                     size=n * m)),
+                           C=[C] * n, tau=tau, disturbance=dist)
+              for _ in range(N)]
+    return masndo.Network(A, agents, leader, pinning=[1] + [0] * (N - 1))
+
+
+CASES = {
+    "paper/corrected": lambda sc: sc.network,
+    "paper/paper": lambda sc: sc.with_options(protocol="paper").network,
+    "paper/no-ndo": lambda sc: sc.with_options(use_ndo=False).network,
+    "arm (n=3)": lambda sc: _ring("arm"),
+    "flexible_joint (n=4)": lambda sc: _ring("flexible_joint"),
+    "overactuated (s>m)": lambda sc: _ring("overactuated"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_same_equations_at_random_points(paper_scenario, case):
+    net = CASES[case](paper_scenario)
+    fused = FusedLoop(net)
+    with net.closed_loop() as loop:
+        sysm = loop.system
+        perm = [fused.state_labels.index(s) for s in sysm.state_labels]
+        assert sorted(perm) == list(range(fused.nstates))
+        assert fused.output_labels() == list(sysm.output_labels)
+        np.testing.assert_allclose(fused.initial_state()[perm],
+                                   loop.initial_state(), rtol=1e-12,
+                                   atol=1e-12)
+        rng = np.random.default_rng(2)
+        for _ in range(4):
+            X = rng.normal(scale=0.3, size=sysm.nstates)
+            t = rng.uniform(0.0, 10.0)
+            Xf = np.empty_like(X)
+            Xf[perm] = X
+            U = np.zeros(sysm.ninputs)
+            want = sysm.dynamics(t, X, U)
+            np.testing.assert_allclose(fused.rhs(t, Xf)[perm], want,
+                                       rtol=1e-10,
+                                       atol=1e-12 * np.abs(want).max())
+            want = sysm.output(t, X, U)
+            np.testing.assert_allclose(fused.outputs(t, Xf), want,
+                                       rtol=1e-10,
+                                       atol=1e-12 * np.abs(want).max())
+
+
+def _scaled(a, b):
+    e = np.abs(a - b) / (ATOL + RTOL * np.abs(b))
+    return np.sqrt(np.mean(e ** 2, axis=0)).max()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case, horizon", [
+    ("paper/corrected", 20.0), ("arm (n=3)", 5.0),
+    ("flexible_joint (n=4)", 5.0)])
+def test_runs_agree_with_the_interconnect(paper_scenario, case, horizon):
+    net = CASES[case](paper_scenario)
+    kw = dict(horizon=horizon, dt=0.01, rtol=RTOL, atol=ATOL,
+              t_after=min(3.0, horizon / 2))
+    fused = FusedLoop(net).simulate(**kw)
+    plain = masndo.simulate(net, **kw)
+    assert fused.labels == plain.labels
+    err = _scaled(fused.response.outputs, plain.response.outputs)
+    print(f"{case}: scaled error {err:.3g}; metrics fused "
+          f"{fused.metrics['tracking_error_max_after']:.6g}, interconnect "
+          f"{plain.metrics['tracking_error_max_after']:.6g}")
+    assert err < 5
+
+
+def test_swapped_plants_are_refused(paper_scenario, tmp_path):
+    net = paper_scenario.network.with_plants({"A2": "plant.fmu"})
+    with pytest.raises(ValueError, match="agent A2 has a swapped plant.*"
+                       "engine='interconnect'"):
+        FusedLoop(net)
+
+
+# ------------------------------------------------ large networks, engines
+
+def test_interconnect_memory_estimate(paper_scenario):
+    """The estimate matches the maps python-control builds (within 5 %)."""
+    for net in (paper_scenario.network, _ring("arm", N=6),
+                paper_scenario.with_options(protocol="paper").network):
+        with net.closed_loop() as loop:
+            s = loop.system
+            actual = 8 * (s.connect_map.size + s.input_map.size +
+                          s.output_map.size)
+        assert net.interconnect_bytes() == pytest.approx(actual, rel=0.05)
+
+
+def test_too_large_an_interconnect_is_refused_before_building():
+    import time
+    from masndo.network import _check_interconnect_memory
+    net = _ring("paper", N=300)
+    need = net.interconnect_bytes()
+    with pytest.raises(MemoryError, match="300 agents.*fused path"):
+        _check_interconnect_memory(net, available=need / 2)
+    _check_interconnect_memory(net, available=need * 2)      # fits: fine
+    big = _ring("paper", N=3000)               # ~310 GB of dense maps
+    t0 = time.perf_counter()
+    with pytest.raises(MemoryError, match="3000 agents.*GB"):
+        big.closed_loop()
+    assert time.perf_counter() - t0 < 30        # refused, nothing built
+
+
+def test_engines_from_a_scenario(paper_scenario, tmp_path):
+    import json
+    import subprocess
+    import sys
+    sc = paper_scenario
+    short = dict(horizon=1.0, t_after=0.5)
+    fused = sc.run(engine="fused", **short)
+    plain = sc.run(engine="interconnect", **short)
+    auto = sc.run(**short)                     # 4 agents: the interconnect
+    assert fused.settings["engine"] == "fused"
+    assert auto.settings["engine"] == "interconnect"
+    np.testing.assert_allclose(fused.response.outputs,
+                               plain.response.outputs, rtol=1e-5, atol=1e-7)
+    with pytest.raises(masndo.errors.ScenarioError, match="`engine`"):
+        sc.run(engine="fast")
+    with pytest.raises(masndo.errors.ScenarioError, match="remove \\[sampling"):
+        sc.with_options(step=0.01).run(engine="fused")
+    r = subprocess.run([sys.executable, "-m", "masndo", "simulate", "paper",
+                        "--engine", "fused", "--out", str(tmp_path / "o"),
+                        "--quiet"], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "fused engine" in r.stdout
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert m["settings"]["engine"] == "fused"
+    assert m["tracking_error_max_after"] == pytest.approx(0.00383, rel=0.01)
+
+
+# ------------------------------------------------ generators
+
+@pytest.mark.parametrize("graph", ["ring", "grid", "geometric"])
+def test_generated_networks_are_valid_and_fused(graph):
+    """Generated graphs pass the graph checks (symmetric, every agent
+    reached from a pinned one), agents differ in their parameters, and the
+    fused loop equals the interconnect on them at a random point."""
+    from masndo.generators import large_network
+    net = large_network(12, graph=graph, pinned_agents=2, seed=3)
+    top = net.topology
+    assert top.N == 12 and np.count_nonzero(top.h) == 2
+    np.testing.assert_array_equal(top.A, top.A.T)
+    c = {a.params["c"] for a in net.agents} if "c" in net.agents[0].params \
+        else {tuple(sorted(a.params.items())) for a in net.agents}
+    assert len(c) == 12                          # heterogeneous
+    again = large_network(12, graph=graph, pinned_agents=2, seed=3)
+    np.testing.assert_array_equal(again.topology.A, top.A)   # same seed
+    fused = FusedLoop(net)
+    with net.closed_loop() as loop:
+        sysm = loop.system
+        perm = [fused.state_labels.index(s) for s in sysm.state_labels]
+        X = np.random.default_rng(0).normal(scale=0.3, size=sysm.nstates)
+        Xf = np.empty_like(X)
+        Xf[perm] = X
+        want = sysm.dynamics(0.7, X, np.zeros(sysm.ninputs))
+        np.testing.assert_allclose(fused.rhs(0.7, Xf)[perm], want,
+                                   rtol=1e-10, atol=1e-12 * abs(want).max())
+
+
+def test_generator_errors():
+    from masndo.errors import GraphError
+    from masndo.generators import large_network, pinned, random_geometric_graph
+    with pytest.raises(GraphError, match="`graph` must be"):
+        large_network(10, graph="star")
+    with pytest.raises(GraphError, match="`k` pinned agents"):
+        pinned(5, 6)
+    with pytest.raises(GraphError, match="larger `radius`"):
+        random_geometric_graph(50, radius=0.01, max_tries=3)
