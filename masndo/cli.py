@@ -11,6 +11,7 @@
     masndo verify-fmu MODEL FILE.fmu [--scenario S] [--agents A1,A2] [--tol]
     masndo sample-study SCENARIO --steps H1,H2,... --out DIR [--fmu FILE.fmu]
     masndo linearize SCENARIO --times T1,T2,... | START:STOP:STEP --out DIR
+    masndo bench [--sizes 10,100,1000,10000] [--runs 1000] [--horizon 20]
 
 ``SCENARIO`` is a TOML file or the name of a shipped scenario (``paper``).
 Any masndo error (a bad scenario file, a bad graph, a simulation that blows
@@ -238,6 +239,24 @@ def build_parser():
     p.add_argument("--quiet", action="store_true",
                    help="no progress on stderr")
     p.set_defaults(func=_cmd_linearize)
+
+    p = sub.add_parser(
+        "bench", help="the fast-path benchmark: fused against interconnect, "
+                      "large networks, a Monte Carlo batch",
+        description="Run the paper scenario on the plain interconnect, the "
+                    "one-pass interconnect and the fused path; rings of N "
+                    "followers on the fused path; and a Monte Carlo of the "
+                    "paper scenario as one fused batch.  Each case runs in "
+                    "its own process; prints wall time, evaluations, time "
+                    "per evaluation, peak memory, ratios and the growth "
+                    "exponent in N.  The full default takes a few minutes.")
+    p.add_argument("--sizes", default="10,100,1000,10000", metavar="N,...",
+                   help="ring sizes (default 10,100,1000,10000)")
+    p.add_argument("--runs", type=int, default=1000, metavar="R",
+                   help="Monte Carlo runs (default 1000; 0 skips)")
+    p.add_argument("--horizon", type=float, default=20.0,
+                   help="simulated time of every case (default 20 s)")
+    p.set_defaults(func=_cmd_bench)
     return parser
 
 
@@ -516,6 +535,25 @@ def _cmd_linearize(args):
         for m in sorted(set(lin.methods.values()))))
     print(f"wrote linearization.npz, eigenvalues.png, linearization.json to "
           f"{target.path}")
+    return 0
+
+
+def _cmd_bench(args):
+    from masndo.bench import run_bench
+    from masndo.errors import ScenarioError
+    try:
+        sizes = [int(v) for v in args.sizes.split(",") if v.strip()]
+    except ValueError:
+        raise ScenarioError(f"--sizes {args.sizes!r} must be integers "
+                            f"separated by commas, e.g. 10,100,1000") \
+            from None
+    if not sizes or min(sizes) < 3:
+        raise ScenarioError(f"--sizes {args.sizes!r}: every ring needs at "
+                            f"least 3 agents")
+    if args.runs < 0 or not args.horizon > 3.0:
+        raise ScenarioError("--runs must be >= 0 and --horizon > 3 s (the "
+                            "metrics start at t = 3 s)")
+    run_bench(sizes, args.runs, args.horizon)
     return 0
 
 

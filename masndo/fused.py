@@ -114,13 +114,30 @@ class _Group:
         n, m, s = model.n, model.m, model.s
         self.n, self.m, self.s = n, m, s
         self.P = self.vm.params(agents)
-        self.C = [np.stack([a.C[q] for a in agents]) for q in range(n)]
+        # a G^q that depends on the parameters only is inverted once here
+        self.Ginv, self.Gc = [], []
+        for q in range(1, n + 1):
+            if not self.vm.G_constant[q - 1]:
+                self.Ginv.append(None)
+                self.Gc.append(None)
+                continue
+            Gc = self.vm.G(q, np.zeros((q * m, self.N)), self.P)
+            self.Gc.append(Gc)                                # (m, k, N)
+            G = np.moveaxis(Gc, -1, 0)                        # (N, m, k)
+            if G.shape[1] == G.shape[2]:
+                inv = np.linalg.inv(G)                        # (N, k, m)
+            else:
+                Gt = np.swapaxes(G, 1, 2)
+                inv = Gt @ np.linalg.inv(G @ Gt)
+            self.Ginv.append(np.moveaxis(inv, 0, -1))         # (k, m, N)
+        self.C = [np.stack([a.C[q] for a in agents], axis=-1)
+                  for q in range(n)]                          # (m, m, N)
         self.tau = [np.stack([a.tau[q] for a in agents]).T
                     for q in range(n - 1)]                    # (m, N)
         self.use_ndo = use_ndo
         if use_ndo:
-            self.L = [np.stack([a.ndo[q].L_matrix for a in agents])
-                      for q in range(n)]                      # (N, m, m)
+            self.L = [np.stack([a.ndo[q].L_matrix for a in agents],
+                               axis=-1) for q in range(n)]    # (m, m, N)
             self.p = [np.stack([a.ndo[q].p for a in agents]).T
                       for q in range(n)]                      # (m, N)
         # the disturbances: sums of sinusoids, padded to one term count
@@ -144,10 +161,22 @@ class _Group:
         self.n_abar = (n - 1) * m
         self.nstates = (self.n_plant + self.n_eta + self.n_abar) * self.N
 
+    def G(self, q, xbar):
+        """``G^q`` of every agent, (m, k, N); computed once if constant."""
+        Gc = self.Gc[q - 1]
+        return Gc if Gc is not None else self.vm.G(q, xbar, self.P)
+
+    def solve(self, q, G, rhs):
+        """``(G^q)^-1 rhs`` (``(G^n)^+ rhs`` for s > m): the inverse
+        computed once for a constant G^q."""
+        inv = self.Ginv[q - 1]
+        if inv is not None:
+            return _matvec(inv, rhs)
+        return _solve(G, rhs)
+
     def disturbance(self, t):
-        return np.einsum("rkn,rkn->rn", self.d_amp,
-                         np.sin(self.d_freq * t + self.d_phase)) + \
-            self.d_offset
+        return (self.d_amp * np.sin(self.d_freq * t + self.d_phase)).sum(
+            axis=1) + self.d_offset
 
     def split(self, X):
         """The group's state block as (plant, eta, abar), each (rows, N)."""
@@ -159,7 +188,7 @@ class _Group:
         return plant, eta, abar
 
 
-def _solve(G, rhs, final, s, m):
+def _solve(G, rhs):
     """``G^-1 rhs`` (square) or ``G^+ rhs`` (q = n with s > m), batched:
     G (m, k, N), rhs (m, N) -> (k, N)."""
     Gt = np.moveaxis(G, -1, 0)                          # (N, m, k)
@@ -172,13 +201,13 @@ def _solve(G, rhs, final, s, m):
 
 
 def _matvec(M, v):
-    """Batched ``M @ v``: M (N, a, b), v (b, N) -> (a, N)."""
-    return np.einsum("nab,bn->an", M, v)
+    """Batched ``M @ v``: M (a, b, N), v (b, N) -> (a, N)."""
+    return (M * v[None, :, :]).sum(axis=1)
 
 
 def _tmatvec(G, v):
     """Batched ``G^T @ v``: G (m, k, N), v (m, N) -> (k, N)."""
-    return np.einsum("mkn,mn->kn", G, v)
+    return (G * v[:, None, :]).sum(axis=0)
 
 
 # -- the fused loop ------------------------------------------------------------
@@ -278,11 +307,10 @@ class FusedLoop:
             else:
                 Dhat = [np.zeros((m, g.N)) for _ in range(n)]
             F1 = g.vm.F(1, plant[:m], g.P)
-            G1 = g.vm.G(1, plant[:m], g.P)
+            G1 = g.G(1, plant[:m])
             Dhat1[:, g.index] = Dhat[0]
             if self.protocol == "corrected":
-                v[:, g.index] = F1 + np.einsum("mkn,kn->mn", G1, xs[1]) + \
-                    Dhat[0]
+                v[:, g.index] = F1 + _matvec(G1, xs[1]) + Dhat[0]
             work.append((g, plant, eta, abar, xs, Dhat, F1, G1))
         feed = (self.A @ v.T).T + self.h * dyr[:, None] \
             if self.protocol == "corrected" else None
@@ -296,13 +324,12 @@ class FusedLoop:
             Cz = _matvec(g.C[0], zi)
             if self.protocol == "corrected":
                 b = self.b[idx]
-                alpha1 = _solve(G1, -F1 - Dhat[0] + (feed[:, idx] - Cz) / b,
-                                False, g.s, m)
+                alpha1 = g.solve(1, G1, -F1 - Dhat[0] +
+                                 (feed[:, idx] - Cz) / b)
                 c = b * _tmatvec(G1, zi)
             else:
                 w = zi + self.h[idx] * yr[:, None]
-                alpha1 = -_solve(G1, _matvec(g.C[0], w) + F1 + Dhat[0],
-                                 False, g.s, m)
+                alpha1 = -g.solve(1, G1, _matvec(g.C[0], w) + F1 + Dhat[0])
                 c = _tmatvec(G1, w)
             alphas = [alpha1]
             zs = []
@@ -316,9 +343,9 @@ class FusedLoop:
                 zq = xs[q - 1] - abars[q - 2]
                 zs.append(zq)
                 Fq = g.vm.F(q, xbar, g.P)
-                Gq = g.vm.G(q, xbar, g.P)
+                Gq = g.G(q, xbar)
                 rhs = -_matvec(g.C[q - 1], zq) - c - Fq - Dhat[q - 1] + dab
-                vq = _solve(Gq, rhs, q == n, g.s, m)
+                vq = g.solve(q, Gq, rhs)
                 if q < n:
                     alphas.append(vq)
                     c = _tmatvec(Gq, zq)
@@ -330,10 +357,10 @@ class FusedLoop:
             for q in range(1, n + 1):
                 xbar = plant[:q * m]
                 Fq = F1 if q == 1 else g.vm.F(q, xbar, g.P)
-                Gq = G1 if q == 1 else g.vm.G(q, xbar, g.P)
+                Gq = G1 if q == 1 else g.G(q, xbar)
                 dF = g.vm.DeltaF(q, xbar, g.P)
                 dq = d[(q - 1) * m:q * m]
-                Gn = np.einsum("mkn,kn->mn", Gq, nxt[q - 1])
+                Gn = _matvec(Gq, nxt[q - 1])
                 dx.append(Fq + Gn + dF + dq)
                 D.append(dF + dq)
                 if self.use_ndo:

@@ -62,13 +62,21 @@ def random_geometric_graph(N, radius=None, seed=0, max_tries=100):
                      f"larger `radius`")
 
 
-def pinned(N, k=1, seed=0, weight=1.0):
-    """Pinning weights h (length N) with `k` agents, drawn at random,
-    pinned at `weight`."""
+def pinned(N, k=1, seed=0, weight=1.0, spacing="random"):
+    """Pinning weights h (length N) with `k` agents pinned at `weight`:
+    drawn at random (``spacing="random"``) or every N/k-th agent
+    (``"even"``)."""
     if not 1 <= k <= N:
         raise GraphError(f"`k` pinned agents must be in 1..{N}, got {k}")
     h = np.zeros(N)
-    h[np.random.default_rng(seed).choice(N, size=k, replace=False)] = weight
+    if spacing == "even":
+        h[np.round(np.arange(k) * N / k).astype(int)] = weight
+    elif spacing == "random":
+        h[np.random.default_rng(seed).choice(N, size=k, replace=False)] = \
+            weight
+    else:
+        raise GraphError(f"`spacing` must be 'random' or 'even', not "
+                         f"{spacing!r}")
     return h
 
 
@@ -101,10 +109,12 @@ def draw_agents(N, model="paper", seed=0, spread=0.2, C=(100.0, 10.0),
     return agents
 
 
-def large_network(N, graph="ring", pinned_agents=None, seed=0, **agents):
+def large_network(N, graph="ring", pinned_agents=None, seed=0,
+                  spacing="random", **agents):
     """A `Network` of N agents: ``graph`` one of ``"ring"``, ``"grid"``
     (as square as N allows), ``"geometric"``; ``pinned_agents`` defaults to
-    ``max(1, N // 100)``; keywords go to `draw_agents`."""
+    ``max(1, N // 100)``, placed as `pinned` places them (`spacing`);
+    keywords go to `draw_agents`."""
     from masndo.network import Network
     if graph == "ring":
         g = ring_graph(N)
@@ -124,4 +134,5 @@ def large_network(N, graph="ring", pinned_agents=None, seed=0, **agents):
     ags = draw_agents(N, seed=seed, **agents)
     m = ags[0].resolved("A1").model.m
     leader = (leader * m)[:m]
-    return Network(g, ags, leader, pinning=pinned(N, k, seed))
+    return Network(g, ags, leader, pinning=pinned(N, k, seed,
+                                                 spacing=spacing))

@@ -12,6 +12,7 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sps
 
 from masndo.errors import GraphError
 
@@ -23,6 +24,37 @@ _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9]*$")
 def default_names(N):
     """``['A1', ..., 'AN']``."""
     return [f"A{i + 1}" for i in range(N)]
+
+
+#: networkx graphs of this many nodes or more are held sparse.
+SPARSE_FROM = 1000
+
+
+def _sparse_problems(A):
+    """The graph checks of `Topology.from_graph` for a sparse A."""
+    problems = []
+    if not np.all(np.isfinite(A.data)):
+        return ["`graph`: weights must be finite"]
+    coo = A.tocoo()
+    neg = np.flatnonzero(coo.data < 0)
+    if neg.size:
+        k = neg[0]
+        problems.append(f"`graph`: weights must be >= 0, got "
+                        f"a[{coo.row[k]},{coo.col[k]}] = {coo.data[k]}")
+    diag = A.diagonal()
+    if np.any(diag != 0):
+        i = int(np.flatnonzero(diag)[0])
+        problems.append(f"`graph`: the diagonal must be zero (no "
+                        f"self-loops), got a[{i},{i}] = {diag[i]}")
+    asym = (A - A.T).tocoo()
+    scale = max(1.0, float(np.abs(A.data).max()) if A.nnz else 1.0)
+    bad = np.flatnonzero(np.abs(asym.data) > 1e-12 * scale)
+    if bad.size:
+        i, j = asym.row[bad[0]], asym.col[bad[0]]
+        problems.append(f"`graph`: the graph must be undirected (A "
+                        f"symmetric), got a[{i},{j}] = {A[i, j]} but "
+                        f"a[{j},{i}] = {A[j, i]}")
+    return problems
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,11 +93,17 @@ class Topology:
                                  "given; the scheme needs an undirected graph"
                                  " (use graph.to_undirected())")
             nodes = list(graph.nodes)
-            A = nx.to_numpy_array(graph, nodelist=nodes, weight="weight",
-                                  dtype=float)
+            if len(nodes) >= SPARSE_FROM:
+                A = sps.csr_array(nx.to_scipy_sparse_array(
+                    graph, nodelist=nodes, weight="weight", dtype=float))
+            else:
+                A = nx.to_numpy_array(graph, nodelist=nodes, weight="weight",
+                                      dtype=float)
             if pinning is None:
                 pinning = {v: graph.nodes[v].get("pinning", 0.0)
                            for v in nodes}
+        elif sps.issparse(graph):
+            A = sps.csr_array(graph, dtype=float)
         else:
             try:
                 A = np.array(graph, dtype=float)
@@ -89,7 +127,9 @@ class Topology:
         if len(set(names)) != len(names):
             problems.append(f"`names`: duplicate agent names in {names}")
         h = cls._pinning(pinning, N, nodes, names, problems)
-        if not np.all(np.isfinite(A)):
+        if sps.issparse(A):
+            problems += _sparse_problems(A)
+        elif not np.all(np.isfinite(A)):
             problems.append("`graph`: weights must be finite")
         else:
             if np.any(A < 0):
@@ -149,6 +189,11 @@ class Topology:
 
     def _unpinned_agents(self):
         N = len(self.names)
+        if sps.issparse(self.A):
+            from scipy.sparse.csgraph import connected_components
+            _, comp = connected_components(self.A, directed=False)
+            ok = set(comp[self.h > 0].tolist())
+            return [self.names[i] for i in range(N) if comp[i] not in ok]
         seen = set(np.flatnonzero(self.h > 0).tolist())
         stack = list(seen)
         while stack:
@@ -166,9 +211,14 @@ class Topology:
         return len(self.names)
 
     @property
+    def sparse(self):
+        """True if `A` is held as a scipy sparse array (large graphs)."""
+        return sps.issparse(self.A)
+
+    @property
     def degree(self):
         """``d_i = sum_j a_ij``."""
-        return self.A.sum(axis=1)
+        return np.asarray(self.A.sum(axis=1)).ravel()
 
     @property
     def b(self):
@@ -177,20 +227,33 @@ class Topology:
 
     @property
     def laplacian(self):
-        """``L = diag(d) - A``."""
+        """``L = diag(d) - A`` (sparse for a sparse graph)."""
+        if self.sparse:
+            return sps.csr_array(sps.diags_array(self.degree) - self.A)
         return np.diag(self.degree) - self.A
 
     @property
     def Ltilde(self):
         """``L + H``."""
+        if self.sparse:
+            return sps.csr_array(self.laplacian + sps.diags_array(self.h))
         return self.laplacian + np.diag(self.h)
 
     @property
     def lambda_max_delta(self):
         """``lambda_max(Ltilde^{-1}) = 1 / lambda_min(L + H)``."""
+        if self.sparse:
+            from scipy.sparse.linalg import eigsh
+            lam = eigsh(self.Ltilde.tocsc(), k=1, sigma=0.0, which="LM",
+                        return_eigenvectors=False)[0]
+            return 1.0 / float(lam)
         return 1.0 / np.linalg.eigvalsh(self.Ltilde).min()
 
     def neighbours(self, i):
         """``{name_j: a_ij}`` for the neighbours of agent ``i`` (index)."""
+        if self.sparse:
+            row = self.A[[i], :].tocsr()
+            return {self.names[j]: float(v)
+                    for j, v in zip(row.indices, row.data) if v > 0}
         return {self.names[j]: float(self.A[i, j])
                 for j in np.flatnonzero(self.A[i] > 0)}

@@ -198,3 +198,56 @@ def test_generator_errors():
         pinned(5, 6)
     with pytest.raises(GraphError, match="larger `radius`"):
         random_geometric_graph(50, radius=0.01, max_tries=3)
+
+
+# ------------------------------------------------ batches
+
+def test_batch_metrics_are_the_separate_runs(paper_scenario):
+    """Three Monte Carlo draws simulated as one fused system give each
+    run's metrics as simulating it alone (metrics computed there from the
+    full outputs by masndo.metrics), to the solver's tolerance."""
+    from masndo.batch import monte_carlo, simulate_batch
+    nets, draws = monte_carlo(paper_scenario, 3, seed=1, gain=0.1)
+    kw = dict(horizon=4.0, dt=0.01, rtol=1e-9, atol=1e-11, t_after=2.0)
+    batch = simulate_batch(nets, draws=draws, **kw)
+    assert len(batch) == 3 and batch.draws[2]["run"] == 2
+    for r, net in enumerate(nets):
+        alone = FusedLoop(net).simulate(**kw).metrics
+        for key in ("tracking_error_max_after", "consensus_error_max_after",
+                    "u_max_after", "ndo_error_rms_after"):
+            assert batch.metrics[r][key] == pytest.approx(alone[key],
+                                                          rel=1e-6), key
+        assert batch.metrics[r]["settling_time_1pct"] == pytest.approx(
+            alone["settling_time_1pct"], abs=0.011)
+    # the draws differ, and the same seed draws the same runs
+    assert len(set(batch.column("tracking_error_max_after"))) == 3
+    again, _ = monte_carlo(paper_scenario, 3, seed=1, gain=0.1)
+    np.testing.assert_array_equal(again[2].agents[1].x0, nets[2].agents[1].x0)
+
+
+def test_batch_refuses_different_leaders_and_protocols(paper_scenario):
+    from masndo.batch import simulate_batch
+    a = paper_scenario.network
+    b = paper_scenario.with_options(protocol="paper").network
+    with pytest.raises(ValueError, match="same protocol"):
+        simulate_batch([a, b], horizon=1.0)
+    c = _ring("paper", N=4)
+    with pytest.raises(ValueError, match="same leader"):
+        simulate_batch([a, c], horizon=1.0)
+    with pytest.raises(ValueError, match="`networks` is empty"):
+        simulate_batch([], horizon=1.0)
+
+
+def test_cli_bench_runs_and_refuses_bad_input():
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "masndo", "bench", "--sizes",
+                        "10,30", "--runs", "2", "--horizon", "3.5"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    for part in ("interconnect, python-control sweeps", "fused vs plain",
+                 "growth exponent", "2 runs as one fused batch"):
+        assert part in r.stdout, part
+    r = subprocess.run([sys.executable, "-m", "masndo", "bench", "--sizes",
+                        "ten"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--sizes 'ten'" in r.stderr

@@ -143,3 +143,64 @@ def test_lambda_max_delta_of_the_paper_graph():
         == 4.414
     np.testing.assert_array_equal(top.b, [1, 3, 2, 1])
     assert top.neighbours(1) == {"A1": 1.0, "A3": 1.0}
+
+
+# -- sparse graphs (large networks) -------------------------------------------
+
+def _weighted_graph():
+    rng = np.random.default_rng(4)
+    N = 30
+    A = np.zeros((N, N))
+    for i in range(N):
+        for j in (i + 1, i + 3):
+            if j < N:
+                A[i, j] = A[j, i] = rng.uniform(0.5, 2.0)
+    h = np.zeros(N)
+    h[[0, 17]] = [1.0, 0.5]
+    return A, h
+
+
+def test_sparse_graph_matches_the_dense_one():
+    import scipy.sparse as sps
+    A, h = _weighted_graph()
+    dense = Topology.from_graph(A, h)
+    sparse = Topology.from_graph(sps.csr_array(A), h)
+    assert sparse.sparse and not dense.sparse
+    np.testing.assert_allclose(sparse.degree, dense.degree)
+    np.testing.assert_allclose(sparse.laplacian.toarray(), dense.laplacian)
+    np.testing.assert_allclose(sparse.Ltilde.toarray(), dense.Ltilde)
+    assert sparse.lambda_max_delta == pytest.approx(dense.lambda_max_delta,
+                                                    rel=1e-10)
+    for i in (0, 5, 29):
+        assert sparse.neighbours(i) == dense.neighbours(i)
+
+
+def test_large_networkx_graph_is_held_sparse():
+    from masndo.graph import SPARSE_FROM
+    g = nx.cycle_graph(SPARSE_FROM)
+    top = Topology.from_graph(g, {0: 1.0})
+    assert top.sparse and top.A.nnz == 2 * SPARSE_FROM
+    assert top.neighbours(0) == {"A2": 1.0, f"A{SPARSE_FROM}": 1.0}
+
+
+@pytest.mark.parametrize("edit, says", [
+    (lambda A: A.__setitem__((0, 1), 5.0), "must be undirected"),
+    (lambda A: (A.__setitem__((0, 1), -1.0), A.__setitem__((1, 0), -1.0)),
+     "weights must be >= 0"),
+    (lambda A: A.__setitem__((2, 2), 1.0), "diagonal must be zero"),
+    (lambda A: A.__setitem__((3, 4), np.inf), "must be finite"),
+])
+def test_sparse_graph_errors(edit, says):
+    import scipy.sparse as sps
+    A, h = _weighted_graph()
+    edit(A)
+    with pytest.raises(GraphError, match=says):
+        Topology.from_graph(sps.csr_array(A), h)
+
+
+def test_sparse_graph_unreached_agents_are_named():
+    import scipy.sparse as sps
+    A, h = _weighted_graph()
+    A[:, 29] = A[29, :] = 0.0                 # agent A30 cut off
+    with pytest.raises(GraphError, match=r"\['A30'\]"):
+        Topology.from_graph(sps.csr_array(A), h)

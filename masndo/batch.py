@@ -1,0 +1,204 @@
+"""Many independent runs of one scenario as one fused system.
+
+`simulate_batch(networks)` joins independent networks that share a leader
+into one network (the disjoint union of their graphs: a block-diagonal
+adjacency) and simulates it once on the fused path (`masndo.fused`), so
+the solver and the vectorised right-hand side serve every run together;
+the metrics of each run (the keys of `masndo.metrics`) are accumulated
+over the output times without keeping the outputs.  Agents of run r are
+named ``R<r>A<i>``.  The joint solver takes the steps the fastest run
+needs, so each run is integrated at least as finely as alone.
+
+`monte_carlo(scenario, runs, seed, ...)` draws the networks: disturbance
+amplitudes and phases, initial states and gains perturbed around the
+scenario's.
+"""
+
+import copy
+import time as _time
+
+import numpy as np
+import scipy.sparse as sps
+from scipy.integrate import solve_ivp
+
+from masndo.blocks import Sinusoid, SumOfSinusoids
+from masndo.errors import SimulationError
+from masndo.metrics import METRIC_KEYS, SETTLING_BAND
+
+__all__ = ["simulate_batch", "monte_carlo", "BatchResult"]
+
+
+class BatchResult:
+    """Per-run metrics of a batch.
+
+    Attributes
+    ----------
+    metrics : list of dict
+        One dict per run, with the `masndo.metrics` keys.
+    settings : dict
+        Solver settings, wall time, right-hand-side evaluations.
+    draws : list of dict or None
+        What `monte_carlo` drew for each run.
+    """
+
+    def __init__(self, metrics, settings, draws=None):
+        self.metrics, self.settings, self.draws = metrics, settings, draws
+
+    def __len__(self):
+        return len(self.metrics)
+
+    def column(self, key):
+        """One metric over the runs, as an array (NaN where None)."""
+        return np.array([np.nan if m[key] is None else m[key]
+                         for m in self.metrics], dtype=float)
+
+
+def union_network(networks):
+    """The disjoint union of `networks` (same leader, same protocol and
+    NDO setting) as one `Network`; agents of run r named ``R<r>A<i>``."""
+    from masndo.network import Network
+    if not networks:
+        raise ValueError("`networks` is empty; give at least one network")
+    first = networks[0]
+    for r, net in enumerate(networks):
+        if net.protocol != first.protocol or net.use_ndo != first.use_ndo:
+            raise ValueError(f"run {r}: every network of a batch must have "
+                             f"the same protocol and NDO setting")
+        if net.leader != first.leader:
+            raise ValueError(f"run {r}: every network of a batch must "
+                             f"follow the same leader")
+    blocks, agents, h, names = [], [], [], []
+    for r, net in enumerate(networks):
+        top = net.topology
+        blocks.append(sps.csr_array(top.A) if not top.sparse else top.A)
+        agents += copy.copy(net.agents)
+        h.append(np.asarray(top.h))
+        names += [f"R{r}A{i + 1}" for i in range(top.N)]
+    A = sps.csr_array(sps.block_diag(blocks, format="csr"))
+    return Network(A, agents, first.leader, pinning=np.concatenate(h),
+                   names=names, protocol=first.protocol,
+                   use_ndo=first.use_ndo)
+
+
+def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
+                   rtol=1e-6, atol=1e-8, t_after=3.0, max_state=1e6,
+                   draws=None):
+    """Simulate independent runs together; returns a `BatchResult`."""
+    from masndo.fused import FusedLoop
+    union = union_network(networks)
+    fused = FusedLoop(union)
+    sizes = [net.topology.N for net in networks]
+    run_of = np.repeat(np.arange(len(networks)), sizes)
+    timepts = np.linspace(0.0, horizon, int(round(horizon / dt)) + 1)
+    calls = [0]
+
+    def f(t, x):
+        calls[0] += 1
+        return fused.rhs(t, x)
+
+    def blown(t, x):
+        return max_state - np.max(np.abs(x))
+    blown.terminal = True
+    t0 = _time.perf_counter()
+    sol = solve_ivp(f, (0.0, horizon), fused.initial_state(), method=method,
+                    t_eval=timepts, rtol=rtol, atol=atol, events=blown)
+    if sol.status == 1 or not sol.success:
+        t_bad = float(sol.t_events[0][0]) if sol.status == 1 else \
+            float(sol.t[-1])
+        raise SimulationError(
+            f"the batch stopped at t = {t_bad:.6g} s ({sol.message}); a run "
+            f"blew up or the solver failed: simulate the runs separately "
+            f"to find it", time=t_bad)
+    metrics = _metrics(fused, sol, run_of, len(networks), t_after)
+    settings = dict(horizon=horizon, dt=dt, method=method, rtol=rtol,
+                    atol=atol, engine="fused batch", runs=len(networks),
+                    elapsed_s=_time.perf_counter() - t0,
+                    rhs_evaluations=calls[0])
+    return BatchResult(metrics, settings, draws)
+
+
+def _metrics(fused, sol, run_of, runs, t_after):
+    """`masndo.metrics.compute_metrics` per run, accumulated over the
+    output times."""
+    t = sol.t
+    if not np.any(t >= t_after):
+        raise ValueError(f"`t_after` = {t_after} is beyond the horizon "
+                         f"{t[-1]}; choose t_after < horizon")
+    N = fused.N
+    e_max = np.zeros(N)
+    z_max = np.zeros(N)
+    u_max = np.zeros(N)
+    sq = np.zeros(N)
+    count = np.zeros(N)
+    last_out = np.full(N, -1)
+    for k, tk in enumerate(t):
+        sig = fused.signals(tk, sol.y[:, k])
+        e = np.abs(sig["e"]).max(axis=0)
+        last_out[e > SETTLING_BAND] = k
+        if tk < t_after:
+            continue
+        e_max = np.maximum(e_max, e)
+        z_max = np.maximum(z_max, np.abs(sig["z1"]).max(axis=0))
+        for (idx, u), (_, Dhat), (_, D) in zip(sig["per"]["u"],
+                                                sig["per"]["Dhat"],
+                                                sig["per"]["D"]):
+            u_max[idx] = np.maximum(u_max[idx], np.abs(u).max(axis=0))
+            err = np.concatenate(D) - np.concatenate(Dhat)
+            sq[idx] += np.sum(err ** 2, axis=0)
+            count[idx] += err.shape[0]
+    out = []
+    for r in range(runs):
+        sel = run_of == r
+        last = int(last_out[sel].max())
+        settle = None if last == len(t) - 1 else \
+            float(t[0]) if last < 0 else float(t[last + 1])
+        out.append({
+            "tracking_error_max_after": float(e_max[sel].max()),
+            "consensus_error_max_after": float(z_max[sel].max()),
+            "settling_time_1pct": settle,
+            "u_max_after": float(u_max[sel].max()),
+            "ndo_error_rms_after": float(np.sqrt(sq[sel].sum() /
+                                                 count[sel].sum())),
+            "t_after": float(t_after),
+        })
+    assert all(set(METRIC_KEYS) <= set(m) for m in out)
+    return out
+
+
+def monte_carlo(scenario, runs, seed=0, amplitude=0.2, phase=np.pi,
+                x0=0.05, gain=0.0):
+    """`runs` networks drawn around `scenario`'s, and what was drawn.
+
+    Every disturbance term's amplitude is scaled by ``1 + amplitude *
+    U(-1, 1)`` and its phase shifted by ``phase * U(-1, 1)``; every initial
+    state moved by ``x0 * N(0, 1)``; every gain C^q scaled by ``1 + gain *
+    U(-1, 1)`` (one factor per agent and level).
+
+    Returns
+    -------
+    (list of Network, list of dict)
+    """
+    from masndo.network import Agent, Network
+    rng = np.random.default_rng(seed)
+    net = scenario.network
+    nets, draws = [], []
+    for r in range(runs):
+        agents, drawn = [], {"run": r, "x0": [], "gain": []}
+        for ag in net.agents:
+            dist = [[SumOfSinusoids(
+                [Sinusoid(t.amplitude * (1 + amplitude * rng.uniform(-1, 1)),
+                          t.frequency,
+                          t.phase + phase * rng.uniform(-1, 1))
+                 for t in sig.terms], sig.offset) for sig in level]
+                for level in ag.disturbance]
+            dx = x0 * rng.normal(size=ag.x0.size)
+            g = 1 + gain * rng.uniform(-1, 1, size=len(ag.C))
+            drawn["x0"].append(dx.tolist())
+            drawn["gain"].append(g.tolist())
+            agents.append(Agent(ag.model, ag.x0 + dx,
+                                [c * gq for c, gq in zip(ag.C, g)], ag.tau,
+                                ag.ndo, dist, ag.params, ag.Dhat0))
+        nets.append(Network(net.topology, agents, net.leader,
+                            protocol=net.protocol, use_ndo=net.use_ndo))
+        draws.append(drawn)
+    return nets, draws

@@ -1,0 +1,162 @@
+"""The fast-path benchmark (``masndo bench``), measured side by side.
+
+Cases, each run in its own worker process so its peak memory is its own
+(``ru_maxrss``):
+
+1. the paper scenario, 20 s, RK45 rtol 1e-6: the plain interconnect
+   (python-control's sweeps), the interconnect as masndo runs it (one
+   pass per evaluation) and the fused loop;
+2. rings of N paper followers (every tenth agent pinned, parameters drawn
+   20 % around the defaults; output step 0.1 s), fused, for each N;
+3. a Monte Carlo of the paper scenario (disturbance amplitudes and phases,
+   initial states), all runs as one fused batch.
+
+For each: wall time, right-hand-side evaluations, time per evaluation,
+peak memory; then the ratios and the growth exponent of the cost per
+evaluation in N.
+"""
+
+import concurrent.futures as cf
+import resource
+import sys
+import time
+
+import numpy as np
+
+__all__ = ["run_bench"]
+
+
+def _peak_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _case_paper(kind, horizon):
+    import masndo
+    from masndo.fused import FusedLoop
+    sim_module = sys.modules["masndo.simulate"]
+    sc = masndo.load_scenario("paper")
+    settings = {**sc.simulation, "horizon": horizon}
+    t0 = time.perf_counter()
+    if kind == "fused":
+        res = FusedLoop(sc.network).simulate(**settings)
+        n = res.settings["rhs_evaluations"]
+    else:
+        if kind == "plain":                       # python-control's sweeps
+            sim_module._one_pass = lambda loop: None
+        calls = [0]
+        with sc.network.closed_loop() as loop:
+            fast = sim_module._one_pass(loop)
+            target = fast if fast is not None else loop.system
+            name = "update" if fast is not None else "_rhs"
+            orig = getattr(target, name)
+
+            def counted(t, x, u):
+                calls[0] += 1
+                return orig(t, x, u)
+            setattr(target, name, counted)
+            if fast is not None:
+                sim_module._one_pass = lambda lp: fast
+            res = masndo.simulate(loop, **settings)
+        n = calls[0]
+    return {"wall": time.perf_counter() - t0, "evals": n,
+            "peak_mb": _peak_mb(),
+            "tracking": res.metrics["tracking_error_max_after"]}
+
+
+def _case_ring(N, horizon):
+    from masndo.fused import FusedLoop
+    from masndo.generators import large_network
+    t0 = time.perf_counter()
+    net = large_network(N, graph="ring", seed=0, pinned_agents=N // 10,
+                        spacing="even")
+    fused = FusedLoop(net)
+    t_build = time.perf_counter() - t0
+    res = fused.simulate(horizon=horizon, dt=0.1, t_after=min(3.0,
+                                                              horizon / 2))
+    return {"wall": time.perf_counter() - t0, "build": t_build,
+            "evals": res.settings["rhs_evaluations"],
+            "solve": res.settings["elapsed_s"], "peak_mb": _peak_mb(),
+            "tracking": res.metrics["tracking_error_max_after"]}
+
+
+def _case_monte_carlo(runs, horizon):
+    import masndo
+    from masndo.batch import monte_carlo, simulate_batch
+    t0 = time.perf_counter()
+    sc = masndo.load_scenario("paper")
+    nets, draws = monte_carlo(sc, runs, seed=0)
+    res = simulate_batch(nets, horizon=horizon, draws=draws,
+                         t_after=min(3.0, horizon / 2))
+    track = res.column("tracking_error_max_after")
+    return {"wall": time.perf_counter() - t0,
+            "evals": res.settings["rhs_evaluations"], "peak_mb": _peak_mb(),
+            "tracking": float(np.nanmax(track)),
+            "tracking_median": float(np.nanmedian(track))}
+
+
+def _run(fn, *args):
+    """The case in a fresh process; a case that blows up or fails is
+    reported (``{"error": message}``), not raised."""
+    from masndo.errors import MasndoError
+    with cf.ProcessPoolExecutor(max_workers=1) as pool:
+        try:
+            return pool.submit(fn, *args).result()
+        except (MasndoError, MemoryError) as exc:
+            return {"error": str(exc).splitlines()[0]}
+
+
+def run_bench(sizes=(10, 100, 1000, 10000), mc_runs=1000, horizon=20.0,
+              out=sys.stdout):
+    """Run the cases one after another (each in a fresh process) and print
+    the table; returns the measurements as a dict."""
+    def say(msg):
+        print(msg, file=out, flush=True)
+
+    results = {"paper": {}, "rings": {}, "monte_carlo": None}
+    say(f"paper scenario, {horizon:g} s, RK45 rtol 1e-6")
+    say(f"{'engine':<38}{'wall (s)':>9}{'evals':>8}{'us/eval':>9}"
+        f"{'peak MB':>9}")
+    for kind, label in (("plain", "interconnect, python-control sweeps"),
+                        ("one_pass", "interconnect, one pass"),
+                        ("fused", "fused")):
+        r = _run(_case_paper, kind, horizon)
+        results["paper"][kind] = r
+        say(f"{label:<38}{r['wall']:>9.3f}{r['evals']:>8d}"
+            f"{1e6 * r['wall'] / r['evals']:>9.1f}{r['peak_mb']:>9.0f}")
+    p = results["paper"]
+    say(f"fused vs plain interconnect: "
+        f"{p['plain']['wall'] / p['fused']['wall']:.1f}x faster")
+    say(f"\nrings of N paper followers, fused, {horizon:g} s (output step "
+        f"0.1 s)")
+    say(f"{'N':>7}{'wall (s)':>10}{'evals':>8}{'ms/eval':>9}{'peak MB':>9}")
+    for N in sizes:
+        r = _run(_case_ring, N, horizon)
+        if "error" in r:
+            say(f"{N:>7d}  {r['error']}")
+            continue
+        results["rings"][N] = r
+        say(f"{N:>7d}{r['wall']:>10.2f}{r['evals']:>8d}"
+            f"{1e3 * r['solve'] / r['evals']:>9.3f}{r['peak_mb']:>9.0f}")
+    rings = results["rings"]
+    if len(rings) >= 2:
+        N = np.array(sorted(rings), float)
+        per = np.array([rings[n]["solve"] / rings[n]["evals"]
+                        for n in sorted(rings)])
+        slope = float(np.polyfit(np.log(N), np.log(per), 1)[0])
+        results["growth_exponent"] = slope
+        say(f"growth exponent of the cost per evaluation in N: {slope:.2f}")
+        if 1000 in rings and 10000 in rings:
+            say(f"time(10,000) / time(1,000): "
+                f"{rings[10000]['wall'] / rings[1000]['wall']:.1f}")
+    if mc_runs:
+        r = _run(_case_monte_carlo, mc_runs, horizon)
+        results["monte_carlo"] = r
+        if "error" in r:
+            say(f"\nMonte Carlo of {mc_runs} runs: {r['error']}")
+            return results
+        say(f"\nMonte Carlo of the paper scenario, {mc_runs} runs as one "
+            f"fused batch, {horizon:g} s: {r['wall']:.1f} s, "
+            f"{r['evals']} evaluations, peak {r['peak_mb']:.0f} MB; "
+            f"tracking error median {r['tracking_median']:.4g}, worst "
+            f"{r['tracking']:.4g}")
+    return results
