@@ -19,10 +19,8 @@ import time as _time
 
 import numpy as np
 import scipy.sparse as sps
-from scipy.integrate import solve_ivp
 
 from masndo.blocks import Sinusoid, SumOfSinusoids
-from masndo.errors import SimulationError
 from masndo.metrics import METRIC_KEYS, SETTLING_BAND
 
 __all__ = ["simulate_batch", "monte_carlo", "BatchResult"]
@@ -89,31 +87,16 @@ def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
     fused = FusedLoop(union)
     sizes = [net.topology.N for net in networks]
     run_of = np.repeat(np.arange(len(networks)), sizes)
-    timepts = np.linspace(0.0, horizon, int(round(horizon / dt)) + 1)
-    calls = [0]
-
-    def f(t, x):
-        calls[0] += 1
-        return fused.rhs(t, x)
-
-    def blown(t, x):
-        return max_state - np.max(np.abs(x))
-    blown.terminal = True
     t0 = _time.perf_counter()
-    sol = solve_ivp(f, (0.0, horizon), fused.initial_state(), method=method,
-                    t_eval=timepts, rtol=rtol, atol=atol, events=blown)
-    if sol.status == 1 or not sol.success:
-        t_bad = float(sol.t_events[0][0]) if sol.status == 1 else \
-            float(sol.t[-1])
-        raise SimulationError(
-            f"the batch stopped at t = {t_bad:.6g} s ({sol.message}); a run "
-            f"blew up or the solver failed: simulate the runs separately "
-            f"to find it", time=t_bad)
+    sol, calls, _ = fused.integrate(
+        horizon, dt, method, rtol, atol, max_state=max_state,
+        what="the batch (a run, or the solver; simulate the runs "
+             "separately to find which)")
     metrics = _metrics(fused, sol, run_of, len(networks), t_after)
     settings = dict(horizon=horizon, dt=dt, method=method, rtol=rtol,
                     atol=atol, engine="fused batch", runs=len(networks),
                     elapsed_s=_time.perf_counter() - t0,
-                    rhs_evaluations=calls[0])
+                    rhs_evaluations=calls)
     return BatchResult(metrics, settings, draws)
 
 

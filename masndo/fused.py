@@ -490,11 +490,12 @@ class FusedLoop:
 
     # -- simulation --------------------------------------------------------
 
-    def simulate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
-                 atol=1e-8, t_after=3.0, X0=None, max_state=1e6):
-        """Integrate with scipy's `solve_ivp` and return a
-        `masndo.simulate.SimulationResult` named as the interconnect's."""
-        from masndo.simulate import SimulationResult
+    def integrate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
+                  atol=1e-8, X0=None, max_state=1e6, what="the closed loop"):
+        """Integrate with scipy's `solve_ivp` at the output times ``0, dt,
+        ..., horizon``; returns ``(solution, rhs evaluations, seconds)``.
+        A state beyond `max_state` or a solver failure raises
+        `SimulationError` with the time (`what` names the system)."""
         timepts = np.linspace(0.0, horizon, int(round(horizon / dt)) + 1)
         X0 = self.initial_state() if X0 is None else np.asarray(X0, float)
         calls = [0]
@@ -513,13 +514,22 @@ class FusedLoop:
         if sol.status == 1:
             t_bad = float(sol.t_events[0][0])
             raise SimulationError(
-                f"the closed loop blew up at t = {t_bad:.6g} s (a state "
-                f"exceeded max_state = {max_state:g} in magnitude); check "
-                f"the gains, the graph and the protocol", time=t_bad)
+                f"{what} blew up at t = {t_bad:.6g} s (a state exceeded "
+                f"max_state = {max_state:g} in magnitude); check the gains, "
+                f"the graph and the protocol", time=t_bad)
         if not sol.success:
             t_bad = float(sol.t[-1]) if sol.t.size else 0.0
-            raise SimulationError(f"the solver failed at t = {t_bad:.6g} s: "
-                                  f"{sol.message}", time=t_bad)
+            raise SimulationError(f"the solver failed at t = {t_bad:.6g} s "
+                                  f"for {what}: {sol.message}", time=t_bad)
+        return sol, calls[0], elapsed
+
+    def simulate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
+                 atol=1e-8, t_after=3.0, X0=None, max_state=1e6):
+        """Integrate (`integrate`) and return a
+        `masndo.simulate.SimulationResult` named as the interconnect's."""
+        from masndo.simulate import SimulationResult
+        sol, calls, elapsed = self.integrate(horizon, dt, method, rtol, atol,
+                                             X0, max_state)
         Y = np.column_stack([self.outputs(t, sol.y[:, k])
                              for k, t in enumerate(sol.t)])
         resp = ct.TimeResponseData(
@@ -531,4 +541,4 @@ class FusedLoop:
             resp, self, t_after=t_after,
             settings=dict(horizon=horizon, dt=dt, method=method, rtol=rtol,
                           atol=atol, engine="fused", elapsed_s=elapsed,
-                          rhs_evaluations=calls[0]))
+                          rhs_evaluations=calls))

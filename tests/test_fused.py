@@ -13,26 +13,13 @@ import pytest
 import masndo
 from masndo.fused import FusedLoop
 
+from helpers import ring_network
+
 RTOL, ATOL = 1e-8, 1e-10
 
 
-def _ring(model, N=4, C=10.0, tau=0.01):
-    from masndo.models import get_model
-    mdl = get_model(model)
-    n, m = mdl.n, mdl.m
-    A = np.zeros((N, N))
-    for i in range(N):
-        A[i, (i + 1) % N] = A[(i + 1) % N, i] = 1.0
-    leader = [masndo.blocks.SumOfSinusoids([masndo.blocks.Sinusoid(
-        0.5, 0.5, 0.3 * l)]) for l in range(m)]
-    rng = np.random.default_rng(1)
-    dist = [[masndo.blocks.SumOfSinusoids([masndo.blocks.Sinusoid(
-        0.1, 0.3 + 0.1 * q, 0.2 * l)]) for l in range(m)] for q in range(n)]
-    agents = [masndo.Agent(model, x0=list(rng.normal(scale=0.2,
-                                                     size=n * m)),
-                           C=[C] * n, tau=tau, disturbance=dist)
-              for _ in range(N)]
-    return masndo.Network(A, agents, leader, pinning=[1] + [0] * (N - 1))
+def _ring(model, N=4):
+    return ring_network(model, N=N, seed=1, disturbance=True)
 
 
 CASES = {

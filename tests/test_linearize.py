@@ -18,26 +18,13 @@ from masndo.blocks.jacobian import (
     block_jacobian, central_difference_jacobian)
 from masndo.linearize import Linearization, linearize_along, linearize_at
 
+from helpers import ring_network
+
 MODELS = ("paper", "arm", "flexible_joint", "overactuated")
 
 
 def _ring(model, protocol="corrected", N=3):
-    """A small ring of `model` agents, one pinned."""
-    from masndo.models import get_model
-    mdl = get_model(model)
-    n, m = mdl.n, mdl.m
-    A = np.zeros((N, N))
-    for i in range(N):
-        A[i, (i + 1) % N] = A[(i + 1) % N, i] = 1.0
-    leader = [masndo.blocks.SumOfSinusoids([masndo.blocks.Sinusoid(
-        0.5, 0.5, 0.3 * l)]) for l in range(m)]
-    rng = np.random.default_rng(0)
-    agents = [masndo.Agent(model, x0=list(rng.normal(scale=0.2,
-                                                     size=n * m)),
-                           C=[10.0] * n, tau=0.01)
-              for _ in range(N)]
-    return masndo.Network(A, agents, leader, pinning=[1] + [0] * (N - 1),
-                          protocol=protocol)
+    return ring_network(model, N=N, protocol=protocol)
 
 
 @pytest.fixture(scope="module")

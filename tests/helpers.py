@@ -1,0 +1,31 @@
+"""Networks built in Python for the tests (imported as ``helpers``)."""
+
+import numpy as np
+
+import masndo
+from masndo.blocks import Sinusoid, SumOfSinusoids
+
+
+def ring_network(model, N=3, protocol="corrected", seed=0, C=10.0,
+                 tau=0.01, disturbance=False):
+    """A ring of N agents of `model`, agent 1 pinned, following
+    ``0.5 sin(0.5 t + 0.3 l)``; initial states drawn with `seed`; with
+    `disturbance`, a sinusoid ``0.1 sin((0.3 + 0.1 q) t + 0.2 l)`` at every
+    level q and component l."""
+    from masndo.models import get_model
+    mdl = get_model(model)
+    n, m = mdl.n, mdl.m
+    A = np.zeros((N, N))
+    for i in range(N):
+        A[i, (i + 1) % N] = A[(i + 1) % N, i] = 1.0
+    leader = [SumOfSinusoids([Sinusoid(0.5, 0.5, 0.3 * l)])
+              for l in range(m)]
+    rng = np.random.default_rng(seed)
+    dist = [[SumOfSinusoids([Sinusoid(0.1, 0.3 + 0.1 * q, 0.2 * l)])
+             for l in range(m)] for q in range(n)] if disturbance else None
+    agents = [masndo.Agent(model, x0=list(rng.normal(scale=0.2,
+                                                     size=n * m)),
+                           C=[C] * n, tau=tau, disturbance=dist)
+              for _ in range(N)]
+    return masndo.Network(A, agents, leader, pinning=[1] + [0] * (N - 1),
+                          protocol=protocol)
