@@ -5,7 +5,9 @@ Cases, each run in its own worker process so its peak memory is its own
 
 1. the paper scenario, 20 s, RK45 rtol 1e-6: the plain interconnect
    (python-control's sweeps), the interconnect as masndo runs it (one
-   pass per evaluation) and the fused loop;
+   pass per evaluation) and the fused loop; and scipy's RK45 alone on a
+   trivial right-hand side making as many evaluations (the solver's own
+   cost, the floor for any right-hand side run through `solve_ivp`);
 2. rings of N paper followers (every tenth agent pinned, parameters drawn
    20 % around the defaults; output step 0.1 s), fused, for each N;
 3. a Monte Carlo of the paper scenario (disturbance amplitudes and phases,
@@ -61,6 +63,20 @@ def _case_paper(kind, horizon):
     return {"wall": time.perf_counter() - t0, "evals": n,
             "peak_mb": _peak_mb(),
             "tracking": res.metrics["tracking_error_max_after"]}
+
+
+def _case_solver_overhead(evals, horizon, n=40):
+    """scipy's RK45 on a trivial n-state right-hand side, its step capped
+    so it makes about `evals` evaluations: the solver's own cost."""
+    from scipy.integrate import solve_ivp
+    zero = np.zeros(n)
+    steps = max(1, evals // 6)
+    t0 = time.perf_counter()
+    sol = solve_ivp(lambda t, x: zero, (0.0, horizon), np.ones(n),
+                    max_step=horizon / steps, first_step=horizon / steps,
+                    t_eval=np.linspace(0.0, horizon, 2001))
+    return {"wall": time.perf_counter() - t0, "evals": int(sol.nfev),
+            "peak_mb": _peak_mb()}
 
 
 def _case_ring(N, horizon):
@@ -124,6 +140,11 @@ def run_bench(sizes=(10, 100, 1000, 10000), mc_runs=1000, horizon=20.0,
         say(f"{label:<38}{r['wall']:>9.3f}{r['evals']:>8d}"
             f"{1e6 * r['wall'] / r['evals']:>9.1f}{r['peak_mb']:>9.0f}")
     p = results["paper"]
+    r = _run(_case_solver_overhead, p["fused"]["evals"], horizon)
+    results["solver_overhead"] = r
+    say(f"{'scipy RK45 alone (trivial rhs)':<38}{r['wall']:>9.3f}"
+        f"{r['evals']:>8d}{1e6 * r['wall'] / r['evals']:>9.1f}"
+        f"{r['peak_mb']:>9.0f}")
     say(f"fused vs plain interconnect: "
         f"{p['plain']['wall'] / p['fused']['wall']:.1f}x faster")
     say(f"\nrings of N paper followers, fused, {horizon:g} s (output step "
