@@ -6,8 +6,11 @@ adjacency) and simulates it once on the fused path (`masndo.fused`), so
 the solver and the vectorised right-hand side serve every run together;
 the metrics of each run (the keys of `masndo.metrics`) are accumulated
 over the output times without keeping the outputs.  Agents of run r are
-named ``R<r>A<i>``.  The joint solver takes the steps the fastest run
-needs, so each run is integrated at least as finely as alone.
+named ``R<r>A<i>``.  scipy's step control bounds the RMS error over all
+states, which would let one run's error be up to sqrt(R) times what the
+same tolerance allows a run alone; `simulate_batch` therefore divides
+`rtol` and `atol` by sqrt(R) (``per_run_tolerance=True``), so every run is
+held to the tolerance it would have alone.
 
 `monte_carlo(scenario, runs, seed, ...)` draws the networks: disturbance
 amplitudes and phases, initial states and gains perturbed around the
@@ -80,21 +83,28 @@ def union_network(networks):
 
 def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
                    rtol=1e-6, atol=1e-8, t_after=3.0, max_state=1e6,
-                   draws=None):
-    """Simulate independent runs together; returns a `BatchResult`."""
+                   draws=None, per_run_tolerance=True):
+    """Simulate independent runs together; returns a `BatchResult`.
+
+    With `per_run_tolerance` the solver's `rtol` and `atol` are divided by
+    sqrt(runs), so that each run's RMS error is held to the tolerance it
+    would have alone (module docstring)."""
     from masndo.fused import FusedLoop
     union = union_network(networks)
     fused = FusedLoop(union)
     sizes = [net.topology.N for net in networks]
     run_of = np.repeat(np.arange(len(networks)), sizes)
+    scale = np.sqrt(len(networks)) if per_run_tolerance else 1.0
     t0 = _time.perf_counter()
     sol, calls, _ = fused.integrate(
-        horizon, dt, method, rtol, atol, max_state=max_state,
+        horizon, dt, method, rtol / scale, atol / scale, max_state=max_state,
         what="the batch (a run, or the solver; simulate the runs "
              "separately to find which)")
     metrics = _metrics(fused, sol, run_of, len(networks), t_after)
     settings = dict(horizon=horizon, dt=dt, method=method, rtol=rtol,
-                    atol=atol, engine="fused batch", runs=len(networks),
+                    atol=atol, solver_rtol=rtol / scale,
+                    solver_atol=atol / scale, engine="fused batch",
+                    runs=len(networks),
                     elapsed_s=_time.perf_counter() - t0,
                     rhs_evaluations=calls)
     return BatchResult(metrics, settings, draws)

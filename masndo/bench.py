@@ -83,8 +83,8 @@ def _case_ring(N, horizon):
     from masndo.fused import FusedLoop
     from masndo.generators import large_network
     t0 = time.perf_counter()
-    net = large_network(N, graph="ring", seed=0, pinned_agents=N // 10,
-                        spacing="even")
+    net = large_network(N, graph="ring", seed=0,
+                        pinned_agents=max(1, N // 10), spacing="even")
     fused = FusedLoop(net)
     t_build = time.perf_counter() - t0
     res = fused.simulate(horizon=horizon, dt=0.1, t_after=min(3.0,

@@ -225,9 +225,16 @@ def check_design(network, k=2.0, result=None, box=1.0, samples=_BOX_SAMPLES,
     if int(samples) < 0:
         raise ValueError(f"`samples` must be >= 0, got {samples!r}")
 
-    eig = np.linalg.eigvalsh(top.Ltilde)
+    if top.sparse:              # a large graph: the extreme eigenvalues
+        from scipy.sparse.linalg import eigsh
+        eig = eigsh(top.Ltilde.tocsc(), k=1, sigma=0.0, which="LM",
+                    return_eigenvectors=False)
+        lmax_LI = float(eigsh(top.laplacian.tocsc(), k=1, which="LA",
+                              return_eigenvectors=False)[0]) + 1.0
+    else:
+        eig = np.linalg.eigvalsh(top.Ltilde)
+        lmax_LI = float(np.linalg.eigvalsh(top.laplacian + np.eye(N)).max())
     lmax_delta = float(1.0 / eig.min())
-    lmax_LI = float(np.linalg.eigvalsh(top.laplacian + np.eye(N)).max())
     explanation = _explain(lmax_delta, lmax_LI, eig)
     paper_graph = abs(lmax_LI - PAPER_LAMBDA_MAX_DELTA) < 5e-4
 
@@ -315,8 +322,9 @@ def check_design(network, k=2.0, result=None, box=1.0, samples=_BOX_SAMPLES,
 def _explain(lmax_delta, lmax_LI, eig):
     text = (f"Delta = Ltilde^-1 = (L + H)^-1 (Lemma 2), so lambda_max(Delta) "
             f"= 1/lambda_min(L + H) = 1/{eig.min():.4f} = {lmax_delta:.4f} "
-            f"(eigenvalues of L + H: "
-            f"{', '.join(f'{e:.4f}' for e in eig)}). lambda_max(L + I) = "
+            f"({'eigenvalues' if len(eig) > 1 else 'smallest eigenvalue'} "
+            f"of L + H: {', '.join(f'{e:.4f}' for e in eig)}). "
+            f"lambda_max(L + I) = "
             f"lambda_max(L) + 1 = {lmax_LI:.4f} is a different quantity.")
     if abs(lmax_LI - PAPER_LAMBDA_MAX_DELTA) < 5e-4:
         text += (f" The paper prints lambda_max(Delta) = "

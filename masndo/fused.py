@@ -219,8 +219,12 @@ class FusedLoop:
     ----------
     network : Network
     nstates : int
-    state_labels, output_labels : list of str
-        As the interconnect's (``A1_plant_x1[0]`` ..., ``A1_y[0]`` ...).
+    state_labels : list of str
+        The fused layout's state names (``A1_plant_x1[0]`` ...), those of
+        the interconnect in another order.
+
+    ``output_labels()`` gives the interconnect's output names in its order
+    (``A1_y[0]`` ...).
     """
 
     def __init__(self, network):
@@ -496,8 +500,19 @@ class FusedLoop:
         ..., horizon``; returns ``(solution, rhs evaluations, seconds)``.
         A state beyond `max_state` or a solver failure raises
         `SimulationError` with the time (`what` names the system)."""
+        from masndo.simulate import check_settings
+        check_settings(horizon, dt, method, rtol, atol, max_state)
         timepts = np.linspace(0.0, horizon, int(round(horizon / dt)) + 1)
-        X0 = self.initial_state() if X0 is None else np.asarray(X0, float)
+        if X0 is None:
+            X0 = self.initial_state()
+        else:
+            X0 = np.asarray(X0, dtype=float)
+            if X0.shape != (self.nstates,) or not np.all(np.isfinite(X0)):
+                raise ValueError(
+                    f"`X0` must be {self.nstates} finite numbers in the "
+                    f"fused layout (`state_labels`), got shape {X0.shape}; "
+                    f"start from fused.initial_state(), or map an "
+                    f"interconnect state by its labels")
         calls = [0]
 
         def f(t, x):
@@ -532,6 +547,11 @@ class FusedLoop:
                                              X0, max_state)
         Y = np.column_stack([self.outputs(t, sol.y[:, k])
                              for k, t in enumerate(sol.t)])
+        if not np.all(np.isfinite(Y)):
+            k = int(np.argmax(~np.all(np.isfinite(Y), axis=0)))
+            raise SimulationError(f"the closed loop has non-finite outputs "
+                                  f"at t = {sol.t[k]:.6g} s", time=float(
+                                      sol.t[k]))
         resp = ct.TimeResponseData(
             sol.t, Y, sol.y, np.zeros((0, len(sol.t))), issiso=False,
             output_labels=self.output_labels(),

@@ -80,9 +80,11 @@ def pinned(N, k=1, seed=0, weight=1.0, spacing="random"):
     return h
 
 
-def draw_agents(N, model="paper", seed=0, spread=0.2, C=(100.0, 10.0),
+def draw_agents(N, model="paper", seed=0, spread=0.2, C=None,
                 tau=0.02, L=1.0, x0_scale=0.3, disturbance=0.3):
-    """N agents of `model` with parameters drawn around its defaults.
+    """N agents of `model` with parameters drawn around its defaults;
+    gains `C` (one, or n; the paper's 100, 10 for n = 2 by default, 10
+    otherwise).
 
     Each parameter is ``default * (1 + spread * U(-1, 1))``; initial
     states ``U(-x0_scale, x0_scale)``; the disturbance at every level and
@@ -94,7 +96,14 @@ def draw_agents(N, model="paper", seed=0, spread=0.2, C=(100.0, 10.0),
     n, m = mdl.n, mdl.m
     rng = np.random.default_rng(seed)
     defaults = mdl.parameter_values()
-    C = list(C) if len(C) == n else [C[0]] * n
+    if C is None:                   # the paper's gains for n = 2
+        C = [100.0, 10.0] if n == 2 else [10.0] * n
+    C = list(np.atleast_1d(C))
+    if len(C) == 1:
+        C = C * n
+    if len(C) != n:
+        raise GraphError(f"`C` must give one gain or n = {n} gains C^1..C^{n}"
+                         f" for model {model!r}, got {len(C)}")
     agents = []
     for _ in range(N):
         params = {k: v * (1.0 + spread * rng.uniform(-1.0, 1.0))

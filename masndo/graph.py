@@ -110,6 +110,8 @@ class Topology:
             except (TypeError, ValueError) as exc:
                 raise GraphError(f"`graph` must be a numeric (N, N) array or "
                                  f"a networkx graph ({exc})") from None
+        if sps.issparse(A):
+            A.eliminate_zeros()         # a stored 0 is no edge
         problems = []
         if A.ndim != 2 or A.shape[0] != A.shape[1]:
             raise GraphError(f"`graph`: the adjacency matrix must be square "

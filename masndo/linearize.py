@@ -412,6 +412,11 @@ def _part_map(top, sub):
 
 def _loop_and_data(response):
     if hasattr(response, "response") and hasattr(response, "loop"):
+        if not hasattr(response.loop, "system"):
+            raise ValueError(
+                "this result comes from the fused path, which has no blocks "
+                "to linearise; simulate the interconnect (engine="
+                "'interconnect', network.closed_loop()) and linearise that")
         return response.loop, response.response        # SimulationResult
     return None, response
 

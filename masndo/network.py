@@ -349,6 +349,15 @@ _ESTIMATE_FROM_AGENTS = 200
 
 
 def _available_bytes():
+    """MemAvailable (free memory plus what the page cache can give back),
+    else the free pages; None if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
     try:
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):   # pragma: no cover

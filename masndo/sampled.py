@@ -119,8 +119,10 @@ def sampled_loop(network, h, substeps=1):
         state is the slave's `initial_state`).  Close it (or use it as a
         context manager) to release FMU plants.
     """
-    from masndo.network import ClosedLoop, Network, _close_blocks
+    from masndo.network import (
+        ClosedLoop, Network, _check_interconnect_memory, _close_blocks)
     h, substeps = _check_step(h, substeps)
+    _check_interconnect_memory(network)
     discrete = {nm: ag.plant for nm, ag in zip(network.names, network.agents)
                 if is_sampled_plant(ag.plant)}
     native = network

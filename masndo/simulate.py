@@ -69,19 +69,7 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
     progress : bool
         Print a progress line to stderr.
     """
-    _check_positive(horizon=horizon, dt=dt, rtol=rtol, atol=atol,
-                    max_state=max_state)
-    if method not in SOLVER_METHODS:
-        raise ValueError(f"`method` must be one of {SOLVER_METHODS}, got "
-                         f"{method!r}")
-    if dt > horizon:
-        raise ValueError(f"`dt` = {dt} must not exceed `horizon` = "
-                         f"{horizon}")
-    steps = horizon / dt
-    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-        raise ValueError(f"`dt` = {dt} must divide `horizon` = {horizon} "
-                         f"(output times 0, dt, ..., horizon); choose e.g. "
-                         f"dt = {horizon / max(1, round(steps)):g}")
+    check_settings(horizon, dt, method, rtol, atol, max_state)
     if not hasattr(loop, "system"):
         with loop.closed_loop() as closed:     # releases FMU plants after
             return simulate(closed, horizon, dt, method, rtol, atol,
@@ -245,6 +233,24 @@ def _sampled_inputs(U, timepts, tk, ninputs):
         raise ValueError(f"`U` must give the loop's {ninputs} inputs, got "
                          f"{U.shape[0]} rows")
     return np.array(np.broadcast_to(U, (ninputs, len(tk))))
+
+
+def check_settings(horizon, dt, method, rtol, atol, max_state):
+    """Refuse simulation settings no run can use (each error names the
+    setting, the rule and a fix)."""
+    _check_positive(horizon=horizon, dt=dt, rtol=rtol, atol=atol,
+                    max_state=max_state)
+    if method not in SOLVER_METHODS:
+        raise ValueError(f"`method` must be one of {SOLVER_METHODS}, got "
+                         f"{method!r}")
+    if dt > horizon:
+        raise ValueError(f"`dt` = {dt} must not exceed `horizon` = "
+                         f"{horizon}")
+    steps = horizon / dt
+    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+        raise ValueError(f"`dt` = {dt} must divide `horizon` = {horizon} "
+                         f"(output times 0, dt, ..., horizon); choose e.g. "
+                         f"dt = {horizon / max(1, round(steps)):g}")
 
 
 def _check_positive(**values):

@@ -238,3 +238,87 @@ def test_cli_bench_runs_and_refuses_bad_input():
     r = subprocess.run([sys.executable, "-m", "masndo", "bench", "--sizes",
                         "ten"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--sizes 'ten'" in r.stderr
+
+
+# ------------------------------------------------ after review
+
+def test_auto_engine_fuses_large_networks():
+    from masndo.generators import large_network
+    from masndo.scenario import FUSED_FROM_AGENTS, Scenario
+    net = large_network(FUSED_FROM_AGENTS, seed=2, pinned_agents=20,
+                        spacing="even")
+    sc = Scenario(name="big", network=net, simulation=dict(
+        horizon=0.5, dt=0.05, method="RK45", rtol=1e-6, atol=1e-8,
+        t_after=0.2))
+    assert sc.run().settings["engine"] == "fused"
+
+
+def test_sparse_and_mixed_model_networks_are_fused_exactly():
+    """A sparse topology, agents of two models (n = 3 and n = 4), uneven
+    weights and two pinning weights: the fused right-hand side is the
+    interconnect's."""
+    import scipy.sparse as sps
+    a = _ring("arm", N=3)
+    b = _ring("flexible_joint", N=3)
+    N = 6
+    A = np.zeros((N, N))
+    for i in range(N):
+        A[i, (i + 1) % N] = A[(i + 1) % N, i] = 0.5 + 0.25 * i
+    net = masndo.Network(sps.csr_array(A), list(a.agents) + list(b.agents),
+                         a.leader, pinning=[1.0, 0, 0, 0.5, 0, 0])
+    assert net.topology.sparse
+    fused = FusedLoop(net)
+    assert len(fused.groups) == 2
+    with net.closed_loop() as loop:
+        sysm = loop.system
+        perm = [fused.state_labels.index(s) for s in sysm.state_labels]
+        X = np.random.default_rng(5).normal(scale=0.3, size=sysm.nstates)
+        Xf = np.empty_like(X)
+        Xf[perm] = X
+        U = np.zeros(sysm.ninputs)
+        want = sysm.dynamics(1.3, X, U)
+        np.testing.assert_allclose(fused.rhs(1.3, Xf)[perm], want,
+                                   rtol=1e-10, atol=1e-12 * abs(want).max())
+        np.testing.assert_allclose(fused.outputs(1.3, Xf),
+                                   sysm.output(1.3, X, U), rtol=1e-10,
+                                   atol=1e-12)
+
+
+def test_fused_simulate_refuses_bad_settings(paper_scenario):
+    fused = FusedLoop(paper_scenario.network)
+    with pytest.raises(ValueError, match="must divide `horizon`"):
+        fused.simulate(horizon=1.0, dt=0.3)
+    with pytest.raises(ValueError, match="`method` must be one of"):
+        fused.simulate(horizon=1.0, method="Euler")
+    with pytest.raises(ValueError, match="fused layout"):
+        fused.simulate(horizon=1.0, X0=np.zeros(3))
+
+
+def test_fused_result_is_not_linearised(paper_scenario):
+    from masndo.linearize import linearize_along
+    res = FusedLoop(paper_scenario.network).simulate(horizon=0.5,
+                                                     t_after=0.2)
+    with pytest.raises(ValueError, match="fused path.*interconnect"):
+        linearize_along(res.loop, res)
+
+
+def test_design_check_on_a_sparse_graph():
+    import networkx as nx
+    from masndo.design import check_design
+    from masndo.generators import large_network
+    from masndo.graph import SPARSE_FROM
+    net = large_network(SPARSE_FROM, seed=0, pinned_agents=100,
+                        spacing="even")
+    assert net.topology.sparse
+    rep = check_design(net, samples=0)
+    L = nx.laplacian_matrix(nx.cycle_graph(SPARSE_FROM)).toarray() + \
+        np.diag(net.topology.h)
+    assert rep.lambda_max_delta == pytest.approx(
+        1.0 / np.linalg.eigvalsh(L).min(), rel=1e-8)
+
+
+def test_generator_gain_count_is_checked():
+    from masndo.errors import GraphError
+    from masndo.generators import draw_agents
+    with pytest.raises(GraphError, match="`C` must give one gain or n = 3"):
+        draw_agents(2, model="arm", C=[1.0, 2.0])

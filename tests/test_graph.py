@@ -204,3 +204,16 @@ def test_sparse_graph_unreached_agents_are_named():
     A[:, 29] = A[29, :] = 0.0                 # agent A30 cut off
     with pytest.raises(GraphError, match=r"\['A30'\]"):
         Topology.from_graph(sps.csr_array(A), h)
+
+
+def test_sparse_stored_zero_is_not_an_edge():
+    import scipy.sparse as sps
+    A, h = _weighted_graph()
+    A[:, 29] = A[29, :] = 0.0
+    coo = sps.coo_array(A)
+    S = sps.csr_array((np.r_[coo.data, 0.0, 0.0],
+                       (np.r_[coo.row, 28, 29], np.r_[coo.col, 29, 28])),
+                      shape=A.shape)           # two stored explicit zeros
+    assert S.nnz == coo.nnz + 2
+    with pytest.raises(GraphError, match=r"\['A30'\]"):
+        Topology.from_graph(S, h)
