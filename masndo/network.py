@@ -280,7 +280,11 @@ class Network:
         for i, ag in enumerate(self.agents):
             key = ag.model.name
             if key not in per_model:
-                blks = self.agent_blocks(i)
+                saved, ag.plant = ag.plant, None     # counted as native:
+                try:                                 # same signals, no FMU
+                    blks = self.agent_blocks(i)
+                finally:
+                    ag.plant = saved
                 per_model[key] = (sum(b.ninputs for b in blks.values()),
                                   sum(b.noutputs for b in blks.values()),
                                   deg[i], pinned[i])
