@@ -8,7 +8,8 @@
   needs a full run shares one of ``run_corrected_ndo``,
   ``run_corrected_no_ndo`` and ``run_paper_ndo``.
 - `fmu_variant` copies an FMU with its model description edited (the bad
-  and restricted FMUs of the FMU tests).
+  and restricted FMUs of the FMU tests); `unzip` is a per-test parent for
+  FMU blocks' unzip folders, checked empty at the end (nothing leaks).
 """
 
 import copy
@@ -83,3 +84,14 @@ def fmu_variant():
     """``fmu_variant(src, dst, edit)``: the FMU `src` copied to `dst` with
     ``edit(root)`` applied to its modelDescription.xml (ElementTree)."""
     return _fmu_variant
+
+
+@pytest.fixture
+def unzip(tmp_path):
+    """A parent folder for the blocks' unzip folders; checked empty at the
+    end of every test that uses it (nothing leaks)."""
+    d = tmp_path / "unzip"
+    d.mkdir()
+    yield d
+    left = sorted(p.name for p in d.iterdir())
+    assert left == [], f"unzip folders left behind: {left}"

@@ -29,3 +29,10 @@ def ring_network(model, N=3, protocol="corrected", seed=0, C=10.0,
               for _ in range(N)]
     return masndo.Network(A, agents, leader, pinning=[1] + [0] * (N - 1),
                           protocol=protocol)
+
+
+def unzip_folders(d):
+    """The FMU unzip folders (masndo's prefix) in directory `d`, sorted."""
+    from masndo.fmu.archive import UNZIP_PREFIX
+    return sorted(p.name for p in d.iterdir()
+                  if p.name.startswith(UNZIP_PREFIX))

@@ -39,6 +39,8 @@ from masndo.fmu.cosim_block import FMUSlave
 from masndo.fmu.export import export_fmu
 from masndo.models import get_model
 
+from helpers import unzip_folders as _folders
+
 CS_STEP = 1e-3                      # the exported FMU's RK4 sub-step (s)
 H = 5 * CS_STEP                     # the communication step (s)
 N = 200                             # samples: 1 s
@@ -102,21 +104,6 @@ def no_state_fmu(paper_fmu, fmu_dir, fmu_variant):
     def edit(root):
         root.find("CoSimulation").set("canGetAndSetFMUstate", "false")
     return fmu_variant(paper_fmu, fmu_dir / "no_state.fmu", edit)
-
-
-@pytest.fixture
-def unzip(tmp_path):
-    """The parent of the blocks' unzip folders, empty at the end."""
-    d = tmp_path / "unzip"
-    d.mkdir()
-    yield d
-    left = sorted(p.name for p in d.iterdir())
-    assert left == [], f"unzip folders left behind: {left}"
-
-
-def _folders(d):
-    return sorted(p.name for p in d.iterdir()
-                  if p.name.startswith(UNZIP_PREFIX))
 
 
 def _response(block, U, times=TIMES):

@@ -29,8 +29,10 @@ import control as ct
 import fmpy
 
 from masndo.errors import FMUError, FMICallError
-from masndo.fmu.archive import PLATFORM, UNZIP_PREFIX, check_fmu
+from masndo.fmu.archive import PLATFORM, check_fmu
 from masndo.fmu.block import FMUPlant
+
+from helpers import unzip_folders as _folders
 
 HERE = Path(__file__).parent / "fmus" / "handwritten"
 GUID = "{5b1c2a9e-7d3f-4c61-9a0e-6f2d8b4c1e77}"
@@ -93,22 +95,6 @@ def cs_fmu(build):
     xml = build["xml"].replace(ME_ELEMENT, CS_ELEMENT)
     assert CS_ELEMENT in xml
     return _zip(build["dir"] / "oscillator_cs.fmu", _members(build, xml))
-
-
-@pytest.fixture
-def unzip(tmp_path):
-    """A parent folder for the blocks' unzip folders; checked empty at the
-    end of every test that uses it (nothing leaks)."""
-    d = tmp_path / "unzip"
-    d.mkdir()
-    yield d
-    left = sorted(p.name for p in d.iterdir())
-    assert left == [], f"unzip folders left behind: {left}"
-
-
-def _folders(d):
-    return sorted(p.name for p in d.iterdir()
-                  if p.name.startswith(UNZIP_PREFIX))
 
 
 def scaled_error(y, y_ref, rtol=RTOL, atol=ATOL):

@@ -48,17 +48,25 @@ def test_same_equations_at_random_points(paper_scenario, case):
         for _ in range(4):
             X = rng.normal(scale=0.3, size=sysm.nstates)
             t = rng.uniform(0.0, 10.0)
-            Xf = np.empty_like(X)
-            Xf[perm] = X
-            U = np.zeros(sysm.ninputs)
-            want = sysm.dynamics(t, X, U)
-            np.testing.assert_allclose(fused.rhs(t, Xf)[perm], want,
-                                       rtol=1e-10,
-                                       atol=1e-12 * np.abs(want).max())
-            want = sysm.output(t, X, U)
-            np.testing.assert_allclose(fused.outputs(t, Xf), want,
-                                       rtol=1e-10,
-                                       atol=1e-12 * np.abs(want).max())
+            _same_at(fused, sysm, perm, t, X)
+
+
+def _same_at(fused, sysm, perm, t, X, outputs=True, out_atol=None):
+    """The fused right-hand side (and outputs) equal the interconnect's at
+    ``(t, X)``, X in the interconnect's layout, `perm` mapping it to the
+    fused one; to 1e-10 relative."""
+    Xf = np.empty_like(X)
+    Xf[perm] = X
+    U = np.zeros(sysm.ninputs)
+    want = sysm.dynamics(t, X, U)
+    np.testing.assert_allclose(fused.rhs(t, Xf)[perm], want, rtol=1e-10,
+                               atol=1e-12 * np.abs(want).max())
+    if outputs:
+        want = sysm.output(t, X, U)
+        np.testing.assert_allclose(
+            fused.outputs(t, Xf), want, rtol=1e-10,
+            atol=1e-12 * np.abs(want).max() if out_atol is None else
+            out_atol)
 
 
 def _scaled(a, b):
@@ -169,11 +177,7 @@ def test_generated_networks_are_valid_and_fused(graph):
         sysm = loop.system
         perm = [fused.state_labels.index(s) for s in sysm.state_labels]
         X = np.random.default_rng(0).normal(scale=0.3, size=sysm.nstates)
-        Xf = np.empty_like(X)
-        Xf[perm] = X
-        want = sysm.dynamics(0.7, X, np.zeros(sysm.ninputs))
-        np.testing.assert_allclose(fused.rhs(0.7, Xf)[perm], want,
-                                   rtol=1e-10, atol=1e-12 * abs(want).max())
+        _same_at(fused, sysm, perm, 0.7, X, outputs=False)
 
 
 def test_generator_errors():
@@ -273,15 +277,7 @@ def test_sparse_and_mixed_model_networks_are_fused_exactly():
         sysm = loop.system
         perm = [fused.state_labels.index(s) for s in sysm.state_labels]
         X = np.random.default_rng(5).normal(scale=0.3, size=sysm.nstates)
-        Xf = np.empty_like(X)
-        Xf[perm] = X
-        U = np.zeros(sysm.ninputs)
-        want = sysm.dynamics(1.3, X, U)
-        np.testing.assert_allclose(fused.rhs(1.3, Xf)[perm], want,
-                                   rtol=1e-10, atol=1e-12 * abs(want).max())
-        np.testing.assert_allclose(fused.outputs(1.3, Xf),
-                                   sysm.output(1.3, X, U), rtol=1e-10,
-                                   atol=1e-12)
+        _same_at(fused, sysm, perm, 1.3, X, out_atol=1e-12)
 
 
 def test_fused_simulate_refuses_bad_settings(paper_scenario):
