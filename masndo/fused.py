@@ -340,6 +340,7 @@ class FusedLoop:
             abars = [abar[q * m:(q + 1) * m] for q in range(n - 1)]
             dabars = []
             u = None
+            Fs, Gs = [F1], [G1]                 # F^q, G^q, used twice
             for q in range(2, n + 1):
                 dab = (alphas[q - 2] - abars[q - 2]) / g.tau[q - 2]
                 dabars.append(dab)
@@ -348,6 +349,8 @@ class FusedLoop:
                 zs.append(zq)
                 Fq = g.vm.F(q, xbar, g.P)
                 Gq = g.G(q, xbar)
+                Fs.append(Fq)
+                Gs.append(Gq)
                 rhs = -_matvec(g.C[q - 1], zq) - c - Fq - Dhat[q - 1] + dab
                 vq = g.solve(q, Gq, rhs)
                 if q < n:
@@ -360,8 +363,7 @@ class FusedLoop:
             dx, D, deta = [], [], []
             for q in range(1, n + 1):
                 xbar = plant[:q * m]
-                Fq = F1 if q == 1 else g.vm.F(q, xbar, g.P)
-                Gq = G1 if q == 1 else g.G(q, xbar)
+                Fq, Gq = Fs[q - 1], Gs[q - 1]
                 dF = g.vm.DeltaF(q, xbar, g.P)
                 dq = d[(q - 1) * m:q * m]
                 Gn = _matvec(Gq, nxt[q - 1])
