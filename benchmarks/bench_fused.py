@@ -1,7 +1,8 @@
 """The fast-path benchmark: the same as ``masndo bench``.
 
 Paper scenario on the plain interconnect, the one-pass interconnect and
-the fused path (20 s, RK45 rtol 1e-6); rings of N paper followers on the
+the fused path on its two backends, numpy with scipy's solve_ivp and
+compiled (20 s, RK45 rtol 1e-6); rings of N paper followers on the
 fused path; a 1000-run Monte Carlo of the paper scenario as one fused
 batch.  Each case runs in its own process (its peak memory is its own);
 the table gives wall times, evaluations, time per evaluation, peak memory,

@@ -81,6 +81,17 @@ def union_network(networks):
                    use_ndo=first.use_ndo)
 
 
+def _output_rows(g, pos):
+    """The output indices (rows, N_g) of a group's e, z1, u, D and Dhat,
+    from the per-agent output order of `FusedLoop.output_labels`."""
+    n, m, s = g.n, g.m, g.s
+    nm = n * m
+    start = {"u": m + nm, "Dhat": m + nm + s, "D": m + 2 * nm + s,
+             "z1": m + 3 * nm + s, "e": 2 * m + 3 * nm + s}
+    size = {"u": s, "Dhat": nm, "D": nm, "z1": m, "e": m}
+    return {k: pos[start[k]:start[k] + size[k]] for k in start}
+
+
 def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
                    rtol=1e-6, atol=1e-8, t_after=3.0, max_state=1e6,
                    draws=None, per_run_tolerance=True):
@@ -110,9 +121,10 @@ def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
     return BatchResult(metrics, settings, draws)
 
 
-def _metrics(fused, sol, run_of, runs, t_after):
+def _metrics(fused, sol, run_of, runs, t_after, chunk=64):
     """`masndo.metrics.compute_metrics` per run, accumulated over the
-    output times."""
+    output times from the loop's outputs (`chunk` times at a time, so the
+    outputs of a large batch are never all held)."""
     t = sol.t
     if not np.any(t >= t_after):
         raise ValueError(f"`t_after` = {t_after} is beyond the horizon "
@@ -124,21 +136,31 @@ def _metrics(fused, sol, run_of, runs, t_after):
     sq = np.zeros(N)
     count = np.zeros(N)
     last_out = np.full(N, -1)
-    for k, tk in enumerate(t):
-        sig = fused.signals(tk, sol.y[:, k])
-        e = np.abs(sig["e"]).max(axis=0)
-        last_out[e > SETTLING_BAND] = k
-        if tk < t_after:
-            continue
-        e_max = np.maximum(e_max, e)
-        z_max = np.maximum(z_max, np.abs(sig["z1"]).max(axis=0))
-        for (idx, u), (_, Dhat), (_, D) in zip(sig["per"]["u"],
-                                                sig["per"]["Dhat"],
-                                                sig["per"]["D"]):
-            u_max[idx] = np.maximum(u_max[idx], np.abs(u).max(axis=0))
-            err = np.concatenate(D) - np.concatenate(Dhat)
-            sq[idx] += np.sum(err ** 2, axis=0)
-            count[idx] += err.shape[0]
+    rows = [_output_rows(g, pos) for g, pos in
+            zip(fused.groups, fused._output_positions())]
+    for k0 in range(0, len(t), chunk):
+        ks = np.arange(k0, min(k0 + chunk, len(t)))
+        if fused.compiled is not None:
+            Y = fused.compiled.outputs_at(t[ks], sol.y[:, ks])
+        else:
+            Y = np.column_stack([fused.outputs(t[k], sol.y[:, k])
+                                 for k in ks])
+        after = t[ks] >= t_after
+        for g, r in zip(fused.groups, rows):
+            idx = g.index
+            e = np.abs(Y[r["e"]]).max(axis=0)            # (N_g, T)
+            late = np.nonzero(e > SETTLING_BAND)
+            np.maximum.at(last_out, idx[late[0]], ks[late[1]])
+            if not after.any():
+                continue
+            e_max[idx] = np.maximum(e_max[idx], e[:, after].max(axis=1))
+            z_max[idx] = np.maximum(z_max[idx], np.abs(
+                Y[r["z1"]][:, :, after]).max(axis=(0, 2)))
+            u_max[idx] = np.maximum(u_max[idx], np.abs(
+                Y[r["u"]][:, :, after]).max(axis=(0, 2)))
+            err = Y[r["D"]][:, :, after] - Y[r["Dhat"]][:, :, after]
+            sq[idx] += np.sum(err ** 2, axis=(0, 2))
+            count[idx] += err.shape[0] * err.shape[2]
     out = []
     for r in range(runs):
         sel = run_of == r

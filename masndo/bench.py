@@ -5,11 +5,15 @@ Cases, each run in its own worker process so its peak memory is its own
 
 1. the paper scenario, 20 s, RK45 rtol 1e-6: the plain interconnect
    (python-control's sweeps), the interconnect as masndo runs it (one
-   pass per evaluation) and the fused loop; and scipy's RK45 alone on a
+   pass per evaluation) and the fused loop on both backends (numpy with
+   scipy's `solve_ivp`; compiled, whose compilation or cache load is timed
+   apart); and scipy's RK45 alone on a
    trivial right-hand side making as many evaluations (the solver's own
    cost, the floor for any right-hand side run through `solve_ivp`);
 2. rings of N paper followers (every tenth agent pinned, parameters drawn
-   20 % around the defaults; output step 0.1 s), fused, for each N;
+   20 % around the defaults; output step 0.1 s), fused, for each N:
+   ``simulate`` is `FusedLoop.simulate` (integration, outputs, metrics),
+   ``wall`` adds generating the network and loading the compiled code;
 3. a Monte Carlo of the paper scenario (disturbance amplitudes and phases,
    initial states), all runs as one fused batch.
 
@@ -39,8 +43,14 @@ def _case_paper(kind, horizon):
     sc = masndo.load_scenario("paper")
     settings = {**sc.simulation, "horizon": horizon}
     t0 = time.perf_counter()
-    if kind == "fused":
-        res = FusedLoop(sc.network).simulate(**settings)
+    compile_s = None
+    if kind in ("fused", "fused_numpy"):
+        fused = FusedLoop(sc.network, backend="numba" if kind == "fused"
+                          else "numpy")
+        if fused.compiled is not None:        # generated and compiled (or
+            compile_s = fused.compiled.compile_s  # loaded from the cache)
+            t0 = time.perf_counter()
+        res = fused.simulate(**settings)
         n = res.settings["rhs_evaluations"]
     else:
         if kind == "plain":                       # python-control's sweeps
@@ -61,7 +71,7 @@ def _case_paper(kind, horizon):
             res = masndo.simulate(loop, **settings)
         n = calls[0]
     return {"wall": time.perf_counter() - t0, "evals": n,
-            "peak_mb": _peak_mb(),
+            "peak_mb": _peak_mb(), "compile": compile_s,
             "tracking": res.metrics["tracking_error_max_after"]}
 
 
@@ -87,9 +97,14 @@ def _case_ring(N, horizon):
                         pinned_agents=max(1, N // 10), spacing="even")
     fused = FusedLoop(net)
     t_build = time.perf_counter() - t0
+    fused.compiled                      # generated, compiled or loaded
+    t_compile = time.perf_counter() - t0 - t_build
+    t1 = time.perf_counter()
     res = fused.simulate(horizon=horizon, dt=0.1, t_after=min(3.0,
                                                               horizon / 2))
+    t_sim = time.perf_counter() - t1
     return {"wall": time.perf_counter() - t0, "build": t_build,
+            "compile": t_compile, "simulate": t_sim,
             "evals": res.settings["rhs_evaluations"],
             "solve": res.settings["elapsed_s"], "peak_mb": _peak_mb(),
             "tracking": res.metrics["tracking_error_max_after"]}
@@ -134,30 +149,38 @@ def run_bench(sizes=(10, 100, 1000, 10000), mc_runs=1000, horizon=20.0,
         f"{'peak MB':>9}")
     for kind, label in (("plain", "interconnect, python-control sweeps"),
                         ("one_pass", "interconnect, one pass"),
-                        ("fused", "fused")):
+                        ("fused_numpy", "fused, numpy + scipy solve_ivp"),
+                        ("fused", "fused, compiled (numba)")):
         r = _run(_case_paper, kind, horizon)
         results["paper"][kind] = r
         say(f"{label:<38}{r['wall']:>9.3f}{r['evals']:>8d}"
             f"{1e6 * r['wall'] / r['evals']:>9.1f}{r['peak_mb']:>9.0f}")
+    say(f"  (compiled: code generation and numba compilation or cache "
+        f"load before the run, {results['paper']['fused']['compile']:.2f} "
+        f"s, not in its wall time)")
     p = results["paper"]
     r = _run(_case_solver_overhead, p["fused"]["evals"], horizon)
     results["solver_overhead"] = r
     say(f"{'scipy RK45 alone (trivial rhs)':<38}{r['wall']:>9.3f}"
         f"{r['evals']:>8d}{1e6 * r['wall'] / r['evals']:>9.1f}"
         f"{r['peak_mb']:>9.0f}")
-    say(f"fused vs plain interconnect: "
-        f"{p['plain']['wall'] / p['fused']['wall']:.1f}x faster")
+    say(f"fused (compiled) vs plain interconnect: "
+        f"{p['plain']['wall'] / p['fused']['wall']:.0f}x faster; numpy "
+        f"backend vs plain: "
+        f"{p['plain']['wall'] / p['fused_numpy']['wall']:.1f}x")
     say(f"\nrings of N paper followers, fused, {horizon:g} s (output step "
         f"0.1 s)")
-    say(f"{'N':>7}{'wall (s)':>10}{'evals':>8}{'ms/eval':>9}{'peak MB':>9}")
+    say(f"{'N':>7}{'simulate (s)':>13}{'wall (s)':>10}{'evals':>8}"
+        f"{'ms/eval':>9}{'peak MB':>9}")
     for N in sizes:
         r = _run(_case_ring, N, horizon)
         if "error" in r:
             say(f"{N:>7d}  {r['error']}")
             continue
         results["rings"][N] = r
-        say(f"{N:>7d}{r['wall']:>10.2f}{r['evals']:>8d}"
-            f"{1e3 * r['solve'] / r['evals']:>9.3f}{r['peak_mb']:>9.0f}")
+        say(f"{N:>7d}{r['simulate']:>13.2f}{r['wall']:>10.2f}"
+            f"{r['evals']:>8d}{1e3 * r['solve'] / r['evals']:>9.3f}"
+            f"{r['peak_mb']:>9.0f}")
     rings = results["rings"]
     if len(rings) >= 2:
         N = np.array(sorted(rings), float)
@@ -167,8 +190,9 @@ def run_bench(sizes=(10, 100, 1000, 10000), mc_runs=1000, horizon=20.0,
         results["growth_exponent"] = slope
         say(f"growth exponent of the cost per evaluation in N: {slope:.2f}")
         if 1000 in rings and 10000 in rings:
-            say(f"time(10,000) / time(1,000): "
-                f"{rings[10000]['wall'] / rings[1000]['wall']:.1f}")
+            say(f"time(10,000) / time(1,000): simulate "
+                f"{rings[10000]['simulate'] / rings[1000]['simulate']:.1f}"
+                f", wall {rings[10000]['wall'] / rings[1000]['wall']:.1f}")
     if mc_runs:
         r = _run(_case_monte_carlo, mc_runs, horizon)
         results["monte_carlo"] = r

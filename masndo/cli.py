@@ -88,9 +88,9 @@ def build_parser():
     p.add_argument("--engine", choices=("auto", "interconnect", "fused"),
                    default="auto",
                    help="interconnect: the python-control blocks; fused: "
-                        "one vectorised right-hand side (native plants, "
-                        "continuous loop); auto (default): fused from 200 "
-                        "agents on")
+                        "the same loop as one compiled right-hand side and "
+                        "integrator (native plants, continuous loop); auto "
+                        "(default): fused from 200 agents on")
     p.add_argument("--quiet", action="store_true",
                    help="no progress on stderr")
     p.set_defaults(func=_cmd_simulate)

@@ -27,9 +27,21 @@ Equations (the blocks', `masndo.blocks`), for agent i with neighbours j:
 Only native plants with `LinearGain` observers are fused; a network with
 FMU or other swapped plants, or nonlinear observer gains, is refused with
 a message pointing to the interconnect path.
+
+Two backends evaluate these equations.  ``"numba"`` (the default when
+numba imports) is `masndo.compiled`: kernels generated from the models'
+SymPy definitions and scipy's RK45 compiled, about 6 us per evaluation of
+the paper loop including the solver, against about 230 us here
+(`masndo bench`).
+``"numpy"`` is this module's vectorised code with scipy's `solve_ivp`;
+it is the compiled path's second implementation in the tests.  The
+compiled kernels run on numba's threads from
+`masndo.compiled.PARALLEL_FROM_AGENTS` agents on.
 """
 
 import time as _time
+import types
+import warnings
 
 import numpy as np
 import scipy.sparse as sps
@@ -41,7 +53,11 @@ from masndo.blocks.ndo import LinearGain
 from masndo.blocks.signals import closed_loop_label, vec
 from masndo.errors import SimulationError
 
-__all__ = ["FusedLoop"]
+__all__ = ["FusedLoop", "BACKENDS"]
+
+BACKENDS = ("auto", "numba", "numpy")
+STATUS_OK = "The solver successfully reached the end of the integration " \
+    "interval."
 
 
 # -- the model, vectorised over agents ------------------------------------------
@@ -223,12 +239,29 @@ class FusedLoop:
         The fused layout's state names (``A1_plant_x1[0]`` ...), those of
         the interconnect in another order.
 
+    backend : str
+        ``"numba"`` or ``"numpy"`` (module docstring); ``"auto"`` (the
+        default) is numba when it imports.  The compiled code is built on
+        first use (`compiled`).
+
     ``output_labels()`` gives the interconnect's output names in its order
     (``A1_y[0]`` ...).
     """
 
-    def __init__(self, network):
+    def __init__(self, network, backend="auto"):
         from masndo.sampled import is_sampled_plant
+        from masndo import compiled as _compiled
+        if backend not in BACKENDS:
+            raise ValueError(f"`backend` must be one of {BACKENDS}, got "
+                             f"{backend!r}")
+        if backend == "auto":
+            backend = "numba" if _compiled.available() else "numpy"
+        elif backend == "numba" and not _compiled.available():
+            raise ValueError("`backend`='numba' needs numba, which does not "
+                             "import here; install it (pip install numba) "
+                             "or use backend='numpy'")
+        self.backend = backend
+        self._compiled = None
         problems = []
         for nm, ag in zip(network.names, network.agents):
             if ag.plant is not None or is_sampled_plant(ag.plant):
@@ -251,8 +284,14 @@ class FusedLoop:
         self.h = np.asarray(top.h, dtype=float)
         self.b = self.deg + self.h
         groups = {}
+        keys = {}
         for i, ag in enumerate(network.agents):
-            groups.setdefault(ag.model.name, []).append(i)
+            key = keys.get(id(ag.model))
+            if key is None:      # one group per distinct definition
+                key = keys[id(ag.model)] = (
+                    type(ag.model), ag.model.name,
+                    sp.srepr(ag.model.symbolic["rhs"]))
+            groups.setdefault(key, []).append(i)
         self.groups = []
         offset = 0
         self._offsets = []
@@ -390,8 +429,21 @@ class FusedLoop:
         out["per"] = per
         return out
 
+    @property
+    def compiled(self):
+        """The `masndo.compiled.CompiledLoop` of this loop (numba
+        backend), built on first use; None on the numpy backend."""
+        if self.backend != "numba":
+            return None
+        if self._compiled is None:
+            from masndo.compiled import CompiledLoop
+            self._compiled = CompiledLoop(self)
+        return self._compiled
+
     def rhs(self, t, X):
-        """``dX/dt`` at ``(t, X)``."""
+        """``dX/dt`` at ``(t, X)`` (on the backend)."""
+        if self.backend == "numba":
+            return self.compiled.rhs(t, X)
         return self.signals(t, X)["xdot"]
 
     # -- states and outputs in the interconnect's names ---------------------
@@ -480,7 +532,9 @@ class FusedLoop:
 
     def outputs(self, t, X):
         """The interconnect's outputs at ``(t, X)``, in `output_labels`
-        order."""
+        order (on the backend)."""
+        if self.backend == "numba":
+            return self.compiled.outputs(t, X)
         sig = self.signals(t, X)
         pos = self._output_positions()
         Y = np.empty(self._yr_position + self.m)
@@ -498,8 +552,11 @@ class FusedLoop:
 
     def integrate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
                   atol=1e-8, X0=None, max_state=1e6, what="the closed loop"):
-        """Integrate with scipy's `solve_ivp` at the output times ``0, dt,
-        ..., horizon``; returns ``(solution, rhs evaluations, seconds)``.
+        """Integrate at the output times ``0, dt, ..., horizon``; returns
+        ``(solution, rhs evaluations, seconds)``, the solution with
+        ``t`` and ``y`` as `solve_ivp`'s.  RK45 on the numba backend is the
+        compiled integrator (`masndo.compiled.dopri`); every other case is
+        scipy's `solve_ivp` (with the compiled right-hand side on numba).
         A state beyond `max_state` or a solver failure raises
         `SimulationError` with the time (`what` names the system)."""
         from masndo.simulate import check_settings
@@ -515,15 +572,29 @@ class FusedLoop:
                     f"fused layout (`state_labels`), got shape {X0.shape}; "
                     f"start from fused.initial_state(), or map an "
                     f"interconnect state by its labels")
+        if np.max(np.abs(X0)) >= max_state:
+            raise SimulationError(
+                f"{what} starts beyond max_state = {max_state:g} (max |x(0)| "
+                f"= {np.max(np.abs(X0)):.6g}, observer states included); "
+                f"raise max_state", time=0.0)
+        if rtol < 100 * np.finfo(float).eps:          # as scipy's solve_ivp
+            warnings.warn(f"`rtol` = {rtol:g} is below 100 * eps; using "
+                          f"{100 * np.finfo(float).eps:g}", stacklevel=2)
+            rtol = 100 * np.finfo(float).eps
+        if self.backend == "numba" and method == "RK45":
+            return self._integrate_compiled(timepts, horizon, rtol, atol, X0,
+                                            max_state, what)
         calls = [0]
+        rhs = self.rhs if self.backend == "numpy" else self.compiled.rhs
 
         def f(t, x):
             calls[0] += 1
-            return self.rhs(t, x)
+            return rhs(t, x)
 
         def blown(t, x):
             return max_state - np.max(np.abs(x))
         blown.terminal = True
+        blown.direction = -1                    # crossing max_state upwards
         t0 = _time.perf_counter()
         sol = solve_ivp(f, (0.0, horizon), X0, method=method, t_eval=timepts,
                         rtol=rtol, atol=atol, events=blown)
@@ -540,6 +611,27 @@ class FusedLoop:
                                   f"for {what}: {sol.message}", time=t_bad)
         return sol, calls[0], elapsed
 
+    def _integrate_compiled(self, timepts, horizon, rtol, atol, X0,
+                            max_state, what):
+        comp = self.compiled
+        t0 = _time.perf_counter()
+        status, t_stop, Y, nfev = comp.integrate(X0, timepts, horizon, rtol,
+                                                 atol, max_state)
+        elapsed = _time.perf_counter() - t0
+        if status == 1:
+            raise SimulationError(
+                f"{what} blew up at t = {t_stop:.6g} s (a state exceeded "
+                f"max_state = {max_state:g} in magnitude); check the gains, "
+                f"the graph and the protocol", time=t_stop)
+        if status != 0:
+            from masndo.compiled.dopri import STATUS
+            raise SimulationError(
+                f"the solver failed at t = {t_stop:.6g} s for {what}: "
+                f"{STATUS.get(status, status)}", time=t_stop)
+        sol = types.SimpleNamespace(t=timepts, y=Y, nfev=nfev, status=0,
+                                    success=True, message=STATUS_OK)
+        return sol, nfev, elapsed
+
     def simulate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
                  atol=1e-8, t_after=3.0, X0=None, max_state=1e6):
         """Integrate (`integrate`) and return a
@@ -547,8 +639,11 @@ class FusedLoop:
         from masndo.simulate import SimulationResult
         sol, calls, elapsed = self.integrate(horizon, dt, method, rtol, atol,
                                              X0, max_state)
-        Y = np.column_stack([self.outputs(t, sol.y[:, k])
-                             for k, t in enumerate(sol.t)])
+        if self.backend == "numba":
+            Y = self.compiled.outputs_at(sol.t, sol.y)
+        else:
+            Y = np.column_stack([self.outputs(t, sol.y[:, k])
+                                 for k, t in enumerate(sol.t)])
         if not np.all(np.isfinite(Y)):
             k = int(np.argmax(~np.all(np.isfinite(Y), axis=0)))
             raise SimulationError(f"the closed loop has non-finite outputs "
@@ -562,5 +657,6 @@ class FusedLoop:
         return SimulationResult(
             resp, self, t_after=t_after,
             settings=dict(horizon=horizon, dt=dt, method=method, rtol=rtol,
-                          atol=atol, engine="fused", elapsed_s=elapsed,
+                          atol=atol, engine="fused", backend=self.backend,
+                          elapsed_s=elapsed,
                           rhs_evaluations=calls))

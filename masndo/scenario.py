@@ -114,8 +114,9 @@ class Scenario:
         returns the `SimulationResult`.
 
         `engine` is ``"interconnect"`` (the python-control blocks),
-        ``"fused"`` (`masndo.fused.FusedLoop`, one vectorised right-hand
-        side; native plants and linear NDO gains, continuous loops) or
+        ``"fused"`` (`masndo.fused.FusedLoop`, one compiled right-hand
+        side and integrator; native plants and linear NDO gains,
+        continuous loops) or
         ``"auto"``: fused for networks of `FUSED_FROM_AGENTS` agents or
         more when it applies, the interconnect otherwise."""
         from masndo.simulate import simulate

@@ -32,10 +32,11 @@ CASES = {
 }
 
 
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_same_equations_at_random_points(paper_scenario, case):
+def test_same_equations_at_random_points(paper_scenario, case, backend):
     net = CASES[case](paper_scenario)
-    fused = FusedLoop(net)
+    fused = FusedLoop(net, backend=backend)
     with net.closed_loop() as loop:
         sysm = loop.system
         perm = [fused.state_labels.index(s) for s in sysm.state_labels]
@@ -194,16 +195,17 @@ def test_generator_errors():
 # ------------------------------------------------ batches
 
 def test_batch_metrics_are_the_separate_runs(paper_scenario):
-    """Three Monte Carlo draws simulated as one fused system give each
-    run's metrics as simulating it alone (metrics computed there from the
-    full outputs by masndo.metrics), to the solver's tolerance."""
+    """Three Monte Carlo draws simulated as one fused system (compiled)
+    give each run's metrics as simulating it alone (numpy backend, metrics
+    computed there from the full outputs by masndo.metrics), to the
+    solver's tolerance."""
     from masndo.batch import monte_carlo, simulate_batch
     nets, draws = monte_carlo(paper_scenario, 3, seed=1, gain=0.1)
     kw = dict(horizon=4.0, dt=0.01, rtol=1e-9, atol=1e-11, t_after=2.0)
     batch = simulate_batch(nets, draws=draws, **kw)
     assert len(batch) == 3 and batch.draws[2]["run"] == 2
     for r, net in enumerate(nets):
-        alone = FusedLoop(net).simulate(**kw).metrics
+        alone = FusedLoop(net, backend="numpy").simulate(**kw).metrics
         for key in ("tracking_error_max_after", "consensus_error_max_after",
                     "u_max_after", "ndo_error_rms_after"):
             assert batch.metrics[r][key] == pytest.approx(alone[key],
@@ -236,7 +238,8 @@ def test_cli_bench_runs_and_refuses_bad_input():
                         "10,30", "--runs", "2", "--horizon", "3.5"],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    for part in ("interconnect, python-control sweeps", "fused vs plain",
+    for part in ("interconnect, python-control sweeps",
+                 "fused (compiled) vs plain", "numpy + scipy solve_ivp",
                  "growth exponent", "2 runs as one fused batch"):
         assert part in r.stdout, part
     r = subprocess.run([sys.executable, "-m", "masndo", "bench", "--sizes",
@@ -271,13 +274,14 @@ def test_sparse_and_mixed_model_networks_are_fused_exactly():
     net = masndo.Network(sps.csr_array(A), list(a.agents) + list(b.agents),
                          a.leader, pinning=[1.0, 0, 0, 0.5, 0, 0])
     assert net.topology.sparse
-    fused = FusedLoop(net)
-    assert len(fused.groups) == 2
     with net.closed_loop() as loop:
         sysm = loop.system
-        perm = [fused.state_labels.index(s) for s in sysm.state_labels]
         X = np.random.default_rng(5).normal(scale=0.3, size=sysm.nstates)
-        _same_at(fused, sysm, perm, 1.3, X, out_atol=1e-12)
+        for backend in ("numpy", "numba"):
+            fused = FusedLoop(net, backend=backend)
+            assert len(fused.groups) == 2
+            perm = [fused.state_labels.index(s) for s in sysm.state_labels]
+            _same_at(fused, sysm, perm, 1.3, X, out_atol=1e-12)
 
 
 def test_fused_simulate_refuses_bad_settings(paper_scenario):

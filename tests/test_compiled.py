@@ -1,0 +1,334 @@
+"""The compiled fast path (masndo.compiled): the integrator and the cache.
+
+Oracles: analytic solutions, and scipy's `solve_ivp` RK45, of which
+`dopri5` is the same algorithm (same steps, same evaluations, results to
+rounding).  The kernels themselves are checked against the interconnect
+and the numpy backend in `test_fused.py`.
+"""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import masndo
+from masndo.compiled import codegen
+from masndo.fused import FusedLoop
+
+_TEST_RHS = '''
+@nb.njit(cache=True)
+def rhs(t, x, out, args):
+    kind, M = args
+    n = x.size
+    if kind == 0:                       # x' = M x + sin(t) (linear)
+        for i in range(n):
+            acc = math.sin(t)
+            for j in range(n):
+                acc += M[i, j] * x[j]
+            out[i] = acc
+    elif kind == 1:                     # x' = x^2: blows up at 1 / x0
+        out[0] = x[0] * x[0]
+    else:                               # NaN from t = 0.5 on
+        out[0] = -x[0] if t < 0.5 else math.nan
+'''
+
+
+@pytest.fixture(scope="module")
+def test_module(tmp_path_factory):
+    src = "\n".join(['import math', 'import numpy as np',
+                     'import numba as nb', codegen.INTEGRATOR_IMPORTS,
+                     _TEST_RHS, '', codegen.integrator_source()])
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MASNDO_CACHE_DIR", str(tmp_path_factory.mktemp("nb")))
+        return codegen.load_module(src)
+
+
+def _scipy(M, x0, t_eval, rtol, atol):
+    return solve_ivp(lambda t, x: M @ x + np.sin(t), (0, t_eval[-1]), x0,
+                     method="RK45", t_eval=t_eval, rtol=rtol, atol=atol)
+
+
+@pytest.mark.parametrize("rtol", [1e-4, 1e-6, 1e-9])
+def test_dopri5_is_scipys_rk45(test_module, rtol):
+    """Same evaluations and the same solution, at the output times, as
+    scipy's RK45 (the dense output included), on a stiff-ish 12-state
+    linear system."""
+    rng = np.random.default_rng(3)
+    n = 12
+    M = -np.diag(rng.uniform(0.5, 20.0, n)) + rng.normal(scale=0.5,
+                                                         size=(n, n))
+    x0 = rng.normal(size=n)
+    t_eval = np.linspace(0.0, 7.0, 701)
+    atol = rtol * 1e-2
+    status, t_stop, Y, nfev, _ = test_module.integrate(
+        (0, M), x0, t_eval, 7.0, rtol, atol, np.inf)
+    ref = _scipy(M, x0, t_eval, rtol, atol)
+    assert status == 0 and t_stop == 7.0
+    assert nfev == ref.nfev
+    np.testing.assert_allclose(Y, ref.y, rtol=1e-10, atol=1e-12)
+
+
+def test_dopri5_meets_its_tolerance_against_the_analytic_solution(
+        test_module):
+    """x' = M x + sin t has x(t) = e^{Mt}(x0 - b) + a sin t + b cos t,
+    the particular solution's ``(a, b)`` from ``p' = M p + sin t``; the
+    error is within a small multiple of the tolerance."""
+    from scipy.linalg import expm, solve
+    M = np.array([[-1.0, 2.0], [-2.0, -1.0]])
+    I = np.eye(2)
+    # p = a sin t + b cos t in p' = M p + sin t (1, 1): the sin terms give
+    # M a + b = -1, the cos terms M b - a = 0
+    K = np.block([[M, I], [-I, M]])
+    ab = solve(K, np.concatenate([-np.ones(2), np.zeros(2)]))
+    a, b = ab[:2], ab[2:]
+    x0 = np.array([1.0, -0.5])
+    t_eval = np.linspace(0.0, 10.0, 101)
+    exact = np.column_stack([expm(M * t) @ (x0 - b) + a * np.sin(t) +
+                             b * np.cos(t) for t in t_eval])
+    for rtol in (1e-6, 1e-10):
+        _, _, Y, _, _ = test_module.integrate((0, M), x0, t_eval, 10.0, rtol,
+                                              rtol * 1e-2, np.inf)
+        err = np.max(np.abs(Y - exact) / (rtol * 1e-2 + rtol * np.abs(exact)))
+        assert err < 50, (rtol, err)
+
+
+def test_dopri5_stops_where_a_state_crosses_max_state(test_module):
+    """x' = x^2, x(0) = 1: x = 1/(1 - t) reaches 1e6 at t = 1 - 1e-6."""
+    t_eval = np.linspace(0.0, 2.0, 21)
+    status, t_stop, Y, _, _ = test_module.integrate(
+        (1, np.zeros((1, 1))), np.ones(1), t_eval, 2.0, 1e-8, 1e-10, 1e6)
+    assert status == 1
+    assert t_stop == pytest.approx(1 - 1e-6, rel=1e-7)
+    reached = t_eval <= t_stop
+    np.testing.assert_allclose(Y[0, reached], 1 / (1 - t_eval[reached]),
+                               rtol=1e-6)
+    assert np.all(np.isnan(Y[:, ~reached]))
+
+
+def test_dopri5_reports_a_step_too_small_on_nan(test_module):
+    status, t_stop, _, _, _ = test_module.integrate(
+        (2, np.zeros((1, 1))), np.ones(1), np.linspace(0, 1, 11), 1.0, 1e-6,
+        1e-8, 1e6)
+    assert status == -1 and 0.4 < t_stop <= 0.5
+
+
+def test_blow_ups_are_reported_at_the_same_time_on_both_backends(
+        paper_scenario):
+    """max |X(0)| is 20.2 in the paper loop (observer states): a limit of
+    21 is crossed upwards at the same time on both backends (scipy's
+    terminal event, the compiled bisection); a limit below |X(0)| is
+    refused at t = 0."""
+    from masndo.errors import SimulationError
+    times = {}
+    for backend in ("numba", "numpy"):
+        fused = FusedLoop(paper_scenario.network, backend=backend)
+        with pytest.raises(SimulationError, match="blew up at t = .* s") as e:
+            fused.simulate(horizon=2.0, t_after=1.0, max_state=21.0)
+        times[backend] = e.value.time
+        with pytest.raises(SimulationError, match="starts beyond max_state"):
+            fused.simulate(horizon=2.0, t_after=1.0, max_state=1.5)
+    assert 0 < times["numba"] < 2.0
+    assert times["numba"] == pytest.approx(times["numpy"], rel=1e-8)
+
+
+def test_backends_agree_over_the_paper_run(paper_scenario):
+    """The compiled backend and numpy with solve_ivp: same evaluations,
+    same outputs to 1e-9 (rounding, through 9,000 evaluations)."""
+    kw = dict(horizon=20.0, dt=0.01, rtol=1e-6, atol=1e-8, t_after=3.0)
+    a = FusedLoop(paper_scenario.network, backend="numba").simulate(**kw)
+    b = FusedLoop(paper_scenario.network, backend="numpy").simulate(**kw)
+    assert a.settings["rhs_evaluations"] == b.settings["rhs_evaluations"]
+    assert a.settings["backend"] == "numba" and b.settings["backend"] == \
+        "numpy"
+    np.testing.assert_allclose(a.response.outputs, b.response.outputs,
+                               rtol=1e-9, atol=1e-9)
+    for k in a.metrics:
+        if isinstance(a.metrics[k], float):
+            assert a.metrics[k] == pytest.approx(b.metrics[k], rel=1e-7)
+
+
+def test_other_methods_use_the_compiled_rhs_through_solve_ivp(
+        paper_scenario):
+    kw = dict(horizon=2.0, dt=0.01, rtol=1e-8, atol=1e-10, t_after=1.0,
+              method="DOP853")
+    a = FusedLoop(paper_scenario.network, backend="numba").simulate(**kw)
+    b = FusedLoop(paper_scenario.network, backend="numpy").simulate(**kw)
+    assert a.settings["rhs_evaluations"] == b.settings["rhs_evaluations"]
+    np.testing.assert_allclose(a.response.outputs, b.response.outputs,
+                               rtol=1e-9, atol=1e-10)
+
+
+def test_generated_modules_are_named_by_their_source(tmp_path, monkeypatch):
+    import sys
+    monkeypatch.setenv("MASNDO_CACHE_DIR", str(tmp_path))
+    from masndo.models import get_model
+    m = get_model("paper")
+    src = codegen.module_source([m]) + f"\n# {tmp_path}\n"   # not loaded yet
+    mod = codegen.load_module(src)
+    path = mod.__file__
+    assert path.startswith(str(tmp_path))
+    assert codegen.load_module(src) is mod
+    other = codegen.load_module(src + "\n# changed\n")
+    assert other is not mod and other.__file__ != path
+    # a new process finds the file and imports it as it is ...
+    import os
+    stamp = os.stat(path).st_mtime_ns
+    del sys.modules[mod.__name__]
+    again = codegen.load_module(src)
+    assert again.__file__ == path and os.stat(path).st_mtime_ns == stamp
+    # ... and a damaged file of that name is written anew
+    del sys.modules[mod.__name__]
+    with open(path, "w") as fh:
+        fh.write(src[:100])
+    fixed = codegen.load_module(src)
+    with open(fixed.__file__) as fh:
+        assert fh.read() == src
+    assert not list(tmp_path.glob("*.tmp"))
+    # the level function is the model's F, G, DeltaF
+    F = np.empty((2, 2))
+    G = np.empty((2, 2, 2))
+    dF = np.empty((2, 2))
+    xb = np.array([0.3, -0.2, 0.5, 0.1])
+    P = np.array([[m.parameter_values()[k] for k in sorted(m.parameters)]])
+    for q in (1, 2):
+        mod.level_0(q, q - 1, xb, P, 0, F, G, dF)
+    cm = m.compile()
+    for q in (1, 2):
+        np.testing.assert_allclose(F[q - 1], cm.F(q, xb[:2 * q]), rtol=1e-15)
+        np.testing.assert_allclose(G[q - 1], cm.G(q, xb[:2 * q]), rtol=1e-15)
+        np.testing.assert_allclose(dF[q - 1], cm.DeltaF(q, xb[:2 * q]),
+                                   rtol=1e-15)
+
+
+def test_cache_dir_falls_back_when_not_writable(tmp_path, monkeypatch):
+    import os
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("MASNDO_CACHE_DIR", str(blocker / "sub"))
+    folder = codegen.cache_dir()
+    assert folder != blocker / "sub" and "masndo" in folder.name
+    assert folder.is_dir() and folder.stat().st_uid == os.getuid()
+    assert not folder.stat().st_mode & 0o077       # private: imported from
+    probe = folder / "probe"
+    probe.write_text("x")
+    probe.unlink()
+
+
+def test_bad_backend_is_refused(paper_scenario):
+    with pytest.raises(ValueError, match="`backend` must be one of"):
+        FusedLoop(paper_scenario.network, backend="cuda")
+
+
+def test_parallel_kernels_are_the_serial_ones(paper_scenario):
+    """The threaded kernels (chunks of agents, `PARALLEL_FROM_AGENTS`)
+    compute the serial ones' numbers exactly: each agent's arithmetic is
+    the same, only the order of agents over threads differs."""
+    from masndo.compiled import CompiledLoop
+    from helpers import ring_network
+    fused = FusedLoop(ring_network("paper", N=130, seed=4, disturbance=True))
+    serial = CompiledLoop(fused, parallel=False)
+    threaded = CompiledLoop(fused, parallel=True)
+    assert threaded.module is not serial.module
+    rng = np.random.default_rng(8)
+    for _ in range(3):
+        X = rng.normal(scale=0.3, size=fused.nstates)
+        t = rng.uniform(0, 5)
+        np.testing.assert_array_equal(threaded.rhs(t, X), serial.rhs(t, X))
+        np.testing.assert_array_equal(threaded.outputs(t, X),
+                                      serial.outputs(t, X))
+
+
+def _synthetic_model():
+    """n = 3, m = 3, s = 4: G^1 and G^3 depend on the state, G^2 on the
+    parameters only; model uncertainty at levels 2 and 3."""
+    import sympy as sp
+    from masndo.models import StrictFeedbackModel
+
+    class Synthetic(StrictFeedbackModel):
+        name = "synthetic_test"
+        n, m, s = 3, 3, 4
+        description = "test model"
+        citation = "none"
+        parameters = {"a": 0.5, "b": 0.2, "k": 1.0}
+
+        def equations(self, x, p):
+            x1, x2, x3 = x
+            F1 = sp.Matrix([p["a"] * sp.sin(x1[1]), x1[0] * x1[2] / 10,
+                            sp.cos(x1[0]) - 1])
+            G1 = sp.eye(3) + p["b"] * sp.diag(sp.sin(x1[0]), 0,
+                                              sp.cos(x1[1])) / 2
+            F2 = sp.Matrix([x2[0] * x1[1], -x2[1], x2[2] * sp.sin(x1[2])])
+            G2 = p["k"] * sp.Matrix([[1, 0.2, 0], [0, 1, 0.1],
+                                     [0.1, 0, 1]])
+            F3 = sp.Matrix([-x3[0], x3[1] * x2[0] / 10, sp.sin(x3[2])])
+            G3 = sp.Matrix([[1 + x1[0] ** 2 / 10, 0.2, 0, 0.1],
+                            [0, 1, 0.3 * sp.sin(x2[1]), 0],
+                            [0.1, 0, 1, 0.5]])
+            dF = [sp.zeros(3, 1), sp.Matrix([x2[0] ** 2 / 10, 0, 0]),
+                  sp.Matrix([0, sp.sin(x3[0]) / 20, 0])]
+            return [F1, F2, F3], [G1, G2, G3], dF
+    return Synthetic()
+
+
+@pytest.mark.parametrize("protocol, use_ndo", [("corrected", True),
+                                               ("paper", True),
+                                               ("corrected", False)])
+def test_kernels_on_a_model_no_shipped_one_reaches(protocol, use_ndo):
+    """m = 3, s = 4 > m with a state-dependent G^n, state-dependent G^1,
+    full (non-diagonal) C and L with p != 0, per-agent parameters and
+    filter constants, multi-term disturbances with offsets, a weighted
+    graph and two pinning weights: compiled = numpy = interconnect."""
+    from masndo.blocks.ndo import LinearGain
+    from masndo.blocks.sources import Sinusoid, SumOfSinusoids
+    model = _synthetic_model()
+    rng = np.random.default_rng(11)
+    N, m = 4, 3
+
+    def spd():
+        B = rng.normal(scale=0.3, size=(m, m))
+        return 2.0 * np.eye(m) + B @ B.T
+
+    agents = []
+    for i in range(N):
+        dist = [[SumOfSinusoids([Sinusoid(0.1, 0.3 + 0.1 * q, 0.2 * l),
+                                 Sinusoid(0.05, 1.1, 0.7)], offset=0.02 * l)
+                 for l in range(m)] for q in range(3)]
+        agents.append(masndo.Agent(
+            model, x0=list(rng.normal(scale=0.2, size=9)),
+            C=[spd() for _ in range(3)],
+            tau=[list(rng.uniform(0.01, 0.03, m)) for _ in range(2)],
+            ndo=[LinearGain(spd(), p=rng.normal(scale=0.1, size=m))
+                 for _ in range(3)],
+            disturbance=dist,
+            params={"a": rng.uniform(0.4, 0.6), "k": rng.uniform(0.9, 1.1)},
+            Dhat0=[rng.normal(scale=0.1, size=m) for _ in range(3)]))
+    A = np.zeros((N, N))
+    for i in range(N):
+        A[i, (i + 1) % N] = A[(i + 1) % N, i] = 0.5 + 0.25 * i
+    leader = [SumOfSinusoids([Sinusoid(0.5, 0.5, 0.3 * l)], offset=0.1)
+              for l in range(m)]
+    net = masndo.Network(A, agents, leader, pinning=[1.0, 0, 0.5, 0],
+                         protocol=protocol, use_ndo=use_ndo)
+    numba_loop = FusedLoop(net, backend="numba")
+    numpy_loop = FusedLoop(net, backend="numpy")
+    with net.closed_loop() as loop:
+        sysm = loop.system
+        perm = [numba_loop.state_labels.index(s) for s in sysm.state_labels]
+        np.testing.assert_allclose(numba_loop.initial_state()[perm],
+                                   loop.initial_state(), rtol=1e-12,
+                                   atol=1e-12)
+        for _ in range(3):
+            X = rng.normal(scale=0.3, size=sysm.nstates)
+            t = rng.uniform(0.0, 10.0)
+            Xf = np.empty_like(X)
+            Xf[perm] = X
+            U = np.zeros(sysm.ninputs)
+            want = sysm.dynamics(t, X, U)
+            got = numba_loop.rhs(t, Xf)
+            np.testing.assert_allclose(got[perm], want, rtol=1e-10,
+                                       atol=1e-12 * np.abs(want).max())
+            np.testing.assert_allclose(got, numpy_loop.rhs(t, Xf),
+                                       rtol=1e-13, atol=1e-14)
+            want = sysm.output(t, X, U)
+            np.testing.assert_allclose(numba_loop.outputs(t, Xf), want,
+                                       rtol=1e-10,
+                                       atol=1e-12 * np.abs(want).max())
