@@ -5,7 +5,7 @@ Runs the paper scenario's sampled loop (h = 1 ms) three ways in this one
 process, all over the same horizon:
 
 1. `masndo.simulate` as shipped: each sample evaluates every block once in
-   feedthrough order (`masndo.sweep.OnePass`);
+   feedthrough order (`masndo.onepass.OnePass`);
 2. the same loop stepped with python-control's own ``system.output`` and
    ``system.dynamics`` (Jacobi sweeps until the signals settle, twice per
    sample);

@@ -322,7 +322,7 @@ class _TimeShift(ct.NonlinearIOSystem):
     """`sysm` seen from time `t_start` on (evaluated in one pass)."""
 
     def __init__(self, sysm, t_start):
-        from masndo.sweep import OnePass
+        from masndo.onepass import OnePass
         fast = OnePass(sysm)
         self._t0 = float(t_start)
         super().__init__(

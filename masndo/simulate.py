@@ -189,10 +189,10 @@ def _simulate_sampled(loop, timepts, U, X0, max_state, progress, t_after):
 
 
 def _one_pass(loop):
-    """The loop's `masndo.sweep.OnePass` evaluator (each block once per
+    """The loop's `masndo.onepass.OnePass` evaluator (each block once per
     sample), or None to use python-control's own sweeps (a system that is
     not a masndo loop, or one with an algebraic loop)."""
-    from masndo.sweep import one_pass_or_none
+    from masndo.onepass import one_pass_or_none
     if not hasattr(loop, "blocks"):
         return None
     return one_pass_or_none(loop.system)
@@ -202,7 +202,7 @@ def _one_pass(loop):
 def _evaluated_in_one_pass(loop):
     """python-control's `input_output_response` as it is (its input
     interpolation, solver call and output times), with the loop's
-    right-hand side and outputs evaluated by `masndo.sweep.OnePass`: the
+    right-hand side and outputs evaluated by `masndo.onepass.OnePass`: the
     same values as the interconnect's own sweeps, about 4.5 times faster.
     The system is restored afterwards."""
     fast = _one_pass(loop)

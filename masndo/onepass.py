@@ -13,7 +13,7 @@ feedthrough (`masndo.blocks.feedthrough.evaluation_order`), with each
 block's inputs formed from the interconnect's own ``connect_map`` and
 ``input_map`` as soon as their sources are known.  The signals, outputs
 and next state are the ones python-control computes (the same functions
-on the same inputs; `tests/test_sweep.py` checks them against
+on the same inputs; `tests/test_onepass.py` checks them against
 ``system.output`` and ``system.dynamics``), from one visit per block
 instead of 14.  `masndo.simulate` uses it for sampled loops and, through
 python-control's own `input_output_response`, for continuous ones.

@@ -1,4 +1,4 @@
-"""The one-pass evaluator (masndo.sweep.OnePass) that `masndo.simulate`
+"""The one-pass evaluator (masndo.onepass.OnePass) that `masndo.simulate`
 uses for sampled and continuous loops.
 
 Oracle: python-control's own evaluation of the same interconnect (its
@@ -13,7 +13,7 @@ import pytest
 
 import masndo
 from masndo.fmu import export_fmu
-from masndo.sweep import OnePass
+from masndo.onepass import OnePass
 
 H = 1e-3
 
