@@ -7,10 +7,19 @@ from masndo.errors import DimensionError
 __all__ = ["as_matrix", "as_vector"]
 
 
+def _floats(value, name, what):
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise DimensionError(f"`{name}` must be {what} of numbers, got "
+                             f"{value!r}") from None
+
+
 def as_matrix(value, m, name, positive_definite=True):
     """A scalar (times I), a length-m vector (a diagonal) or an (m, m)
     matrix, returned as an (m, m) float array."""
-    a = np.asarray(value, dtype=float)
+    a = _floats(value, name, f"a scalar, a length-{m} vector or an "
+                             f"({m}, {m}) matrix")
     if a.ndim == 0:
         M = a * np.eye(m)
     elif a.shape == (m,):
@@ -36,7 +45,7 @@ def as_matrix(value, m, name, positive_definite=True):
 
 def as_vector(value, m, name, positive=False):
     """A scalar (broadcast) or a length-m vector, as an (m,) float array."""
-    a = np.asarray(value, dtype=float)
+    a = _floats(value, name, f"a scalar or a length-{m} vector")
     if a.ndim == 0:
         a = np.full(m, float(a))
     if a.shape != (m,):

@@ -87,7 +87,12 @@ class Agent:
         """A copy with the model looked up and every array checked."""
         model = get_model(self.model)
         n, m = model.n, model.m
-        x0 = np.array(self.x0, dtype=float).reshape(-1)
+        try:
+            x0 = np.array(self.x0, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise DimensionError(
+                f"agent {name}: `x0` must be n*m = {n * m} numbers for "
+                f"model {model.name!r}, got {self.x0!r}") from None
         if x0.size != n * m:
             raise DimensionError(
                 f"agent {name}: `x0` must have n*m = {n * m} entries for "
