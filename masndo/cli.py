@@ -12,6 +12,9 @@
     masndo sample-study SCENARIO --steps H1,H2,... --out DIR [--fmu FILE.fmu]
     masndo linearize SCENARIO --times T1,T2,... | START:STOP:STEP --out DIR
     masndo bench [--sizes 10,100,1000,10000] [--runs 1000] [--horizon 20]
+    masndo sweep SWEEP.toml --out DIR [--workers N | --scheduler ADDR]
+                 [--timeseries]          a parameter sweep on Dask (resumes)
+    masndo sweep-report DIR [--metric M] the sweep's figures and best settings
 
 ``SCENARIO`` is a TOML file or the name of a shipped scenario (``paper``).
 Any masndo error (a bad scenario file, a bad graph, a simulation that blows
@@ -257,6 +260,49 @@ def build_parser():
     p.add_argument("--horizon", type=float, default=20.0,
                    help="simulated time of every case (default 20 s)")
     p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser(
+        "sweep", help="a parameter sweep or Monte Carlo study on Dask",
+        description="Run the runs of a sweep file (a base scenario plus "
+                    "[grid], [zip] and [random] parameters; see "
+                    "masndo.sweeps.spec) on an embedded Dask LocalCluster, "
+                    "or on an existing cluster with --scheduler.  Each "
+                    "run's row (parameters, metrics, status, error) goes "
+                    "to DIR/results.csv as its task finishes; re-running "
+                    "the same command skips the runs already there.")
+    p.add_argument("sweep", help="the sweep file (TOML)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="the results folder (created; resumed if it holds "
+                        "this sweep's results)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local worker processes (default: the cores)")
+    p.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="an existing Dask scheduler, e.g. "
+                        "tcp://10.0.0.5:8786 (instead of a local cluster)")
+    p.add_argument("--timeseries", action="store_true",
+                   help="also keep each run's outputs "
+                        "(DIR/timeseries/<run>.npz; runs one by one)")
+    p.add_argument("--connect-timeout", type=float, default=5.0,
+                   metavar="S", help="seconds to wait for --scheduler "
+                                     "(default 5)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar on stderr")
+    p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser(
+        "sweep-report", help="figures and the best settings of a sweep",
+        description="Read DIR/results.csv and write DIR/report/: each "
+                    "metric against each parameter (median and spread over "
+                    "the Monte Carlo draws), heat maps over each pair of "
+                    "parameters with failed runs marked, and report.md "
+                    "with the best settings.")
+    p.add_argument("dir", help="a folder written by `masndo sweep`")
+    p.add_argument("--metric", default="tracking_error_max_after",
+                   help="the metric to rank and map (default "
+                        "tracking_error_max_after)")
+    p.add_argument("--best", type=int, default=10, metavar="K",
+                   help="rows in the best-settings table (default 10)")
+    p.set_defaults(func=_cmd_sweep_report)
     return parser
 
 
@@ -554,6 +600,36 @@ def _cmd_bench(args):
         raise ScenarioError("--runs must be >= 0 and --horizon > 3 s (the "
                             "metrics start at t = 3 s)")
     run_bench(sizes, args.runs, args.horizon)
+    return 0
+
+
+def _cmd_sweep(args):
+    from masndo.sweeps import load_sweep, run_sweep
+    from masndo.sweeps.spec import SweepError
+    if args.scheduler is not None and args.workers is not None:
+        raise SweepError("give --workers (a local cluster) or --scheduler "
+                         "(an existing one), not both")
+    if not args.connect_timeout > 0:
+        raise SweepError(f"--connect-timeout {args.connect_timeout}: must "
+                         f"be > 0 seconds")
+    sweep = load_sweep(args.sweep)
+    workers = args.workers if args.workers is not None else \
+        (os.cpu_count() or 1)
+    store = run_sweep(sweep, args.out, workers=workers,
+                      scheduler=args.scheduler, progress=not args.quiet,
+                      timeseries=args.timeseries,
+                      connect_timeout=args.connect_timeout)
+    rows = store.rows.values()
+    failed = sum(r["status"] != "done" for r in rows)
+    print(f"{len(store.rows)} runs recorded ({failed} failed) in "
+          f"{store.out / 'results.csv'}")
+    return 0
+
+
+def _cmd_sweep_report(args):
+    from masndo.sweeps.report import write_report
+    path = write_report(args.dir, metric=args.metric, best=args.best)
+    print(f"wrote {path}")
     return 0
 
 

@@ -554,3 +554,90 @@ def _describe(result, ndo=True):
     if ndo and use_ndo is not None:
         parts.append("with NDO" if use_ndo else "without NDO")
     return ", ".join(parts) if parts else "closed-loop run"
+
+
+# -- sweeps (masndo.sweeps.report computes the numbers) -------------------------
+
+def plot_sweep_versus(values, stats, parameter, metric):
+    """A metric against one swept parameter: `stats` has, per value, the
+    ``median``, the ``p10``/``p90`` band and the ``min``/``max`` range over
+    everything else that varies, and the ``failed`` share, marked in red."""
+    numeric = all(isinstance(v, float) for v in values)
+    xs = np.array(values, float) if numeric else np.arange(len(values))
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.fill_between(xs, stats["min"], stats["max"], color="C0", alpha=0.12,
+                    label="range")
+    ax.fill_between(xs, stats["p10"], stats["p90"], color="C0", alpha=0.3,
+                    label="10-90 %")
+    ax.plot(xs, stats["median"], "o-", color="C0", label="median")
+    top = np.nanmax(stats["max"]) if np.any(np.isfinite(stats["max"])) \
+        else 1.0
+    failed = np.asarray(stats["failed"])
+    if np.any(failed > 0):
+        ax.plot(xs[failed > 0], [top] * int(np.sum(failed > 0)), "rx", ms=9,
+                label="failed runs at this value")
+        for x, f in zip(xs, failed):
+            if f > 0:
+                ax.annotate(f"{100 * f:.0f} % failed", (x, top), color="r",
+                            textcoords="offset points", xytext=(4, 4),
+                            fontsize=8)
+    lo = np.asarray(stats["min"], float)
+    hi = np.asarray(stats["max"], float)
+    ok = np.isfinite(lo) & np.isfinite(hi)
+    if ok.any() and lo[ok].min() > 0 and hi[ok].max() > 100 * lo[ok].min():
+        ax.set_yscale("log")
+    if not numeric:
+        ax.set_xticks(xs, [str(v) for v in values])
+    ax.set_xlabel(parameter)
+    ax.set_ylabel(metric)
+    ax.set_title(f"{metric} against {parameter}")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def plot_sweep_map(M, failed, xvalues, yvalues, xname, yname, metric):
+    """A heat map of the median `metric` (``M[j, i]`` at ``xvalues[i]``,
+    ``yvalues[j]``); cells with failed runs hatched red with their count."""
+    from matplotlib.colors import LogNorm
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    finite = M[np.isfinite(M)]
+    norm = LogNorm(vmin=finite.min(), vmax=finite.max()) if finite.size \
+        and finite.min() > 0 and finite.max() > 10 * finite.min() else None
+    im = ax.imshow(np.ma.masked_invalid(M), origin="lower", aspect="auto",
+                   cmap="viridis", norm=norm)
+    fig.colorbar(im, ax=ax, label=f"median {metric}")
+    for j in range(M.shape[0]):
+        for i in range(M.shape[1]):
+            if failed[j, i]:
+                ax.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1,
+                                           fill=False, hatch="xx",
+                                           edgecolor="red", lw=0))
+                ax.text(i, j, f"{failed[j, i]} failed", ha="center",
+                        va="center", color="red", fontsize=7)
+    ax.set_xticks(range(len(xvalues)), [f"{v:.3g}" for v in xvalues])
+    ax.set_yticks(range(len(yvalues)), [f"{v:.3g}" for v in yvalues])
+    ax.set_xlabel(xname)
+    ax.set_ylabel(yname)
+    ax.set_title(f"{metric} (red: failed runs)")
+    fig.tight_layout()
+    return fig
+
+
+def plot_sweep_histogram(values, failed, metric):
+    """The distribution of `metric` over a sweep's runs (a Monte Carlo
+    study with nothing on a grid): histogram and empirical CDF."""
+    v = np.sort(np.asarray(values, float))
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    a1.hist(v, bins=max(5, min(40, v.size // 3)), color="C0", alpha=0.7)
+    a1.set_xlabel(metric)
+    a1.set_ylabel("runs")
+    a2.step(v, np.arange(1, v.size + 1) / max(v.size, 1), where="post")
+    a2.set_xlabel(metric)
+    a2.set_ylabel("share of runs <= value")
+    a2.grid(alpha=0.3)
+    fig.suptitle(f"{metric} over {v.size} runs"
+                 + (f" ({failed} failed, not shown)" if failed else ""))
+    fig.tight_layout()
+    return fig

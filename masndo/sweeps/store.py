@@ -1,0 +1,161 @@
+"""A sweep's output folder: results written incrementally, never partly.
+
+Layout of ``DIR``::
+
+    sweep.json           what sweep this folder holds (its key, the runs)
+    batches/<id>.json    the rows of one finished task, written whole
+                         (temporary file, then rename)
+    results.csv          every row so far, rewritten whole (temporary file,
+                         then rename) as tasks finish; pandas reads it
+    timeseries/<run>.npz each run's outputs, with --timeseries
+
+The batch files are the record: re-running the sweep reads them, skips
+the runs they hold and finishes the rest.  A folder holding another
+sweep's results is refused.
+"""
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+from masndo.metrics import METRIC_KEYS
+from masndo.sweeps.spec import SweepError
+
+__all__ = ["ResultStore", "COLUMNS", "read_results"]
+
+#: the columns before the parameters; metrics follow the parameters
+COLUMNS = ["run_id", "point", "draw", "status", "error", "engine",
+           "elapsed_s", "batch"]
+
+
+def _atomic_write(path, data, mode="w"):
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
+                               suffix=".tmp")
+    try:
+        with os.fdopen(fd, mode) as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _cell(v):
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else repr(v)      # round-trips
+    if isinstance(v, (list, dict)):
+        return json.dumps(v)
+    return str(v)
+
+
+class ResultStore:
+    """The output folder of `sweep` (created if needed)."""
+
+    def __init__(self, out, sweep):
+        self.out = Path(out)
+        self.sweep = sweep
+        self.params = sweep.parameter_names()
+        self.columns = (COLUMNS + [f"param:{p}" for p in self.params] +
+                        ["drawn"] + list(METRIC_KEYS))
+        head = self.out / "sweep.json"
+        if self.out.exists() and not self.out.is_dir():
+            raise SweepError(f"--out {self.out}: not a folder; give a "
+                             f"folder for the results")
+        if head.exists():
+            try:
+                held = json.loads(head.read_text())
+            except (OSError, ValueError) as exc:
+                raise SweepError(f"{head}: unreadable ({exc}); delete the "
+                                 f"folder or give another --out") from None
+            if held.get("key") != sweep.key:
+                raise SweepError(
+                    f"{self.out} holds the results of another sweep (key "
+                    f"{held.get('key')}, from {held.get('origin')}), not of "
+                    f"{sweep.origin} (key {sweep.key}: its base scenario, "
+                    f"simulation, grid, zip, random, seed, draws, engine or "
+                    f"batch differ); give another --out or delete that "
+                    f"folder")
+        elif self.out.exists() and any(self.out.iterdir()):
+            raise SweepError(f"{self.out} exists and is not a sweep's "
+                             f"folder; give a new or empty --out")
+        self.out.mkdir(parents=True, exist_ok=True)
+        if not head.exists():               # first, so the folder is known
+            _atomic_write(head, json.dumps({
+                "key": sweep.key, "origin": sweep.origin,
+                "scenario": sweep.scenario, "runs": len(sweep.runs()),
+                "parameters": self.params}, indent=2))
+        (self.out / "batches").mkdir(exist_ok=True)
+        self.rows = {}
+        for f in sorted((self.out / "batches").glob("*.json")):
+            for row in json.loads(f.read_text()):
+                self.rows.setdefault(row["run_id"], row)
+
+    def done(self):
+        """The run ids recorded (done or failed)."""
+        return set(self.rows)
+
+    def add(self, batch_id, rows, timeseries=None):
+        """Record one task's rows (and time series), whole."""
+        for run_id, arrays in (timeseries or {}).items():
+            import numpy as np
+            ts = self.out / "timeseries"
+            ts.mkdir(exist_ok=True)
+            buf = io.BytesIO()
+            np.savez(buf, **arrays)
+            _atomic_write(ts / f"{run_id}.npz", buf.getvalue(), mode="wb")
+        new = [r for r in rows if r["run_id"] not in self.rows]
+        if not new:
+            return 0
+        _atomic_write(self.out / "batches" / f"{batch_id}.json",
+                      json.dumps(new))
+        for r in new:
+            self.rows[r["run_id"]] = r
+        return len(new)
+
+    def write_csv(self):
+        """``results.csv``: every row so far, in the sweep's run order."""
+        if getattr(self, "_order", None) is None:
+            self._order = {r.run_id: k for k, r in
+                           enumerate(self.sweep.runs())}
+        order = self._order
+        rows = sorted(self.rows.values(),
+                      key=lambda r: order.get(r["run_id"], len(order)))
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(self.columns)
+        for r in rows:
+            flat = {**r, **{f"param:{p}": v
+                            for p, v in r.get("params", {}).items()},
+                    **r.get("metrics", {})}
+            w.writerow([_cell(flat.get(c)) for c in self.columns])
+        _atomic_write(self.out / "results.csv", buf.getvalue())
+        return self.out / "results.csv"
+
+
+def read_results(out):
+    """``results.csv`` of a sweep folder as a list of dicts (numbers as
+    floats), without pandas."""
+    path = Path(out) / "results.csv"
+    if not path.exists():
+        raise SweepError(f"{out}: no results.csv (not a sweep's folder, or "
+                         f"no run has finished); run `masndo sweep` first")
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        for k, v in r.items():
+            if k.startswith("param:") or k in METRIC_KEYS or k in (
+                    "elapsed_s", "point", "draw"):
+                try:
+                    r[k] = float(v) if v != "" else None
+                except ValueError:
+                    pass
+    return rows

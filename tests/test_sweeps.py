@@ -1,0 +1,541 @@
+"""Parameter sweeps on Dask (masndo.sweeps, `masndo sweep`).
+
+Oracles: runs simulated directly (`Scenario.run` on the run's own
+scenario), the same sweep on another cluster (bitwise equal metrics), an
+uninterrupted sweep (after an interrupted one is resumed), and counts
+worked out by hand from the sweep file.
+"""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import masndo
+from masndo.metrics import METRIC_KEYS
+from masndo.sweeps import load_sweep, parse_sweep, run_sweep
+from masndo.sweeps.spec import SweepError
+
+pd = pytest.importorskip("pandas")
+
+FAST = """
+[sweep]
+scenario = "paper"
+seed = 3
+draws = {draws}
+engine = "{engine}"
+batch = {batch}
+
+[simulation]
+horizon = {horizon}
+t_after = 0.5
+
+[grid]
+"defaults.C.0" = [60.0, 100.0]
+"defaults.tau" = {{ start = 0.01, stop = 0.03, num = 2 }}
+
+[random]
+"agents.*.disturbance.*.*.*.amplitude" = {{ scale = [0.8, 1.2] }}
+"agents.*.x0.*" = {{ perturb = 0.02 }}
+"""
+
+
+def _write(tmp_path, text, name="sweep.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def _fast(tmp_path, draws=5, engine="fused", batch=4, horizon=1.0,
+          name="sweep.toml"):
+    return _write(tmp_path, FAST.format(draws=draws, engine=engine,
+                                        batch=batch, horizon=horizon), name)
+
+
+def _metrics_table(out):
+    df = pd.read_csv(Path(out) / "results.csv", dtype=str,
+                     keep_default_na=False)
+    cols = ["run_id", "status", "error", "engine", "drawn"] + \
+        [c for c in df.columns if c.startswith("param:")] + list(METRIC_KEYS)
+    return df[cols].sort_values("run_id").reset_index(drop=True)
+
+
+# -------------------------------------------------------------- sweep files
+
+def test_runs_of_a_sweep_file(tmp_path):
+    sw = load_sweep(_fast(tmp_path, draws=5))
+    runs = sw.runs()
+    assert len(runs) == 2 * 2 * 5                 # grid x draws
+    assert len({r.run_id for r in runs}) == 20
+    assert sorted({tuple(sorted(r.params.items())) for r in runs}) == sorted(
+        {(("defaults.C.0", c), ("defaults.tau", t))
+         for c in (60.0, 100.0) for t in (0.01, 0.03)})
+    # the same file means the same runs; ids do not depend on the order of
+    # the grid's keys
+    again = load_sweep(_fast(tmp_path, draws=5, name="again.toml")).runs()
+    assert [r.run_id for r in again] == [r.run_id for r in runs]
+    text = _fast(tmp_path).read_text().replace(
+        '"defaults.C.0" = [60.0, 100.0]\n"defaults.tau" = { start = 0.01, '
+        'stop = 0.03, num = 2 }', '"defaults.tau" = [0.01, 0.03]\n'
+        '"defaults.C.0" = [60.0, 100.0]')
+    swapped = load_sweep(_write(tmp_path, text, "swapped.toml")).runs()
+    assert {r.run_id for r in swapped} == {r.run_id for r in runs}
+    # draws are reproducible, differ between draws, and follow the seed
+    d0, drawn0 = runs[0].document(sw)
+    _, drawn0b = runs[0].document(sw)
+    assert drawn0 == drawn0b
+    _, drawn1 = runs[1].document(sw)
+    assert drawn0 != drawn1
+    amp = drawn0["agents.*.disturbance.*.*.*.amplitude"]
+    base = [t["amplitude"] for a in sw.base["agents"]
+            for lv in a["disturbance"] for c in lv for t in c]
+    ratio = np.array(amp) / np.array(base)
+    assert len(amp) == 16 and np.all((ratio >= 0.8) & (ratio <= 1.2))
+    assert d0["defaults"]["C"][0] == runs[0].params["defaults.C.0"]
+    other = parse_sweep({**_toml(_fast(tmp_path)), "sweep": {
+        **_toml(_fast(tmp_path))["sweep"], "seed": 4}},
+        base_dir=tmp_path).runs()
+    assert other[0].run_id != runs[0].run_id
+    # draw k is the same at every grid point (common random numbers) ...
+    at = {(r.point, r.draw): r for r in runs}
+    assert at[(0, 2)].document(sw)[1] == at[(3, 2)].document(sw)[1]
+    # ... and does not depend on the order of [random]
+    data = _toml(_fast(tmp_path))
+    data["random"] = dict(reversed(list(data["random"].items())))
+    rev = parse_sweep(data, base_dir=tmp_path)
+    assert [r.run_id for r in rev.runs()] == [r.run_id for r in runs]
+    assert rev.runs()[7].document(rev)[1] == runs[7].document(sw)[1]
+
+
+def _toml(path):
+    import tomllib
+    with open(path, "rb") as f:
+        return tomllib.load(f)
+
+
+def test_ranges_and_zip(tmp_path):
+    sw = parse_sweep({
+        "sweep": {"scenario": "paper"},
+        "grid": {"defaults.C.1": {"start": 5.0, "stop": 20.0, "step": 5.0},
+                 "defaults.tau": {"start": 0.01, "stop": 0.04, "num": 3,
+                                  "log": True}},
+        "zip": {"protocol": ["corrected", "paper"], "ndo": [True, False]}})
+    assert sw.grid["defaults.C.1"] == [5.0, 10.0, 15.0, 20.0]
+    np.testing.assert_allclose(sw.grid["defaults.tau"], [0.01, 0.02, 0.04])
+    runs = sw.runs()
+    assert len(runs) == 4 * 3 * 2
+    assert {(r.params["protocol"], r.params["ndo"]) for r in runs} == {
+        ("corrected", True), ("paper", False)}
+    doc, _ = runs[-1].document(sw)
+    sc = masndo.parse_scenario(doc, base_dir=sw.base_dir)
+    assert sc.network.protocol == "paper" and not sc.network.use_ndo
+    assert sc.network.agents[0].C[1][0, 0] == 20.0
+
+
+@pytest.mark.parametrize("table, match", [
+    ({"grid": {"defaults.Cx": [1.0]}}, r"`defaults.Cx` unknown key"),
+    ({"grid": {"defaults.C.0.gain": [1.0]}}, r"is a value, not a table"),
+    ({"grid": {"graph.edges.x": [1.0]}}, r"no `edges` in graph"),
+    ({"grid": {"agents.B7.x0.0": [1.0]}}, r"no agent named `B7`"),
+    ({"grid": {"defaults.C.5": [1.0]}}, r"`5` is not an index"),
+    ({"grid": {"defaults.tau": []}}, r"`grid.defaults.tau`: is empty"),
+    ({"grid": {"defaults.tau": {"start": 0.05, "stop": 0.01,
+                                "step": 0.01}}}, r"step must be"),
+    ({"grid": {"defaults.tau": {"start": 0.01, "stop": 0.05}}},
+     r"exactly one of num and step"),
+    ({"grid": {"defaults.tau": "fast"}}, r"must be a list"),
+    ({"grid": {"defaults.tau": ["fast", 0.02]}},
+     r"tau \(level 1\)` must be a scalar or a length-2 vector of numbers"),
+    ({"grid": {"defaults.C.0": [100.0, [1, 2, 3]]}},
+     r"(?s)\{\"defaults.C.0\": \[1, 2, 3\]\}.*got shape \(3,\)"),
+    ({"grid": {"defaults.tau": [0.02, 0.02]}}, r"repeated values"),
+    ({"grid": {"defaults": {"tau": [0.02]}}}, r"quote the path"),
+    ({"grid": {"defaults.tau": {"start": 0.01, "stop": 0.05, "num": 1}}},
+     r"num = 1 needs start = stop"),
+    ({"grid": {"defaults.tau": {"start": 0.01, "stop": 0.05, "step": 0.01,
+                                "log": True}}}, r"log goes with num"),
+    ({"sweep": {"scenario": "paper", "draws": 3}},
+     r"draws more than once only with \[random\]"),
+    ({"sweep": {"scenario": "paper", "draws": 2},
+      "grid": {"defaults.tau": [0.01, 0.02]},
+      "random": {"defaults.tau": {"uniform": [0.01, 0.03]}}},
+     r"draws over values that \['grid.defaults.tau'\] set"),
+    ({"sweep": {"scenario": "paper", "draws": 2},
+      "random": {"agents.A1.params": {"scale": [0.9, 1.1]}}},
+     r"scale needs a value to scale"),
+    ({"zip": {"protocol": ["paper"], "ndo": [True, False]}},
+     r"equal lengths"),
+    ({"random": {"defaults.tau": {"uniform": [0.01, 0.02]}}},
+     r"`sweep.draws`: is required"),
+    ({"sweep": {"scenario": "paper", "draws": 2},
+      "random": {"defaults.tau": {"gauss": 1}}}, r"one distribution"),
+    ({"sweep": {"scenario": "paper", "draws": 2},
+      "random": {"protocol": {"scale": [0.5, 2.0]}}}, r"needs a number"),
+    ({"sweep": {"scenario": "nowhere.toml"}}, r"no such scenario file"),
+    ({"sweep": {"scenario": "paper", "workers": 3}}, r"unknown key"),
+    ({"sweep": {"scenario": "paper", "draws": 0}}, r"integer >= 1"),
+    ({"grids": {}}, r"unknown table"),
+])
+def test_bad_sweep_files_are_refused(tmp_path, table, match):
+    data = {"sweep": {"scenario": "paper"}, **table}
+    with pytest.raises(SweepError, match=match):
+        parse_sweep(data, base_dir=tmp_path)
+
+
+def test_bad_execution_settings_are_refused_before_any_run(tmp_path):
+    sw = load_sweep(_fast(tmp_path))
+    with pytest.raises(SweepError, match="--workers 0: must be"):
+        run_sweep(sw, tmp_path / "a", workers=0, progress=False)
+    with pytest.raises(SweepError, match="not an address"):
+        run_sweep(sw, tmp_path / "b", scheduler="localhost", progress=False)
+    port = _free_port()                        # nobody listens there
+    t0 = time.perf_counter()
+    with pytest.raises(SweepError, match=r"no Dask scheduler answered "
+                                         r"within 2 s"):
+        run_sweep(sw, tmp_path / "c", scheduler=f"tcp://127.0.0.1:{port}",
+                  progress=False, connect_timeout=2.0)
+    assert time.perf_counter() - t0 < 20
+    assert not list((tmp_path / "c" / "batches").glob("*"))
+    sched = subprocess.Popen(
+        [sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1",
+         "--port", str(port), "--no-dashboard"], stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        with pytest.raises(SweepError, match="answers but has no worker"):
+            run_sweep(sw, tmp_path / "c2", scheduler=f"127.0.0.1:{port}",
+                      progress=False, connect_timeout=20.0)
+    finally:
+        os.killpg(sched.pid, signal.SIGKILL)
+        sched.wait(timeout=30)
+    (tmp_path / "d").mkdir()
+    (tmp_path / "d" / "notes.txt").write_text("mine")
+    with pytest.raises(SweepError, match="not a sweep's folder"):
+        run_sweep(sw, tmp_path / "d", progress=False)
+    r = subprocess.run([sys.executable, "-m", "masndo", "sweep",
+                        str(_fast(tmp_path)), "--out", str(tmp_path / "e"),
+                        "--workers", "2", "--scheduler", "tcp://x:1"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "not both" in r.stderr
+
+
+# ------------------------------------------------------------ execution
+
+def test_rows_are_the_runs_simulated_directly(tmp_path):
+    """Each row's metrics are those of its run's scenario simulated alone
+    (interconnect engine, one by one), and the CSV reads into pandas."""
+    sw = load_sweep(_fast(tmp_path, draws=1, engine="interconnect",
+                          batch=2, horizon=0.6))
+    store = run_sweep(sw, tmp_path / "out", workers=2, progress=False)
+    df = pd.read_csv(tmp_path / "out" / "results.csv", dtype=str,
+                     keep_default_na=False)     # exact: float() of each cell
+    assert len(df) == 4 and set(df["status"]) == {"done"}
+    assert set(pd.read_csv(tmp_path / "out" / "results.csv")[
+        "tracking_error_max_after"].map(type)) == {float}   # pandas reads it
+    for run in sw.runs():
+        doc, _ = run.document(sw)
+        want = masndo.parse_scenario(doc, base_dir=sw.base_dir).run(
+            engine="interconnect").metrics
+        row = df[df["run_id"] == run.run_id].iloc[0]
+        assert row["engine"] == "interconnect"
+        assert float(row["param:defaults.C.0"]) == run.params["defaults.C.0"]
+        for k in ("tracking_error_max_after", "u_max_after",
+                  "ndo_error_rms_after"):
+            assert float(row[k]) == want[k]           # bitwise, via repr
+    assert len(store.done()) == 4
+
+
+def test_failed_runs_are_recorded_and_the_rest_done(tmp_path):
+    """A run starting beyond max_state fails (inside a fused batch, which
+    is then re-run one by one); it is a row with its error, the others
+    are done."""
+    text = FAST.format(draws=1, engine="fused", batch=4, horizon=1.0) + \
+        '\n[zip]\n"agents.A3.x0.1" = [0.2, 5e6]\n'
+    sw = load_sweep(_write(tmp_path, text))
+    run_sweep(sw, tmp_path / "out", workers=1, progress=False)
+    df = pd.read_csv(tmp_path / "out" / "results.csv",
+                     keep_default_na=False)
+    assert len(df) == 8
+    bad = df[df["param:agents.A3.x0.1"] == 5e6]
+    good = df[df["param:agents.A3.x0.1"] == 0.2]
+    assert set(bad["status"]) == {"failed"} and len(bad) == 4
+    assert all("starts beyond max_state" in e for e in bad["error"])
+    assert set(good["status"]) == {"done"}
+    assert all(e == "" for e in good["error"])
+    assert np.all(good["tracking_error_max_after"].astype(float) < 1.0)
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _Cluster:
+    """A `dask scheduler` and two `dask worker` processes on 127.0.0.1."""
+
+    def __init__(self, tmp_path):
+        self.port = _free_port()
+        self.address = f"tcp://127.0.0.1:{self.port}"
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        log = open(tmp_path / "cluster.log", "w")
+        dask = [sys.executable, "-m", "dask"]
+        self.scheduler = subprocess.Popen(
+            dask + ["scheduler", "--host", "127.0.0.1", "--port",
+                    str(self.port), "--no-dashboard"], stdout=log,
+            stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        self.workers = [subprocess.Popen(
+            dask + ["worker", self.address, "--nthreads", "1",
+                    "--nworkers", "1", "--no-dashboard", "--host",
+                    "127.0.0.1"], stdout=log, stderr=subprocess.STDOUT,
+            env=env, start_new_session=True) for _ in range(2)]
+        self.log = log
+        from dask.distributed import Client
+        deadline = time.time() + 60
+        try:
+            while True:
+                try:
+                    with Client(self.address, timeout=5) as c:
+                        c.wait_for_workers(2, timeout=60)
+                    break
+                except OSError:
+                    if time.time() > deadline:
+                        raise
+                    time.sleep(0.5)
+        except BaseException:
+            self.close()
+            raise
+
+    def kill(self, proc):
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+
+    def close(self):
+        for p in self.workers + [self.scheduler]:
+            if p.poll() is None:
+                self.kill(p)
+        self.log.close()
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    c = _Cluster(tmp_path)
+    yield c
+    c.close()
+
+
+@pytest.mark.slow
+def test_embedded_and_real_cluster_give_bitwise_equal_results(tmp_path,
+                                                              cluster):
+    sw = load_sweep(_fast(tmp_path, draws=5))          # 20 runs
+    run_sweep(sw, tmp_path / "local", workers=2, progress=False)
+    run_sweep(sw, tmp_path / "remote", scheduler=cluster.address,
+              progress=False)
+    a, b = _metrics_table(tmp_path / "local"), _metrics_table(
+        tmp_path / "remote")
+    assert len(a) == 20 and set(a["status"]) == {"done"}
+    assert set(a["engine"]) == {"fused batch"}         # the fast path batched
+    pd.testing.assert_frame_equal(a, b)                # every digit
+
+
+@pytest.mark.slow
+def test_a_killed_worker_loses_no_run(tmp_path, cluster):
+    """SIGKILL one of the two workers once the first task is recorded;
+    Dask re-runs its tasks on the other; every run is there once."""
+    sw = load_sweep(_fast(tmp_path, draws=5, engine="interconnect",
+                          batch=2, horizon=0.6))        # 20 runs, 10 tasks
+    out = tmp_path / "out"
+    box = {}
+
+    def go():
+        try:
+            box["store"] = run_sweep(sw, out, scheduler=cluster.address,
+                                     progress=False)
+        except BaseException as exc:                # reported below
+            box["error"] = exc
+    th = threading.Thread(target=go, daemon=True)
+    th.start()
+    deadline = time.time() + 120
+    while not list((out / "batches").glob("*.json")) if out.exists() \
+            else True:
+        assert time.time() < deadline, "no task finished"
+        time.sleep(0.05)
+    from dask.distributed import Client
+    with Client(cluster.address, timeout=10) as c:
+        pids = c.run(os.getpid)                     # worker address -> pid
+        busy = [w for w, tasks in c.processing().items() if tasks]
+        assert busy, "no task running to interrupt"
+        os.kill(pids[busy[0]], signal.SIGKILL)      # mid-task; its nanny
+    th.join(timeout=300)                            # starts a new worker
+    assert not th.is_alive() and "error" not in box, box.get("error")
+    df = pd.read_csv(out / "results.csv")
+    assert len(df) == 20 and df["run_id"].is_unique
+    assert set(df["run_id"]) == {r.run_id for r in sw.runs()}
+    assert set(df["status"]) == {"done"}
+
+
+@pytest.mark.slow
+def test_an_interrupted_sweep_resumes_without_repeating_runs(tmp_path):
+    """Kill `masndo sweep` (client and local cluster) after its first
+    tasks; re-running the command runs only what is missing, and the
+    results equal an uninterrupted sweep's."""
+    path = _fast(tmp_path, draws=5, engine="interconnect", batch=2,
+                 horizon=0.6)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "masndo", "sweep", str(path), "--out",
+           str(out), "--workers", "2", "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=True)
+    deadline = time.time() + 180
+    while len(list((out / "batches").glob("*.json")) if out.exists()
+              else []) < 2:
+        assert proc.poll() is None, proc.communicate()
+        assert time.time() < deadline, "no task finished"
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    first = {f.name: (f.stat().st_mtime_ns, f.read_text())
+             for f in (out / "batches").glob("*.json")}
+    recorded = {r["run_id"] for text in (v[1] for v in first.values())
+                for r in json.loads(text)}         # every file is whole
+    assert 0 < len(recorded) < 20
+    r = subprocess.run(cmd[:-1], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert f"{len(recorded)} already recorded" in r.stderr
+    for name, (stamp, text) in first.items():      # not redone, not touched
+        f = out / "batches" / name
+        assert f.stat().st_mtime_ns == stamp and f.read_text() == text
+    later = [json.loads(f.read_text()) for f in (out / "batches").glob(
+        "*.json") if f.name not in first]
+    assert sum(len(rows) for rows in later) == 20 - len(recorded)
+    assert not {r["run_id"] for rows in later for r in rows} & recorded
+    whole = tmp_path / "whole"
+    subprocess.run(cmd[:5] + ["--out", str(whole), "--workers", "2",
+                              "--quiet"],
+                   check=True, capture_output=True, timeout=300)
+    pd.testing.assert_frame_equal(_metrics_table(out),
+                                  _metrics_table(whole))
+
+
+def test_another_sweeps_folder_is_refused(tmp_path):
+    sw = load_sweep(_fast(tmp_path, draws=1, horizon=0.6))
+    run_sweep(sw, tmp_path / "out", workers=1, progress=False)
+    other = load_sweep(_fast(tmp_path, draws=2, horizon=0.6, name="o.toml"))
+    with pytest.raises(SweepError, match="holds the results of another "
+                                         "sweep"):
+        run_sweep(other, tmp_path / "out", workers=1, progress=False)
+    # the same sweep again: nothing to do, nothing rewritten
+    files = sorted((tmp_path / "out" / "batches").iterdir())
+    before = [(f, f.stat().st_mtime_ns) for f in files]
+    run_sweep(sw, tmp_path / "out", workers=1, progress=False)
+    after = sorted((tmp_path / "out" / "batches").iterdir())
+    assert [(f, f.stat().st_mtime_ns) for f in after] == before
+
+
+# -------------------------------------------------------------- the report
+
+def test_sweep_report(tmp_path):
+    text = FAST.format(draws=3, engine="fused", batch=4, horizon=1.0) + \
+        '\n[zip]\n"agents.A3.x0.1" = [0.2, 5e6]\n'
+    path = _write(tmp_path, text)
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "masndo", "sweep", str(path),
+                        "--out", str(out), "--workers", "2", "--quiet"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([sys.executable, "-m", "masndo", "sweep-report",
+                        str(out)], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads((out / "report" / "report.json").read_text())
+    assert rep["runs"] == 24 and rep["failed"] == 12
+    figs = set(rep["figures"])
+    assert {"tracking_error_max_after_vs_defaults_C_0.png",
+            "tracking_error_max_after_vs_defaults_tau.png",
+            "tracking_error_max_after_map_defaults_C_0__defaults_tau.png"
+            } <= figs
+    for f in figs:
+        assert (out / "report" / f).stat().st_size > 1000
+    # the best settings, against pandas on the CSV
+    df = pd.read_csv(out / "results.csv")
+    done = df[df["status"] == "done"]
+    med = done.groupby("point")["tracking_error_max_after"].median()
+    best = rep["best"][0]
+    assert best["point"] == int(med.idxmin())
+    assert best["median"] == pytest.approx(med.min(), rel=1e-12)
+    assert all(s["median"] is None for s in rep["best"] if s["failed"] ==
+               s["runs"])
+    md = (out / "report" / "report.md").read_text()
+    assert "| rank | defaults.C.0 | defaults.tau | agents.A3.x0.1" in md
+    assert "starts beyond max_state" in md
+    r = subprocess.run([sys.executable, "-m", "masndo", "sweep-report",
+                        str(out), "--metric", "speed"], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2 and "not a metric" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "masndo", "sweep-report",
+                        str(tmp_path)], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2 and "no results.csv" in r.stderr
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("tau", "fast", r"tau \(level 1\)` must be a scalar or a length-2 "
+                    r"vector of numbers, got 'fast'"),
+    ("C", ["high", 10.0], r"must be a scalar, a length-2 vector or an "
+                          r"\(2, 2\) matrix of numbers"),
+])
+def test_scenario_values_that_are_not_numbers_name_the_key(key, value,
+                                                          match):
+    """Found by the sweep's checks: a string gain was a bare numpy
+    ValueError; it is now a scenario error naming the agent and gain."""
+    import copy
+    import tomllib
+    from masndo.errors import MasndoError
+    from masndo.scenario import shipped_scenario
+    with open(shipped_scenario("paper"), "rb") as f:
+        doc = tomllib.load(f)
+    doc = copy.deepcopy(doc)
+    doc["defaults"][key] = value
+    with pytest.raises(MasndoError, match=match):
+        masndo.parse_scenario(doc)
+    doc = copy.deepcopy(doc)
+    doc["defaults"][key] = [100.0, 10.0] if key == "C" else 0.02
+    doc["agents"][0]["x0"] = ["a", 0, 0, 0]
+    with pytest.raises(MasndoError, match=r"`agents\[0\].x0` is required: a "
+                       r"list of n\*m numbers"):
+        masndo.parse_scenario(doc)
+
+
+def test_timeseries_and_graph_draws(tmp_path):
+    """--timeseries keeps each run's outputs, equal to the run simulated
+    directly; a graph drawn from a list of adjacencies (a graph family)
+    changes the run's network."""
+    ring = [[0, 1, 0, 1], [1, 0, 1, 0], [0, 1, 0, 1], [1, 0, 1, 0]]
+    path = [[0, 1, 0, 0], [1, 0, 1, 0], [0, 1, 0, 1], [0, 0, 1, 0]]
+    data = {"sweep": {"scenario": "paper", "seed": 5, "draws": 6,
+                      "engine": "fused", "batch": 2},
+            "simulation": {"horizon": 0.6, "t_after": 0.3},
+            "random": {"graph.adjacency": {"choice": [ring, path]}}}
+    sw = parse_sweep(data, base_dir=tmp_path)
+    run_sweep(sw, tmp_path / "out", workers=1, progress=False,
+              timeseries=True)
+    seen = set()
+    for run in sw.runs():
+        doc, drawn = run.document(sw)
+        seen.add(json.dumps(drawn["graph.adjacency"]))
+        res = masndo.parse_scenario(doc, base_dir=sw.base_dir).run(
+            engine="fused")
+        with np.load(tmp_path / "out" / "timeseries" /
+                     f"{run.run_id}.npz") as z:
+            np.testing.assert_array_equal(z["outputs"],
+                                          res.response.outputs)
+            assert list(z["labels"]) == list(res.labels)
+    assert len(seen) == 2                              # both graphs drawn
