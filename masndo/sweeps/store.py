@@ -53,7 +53,7 @@ def _cell(v):
     if isinstance(v, float):
         return "nan" if math.isnan(v) else repr(v)      # round-trips
     if isinstance(v, (list, dict)):
-        return json.dumps(v)
+        return json.dumps(v, sort_keys=True)
     return str(v)
 
 
