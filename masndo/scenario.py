@@ -174,15 +174,20 @@ def load_scenario(path):
     """Read and validate a scenario file (or a shipped scenario's name)."""
     if isinstance(path, str) and path in SHIPPED and not Path(path).exists():
         path = shipped_scenario(path)
+    return parse_scenario(read_toml(path), origin=str(path),
+                          base_dir=Path(str(path)).parent)
+
+
+def read_toml(path, error=ScenarioError, what="file"):
+    """The parsed TOML file at `path`; a missing or invalid file raises
+    `error` naming it."""
     try:
         with open(path, "rb") as f:
-            data = tomllib.load(f)
+            return tomllib.load(f)
     except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such file") from None
+        raise error(f"{path}: no such {what}") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
-    return parse_scenario(data, origin=str(path),
-                          base_dir=Path(str(path)).parent)
+        raise error(f"{path}: not valid TOML ({exc})") from None
 
 
 def parse_scenario(data, origin="<scenario>", base_dir="."):

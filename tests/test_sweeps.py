@@ -539,3 +539,11 @@ def test_timeseries_and_graph_draws(tmp_path):
                                           res.response.outputs)
             assert list(z["labels"]) == list(res.labels)
     assert len(seen) == 2                              # both graphs drawn
+
+
+def test_sweep_file_errors_name_the_file(tmp_path):
+    with pytest.raises(SweepError, match=r"nope.toml: no such sweep file"):
+        load_sweep(tmp_path / "nope.toml")
+    bad = _write(tmp_path, "[sweep\nscenario = 1\n", "bad.toml")
+    with pytest.raises(SweepError, match=r"bad.toml: not valid TOML"):
+        load_sweep(bad)

@@ -190,13 +190,8 @@ def _jsonable(v):
 def load_sweep(path):
     """Read and check a sweep file; refuses it with every problem listed
     (before any run)."""
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise SweepError(f"{path}: no such sweep file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path}: not valid TOML ({exc})") from None
+    from masndo.scenario import read_toml
+    data = read_toml(path, SweepError, "sweep file")
     return parse_sweep(data, origin=str(path), base_dir=Path(path).parent)
 
 
