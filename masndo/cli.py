@@ -291,9 +291,10 @@ def build_parser():
 
     p = sub.add_parser(
         "sweep-report", help="figures and the best settings of a sweep",
-        description="Read DIR/results.csv and write DIR/report/: each "
-                    "metric against each parameter (median and spread over "
-                    "the Monte Carlo draws), heat maps over each pair of "
+        description="Read DIR/results.csv and write DIR/report/: the "
+                    "metric's distribution, the metric against each swept "
+                    "parameter (median and spread over the Monte Carlo "
+                    "draws), heat maps over each pair of numeric "
                     "parameters with failed runs marked, and report.md "
                     "with the best settings.")
     p.add_argument("dir", help="a folder written by `masndo sweep`")

@@ -186,8 +186,11 @@ def read_toml(path, error=ScenarioError, what="file"):
             return tomllib.load(f)
     except FileNotFoundError:
         raise error(f"{path}: no such {what}") from None
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise error(f"{path}: not valid TOML ({exc})") from None
+    except OSError as exc:                      # a folder, no permission
+        raise error(f"{path}: cannot be read as a {what} "
+                    f"({exc.strerror or exc}); give a TOML file") from None
 
 
 def parse_scenario(data, origin="<scenario>", base_dir="."):

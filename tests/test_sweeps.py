@@ -121,6 +121,21 @@ def _toml(path):
         return tomllib.load(f)
 
 
+def test_zip_columns_may_repeat_and_draws_may_vary_around_grid_values(
+        tmp_path):
+    sw = parse_sweep({
+        "sweep": {"scenario": "paper", "draws": 2},
+        "grid": {"defaults.tau": [0.01, 0.02]},
+        "zip": {"protocol": ["paper", "paper", "corrected"],
+                "ndo": [True, False, True]},
+        "random": {"defaults.tau": {"perturb": 0.001}}}, base_dir=tmp_path)
+    runs = sw.runs()
+    assert len(runs) == 2 * 3 * 2
+    doc, drawn = runs[0].document(sw)
+    assert abs(doc["defaults"]["tau"] - 0.01) < 0.01 and \
+        doc["defaults"]["tau"] == drawn["defaults.tau"][0] != 0.01
+
+
 def test_ranges_and_zip(tmp_path):
     sw = parse_sweep({
         "sweep": {"scenario": "paper"},
@@ -167,10 +182,21 @@ def test_ranges_and_zip(tmp_path):
     ({"sweep": {"scenario": "paper", "draws": 2},
       "grid": {"defaults.tau": [0.01, 0.02]},
       "random": {"defaults.tau": {"uniform": [0.01, 0.03]}}},
-     r"draws over values that \['grid.defaults.tau'\] set"),
+     r"`random.defaults.tau` and `grid.defaults.tau` set the same values"),
     ({"sweep": {"scenario": "paper", "draws": 2},
       "random": {"agents.A1.params": {"scale": [0.9, 1.1]}}},
      r"scale needs a value to scale"),
+    ({"grid": {"defaults.C.0": [50.0, 100.0], "defaults.C": [[60.0, 10.0]]}},
+     r"`grid.defaults.C` and `grid.defaults.C.0` set the same values"),
+    ({"sweep": {"scenario": "paper", "draws": 2},
+      "random": {"agents.*.x0.0": {"uniform": [0, 1]},
+                 "agents.A1.x0.0": {"uniform": [0, 1]}}},
+     r"`random.agents.A1.x0.0` and `random.agents.\*.x0.0` set the same"),
+    ({"zip": {"protocol": ["paper", "paper"], "ndo": [True, True]}},
+     r"repeated rows"),
+    ({"grid": {"defaults.tau": {"start": 0.01, "stop": 0.04, "num": 3,
+                                "log": "no"}}}, r"log must be true or false"),
+    ({"sweep": {"scenario": "."}}, r"cannot be read as a scenario file"),
     ({"zip": {"protocol": ["paper"], "ndo": [True, False]}},
      r"equal lengths"),
     ({"random": {"defaults.tau": {"uniform": [0.01, 0.02]}}},
@@ -209,9 +235,17 @@ def test_bad_execution_settings_are_refused_before_any_run(tmp_path):
          "--port", str(port), "--no-dashboard"], stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL, start_new_session=True)
     try:
+        from dask.distributed import Client
+        deadline = time.time() + 60
+        while True:                              # until it is up
+            try:
+                Client(f"tcp://127.0.0.1:{port}", timeout=2).close()
+                break
+            except OSError:
+                assert time.time() < deadline
         with pytest.raises(SweepError, match="answers but has no worker"):
-            run_sweep(sw, tmp_path / "c2", scheduler=f"127.0.0.1:{port}",
-                      progress=False, connect_timeout=20.0)
+            run_sweep(sw, tmp_path / "c2", scheduler=f"127.0.0.1:{port}/",
+                      progress=False, connect_timeout=3.0)
     finally:
         os.killpg(sched.pid, signal.SIGKILL)
         sched.wait(timeout=30)

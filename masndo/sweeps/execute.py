@@ -148,7 +148,7 @@ def _connect(scheduler, workers, connect_timeout):
                 f"(`dask scheduler`, then `dask worker {scheduler}`) or "
                 f"leave out --scheduler to run on this machine") from None
         try:
-            client.wait_for_workers(1, timeout=max(connect_timeout, 10.0))
+            client.wait_for_workers(1, timeout=connect_timeout)
         except (OSError, TimeoutError):
             client.close()
             raise SweepError(
@@ -168,6 +168,8 @@ def _connect(scheduler, workers, connect_timeout):
 
 def _check_scheduler(scheduler):
     """``tcp://host:port`` (``host:port`` means tcp)."""
+    if isinstance(scheduler, str):
+        scheduler = scheduler.rstrip("/")
     if isinstance(scheduler, str) and "://" not in scheduler and \
             scheduler.rpartition(":")[2].isdigit():
         scheduler = "tcp://" + scheduler
@@ -273,8 +275,10 @@ def run_sweep(sweep, out, workers=2, scheduler=None, progress=True,
     if lost:
         n = sum(len(specs[tid]) for tid, _ in lost)
         raise SweepError(
-            f"{len(lost)} task(s) of {n} run(s) were lost, the first: "
-            f"{lost[0][1]}; the {len(store.rows)} runs that finished are "
+            f"{len(lost)} task(s) ({', '.join(t for t, _ in lost[:5])}"
+            f"{', ...' if len(lost) > 5 else ''}) of {n} run(s) were lost; "
+            f"the first: {lost[0][1]}.  {bar.done + bar.failed} runs "
+            f"finished in this invocation and {len(store.rows)} are "
             f"recorded in {store.out}; run the same command again to retry "
             f"the rest")
     return store

@@ -40,9 +40,10 @@ def _slug(text):
 
 def summarise(rows, metric="tracking_error_max_after"):
     """Per grid/zip point: its parameters, runs, failures and the
-    metric's median, worst and best over its draws; sorted best first:
-    by the share of failed runs, then by the median (points with no
-    finished run last)."""
+    metric's median, worst and best over its draws (a finished run with
+    no value, e.g. never settled, counts as the worst, +inf, and is
+    counted in ``no_value``); sorted best first: by the share of failed
+    runs, then by the median (points with no finished run last)."""
     params = sorted(k for k in (rows[0] if rows else {})
                     if k.startswith("param:"))
     points = defaultdict(list)
@@ -50,17 +51,27 @@ def summarise(rows, metric="tracking_error_max_after"):
         points[r["point"]].append(r)
     out = []
     for pt, rs in points.items():
-        vals = [r[metric] for r in rs if r["status"] == "done" and
-                isinstance(r[metric], float) and math.isfinite(r[metric])]
+        # a finished run without a value (settling_time_1pct: never
+        # settled) counts as the worst value, +inf
+        vals = [r[metric] if isinstance(r[metric], float) and
+                math.isfinite(r[metric]) else math.inf
+                for r in rs if r["status"] == "done"]
+        fin = lambda v: None if v is None or not math.isfinite(v) else v
+        med = float(np.median(vals)) if vals else None
         out.append({
             "point": int(pt),
             "params": {p[6:]: rs[0][p] for p in params},
             "runs": len(rs), "failed": sum(r["status"] != "done" for r in rs),
-            "median": float(np.median(vals)) if vals else None,
-            "worst": float(np.max(vals)) if vals else None,
-            "best": float(np.min(vals)) if vals else None})
-    out.sort(key=lambda s: (s["median"] is None, s["failed"] / s["runs"],
-                            s["median"] or 0.0))
+            "no_value": sum(v == math.inf for v in vals),
+            "median": fin(med),
+            "worst": fin(float(np.max(vals))) if vals else None,
+            "best": fin(float(np.min(vals))) if vals else None,
+            "_rank": (med is None, len([r for r in rs if r["status"] !=
+                                        "done"]) / len(rs),
+                      math.inf if med is None else med)})
+    out.sort(key=lambda s: s["_rank"])
+    for s in out:
+        del s["_rank"]
     return out
 
 

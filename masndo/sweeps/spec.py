@@ -59,7 +59,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -197,7 +196,7 @@ def load_sweep(path):
 
 def parse_sweep(data, origin="<sweep>", base_dir="."):
     """A `Sweep` from a parsed sweep file's dict."""
-    from masndo.scenario import SHIPPED, shipped_scenario
+    from masndo.scenario import SHIPPED, read_toml, shipped_scenario
     problems = []
 
     def bad(key, rule, found, fix):
@@ -222,16 +221,12 @@ def parse_sweep(data, origin="<sweep>", base_dir="."):
         if scen in SHIPPED and not path.exists():
             path = shipped_scenario(scen)
         try:
-            with open(path, "rb") as f:
-                base = tomllib.load(f)
+            base = read_toml(path, SweepError, "scenario file")
             base_dir = Path(path).parent
-        except FileNotFoundError:
-            bad("sweep.scenario", "no such scenario file", str(path),
-                f"give a path relative to the sweep file or one of "
-                f"{list(SHIPPED)}")
-        except tomllib.TOMLDecodeError as exc:
-            bad("sweep.scenario", f"not valid TOML ({exc})", str(path),
-                "fix the scenario file")
+        except SweepError as exc:
+            bad("sweep.scenario", str(exc), scen,
+                f"give a scenario file's path relative to the sweep file, "
+                f"or one of {list(SHIPPED)}")
     seed = head.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         bad("sweep.seed", "must be an integer >= 0", seed, "e.g. seed = 0")
@@ -251,12 +246,19 @@ def parse_sweep(data, origin="<sweep>", base_dir="."):
         bad("simulation", "must be a table", sim, "e.g. [simulation]")
         sim = {}
     grid = _ranges(data.get("grid", {}), "grid", bad)
-    zipped = _ranges(data.get("zip", {}), "zip", bad)
+    zipped = _ranges(data.get("zip", {}), "zip", bad, unique=False)
     lengths = {len(v) for v in zipped.values()}
     if len(lengths) > 1:
         bad("zip", "lists must have equal lengths",
             {k: len(v) for k, v in zipped.items()},
             "give every zip parameter as many values")
+    elif zipped:
+        rows = [json.dumps([float(v) if _is_num(v) else v for v in row],
+                           sort_keys=True) for row in zip(*zipped.values())]
+        if len(set(rows)) < len(rows):
+            bad("zip", "has repeated rows (they would be the same runs)",
+                sorted({r for r in rows if rows.count(r) > 1}),
+                "give each combination once")
     both = sorted(set(grid) & set(zipped))
     if both:
         bad("zip", "a parameter may vary in grid or zip, not both", both,
@@ -285,7 +287,7 @@ def parse_sweep(data, origin="<sweep>", base_dir="."):
     return sweep
 
 
-def _ranges(table, where, bad):
+def _ranges(table, where, bad, unique=True):
     if not isinstance(table, dict):
         bad(where, "must be a table of parameter = values", table,
             f"e.g. [{where}] \"defaults.tau\" = [0.01, 0.02]")
@@ -314,7 +316,7 @@ def _ranges(table, where, bad):
             continue
         canon = [json.dumps(float(v) if _is_num(v) else v, sort_keys=True)
                  for v in vals]
-        if len(set(canon)) < len(canon):
+        if unique and len(set(canon)) < len(canon):
             dup = sorted({c for c in canon if canon.count(c) > 1})
             bad(key, "has repeated values (they would be the same run)",
                 dup, "give each value once")
@@ -352,6 +354,10 @@ def _range(key, spec, bad):
         if n == 1 and a != b:
             bad(key, "num = 1 needs start = stop", spec,
                 "give num >= 2, or one value as a list")
+            return None
+        if not isinstance(spec.get("log", False), bool):
+            bad(key, "log must be true or false", spec["log"],
+                "e.g. log = true")
             return None
         if spec.get("log"):
             if a <= 0 or b <= 0:
@@ -413,28 +419,35 @@ def _check_paths(sweep, origin):
     that the engine cannot run."""
     from masndo.scenario import parse_scenario, _fusable
     problems = []
-    set_by = {}
+    placed = []                       # (where.path, kind, locations)
     for where, table in (("grid", sweep.grid), ("zip", sweep.zipped),
                          ("random", sweep.random)):
         for path in table:
             try:
                 targets = _select(sweep.base, path, create=True)
+                locs = set(_select(sweep.base, path, create=True,
+                                   locations=True))
             except KeyError as exc:
                 problems.append(f"`{where}.{path}`: {exc.args[0]}")
                 continue
-            ids = {(id(parent), k) for parent, k in targets}
-            if where != "random":
-                for t in ids:
-                    set_by[t] = f"{where}.{path}"
-                continue
-            kind = next(iter(table[path]))
-            clash = sorted({set_by[t] for t in ids if t in set_by})
-            if clash and kind in ("uniform", "normal", "choice"):
+            kind = next(iter(table[path])) if where == "random" else None
+            for other, okind, olocs in placed:
+                if not _overlap(locs, olocs):
+                    continue
+                around = kind in ("scale", "shift", "perturb") and \
+                    okind is None and all(any(_inside(a, b) for b in olocs)
+                                          for a in locs & olocs or locs)
+                if around:            # varies around a grid/zip value
+                    continue
                 problems.append(
-                    f"`random.{path}`: draws over values that {clash} "
-                    f"set (the row would show a value the run did not "
-                    f"use); vary it in one table, or use scale, shift or "
-                    f"perturb to vary around the grid value")
+                    f"`{where}.{path}` and `{other}` set the same values "
+                    f"(one path inside or equal to the other), so a row "
+                    f"would show values the run did not use; vary each "
+                    f"value in one place (scale, shift or perturb may vary "
+                    f"around a grid or zip value)")
+            placed.append((f"{where}.{path}", kind, locs))
+            if where != "random":
+                continue
             for parent, k in targets:
                 present = isinstance(parent, list) or k in parent
                 cur = parent[k] if present else None
@@ -488,39 +501,50 @@ def _check_paths(sweep, origin):
 CHECK_POINTS = 256
 
 
+def _inside(a, b):
+    """Location `a` is `b` or inside it."""
+    return a[:len(b)] == b
+
+
+def _overlap(la, lb):
+    return any(_inside(a, b) or _inside(b, a) for a in la for b in lb)
+
+
 def _split(path):
     return [p for p in str(path).split(".") if p != ""]
 
 
-def _select(doc, path, create=False):
+def _select(doc, path, create=False, locations=False):
     """``[(container, key)]`` that `path` selects in `doc`; with
     `create`, a missing last key of a table is allowed (the scenario
-    parser then decides whether it is valid)."""
+    parser then decides whether it is valid).  With `locations`, the
+    concrete paths (tuples of keys and indices) instead."""
     parts = _split(path)
     if not parts:
         raise KeyError("an empty path")
-    level = [(None, None, doc)]
+    level = [(None, None, doc, ())]
     for depth, part in enumerate(parts):
         last = depth == len(parts) - 1
         nxt = []
-        for _, _, node in level:
+        for _, _, node, loc in level:
             if isinstance(node, dict):
                 if part == "*":
-                    nxt += [(node, k, v) for k, v in node.items()]
+                    nxt += [(node, k, v, loc + (k,)) for k, v in node.items()]
                 elif part in node:
-                    nxt.append((node, part, node[part]))
+                    nxt.append((node, part, node[part], loc + (part,)))
                 elif last and create:
-                    nxt.append((node, part, None))
+                    nxt.append((node, part, None, loc + (part,)))
                 else:
                     raise KeyError(
                         f"no `{part}` in {'.'.join(parts[:depth]) or 'the scenario'} "
                         f"(it has {sorted(node)}); check the path")
             elif isinstance(node, list):
                 if part == "*":
-                    nxt += [(node, i, v) for i, v in enumerate(node)]
+                    nxt += [(node, i, v, loc + (i,))
+                            for i, v in enumerate(node)]
                 elif parts[depth - 1:depth] == ["agents"] and not \
                         part.lstrip("-").isdigit():
-                    hits = [(node, i, v) for i, v in enumerate(node)
+                    hits = [(node, i, v, loc + (i,)) for i, v in enumerate(node)
                             if isinstance(v, dict) and v.get("name") == part]
                     if not hits:
                         names = [v.get("name") for v in node
@@ -529,7 +553,8 @@ def _select(doc, path, create=False):
                                        f"{names}); check the path")
                     nxt += hits
                 elif part.isdigit() and int(part) < len(node):
-                    nxt.append((node, int(part), node[int(part)]))
+                    nxt.append((node, int(part), node[int(part)],
+                                loc + (int(part),)))
                 else:
                     raise KeyError(
                         f"`{part}` is not an index of "
@@ -541,7 +566,9 @@ def _select(doc, path, create=False):
         level = nxt
     if not level:
         raise KeyError("selects nothing; check the path")
-    return [(parent, key) for parent, key, _ in level]
+    if locations:
+        return [loc for _, _, _, loc in level]
+    return [(parent, key) for parent, key, _, _ in level]
 
 
 def _assign(doc, path, value):

@@ -115,8 +115,12 @@ class ResultStore:
         new = [r for r in rows if r["run_id"] not in self.rows]
         if not new:
             return 0
-        _atomic_write(self.out / "batches" / f"{batch_id}.json",
-                      json.dumps(new))
+        name = self.out / "batches" / f"{batch_id}.json"
+        if name.exists():                 # never over an earlier record
+            import hashlib
+            tag = hashlib.sha256("".join(r["run_id"] for r in new).encode())
+            name = name.with_name(f"{batch_id}-{tag.hexdigest()[:8]}.json")
+        _atomic_write(name, json.dumps(new))
         for r in new:
             self.rows[r["run_id"]] = r
         return len(new)
