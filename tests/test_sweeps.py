@@ -315,10 +315,10 @@ def _free_port():
 class _Cluster:
     """A `dask scheduler` and two `dask worker` processes on 127.0.0.1."""
 
-    def __init__(self, tmp_path):
+    def __init__(self, tmp_path, env=None):
         self.port = _free_port()
         self.address = f"tcp://127.0.0.1:{self.port}"
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
         log = open(tmp_path / "cluster.log", "w")
         dask = [sys.executable, "-m", "dask"]
         self.scheduler = subprocess.Popen(
@@ -413,6 +413,56 @@ def test_a_killed_worker_loses_no_run(tmp_path, cluster):
     assert len(df) == 20 and df["run_id"].is_unique
     assert set(df["run_id"]) == {r.run_id for r in sw.runs()}
     assert set(df["status"]) == {"done"}
+
+
+def _kill_busy_worker(address):
+    from dask.distributed import Client
+    with Client(address, timeout=10) as c:
+        pids = c.run(os.getpid)                     # worker address -> pid
+        deadline = time.time() + 60
+        while not [w for w, t in c.processing().items() if t]:
+            assert time.time() < deadline, "no task running to interrupt"
+            time.sleep(0.02)
+        busy = [w for w, t in c.processing().items() if t]
+        os.kill(pids[busy[0]], signal.SIGKILL)
+
+
+@pytest.mark.slow
+def test_a_lost_task_is_not_recorded_and_a_rerun_finishes(tmp_path):
+    """With a scheduler that allows no failure, the task on a killed
+    worker is lost (KilledWorker): the sweep ends with an error naming the
+    lost task, records none of its runs, and the same call again runs
+    just those and completes the sweep."""
+    c = _Cluster(tmp_path, env={
+        "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0"})
+    try:
+        sw = load_sweep(_fast(tmp_path, draws=5, engine="interconnect",
+                              batch=2, horizon=0.6))
+        out = tmp_path / "out"
+        box = {}
+
+        def go():
+            try:
+                run_sweep(sw, out, scheduler=c.address, progress=False)
+            except BaseException as exc:
+                box["error"] = exc
+        th = threading.Thread(target=go, daemon=True)
+        th.start()
+        _kill_busy_worker(c.address)
+        th.join(timeout=300)
+        assert not th.is_alive()
+        err = box.get("error")
+        assert isinstance(err, SweepError), err
+        assert "were lost" in str(err) and "KilledWorker" in str(err)
+        assert "run the same command again" in str(err)
+        recorded = {r["run_id"] for f in (out / "batches").glob("*.json")
+                    for r in json.loads(f.read_text())}
+        assert len(recorded) < 20                  # the lost runs are not
+        store = run_sweep(sw, out, scheduler=c.address, progress=False)
+        assert len(store.rows) == 20
+        assert all(r["status"] == "done" for r in store.rows.values())
+    finally:
+        c.close()
 
 
 @pytest.mark.slow
