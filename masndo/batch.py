@@ -82,14 +82,15 @@ def union_network(networks):
 
 
 def _output_rows(g, pos):
-    """The output indices (rows, N_g) of a group's e, z1, u, D and Dhat,
-    from the per-agent output order of `FusedLoop.output_labels`."""
-    n, m, s = g.n, g.m, g.s
-    nm = n * m
-    start = {"u": m + nm, "Dhat": m + nm + s, "D": m + 2 * nm + s,
-             "z1": m + 3 * nm + s, "e": 2 * m + 3 * nm + s}
-    size = {"u": s, "Dhat": nm, "D": nm, "z1": m, "e": m}
-    return {k: pos[start[k]:start[k] + size[k]] for k in start}
+    """The output indices (rows, N_g) of a group's e, z1, u, D (all
+    levels) and Dhat (all levels), from `masndo.fused.agent_outputs`."""
+    from masndo.fused import agent_outputs
+    rows, k = {}, 0
+    for base, size in agent_outputs(g.n, g.m, g.s):
+        key = base.rstrip("0123456789") if base[:1] == "D" else base
+        rows.setdefault(key, []).extend(range(k, k + size))
+        k += size
+    return {key: pos[rows[key]] for key in ("u", "Dhat", "D", "z1", "e")}
 
 
 def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",

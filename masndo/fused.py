@@ -226,6 +226,33 @@ def _tmatvec(G, v):
     return (G * v[:, None, :]).sum(axis=0)
 
 
+def _blown(what, t, max_state):
+    """The error of a run whose state crossed `max_state` at `t` (both
+    integrators)."""
+    return SimulationError(
+        f"{what} blew up at t = {t:.6g} s (a state exceeded max_state = "
+        f"{max_state:g} in magnitude); check the gains, the graph and the "
+        f"protocol", time=t)
+
+
+def _failed(what, t, message):
+    return SimulationError(f"the solver failed at t = {t:.6g} s for {what}: "
+                           f"{message}", time=t)
+
+
+def agent_outputs(n, m, s):
+    """One agent's outputs in the interconnect's order: ``[(base, size)]``
+    (``y``, ``x1``..``xn``, ``u``, ``Dhat1``.., ``D1``.., ``z1``, ``e``,
+    ``alpha1``..``alpha{n-1}``, ``z2``..``zn``).  `FusedLoop.output_labels`,
+    its output positions and the batch metrics all follow it; the compiled
+    kernel writes in this order (tested against the interconnect)."""
+    return ([("y", m)] + [(f"x{q}", m) for q in range(1, n + 1)] +
+            [("u", s)] + [(f"Dhat{q}", m) for q in range(1, n + 1)] +
+            [(f"D{q}", m) for q in range(1, n + 1)] + [("z1", m), ("e", m)] +
+            [(f"alpha{q}", m) for q in range(1, n)] +
+            [(f"z{q}", m) for q in range(2, n + 1)])
+
+
 # -- the fused loop ------------------------------------------------------------
 
 class FusedLoop:
@@ -501,14 +528,8 @@ class FusedLoop:
         labels = []
         for i, name in enumerate(net.names):
             model = net.agents[i].model
-            n, m, s = model.n, model.m, model.s
-            base = (vec("y", m) + [v for q in range(1, n + 1)
-                                   for v in vec(f"x{q}", m)] + vec("u", s) +
-                    [v for q in range(1, n + 1) for v in vec(f"Dhat{q}", m)] +
-                    [v for q in range(1, n + 1) for v in vec(f"D{q}", m)] +
-                    vec("z1", m) + vec("e", m) +
-                    [v for q in range(1, n) for v in vec(f"alpha{q}", m)] +
-                    [v for q in range(2, n + 1) for v in vec(f"z{q}", m)])
+            base = [v for b, k in agent_outputs(model.n, model.m, model.s)
+                    for v in vec(b, k)]
             labels += [closed_loop_label(name, v) for v in base]
         return labels + vec("yr", net.m)
 
@@ -518,14 +539,15 @@ class FusedLoop:
         if getattr(self, "_positions", None) is not None:
             return self._positions
         net = self.network
+
+        def size(n, m, s):
+            return sum(k for _, k in agent_outputs(n, m, s))
         start, k = {}, 0
         for i, ag in enumerate(net.agents):
-            n, m, s = ag.model.n, ag.model.m, ag.model.s
             start[i] = k
-            k += m * (3 * n + 3) + s + 2 * m * (n - 1)
+            k += size(ag.model.n, ag.model.m, ag.model.s)
         self._positions = [np.array([[start[i] + r for i in g.index]
-                                     for r in range(g.m * (3 * g.n + 3) + g.s
-                                                    + 2 * g.m * (g.n - 1))])
+                                     for r in range(size(g.n, g.m, g.s))])
                            for g in self.groups]
         self._yr_position = k
         return self._positions
@@ -600,15 +622,10 @@ class FusedLoop:
                         rtol=rtol, atol=atol, events=blown)
         elapsed = _time.perf_counter() - t0
         if sol.status == 1:
-            t_bad = float(sol.t_events[0][0])
-            raise SimulationError(
-                f"{what} blew up at t = {t_bad:.6g} s (a state exceeded "
-                f"max_state = {max_state:g} in magnitude); check the gains, "
-                f"the graph and the protocol", time=t_bad)
+            raise _blown(what, float(sol.t_events[0][0]), max_state)
         if not sol.success:
-            t_bad = float(sol.t[-1]) if sol.t.size else 0.0
-            raise SimulationError(f"the solver failed at t = {t_bad:.6g} s "
-                                  f"for {what}: {sol.message}", time=t_bad)
+            raise _failed(what, float(sol.t[-1]) if sol.t.size else 0.0,
+                          sol.message)
         return sol, calls[0], elapsed
 
     def _integrate_compiled(self, timepts, horizon, rtol, atol, X0,
@@ -619,15 +636,10 @@ class FusedLoop:
                                                  atol, max_state)
         elapsed = _time.perf_counter() - t0
         if status == 1:
-            raise SimulationError(
-                f"{what} blew up at t = {t_stop:.6g} s (a state exceeded "
-                f"max_state = {max_state:g} in magnitude); check the gains, "
-                f"the graph and the protocol", time=t_stop)
+            raise _blown(what, t_stop, max_state)
         if status != 0:
             from masndo.compiled.dopri import STATUS
-            raise SimulationError(
-                f"the solver failed at t = {t_stop:.6g} s for {what}: "
-                f"{STATUS.get(status, status)}", time=t_stop)
+            raise _failed(what, t_stop, STATUS.get(status, status))
         sol = types.SimpleNamespace(t=timepts, y=Y, nfev=nfev, status=0,
                                     success=True, message=STATUS_OK)
         return sol, nfev, elapsed

@@ -65,13 +65,10 @@ def summarise(rows, metric="tracking_error_max_after"):
             "no_value": sum(v == math.inf for v in vals),
             "median": fin(med),
             "worst": fin(float(np.max(vals))) if vals else None,
-            "best": fin(float(np.min(vals))) if vals else None,
-            "_rank": (med is None, len([r for r in rs if r["status"] !=
-                                        "done"]) / len(rs),
-                      math.inf if med is None else med)})
-    out.sort(key=lambda s: s["_rank"])
-    for s in out:
-        del s["_rank"]
+            "best": fin(float(np.min(vals))) if vals else None})
+    out.sort(key=lambda s: (s["failed"] == s["runs"],
+                            s["failed"] / s["runs"],
+                            math.inf if s["median"] is None else s["median"]))
     return out
 
 

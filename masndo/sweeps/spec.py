@@ -424,12 +424,12 @@ def _check_paths(sweep, origin):
                          ("random", sweep.random)):
         for path in table:
             try:
-                targets = _select(sweep.base, path, create=True)
-                locs = set(_select(sweep.base, path, create=True,
-                                   locations=True))
+                found = _select(sweep.base, path, create=True, full=True)
             except KeyError as exc:
                 problems.append(f"`{where}.{path}`: {exc.args[0]}")
                 continue
+            targets = [(parent, k) for parent, k, _ in found]
+            locs = {loc for _, _, loc in found}
             kind = next(iter(table[path])) if where == "random" else None
             for other, okind, olocs in placed:
                 if not _overlap(locs, olocs):
@@ -514,11 +514,12 @@ def _split(path):
     return [p for p in str(path).split(".") if p != ""]
 
 
-def _select(doc, path, create=False, locations=False):
+def _select(doc, path, create=False, full=False):
     """``[(container, key)]`` that `path` selects in `doc`; with
     `create`, a missing last key of a table is allowed (the scenario
-    parser then decides whether it is valid).  With `locations`, the
-    concrete paths (tuples of keys and indices) instead."""
+    parser then decides whether it is valid).  With `full`, ``[(container,
+    key, location)]``, the location the concrete path (a tuple of keys and
+    indices)."""
     parts = _split(path)
     if not parts:
         raise KeyError("an empty path")
@@ -566,8 +567,8 @@ def _select(doc, path, create=False, locations=False):
         level = nxt
     if not level:
         raise KeyError("selects nothing; check the path")
-    if locations:
-        return [loc for _, _, _, loc in level]
+    if full:
+        return [(parent, key, loc) for parent, key, _, loc in level]
     return [(parent, key) for parent, key, _, _ in level]
 
 
