@@ -3,21 +3,44 @@ same runs in one process in a loop, measured side by side.
 
 The sweep is the paper scenario with its initial states perturbed
 (``agents.*.x0.*`` ~ N(0, 0.02) added, one draw per run), run on the
-interconnect engine (each run a full closed-loop simulation) and, as a
-second case, on the fused engine in batches of 10 (runs of a few
-milliseconds, where the cluster's overhead shows).  The loop runs the
-same tasks (the same batches) one after the other in this process.
-Prints, for each: the loop's and the cluster's wall time and runs/s,
-their ratio (the goal is close to the number of workers), the ratio with
-the cluster's start-up (measured apart) taken out, and the overhead per
-run, ``(workers * T_cluster - T_loop) / runs`` worker-seconds (start-up
-included).
+interconnect engine (each run a full closed-loop simulation of a few
+seconds) and, as a second case, on the fused engine in batches of 10
+(runs of milliseconds, where the cluster's fixed costs show).  Each case
+runs the same tasks (`plan_tasks`: the same batches) four ways, one after
+the other:
 
-    python benchmarks/bench_sweep.py [--runs 8] [--horizon 20] [--workers 2]
+- ``loop``: one after the other in this process;
+- ``pool``: a ``multiprocessing`` pool of ``--workers`` spawned processes,
+  started inside the timing: what the machine gives two processes with
+  no Dask at all, the ceiling for the cluster;
+- ``dask``: `masndo.sweeps.run_sweep` on its embedded `LocalCluster`
+  (start-up, writing the results and shut-down included);
+- ``dask, defaults``: the same with Dask's default worker settings
+  instead of `masndo.sweeps.execute.QUIET`.
+
+Printed for each: wall time, runs/s and its ratio to the loop's (the goal
+is close to the number of workers); the steady ratio, from the
+completions after each worker's first task (start-up excluded, measured
+from when each task's rows arrived); the CPU time of this process and its
+children, and its excess over the loop's per run (what the parallel run
+costs beyond the runs themselves: start-up, imports, Dask, and the
+machine's own slowdown under two busy processes, which ``pool`` shows
+alone); and the wall overhead per run, ``(workers * T - T_loop) / runs``
+worker-seconds.  Last, the CPU an idle embedded cluster takes with
+`QUIET` and with Dask's defaults.  Metrics are checked bitwise equal to
+the loop's.
+
+    python benchmarks/bench_sweep.py [--runs 16] [--fused-runs 320]
+                                     [--horizon 20] [--workers 2]
+
+The machine this runs on may be shared: compare figures within one run.
 """
 
 import argparse
-import logging
+import json
+import multiprocessing
+import os
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -39,72 +62,153 @@ t_after = {t_after}
 """
 
 
-def _loop(sweep):
-    """The sweep's tasks (`plan_tasks`: the same batches) one after the
-    other in this process."""
-    from masndo.sweeps.execute import _spec, plan_tasks, run_tasks
-    t0 = time.perf_counter()
-    rows = []
-    for tid, group in plan_tasks(sweep):
-        rows += run_tasks(tid, [_spec(sweep, r, False) for r in group])[1]
-    assert all(r["status"] == "done" for r in rows), rows
-    return time.perf_counter() - t0, rows
+def _cpu():
+    """CPU seconds of this process and its finished children."""
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def _cluster(sweep, workers, folder):
-    from masndo.sweeps import run_sweep
-    t0 = time.perf_counter()
-    store = run_sweep(sweep, folder, workers=workers, progress=False)
-    wall = time.perf_counter() - t0
-    assert all(r["status"] == "done" for r in store.rows.values())
-    return wall, store
+def _tasks(sweep):
+    from masndo.sweeps.execute import _spec, plan_tasks
+    return [(tid, [_spec(sweep, r, False) for r in group])
+            for tid, group in plan_tasks(sweep)]
 
 
-def _startup(workers):
-    from dask.distributed import Client, LocalCluster
-    t0 = time.perf_counter()
-    with LocalCluster(n_workers=workers, threads_per_worker=1,
-                      processes=True, dashboard_address=":0",
-                      silence_logs=logging.ERROR) as c, Client(c):
-        pass
-    return time.perf_counter() - t0
+def _loop(tasks):
+    from masndo.sweeps.execute import run_tasks
+    t0, c0 = time.perf_counter(), _cpu()
+    rows, done = [], []
+    for tid, specs in tasks:
+        rows += run_tasks(tid, specs)[1]
+        done.append((time.perf_counter() - t0, len(specs)))
+    return time.perf_counter() - t0, _cpu() - c0, done, rows
+
+
+def _pool(tasks, workers):
+    t0, c0 = time.perf_counter(), _cpu()
+    rows, done = [], []
+    with multiprocessing.get_context("spawn").Pool(workers) as pool:
+        for _, r, _ in pool.imap_unordered(_star, tasks):
+            rows += r
+            done.append((time.perf_counter() - t0, len(r)))
+        pool.close()
+        pool.join()
+    return time.perf_counter() - t0, _cpu() - c0, done, rows
+
+
+def _star(task):
+    from masndo.sweeps.execute import run_tasks
+    return run_tasks(*task)
+
+
+def _cluster(sweep, workers, folder, quiet=True):
+    from masndo.sweeps import execute, run_sweep
+    saved = execute.QUIET
+    if not quiet:
+        execute.QUIET = {}
+    try:
+        t_wall, c0 = time.time(), _cpu()
+        t0 = time.perf_counter()
+        store = run_sweep(sweep, folder, workers=workers, progress=False)
+        wall, cpu = time.perf_counter() - t0, _cpu() - c0
+    finally:
+        execute.QUIET = saved
+    # when each task's rows arrived: its batch file's modification time
+    done = []
+    for f in (Path(folder) / "batches").glob("*.json"):
+        n = len(json.loads(f.read_text()))
+        done.append((f.stat().st_mtime_ns / 1e9 - t_wall, n))
+    return wall, cpu, sorted(done), list(store.rows.values())
+
+
+def _steady(done, workers):
+    """Runs per second after the first ``workers`` tasks finished."""
+    done = sorted(done)
+    if len(done) <= workers:
+        return float("nan")
+    t_start = done[workers - 1][0]
+    n = sum(k for _, k in done[workers:])
+    return n / max(done[-1][0] - t_start, 1e-9)
+
+
+def _idle_cpu(workers, quiet, seconds=10.0):
+    """Percent of one core an idle embedded cluster takes."""
+    import psutil
+    from masndo.sweeps import execute
+    saved = execute.QUIET
+    if not quiet:
+        execute.QUIET = {}
+    try:
+        client, cluster = execute._connect(None, workers, 5.0)
+    finally:
+        execute.QUIET = saved
+    try:
+        time.sleep(2.0)
+        procs = [psutil.Process()] + psutil.Process().children(True)
+
+        def total():
+            return sum(sum(p.cpu_times()[:2]) for p in procs)
+        c0 = total()
+        time.sleep(seconds)
+        return 100 * (total() - c0) / seconds
+    finally:
+        client.close()
+        cluster.close()
 
 
 def main(argv=None):
     from masndo.sweeps import load_sweep
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=8)
+    ap.add_argument("--runs", type=int, default=16,
+                    help="interconnect runs (one per task); 0 skips them")
+    ap.add_argument("--fused-runs", type=int, default=320,
+                    help="fused runs (in batches of 10); 0 skips them")
     ap.add_argument("--horizon", type=float, default=20.0)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
-    start = _startup(args.workers)
-    print(f"embedded LocalCluster of {args.workers} workers: start-up and "
-          f"shut-down {start:.2f} s")
-    print(f"{'case':<34}{'runs':>5}{'loop (s)':>10}{'cluster (s)':>12}"
-          f"{'loop runs/s':>12}{'cluster runs/s':>15}{'ratio':>7}"
-          f"{'ratio w/o start':>16}{'overhead/run (s)':>18}")
-    cases = [("paper, interconnect, one per task", "interconnect", 1,
-              args.runs, args.horizon),
-             ("paper, fused, batches of 10", "fused", 10, 20 * args.runs,
-              args.horizon)]
+    w = args.workers
+    print(f"{os.cpu_count()} cores; {w} workers; paper scenario, "
+          f"{args.horizon:g} s")
+    head = (f"{'':<18}{'wall s':>8}{'runs/s':>8}{'ratio':>7}{'steady':>8}"
+            f"{'CPU s':>8}{'CPU excess/run':>16}{'wall overhead/run':>19}")
+    cases = [("interconnect, one run per task", "interconnect", 1,
+              args.runs),
+             ("fused, batches of 10", "fused", 10, args.fused_runs)]
     with tempfile.TemporaryDirectory() as tmp:
-        for label, engine, batch, runs, horizon in cases:
+        for label, engine, batch, runs in cases:
+            if runs <= 0:                           # --runs 0: skipped
+                continue
             path = Path(tmp) / f"{engine}.toml"
-            path.write_text(SWEEP.format(runs=runs, engine=engine,
-                                         batch=batch, horizon=horizon,
-                                         t_after=min(3.0, horizon / 2)))
+            path.write_text(SWEEP.format(
+                runs=runs, engine=engine, batch=batch, horizon=args.horizon,
+                t_after=min(3.0, args.horizon / 2)))
             sweep = load_sweep(path)
-            t_loop, rows = _loop(sweep)
-            t_cl, store = _cluster(sweep, args.workers,
-                                   Path(tmp) / f"out-{engine}")
-            same = all(store.rows[r["run_id"]]["metrics"] == r["metrics"]
-                       for r in rows)
-            over = (args.workers * t_cl - t_loop) / runs
-            print(f"{label:<34}{runs:>5}{t_loop:>10.2f}{t_cl:>12.2f}"
-                  f"{runs / t_loop:>12.2f}{runs / t_cl:>15.2f}"
-                  f"{t_loop / t_cl:>7.2f}"
-                  f"{t_loop / max(t_cl - start, 1e-9):>16.2f}{over:>18.3f}"
-                  f"   (metrics bitwise equal to the loop's: {same})")
+            tasks = _tasks(sweep)
+            print(f"\n{label}: {runs} runs, {len(tasks)} tasks")
+            print(head)
+            t_loop, c_loop, done, ref = _loop(tasks)
+            ref = {r["run_id"]: r["metrics"] for r in ref}
+            r_loop = _steady(done, 1)
+            ways = [("loop", lambda: (t_loop, c_loop, done, None), 1),
+                    ("pool", lambda: _pool(tasks, w), w),
+                    ("dask", lambda: _cluster(
+                        sweep, w, Path(tmp) / f"{engine}-q"), w),
+                    ("dask, defaults", lambda: _cluster(
+                        sweep, w, Path(tmp) / f"{engine}-d", False), w)]
+            for name, go, k in ways:
+                t, c, fin, rows = go()
+                same = "" if rows is None else (
+                    "  bitwise equal" if len(rows) == len(ref) and all(
+                        ref[r["run_id"]] == r["metrics"] for r in rows)
+                    else "  METRICS DIFFER")
+                print(f"{name:<18}{t:>8.2f}{runs / t:>8.2f}"
+                      f"{t_loop / t:>7.2f}{_steady(fin, k) / r_loop:>8.2f}"
+                      f"{c:>8.2f}{(c - c_loop) / runs:>16.3f}"
+                      f"{(k * t - t_loop) / runs:>19.3f}{same}", flush=True)
+    print("\nidle embedded cluster, 10 s: "
+          f"{_idle_cpu(w, True):.1f} % of a core with masndo's settings, "
+          f"{_idle_cpu(w, False):.1f} % with Dask's defaults")
 
 
 if __name__ == "__main__":

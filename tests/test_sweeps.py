@@ -155,6 +155,25 @@ def test_ranges_and_zip(tmp_path):
     assert sc.network.agents[0].C[1][0, 0] == 20.0
 
 
+def test_agents_without_a_name_are_addressed_by_their_default_name(
+        tmp_path):
+    # the scenario parser names an unnamed agent A<k+1>; so does a path
+    text = (Path(masndo.scenario.shipped_scenario("paper")).read_text()
+            .replace('name = "A2"\n', "").replace('name = "A3"\n', ""))
+    (tmp_path / "unnamed.toml").write_text(text)
+    sw = parse_sweep({"sweep": {"scenario": "unnamed.toml"},
+                      "grid": {"agents.A3.x0.0": [0.25, 0.5]}},
+                     base_dir=tmp_path)
+    doc, _ = sw.runs()[1].document(sw)
+    assert "name" not in doc["agents"][2]
+    sc = masndo.parse_scenario(doc, base_dir=tmp_path)
+    assert list(sc.network.topology.names) == ["A1", "A2", "A3", "A4"]
+    assert sc.network.agents[2].x0[0] == 0.5
+    with pytest.raises(SweepError, match=r"no agent named `A5`"):
+        parse_sweep({"sweep": {"scenario": "unnamed.toml"},
+                     "grid": {"agents.A5.x0.0": [0.5]}}, base_dir=tmp_path)
+
+
 @pytest.mark.parametrize("table, match", [
     ({"grid": {"defaults.Cx": [1.0]}}, r"`defaults.Cx` unknown key"),
     ({"grid": {"defaults.C.0.gain": [1.0]}}, r"is a value, not a table"),
@@ -258,6 +277,45 @@ def test_bad_execution_settings_are_refused_before_any_run(tmp_path):
                         "--workers", "2", "--scheduler", "tcp://x:1"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "not both" in r.stderr
+
+
+def test_workers_without_this_masndo_are_refused(tmp_path):
+    """A cluster's workers must run the client's masndo (checked through
+    `Client.get_versions` on connecting, and by each task on its worker);
+    other numeric packages that differ are warned about."""
+    from masndo.sweeps import execute
+
+    class Versions:
+        def __init__(self, workers):
+            self.workers = workers
+
+        def get_versions(self, packages=None):
+            assert set(packages) == set(execute.CHECKED)
+            mine = {p: "1.0" for p in packages}
+            mine["masndo"] = masndo.__version__
+            return {"client": {"packages": mine},
+                    "workers": {a: {"packages": {**mine, **w}}
+                                for a, w in self.workers.items()}}
+
+    execute._check_workers(Versions({"tcp://a:1": {}}))       # all agree
+    with pytest.raises(SweepError, match=r"tcp://b:2 has masndo \(none\);"
+                                         r" install the same masndo"):
+        execute._check_workers(Versions({"tcp://a:1": {},
+                                         "tcp://b:2": {"masndo": None}}))
+    with pytest.raises(SweepError, match=r"tcp://a:1 has masndo 0\.0\.9"):
+        execute._check_workers(Versions({"tcp://a:1": {"masndo": "0.0.9"}}))
+    with pytest.warns(UserWarning, match=r"tcp://a:1 has scipy 0\.9; "
+                                         r"results may differ"):
+        execute._check_workers(Versions({"tcp://a:1": {"scipy": "0.9"}}))
+    # a task sent by another masndo is refused on the worker, not run
+    sw = load_sweep(_fast(tmp_path))
+    specs = [execute._spec(sw, r, False) for r in sw.runs()[:2]]
+    assert specs[0]["masndo"] == masndo.__version__
+    assert len(execute.run_tasks("t", specs)[1]) == 2
+    specs[0]["masndo"] = "0.0.9"
+    with pytest.raises(RuntimeError, match=r"has masndo .*, the client "
+                                           r"0\.0\.9; install"):
+        execute.run_tasks("t", specs)
 
 
 # ------------------------------------------------------------ execution

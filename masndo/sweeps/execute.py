@@ -7,7 +7,9 @@ to a Dask cluster and records each task's rows as it finishes
 (`masndo.sweeps.store`).  The cluster is an embedded `LocalCluster` of
 worker processes (``workers``, one thread each) unless ``scheduler``
 names an existing one; a scheduler that does not answer within
-``connect_timeout`` seconds is reported before anything runs.
+``connect_timeout`` seconds, or whose workers do not have this masndo, is
+reported before anything runs.  The embedded cluster runs with `QUIET`
+worker settings, so that its event loops leave the cores to the runs.
 
 A task (`run_tasks`, on a worker) runs its runs as one fused batch
 (`masndo.batch.simulate_batch`) when they run on the fused path (engine
@@ -23,6 +25,7 @@ sweep ends with an error naming it, and re-running retries it.
 """
 
 import hashlib
+import pickle
 import sys
 import time
 
@@ -45,11 +48,13 @@ def plan_tasks(sweep):
 
 
 def _spec(sweep, run, timeseries):
+    from masndo import __version__
     doc, drawn = run.document(sweep)
     return {"run_id": run.run_id, "point": run.point, "draw": run.draw,
             "params": run.params, "drawn": drawn, "doc": doc,
             "base_dir": str(sweep.base_dir), "origin": sweep.origin,
-            "engine": sweep.engine, "timeseries": timeseries}
+            "engine": sweep.engine, "timeseries": timeseries,
+            "masndo": __version__}
 
 
 def _row(spec, status, engine, elapsed, batch, metrics=None, error=None):
@@ -116,7 +121,19 @@ def _as_batch(specs):
 
 
 def run_tasks(task_id, specs):
-    """One task, on a worker: ``(task id, rows, time series by run)``."""
+    """One task, on a worker: ``(task id, rows, time series by run)``.
+
+    Refuses (the task is lost, nothing recorded) on a worker whose
+    masndo is not the client's, such as one that joined a cluster after
+    the sweep's check (`_check_workers`)."""
+    from masndo import __version__
+    wanted = specs[0].get("masndo") if specs else None
+    if wanted is not None and wanted != __version__:
+        import socket
+        raise RuntimeError(
+            f"worker on {socket.gethostname()} has masndo {__version__}, "
+            f"the client {wanted}; install the client's masndo on every "
+            f"worker")
     rows, series = None, {}
     batchable = len(specs) > 1 and specs[0]["engine"] in ("fused", "auto") \
         and not specs[0]["timeseries"]
@@ -133,6 +150,25 @@ def run_tasks(task_id, specs):
             if ts is not None:
                 series[s["run_id"]] = ts
     return task_id, rows, series
+
+
+def _run_packed(task_id, packed):
+    """`run_tasks` with its specs pickled (see `run_sweep`)."""
+    return run_tasks(task_id, pickle.loads(packed))
+
+
+#: Dask settings of the embedded cluster.  A sweep's tasks are long and
+#: CPU-bound, and on a small machine every wake-up of the workers' and
+#: nannies' event loops takes a core (and a worker's GIL) from the runs:
+#: the statistical profiler (a stack sample of every thread each 10 ms),
+#: the event-loop health tick (20 ms), the memory monitor (100 ms) and the
+#: system monitor (500 ms).  With these, an idle 2-worker cluster takes
+#: about 2 % of a core instead of 7 to 12 % (benchmarks/bench_sweep.py).
+#: A cluster given by ``--scheduler`` keeps its own settings.
+QUIET = {"distributed.worker.profile.enabled": False,
+         "distributed.admin.tick.interval": "1s",
+         "distributed.worker.memory.monitor-interval": "1s",
+         "distributed.admin.system-monitor.interval": "5s"}
 
 
 def _connect(scheduler, workers, connect_timeout):
@@ -154,16 +190,66 @@ def _connect(scheduler, workers, connect_timeout):
             raise SweepError(
                 f"--scheduler {scheduler}: the scheduler answers but has no "
                 f"worker; start some (`dask worker {scheduler}`)") from None
+        try:
+            _check_workers(client)
+        except SweepError:
+            client.close()
+            raise
         return client, None
     import dask
-    # the workers' statistical profiler samples every thread's stack every
-    # 10 ms, holding the GIL that the runs (pure Python in the
-    # interconnect) need; a sweep's tasks do not need it
-    with dask.config.set({"distributed.worker.profile.enabled": False}):
+    with dask.config.set(QUIET):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
                                processes=True, dashboard_address=":0",
                                silence_logs=logging.ERROR)
     return Client(cluster), cluster
+
+
+def _silence_worker():
+    import logging
+    logging.getLogger("distributed.worker").setLevel(logging.CRITICAL)
+
+
+def _quiet_shutdown(client):
+    """Before the embedded cluster closes: a worker whose heartbeat
+    crosses the scheduler's shutdown logs a harmless traceback
+    (dask/distributed#7105); its errors no longer matter then."""
+    try:
+        client.run(_silence_worker)
+    except Exception:                   # a worker already gone: no matter
+        pass
+
+
+#: the packages whose versions decide a run's numbers
+CHECKED = ("masndo", "numpy", "scipy", "control", "numba")
+
+
+def _check_workers(client):
+    """Refuse a cluster whose workers lack the client's masndo (their
+    runs would be another code's); warn where numpy, scipy, control or
+    numba differ (the numbers may differ in their last digits)."""
+    import warnings
+    versions = client.get_versions(packages=list(CHECKED))
+    mine = versions["client"]["packages"]
+    wrong, differ = [], []
+    for addr, info in sorted(versions["workers"].items()):
+        theirs = (info or {}).get("packages", {})
+        for p in CHECKED:
+            if theirs.get(p) != mine.get(p):
+                (wrong if p == "masndo" else differ).append(
+                    f"{addr} has {p} {theirs.get(p) or '(none)'}")
+    if wrong:
+        raise SweepError(
+            f"the cluster's workers do not run this masndo "
+            f"({mine.get('masndo')}): {'; '.join(wrong[:5])}"
+            f"{'; ...' if len(wrong) > 5 else ''}; install the same "
+            f"masndo on every worker")
+    if differ:
+        warnings.warn(
+            f"the cluster's packages differ from this machine's "
+            f"({', '.join(f'{p} {mine.get(p)}' for p in CHECKED[1:])}): "
+            f"{'; '.join(differ[:5])}{'; ...' if len(differ) > 5 else ''}"
+            f"; results may differ in their last digits from runs here",
+            stacklevel=3)
 
 
 def _check_scheduler(scheduler):
@@ -243,10 +329,12 @@ def run_sweep(sweep, out, workers=2, scheduler=None, progress=True,
     try:
         specs = {tid: [_spec(sweep, r, timeseries) for r in g]
                  for tid, g in todo}
-        futures = {client.submit(run_tasks, tid, specs[tid],
+        # packed, or Dask walks each run's scenario document looking for
+        # futures: 12 ms of this process's time per task of 10 runs
+        futures = {client.submit(_run_packed, tid, pickle.dumps(specs[tid]),
                                  key=f"masndo-sweep-{sweep.key}-{tid}",
                                  pure=False): tid for tid in specs}
-        last = time.perf_counter()
+        last, wait = time.perf_counter(), write_every
         lost = []
         for fut in as_completed(list(futures)):
             tid = futures[fut]
@@ -262,13 +350,19 @@ def run_sweep(sweep, out, workers=2, scheduler=None, progress=True,
                 continue
             store.add(tid, rows, series)
             bar.update(rows)
-            if time.perf_counter() - last >= write_every:
+            if time.perf_counter() - last >= wait:
+                t = time.perf_counter()
                 store.write_csv()
                 last = time.perf_counter()
+                # the file is rewritten whole (0.17 s for 10,000 rows), on
+                # a core the workers may need: at most 2 % of the time
+                wait = max(write_every, 50 * (last - t))
             fut.release()
     finally:
         store.write_csv()
         bar.show("\n")
+        if cluster is not None:
+            _quiet_shutdown(client)
         client.close()
         if cluster is not None:
             cluster.close()

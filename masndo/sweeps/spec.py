@@ -545,11 +545,13 @@ def _select(doc, path, create=False, full=False):
                             for i, v in enumerate(node)]
                 elif parts[depth - 1:depth] == ["agents"] and not \
                         part.lstrip("-").isdigit():
+                    # an agent without a name is A<k+1>, as the scenario
+                    # parser names it
+                    names = [v.get("name", f"A{i + 1}") if isinstance(
+                        v, dict) else None for i, v in enumerate(node)]
                     hits = [(node, i, v, loc + (i,)) for i, v in enumerate(node)
-                            if isinstance(v, dict) and v.get("name") == part]
+                            if names[i] == part]
                     if not hits:
-                        names = [v.get("name") for v in node
-                                 if isinstance(v, dict)]
                         raise KeyError(f"no agent named `{part}` (agents: "
                                        f"{names}); check the path")
                     nxt += hits
