@@ -9,29 +9,35 @@ seconds) and, as a second case, on the fused engine in batches of 10
 runs the same tasks (`plan_tasks`: the same batches) four ways, one after
 the other:
 
-- ``loop``: one after the other in this process;
+- ``loop``: one after the other in this process (warmed first by one
+  untimed task, so that every round's loop is alike);
 - ``pool``: a ``multiprocessing`` pool of ``--workers`` spawned processes,
   started inside the timing: what the machine gives two processes with
   no Dask at all, the ceiling for the cluster;
 - ``dask``: `masndo.sweeps.run_sweep` on its embedded `LocalCluster`
-  (start-up, writing the results and shut-down included);
+  (start-up, writing the results, which the loop and pool do not, and
+  shut-down included);
 - ``dask, defaults``: the same with Dask's default worker settings
   instead of `masndo.sweeps.execute.QUIET`.
 
 Printed for each: wall time, runs/s and its ratio to the loop's (the goal
-is close to the number of workers); the steady ratio, from the
-completions after each worker's first task (start-up excluded, measured
-from when each task's rows arrived); the CPU time of this process and its
-children, and its excess over the loop's per run (what the parallel run
-costs beyond the runs themselves: start-up, imports, Dask, and the
-machine's own slowdown under two busy processes, which ``pool`` shows
-alone); and the wall overhead per run, ``(workers * T - T_loop) / runs``
-worker-seconds.  Last, the CPU an idle embedded cluster takes with
-`QUIET` and with Dask's defaults.  Metrics are checked bitwise equal to
-the loop's.
+is close to the number of workers); the steady ratio, the rate of the
+runs finished after the first ``workers`` tasks (roughly each worker's
+first: the start-up is left out), from when each task's rows arrived; the
+CPU time of this process and its children, and its excess over the
+loop's per run (what the parallel run costs beyond the runs themselves:
+start-up, imports, Dask, and the machine's own slowdown under two busy
+processes, which ``pool`` shows alone); and the wall overhead per run,
+``(workers * T - T_loop) / runs`` worker-seconds.  With ``--repeat R``
+the four ways run R rounds, each in a rotated order, and the medians and
+ranges of the ratios are printed.  Last, the CPU an idle embedded
+cluster takes with `QUIET` and with Dask's defaults.  Every run must be
+done, with metrics bitwise equal in every way and round (else the
+benchmark stops).
 
     python benchmarks/bench_sweep.py [--runs 16] [--fused-runs 320]
                                      [--horizon 20] [--workers 2]
+                                     [--repeat 1]
 
 The machine this runs on may be shared: compare figures within one run.
 """
@@ -157,6 +163,57 @@ def _idle_cpu(workers, quiet, seconds=10.0):
         cluster.close()
 
 
+def _outcome(rows):
+    """Each run's status and metrics, floats by repr (NaN equals NaN)."""
+    return {r["run_id"]: (r["status"], {k: repr(v) for k, v in
+                                        r["metrics"].items()}) for r in rows}
+
+
+def _case(sweep, tasks, runs, w, repeat, folder):
+    """The four ways, `repeat` times, each time in a rotated order (the
+    machine's drift then falls on each way alike); ratios are to the
+    same round's loop."""
+    names = ["loop", "pool", "dask", "dask, defaults"]
+    go = {"loop": lambda k: _loop(tasks),
+          "pool": lambda k: _pool(tasks, w),
+          "dask": lambda k: _cluster(sweep, w, f"{folder}-q{k}"),
+          "dask, defaults": lambda k: _cluster(sweep, w, f"{folder}-d{k}",
+                                               quiet=False)}
+    print(f"{'round':<6}{'':<16}{'wall s':>8}{'runs/s':>8}{'ratio':>7}"
+          f"{'steady':>8}{'CPU s':>8}{'CPU excess/run':>16}"
+          f"{'wall overhead/run':>19}")
+    summary = {n: [] for n in names}
+    ref = None
+    from masndo.sweeps.execute import run_tasks
+    run_tasks(*tasks[0])        # warm this process once: every loop alike
+    for k in range(repeat):
+        order = names[k % 4:] + names[:k % 4]
+        got = {n: go[n](k) for n in order}
+        t_loop, c_loop, done_loop, _ = got["loop"]
+        for n in names:
+            t, c, done, rows = got[n]
+            out = _outcome(rows)
+            assert all(st == "done" for st, _ in out.values()), \
+                f"{n}: runs failed: {[r for r in rows if r['status'] != 'done'][:1]}"
+            ref = ref or out
+            assert out == ref, f"{n}: metrics differ from the other ways'"
+            p = 1 if n == "loop" else w
+            ratio = t_loop / t
+            steady = _steady(done, p) / _steady(done_loop, 1)
+            summary[n].append((ratio, steady))
+            print(f"{k + 1:<6}{n:<16}{t:>8.2f}{runs / t:>8.2f}{ratio:>7.2f}"
+                  f"{steady:>8.2f}{c:>8.2f}{(c - c_loop) / runs:>16.3f}"
+                  f"{(p * t - t_loop) / runs:>19.3f}", flush=True)
+    print("metrics: every run done, bitwise equal in every way and round")
+    if repeat > 1:
+        for n in names[1:]:
+            r = sorted(x for x, _ in summary[n])
+            s = sorted(y for _, y in summary[n])
+            print(f"{n:<22}ratio median {r[len(r) // 2]:.2f} "
+                  f"({r[0]:.2f} to {r[-1]:.2f}), steady median "
+                  f"{s[len(s) // 2]:.2f} ({s[0]:.2f} to {s[-1]:.2f})")
+
+
 def main(argv=None):
     from masndo.sweeps import load_sweep
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -166,12 +223,12 @@ def main(argv=None):
                     help="fused runs (in batches of 10); 0 skips them")
     ap.add_argument("--horizon", type=float, default=20.0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="rounds, each in a rotated order")
     args = ap.parse_args(argv)
     w = args.workers
     print(f"{os.cpu_count()} cores; {w} workers; paper scenario, "
           f"{args.horizon:g} s")
-    head = (f"{'':<18}{'wall s':>8}{'runs/s':>8}{'ratio':>7}{'steady':>8}"
-            f"{'CPU s':>8}{'CPU excess/run':>16}{'wall overhead/run':>19}")
     cases = [("interconnect, one run per task", "interconnect", 1,
               args.runs),
              ("fused, batches of 10", "fused", 10, args.fused_runs)]
@@ -186,26 +243,7 @@ def main(argv=None):
             sweep = load_sweep(path)
             tasks = _tasks(sweep)
             print(f"\n{label}: {runs} runs, {len(tasks)} tasks")
-            print(head)
-            t_loop, c_loop, done, ref = _loop(tasks)
-            ref = {r["run_id"]: r["metrics"] for r in ref}
-            r_loop = _steady(done, 1)
-            ways = [("loop", lambda: (t_loop, c_loop, done, None), 1),
-                    ("pool", lambda: _pool(tasks, w), w),
-                    ("dask", lambda: _cluster(
-                        sweep, w, Path(tmp) / f"{engine}-q"), w),
-                    ("dask, defaults", lambda: _cluster(
-                        sweep, w, Path(tmp) / f"{engine}-d", False), w)]
-            for name, go, k in ways:
-                t, c, fin, rows = go()
-                same = "" if rows is None else (
-                    "  bitwise equal" if len(rows) == len(ref) and all(
-                        ref[r["run_id"]] == r["metrics"] for r in rows)
-                    else "  METRICS DIFFER")
-                print(f"{name:<18}{t:>8.2f}{runs / t:>8.2f}"
-                      f"{t_loop / t:>7.2f}{_steady(fin, k) / r_loop:>8.2f}"
-                      f"{c:>8.2f}{(c - c_loop) / runs:>16.3f}"
-                      f"{(k * t - t_loop) / runs:>19.3f}{same}", flush=True)
+            _case(sweep, tasks, runs, w, args.repeat, Path(tmp) / engine)
     print("\nidle embedded cluster, 10 s: "
           f"{_idle_cpu(w, True):.1f} % of a core with masndo's settings, "
           f"{_idle_cpu(w, False):.1f} % with Dask's defaults")

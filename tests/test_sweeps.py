@@ -279,34 +279,62 @@ def test_bad_execution_settings_are_refused_before_any_run(tmp_path):
     assert r.returncode == 2 and "not both" in r.stderr
 
 
-def test_workers_without_this_masndo_are_refused(tmp_path):
-    """A cluster's workers must run the client's masndo (checked through
-    `Client.get_versions` on connecting, and by each task on its worker);
-    other numeric packages that differ are warned about."""
+class _StubClient:
+    """What `_check_workers` asks of a cluster, answered from a table:
+    worker address -> masndo version (an exception: none) and package
+    versions."""
+
+    def __init__(self, workers):
+        self.workers, self.closed = workers, False
+
+    def run(self, func, on_error="raise"):
+        assert on_error == "return"
+        return {a: w.get("masndo", masndo.__version__)
+                for a, w in self.workers.items()}
+
+    def get_versions(self, packages=None):
+        from masndo.sweeps.execute import CHECKED
+        assert set(packages) == set(CHECKED) - {"masndo"}
+        mine = {p: "1.0" for p in packages}
+        return {"client": {"packages": mine},
+                "workers": {a: {"packages": {**mine, **{
+                    k: v for k, v in w.items() if k != "masndo"}}}
+                            for a, w in self.workers.items()}}
+
+    def wait_for_workers(self, n, timeout=None):
+        pass
+
+    def close(self):
+        self.closed = True
+
+
+def test_workers_without_this_masndo_are_refused(tmp_path, monkeypatch):
+    """A cluster's workers must run the client's masndo (asked of each
+    worker on connecting, and checked by each task on its worker); other
+    numeric packages that differ are warned about."""
+    import warnings
     from masndo.sweeps import execute
-
-    class Versions:
-        def __init__(self, workers):
-            self.workers = workers
-
-        def get_versions(self, packages=None):
-            assert set(packages) == set(execute.CHECKED)
-            mine = {p: "1.0" for p in packages}
-            mine["masndo"] = masndo.__version__
-            return {"client": {"packages": mine},
-                    "workers": {a: {"packages": {**mine, **w}}
-                                for a, w in self.workers.items()}}
-
-    execute._check_workers(Versions({"tcp://a:1": {}}))       # all agree
-    with pytest.raises(SweepError, match=r"tcp://b:2 has masndo \(none\);"
-                                         r" install the same masndo"):
-        execute._check_workers(Versions({"tcp://a:1": {},
-                                         "tcp://b:2": {"masndo": None}}))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                   # no warning
+        execute._check_workers(_StubClient({"tcp://a:1": {}}))
+    with pytest.raises(SweepError, match=r"tcp://b:2 has no masndo "
+                                         r"\(ModuleNotFoundError.*install "
+                                         r"the same masndo"):
+        execute._check_workers(_StubClient({"tcp://a:1": {}, "tcp://b:2": {
+            "masndo": ModuleNotFoundError("No module named 'masndo'")}}))
     with pytest.raises(SweepError, match=r"tcp://a:1 has masndo 0\.0\.9"):
-        execute._check_workers(Versions({"tcp://a:1": {"masndo": "0.0.9"}}))
+        execute._check_workers(_StubClient({"tcp://a:1": {"masndo": "0.0.9"}}))
     with pytest.warns(UserWarning, match=r"tcp://a:1 has scipy 0\.9; "
                                          r"results may differ"):
-        execute._check_workers(Versions({"tcp://a:1": {"scipy": "0.9"}}))
+        execute._check_workers(_StubClient({"tcp://a:1": {"scipy": "0.9"}}))
+    # on connecting to a scheduler: checked, and the client closed
+    stub = _StubClient({"tcp://a:1": {"masndo": "0.0.9"}})
+    import dask.distributed
+    monkeypatch.setattr(dask.distributed, "Client", lambda *a, **k: stub)
+    with pytest.raises(SweepError, match=r"has masndo 0\.0\.9"):
+        execute._connect("tcp://127.0.0.1:1", 2, 1.0)
+    assert stub.closed
+    monkeypatch.undo()
     # a task sent by another masndo is refused on the worker, not run
     sw = load_sweep(_fast(tmp_path))
     specs = [execute._spec(sw, r, False) for r in sw.runs()[:2]]
@@ -316,6 +344,26 @@ def test_workers_without_this_masndo_are_refused(tmp_path):
     with pytest.raises(RuntimeError, match=r"has masndo .*, the client "
                                            r"0\.0\.9; install"):
         execute.run_tasks("t", specs)
+
+
+@pytest.mark.slow
+def test_a_cluster_without_masndo_is_refused_before_any_run(tmp_path):
+    """Real workers where `import masndo` fails (a package of that name,
+    first on their path, that cannot be imported)."""
+    fake = tmp_path / "shadow" / "masndo"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text(
+        "raise ImportError('masndo is not installed here')\n")
+    c = _Cluster(tmp_path, env={"PYTHONPATH": str(fake.parent)})
+    try:
+        sw = load_sweep(_fast(tmp_path))
+        with pytest.raises(SweepError, match=r"do not run this masndo .*"
+                                             r"has no masndo"):
+            run_sweep(sw, tmp_path / "out", scheduler=c.address,
+                      progress=False)
+        assert not list((tmp_path / "out" / "batches").glob("*.json"))
+    finally:
+        c.close()
 
 
 # ------------------------------------------------------------ execution
@@ -371,7 +419,9 @@ def _free_port():
 
 
 class _Cluster:
-    """A `dask scheduler` and two `dask worker` processes on 127.0.0.1."""
+    """A `dask scheduler` and two `dask worker` processes on 127.0.0.1,
+    started in `tmp_path` (so they import the installed masndo, not a
+    checkout that happens to be the working folder)."""
 
     def __init__(self, tmp_path, env=None):
         self.port = _free_port()
@@ -382,12 +432,14 @@ class _Cluster:
         self.scheduler = subprocess.Popen(
             dask + ["scheduler", "--host", "127.0.0.1", "--port",
                     str(self.port), "--no-dashboard"], stdout=log,
-            stderr=subprocess.STDOUT, env=env, start_new_session=True)
+            stderr=subprocess.STDOUT, env=env, start_new_session=True,
+            cwd=tmp_path)
         self.workers = [subprocess.Popen(
             dask + ["worker", self.address, "--nthreads", "1",
                     "--nworkers", "1", "--no-dashboard", "--host",
                     "127.0.0.1"], stdout=log, stderr=subprocess.STDOUT,
-            env=env, start_new_session=True) for _ in range(2)]
+            env=env, start_new_session=True, cwd=tmp_path)
+            for _ in range(2)]
         self.log = log
         from dask.distributed import Client
         deadline = time.time() + 60

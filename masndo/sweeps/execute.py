@@ -192,7 +192,7 @@ def _connect(scheduler, workers, connect_timeout):
                 f"worker; start some (`dask worker {scheduler}`)") from None
         try:
             _check_workers(client)
-        except SweepError:
+        except BaseException:
             client.close()
             raise
         return client, None
@@ -214,8 +214,8 @@ def _quiet_shutdown(client):
     crosses the scheduler's shutdown logs a harmless traceback
     (dask/distributed#7105); its errors no longer matter then."""
     try:
-        client.run(_silence_worker)
-    except Exception:                   # a worker already gone: no matter
+        client.run(_silence_worker, on_error="ignore")
+    except Exception:                   # the scheduler gone: no matter
         pass
 
 
@@ -223,30 +223,43 @@ def _quiet_shutdown(client):
 CHECKED = ("masndo", "numpy", "scipy", "control", "numba")
 
 
+def _worker_masndo():
+    from masndo import __version__
+    return __version__
+
+
 def _check_workers(client):
-    """Refuse a cluster whose workers lack the client's masndo (their
-    runs would be another code's); warn where numpy, scipy, control or
+    """Refuse a cluster whose workers lack the client's masndo version
+    (``masndo.__version__``, asked of every worker; one without masndo
+    cannot even run the question); warn where numpy, scipy, control or
     numba differ (the numbers may differ in their last digits)."""
     import warnings
-    versions = client.get_versions(packages=list(CHECKED))
-    mine = versions["client"]["packages"]
-    wrong, differ = [], []
-    for addr, info in sorted(versions["workers"].items()):
-        theirs = (info or {}).get("packages", {})
-        for p in CHECKED:
-            if theirs.get(p) != mine.get(p):
-                (wrong if p == "masndo" else differ).append(
-                    f"{addr} has {p} {theirs.get(p) or '(none)'}")
+    from masndo import __version__
+    wrong = []
+    answers = client.run(_worker_masndo, on_error="return")
+    for addr, v in sorted(answers.items()):
+        if isinstance(v, BaseException):
+            wrong.append(f"{addr} has no masndo ({type(v).__name__}: {v})")
+        elif v != __version__:
+            wrong.append(f"{addr} has masndo {v}")
     if wrong:
         raise SweepError(
-            f"the cluster's workers do not run this masndo "
-            f"({mine.get('masndo')}): {'; '.join(wrong[:5])}"
-            f"{'; ...' if len(wrong) > 5 else ''}; install the same "
-            f"masndo on every worker")
+            f"the cluster's workers do not run this masndo ({__version__}):"
+            f" {'; '.join(wrong[:5])}{'; ...' if len(wrong) > 5 else ''}; "
+            f"install the same masndo on every worker")
+    others = list(CHECKED[1:])
+    versions = client.get_versions(packages=others)
+    mine = versions["client"]["packages"]
+    differ = []
+    for addr, info in sorted(versions["workers"].items()):
+        theirs = (info or {}).get("packages", {})
+        for p in others:
+            if theirs.get(p) != mine.get(p):
+                differ.append(f"{addr} has {p} {theirs.get(p) or '(none)'}")
     if differ:
         warnings.warn(
             f"the cluster's packages differ from this machine's "
-            f"({', '.join(f'{p} {mine.get(p)}' for p in CHECKED[1:])}): "
+            f"({', '.join(f'{p} {mine.get(p)}' for p in others)}): "
             f"{'; '.join(differ[:5])}{'; ...' if len(differ) > 5 else ''}"
             f"; results may differ in their last digits from runs here",
             stacklevel=3)
@@ -359,13 +372,17 @@ def run_sweep(sweep, out, workers=2, scheduler=None, progress=True,
                 wait = max(write_every, 50 * (last - t))
             fut.release()
     finally:
-        store.write_csv()
-        bar.show("\n")
-        if cluster is not None:
-            _quiet_shutdown(client)
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        try:
+            store.write_csv()
+            bar.show("\n")
+            if cluster is not None:
+                _quiet_shutdown(client)
+        finally:
+            try:
+                client.close()
+            finally:
+                if cluster is not None:
+                    cluster.close()
     if lost:
         n = sum(len(specs[tid]) for tid, _ in lost)
         raise SweepError(
