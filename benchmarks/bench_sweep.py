@@ -30,8 +30,9 @@ start-up, imports, Dask, and the machine's own slowdown under two busy
 processes, which ``pool`` shows alone); and the wall overhead per run,
 ``(workers * T - T_loop) / runs`` worker-seconds.  With ``--repeat R``
 the four ways run R rounds, each in a rotated order, and the medians and
-ranges of the ratios are printed.  Last, the CPU an idle embedded
-cluster takes with `QUIET` and with Dask's defaults.  Every run must be
+ranges of the ratios are printed.  Last, with `QUIET` and with Dask's
+defaults: the CPU an idle embedded cluster takes, and the page faults and
+kernel time of its warm workers over 30 tasks of 10 fused runs.  Every run must be
 done, with metrics bitwise equal in every way and round (else the
 benchmark stops).
 
@@ -47,6 +48,7 @@ import json
 import multiprocessing
 import os
 import resource
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -138,6 +140,18 @@ def _steady(done, workers):
     return n / max(done[-1][0] - t_start, 1e-9)
 
 
+def _kept_environ(func):
+    def wrapped(*a, **k):
+        from masndo.sweeps.execute import _restore_environ
+        saved = dict(os.environ)
+        try:
+            return func(*a, **k)
+        finally:
+            _restore_environ(saved)
+    return wrapped
+
+
+@_kept_environ
 def _idle_cpu(workers, quiet, seconds=10.0):
     """Percent of one core an idle embedded cluster takes."""
     import psutil
@@ -188,7 +202,14 @@ def _case(sweep, tasks, runs, w, repeat, folder):
     run_tasks(*tasks[0])        # warm this process once: every loop alike
     for k in range(repeat):
         order = names[k % 4:] + names[:k % 4]
-        got = {n: go[n](k) for n in order}
+        got = {}
+        for n in order:
+            # Dask's nannies leave their workers' variables in this
+            # process's environment (run_sweep puts it back; the pool's
+            # processes would inherit them)
+            saved = dict(os.environ)
+            got[n] = go[n](k)
+            assert os.environ == saved, f"{n} changed the environment"
         t_loop, c_loop, done_loop, _ = got["loop"]
         for n in names:
             t, c, done, rows = got[n]
@@ -209,9 +230,47 @@ def _case(sweep, tasks, runs, w, repeat, folder):
         for n in names[1:]:
             r = sorted(x for x, _ in summary[n])
             s = sorted(y for _, y in summary[n])
-            print(f"{n:<22}ratio median {r[len(r) // 2]:.2f} "
+            print(f"{n:<22}ratio median {statistics.median(r):.2f} "
                   f"({r[0]:.2f} to {r[-1]:.2f}), steady median "
-                  f"{s[len(s) // 2]:.2f} ({s[0]:.2f} to {s[-1]:.2f})")
+                  f"{statistics.median(s):.2f} ({s[0]:.2f} to {s[-1]:.2f})")
+
+
+def _worker_faults():
+    import os
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_minflt, r.ru_stime, os.environ.get("MALLOC_TRIM_THRESHOLD_")
+
+
+@_kept_environ
+def _faults(tasks, workers, quiet):
+    """Minor page faults and kernel seconds of the embedded cluster's
+    workers over `tasks` (warm: each has run one task first)."""
+    import pickle
+    from masndo.sweeps import execute
+    saved = execute.QUIET
+    if not quiet:
+        execute.QUIET = {}
+    try:
+        client, cluster = execute._connect(None, workers, 5.0)
+    finally:
+        execute.QUIET = saved
+    try:
+        first = pickle.dumps(tasks[0][1])
+        client.gather(client.map(execute._run_packed,
+                                 [f"warm-{k}" for k in range(workers)],
+                                 [first] * workers, pure=False))
+        f0 = client.run(_worker_faults)
+        client.gather(client.map(execute._run_packed, [t for t, _ in tasks],
+                                 [pickle.dumps(s) for _, s in tasks],
+                                 pure=False))
+        f1 = client.run(_worker_faults)
+        return (sum(f1[a][0] - f0[a][0] for a in f0),
+                sum(f1[a][1] - f0[a][1] for a in f0),
+                {f1[a][2] for a in f1})
+    finally:
+        execute._quiet_shutdown(client)
+        client.close()
+        cluster.close()
 
 
 def main(argv=None):
@@ -247,7 +306,18 @@ def main(argv=None):
     print("\nidle embedded cluster, 10 s: "
           f"{_idle_cpu(w, True):.1f} % of a core with masndo's settings, "
           f"{_idle_cpu(w, False):.1f} % with Dask's defaults")
-
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "faults.toml"
+        path.write_text(SWEEP.format(runs=300, engine="fused", batch=10,
+                                     horizon=args.horizon,
+                                     t_after=min(3.0, args.horizon / 2)))
+        tasks = _tasks(load_sweep(path))
+        for quiet, name in ((True, "masndo's settings"),
+                            (False, "Dask's defaults")):
+            n, sys_s, trim = _faults(tasks, w, quiet)
+            print(f"warm workers, 30 tasks of 10 fused runs, {name}: "
+                  f"{n} page faults, {sys_s:.2f} s in the kernel "
+                  f"(MALLOC_TRIM_THRESHOLD_ {sorted(map(str, trim))})")
 
 if __name__ == "__main__":
     main()

@@ -279,6 +279,44 @@ def test_bad_execution_settings_are_refused_before_any_run(tmp_path):
     assert r.returncode == 2 and "not both" in r.stderr
 
 
+def _worker_settings():
+    import dask
+    return (dask.config.get("distributed.worker.profile.enabled"),
+            dask.config.get("distributed.admin.tick.interval"),
+            dask.config.get("distributed.worker.memory.monitor-interval"),
+            dask.config.get("distributed.admin.system-monitor.interval"),
+            os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+
+
+def test_the_embedded_cluster_runs_with_quiet_workers(monkeypatch):
+    """`QUIET` reaches the worker processes (their config and the
+    environment their nanny spawns them with), and only the embedded
+    cluster's: this process keeps Dask's defaults."""
+    from masndo.sweeps import execute
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    before = _worker_settings()
+    client, cluster = execute._connect(None, 1, 5.0)
+    try:
+        got = set(client.run(_worker_settings).values())
+    finally:
+        client.close()
+        cluster.close()
+    assert got == {(False, "1s", "1s", "5s", None)}
+    assert _worker_settings() == before and before[0] is True
+
+
+def test_a_sweep_leaves_this_process_environment_as_it_was(tmp_path,
+                                                           monkeypatch):
+    """Dask's nannies write OMP_NUM_THREADS and the like into the client's
+    environment; `run_sweep` puts it back."""
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.setenv("MASNDO_TEST_MARK", "kept")
+    before = dict(os.environ)
+    sw = load_sweep(_fast(tmp_path, draws=1))
+    run_sweep(sw, tmp_path / "out", workers=1, progress=False)
+    assert dict(os.environ) == before
+
+
 class _StubClient:
     """What `_check_workers` asks of a cluster, answered from a table:
     worker address -> masndo version (an exception: none) and package

@@ -25,6 +25,7 @@ sweep ends with an error naming it, and re-running retries it.
 """
 
 import hashlib
+import os
 import pickle
 import sys
 import time
@@ -164,11 +165,18 @@ def _run_packed(task_id, packed):
 #: the event-loop health tick (20 ms), the memory monitor (100 ms) and the
 #: system monitor (500 ms).  With these, an idle 2-worker cluster takes
 #: about 2 % of a core instead of 7 to 12 % (benchmarks/bench_sweep.py).
+#: And the nannies do not set MALLOC_TRIM_THRESHOLD_ (Dask's 65536, for
+#: workers that hold data): set, it makes glibc map and unmap every
+#: allocation above 128 KB, and 30 tasks of 10 fused runs on warm workers
+#: took 271,416 page faults instead of 4,739, and 0.40 s in the kernel
+#: instead of 0.01 s (benchmarks/bench_sweep.py prints both).  A value
+#: the user exported is still inherited.
 #: A cluster given by ``--scheduler`` keeps its own settings.
 QUIET = {"distributed.worker.profile.enabled": False,
          "distributed.admin.tick.interval": "1s",
          "distributed.worker.memory.monitor-interval": "1s",
-         "distributed.admin.system-monitor.interval": "5s"}
+         "distributed.admin.system-monitor.interval": "5s",
+         "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 
 
 def _connect(scheduler, workers, connect_timeout):
@@ -217,6 +225,17 @@ def _quiet_shutdown(client):
         client.run(_silence_worker, on_error="ignore")
     except Exception:                   # the scheduler gone: no matter
         pass
+
+
+def _restore_environ(saved):
+    """Dask's nannies write their workers' variables (OMP_NUM_THREADS,
+    MALLOC_TRIM_THRESHOLD_, ...) into this process's environment and
+    leave them there; put it back as it was."""
+    for k in set(os.environ) - set(saved):
+        del os.environ[k]
+    for k, v in saved.items():
+        if os.environ.get(k) != v:
+            os.environ[k] = v
 
 
 #: the packages whose versions decide a run's numbers
@@ -338,6 +357,7 @@ def run_sweep(sweep, out, workers=2, scheduler=None, progress=True,
     if not todo:
         bar.show("\n")
         return store
+    environ = dict(os.environ)
     client, cluster = _connect(scheduler, workers, connect_timeout)
     try:
         specs = {tid: [_spec(sweep, r, timeseries) for r in g]
@@ -382,7 +402,10 @@ def run_sweep(sweep, out, workers=2, scheduler=None, progress=True,
                 client.close()
             finally:
                 if cluster is not None:
-                    cluster.close()
+                    try:
+                        cluster.close()
+                    finally:
+                        _restore_environ(environ)
     if lost:
         n = sum(len(specs[tid]) for tid, _ in lost)
         raise SweepError(
