@@ -44,6 +44,7 @@ The machine this runs on may be shared: compare figures within one run.
 """
 
 import argparse
+import contextlib
 import json
 import multiprocessing
 import os
@@ -110,18 +111,27 @@ def _star(task):
     return run_tasks(*task)
 
 
-def _cluster(sweep, workers, folder, quiet=True):
-    from masndo.sweeps import execute, run_sweep
+@contextlib.contextmanager
+def _settings(quiet):
+    """The embedded cluster with masndo's `QUIET` settings, or (not
+    `quiet`) with Dask's defaults."""
+    from masndo.sweeps import execute
     saved = execute.QUIET
     if not quiet:
         execute.QUIET = {}
     try:
+        yield
+    finally:
+        execute.QUIET = saved
+
+
+def _cluster(sweep, workers, folder, quiet=True):
+    from masndo.sweeps import run_sweep
+    with _settings(quiet):
         t_wall, c0 = time.time(), _cpu()
         t0 = time.perf_counter()
         store = run_sweep(sweep, folder, workers=workers, progress=False)
         wall, cpu = time.perf_counter() - t0, _cpu() - c0
-    finally:
-        execute.QUIET = saved
     # when each task's rows arrived: its batch file's modification time
     done = []
     for f in (Path(folder) / "batches").glob("*.json"):
@@ -156,13 +166,8 @@ def _idle_cpu(workers, quiet, seconds=10.0):
     """Percent of one core an idle embedded cluster takes."""
     import psutil
     from masndo.sweeps import execute
-    saved = execute.QUIET
-    if not quiet:
-        execute.QUIET = {}
-    try:
+    with _settings(quiet):
         client, cluster = execute._connect(None, workers, 5.0)
-    finally:
-        execute.QUIET = saved
     try:
         time.sleep(2.0)
         procs = [psutil.Process()] + psutil.Process().children(True)
@@ -247,13 +252,8 @@ def _faults(tasks, workers, quiet):
     workers over `tasks` (warm: each has run one task first)."""
     import pickle
     from masndo.sweeps import execute
-    saved = execute.QUIET
-    if not quiet:
-        execute.QUIET = {}
-    try:
+    with _settings(quiet):
         client, cluster = execute._connect(None, workers, 5.0)
-    finally:
-        execute.QUIET = saved
     try:
         first = pickle.dumps(tasks[0][1])
         client.gather(client.map(execute._run_packed,
