@@ -256,9 +256,9 @@ def _faults(tasks, workers, quiet):
         client, cluster = execute._connect(None, workers, 5.0)
     try:
         first = pickle.dumps(tasks[0][1])
-        client.gather(client.map(execute._run_packed,
-                                 [f"warm-{k}" for k in range(workers)],
-                                 [first] * workers, pure=False))
+        client.gather([client.submit(execute._run_packed, f"warm-{a}",
+                                     first, workers=[a], pure=False)
+                       for a in client.scheduler_info()["workers"]])
         f0 = client.run(_worker_faults)
         client.gather(client.map(execute._run_packed, [t for t, _ in tasks],
                                  [pickle.dumps(s) for _, s in tasks],

@@ -281,6 +281,7 @@ def test_bad_execution_settings_are_refused_before_any_run(tmp_path):
 
 def _worker_settings():
     import dask
+    import distributed              # noqa: F401  (loads its config)
     return (dask.config.get("distributed.worker.profile.enabled"),
             dask.config.get("distributed.admin.tick.interval"),
             dask.config.get("distributed.worker.memory.monitor-interval"),
@@ -294,13 +295,14 @@ def test_the_embedded_cluster_runs_with_quiet_workers(monkeypatch):
     cluster's: this process keeps Dask's defaults."""
     from masndo.sweeps import execute
     monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
-    before = _worker_settings()
+    before, environ = _worker_settings(), dict(os.environ)
     client, cluster = execute._connect(None, 1, 5.0)
     try:
         got = set(client.run(_worker_settings).values())
     finally:
         client.close()
         cluster.close()
+        execute._restore_environ(environ)   # what the nanny wrote here
     assert got == {(False, "1s", "1s", "5s", None)}
     assert _worker_settings() == before and before[0] is True
 

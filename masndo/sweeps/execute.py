@@ -168,7 +168,7 @@ def _run_packed(task_id, packed):
 #: And the nannies do not set MALLOC_TRIM_THRESHOLD_ (Dask's 65536, for
 #: workers that hold data): set, it makes glibc map and unmap every
 #: allocation above 128 KB, and 30 tasks of 10 fused runs on warm workers
-#: took 271,416 page faults instead of 4,739, and 0.40 s in the kernel
+#: took 271,235 page faults instead of 4,583, and 0.31 s in the kernel
 #: instead of 0.01 s (benchmarks/bench_sweep.py prints both).  A value
 #: the user exported is still inherited.
 #: A cluster given by ``--scheduler`` keeps its own settings.
@@ -209,7 +209,11 @@ def _connect(scheduler, workers, connect_timeout):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
                                processes=True, dashboard_address=":0",
                                silence_logs=logging.ERROR)
-    return Client(cluster), cluster
+    try:
+        return Client(cluster), cluster
+    except BaseException:
+        cluster.close()
+        raise
 
 
 def _silence_worker():
@@ -358,7 +362,11 @@ def run_sweep(sweep, out, workers=2, scheduler=None, progress=True,
         bar.show("\n")
         return store
     environ = dict(os.environ)
-    client, cluster = _connect(scheduler, workers, connect_timeout)
+    try:
+        client, cluster = _connect(scheduler, workers, connect_timeout)
+    except BaseException:
+        _restore_environ(environ)
+        raise
     try:
         specs = {tid: [_spec(sweep, r, timeseries) for r in g]
                  for tid, g in todo}
