@@ -150,25 +150,30 @@ def _steady(done, workers):
     return n / max(done[-1][0] - t_start, 1e-9)
 
 
-def _kept_environ(func):
-    def wrapped(*a, **k):
-        from masndo.sweeps.execute import _restore_environ
-        saved = dict(os.environ)
+@contextlib.contextmanager
+def _embedded(workers, quiet):
+    """A client of an embedded cluster, as `run_sweep` starts it (with
+    masndo's settings, or Dask's defaults), closed afterwards and the
+    environment its nannies wrote into put back."""
+    from masndo.sweeps import execute
+    saved = dict(os.environ)
+    try:
+        with _settings(quiet):
+            client, cluster = execute._connect(None, workers, 5.0)
         try:
-            return func(*a, **k)
+            yield client
         finally:
-            _restore_environ(saved)
-    return wrapped
+            execute._quiet_shutdown(client)
+            client.close()
+            cluster.close()
+    finally:
+        execute._restore_environ(saved)
 
 
-@_kept_environ
 def _idle_cpu(workers, quiet, seconds=10.0):
     """Percent of one core an idle embedded cluster takes."""
     import psutil
-    from masndo.sweeps import execute
-    with _settings(quiet):
-        client, cluster = execute._connect(None, workers, 5.0)
-    try:
+    with _embedded(workers, quiet):
         time.sleep(2.0)
         procs = [psutil.Process()] + psutil.Process().children(True)
 
@@ -177,9 +182,6 @@ def _idle_cpu(workers, quiet, seconds=10.0):
         c0 = total()
         time.sleep(seconds)
         return 100 * (total() - c0) / seconds
-    finally:
-        client.close()
-        cluster.close()
 
 
 def _outcome(rows):
@@ -241,36 +243,28 @@ def _case(sweep, tasks, runs, w, repeat, folder):
 
 
 def _worker_faults():
-    import os
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_minflt, r.ru_stime, os.environ.get("MALLOC_TRIM_THRESHOLD_")
 
 
-@_kept_environ
 def _faults(tasks, workers, quiet):
     """Minor page faults and kernel seconds of the embedded cluster's
     workers over `tasks` (warm: each has run one task first)."""
     import pickle
-    from masndo.sweeps import execute
-    with _settings(quiet):
-        client, cluster = execute._connect(None, workers, 5.0)
-    try:
+    from masndo.sweeps.execute import _run_packed
+    with _embedded(workers, quiet) as client:
         first = pickle.dumps(tasks[0][1])
-        client.gather([client.submit(execute._run_packed, f"warm-{a}",
-                                     first, workers=[a], pure=False)
+        client.gather([client.submit(_run_packed, f"warm-{a}", first,
+                                     workers=[a], pure=False)
                        for a in client.scheduler_info()["workers"]])
         f0 = client.run(_worker_faults)
-        client.gather(client.map(execute._run_packed, [t for t, _ in tasks],
+        client.gather(client.map(_run_packed, [t for t, _ in tasks],
                                  [pickle.dumps(s) for _, s in tasks],
                                  pure=False))
         f1 = client.run(_worker_faults)
         return (sum(f1[a][0] - f0[a][0] for a in f0),
                 sum(f1[a][1] - f0[a][1] for a in f0),
                 {f1[a][2] for a in f1})
-    finally:
-        execute._quiet_shutdown(client)
-        client.close()
-        cluster.close()
 
 
 def main(argv=None):
