@@ -2,7 +2,7 @@
 `linearize` called in a loop, side by side.
 
 The paper's closed loop (40 states), simulated for 20 s, linearised at 200
-times: `masndo.linearize.linearize_along` (exact Jacobians from the blocks,
+times: `masndo.analysis.linearize.linearize_along` (exact Jacobians from the blocks,
 assembled through the interconnection) against `control.linearize` (forward
 differences of the whole interconnect, absolute step 1e-6) at the same
 operating points.  Prints both times, their ratio (goal: masndo at least
@@ -18,7 +18,7 @@ import numpy as np
 import control as ct
 
 import masndo
-from masndo.linearize import linearize_along
+from masndo.analysis.linearize import linearize_along
 
 
 def main(argv=None):

@@ -5,7 +5,7 @@ Runs the paper scenario's sampled loop (h = 1 ms) three ways in this one
 process, all over the same horizon:
 
 1. `masndo.simulate` as shipped: each sample evaluates every block once in
-   feedthrough order (`masndo.onepass.OnePass`);
+   feedthrough order (`masndo.loop.onepass.OnePass`);
 2. the same loop stepped with python-control's own ``system.output`` and
    ``system.dynamics`` (Jacobi sweeps until the signals settle, twice per
    sample);
@@ -27,9 +27,9 @@ import numpy as np
 
 import masndo
 from masndo.fmu import export_fmu
-from masndo.sampled import CoSimulationPlant
+from masndo.loop.sampled import CoSimulationPlant
 
-simulate_module = sys.modules["masndo.simulate"]
+simulate_module = sys.modules["masndo.loop.simulate"]
 
 
 def run(network, h, horizon, one_pass=True):

@@ -14,11 +14,11 @@ the other:
 - ``pool``: a ``multiprocessing`` pool of ``--workers`` spawned processes,
   started inside the timing: what the machine gives two processes with
   no Dask at all, the ceiling for the cluster;
-- ``dask``: `masndo.sweeps.run_sweep` on its embedded `LocalCluster`
+- ``dask``: `masndo.studies.sweeps.run_sweep` on its embedded `LocalCluster`
   (start-up, writing the results, which the loop and pool do not, and
   shut-down included);
 - ``dask, defaults``: the same with Dask's default worker settings
-  instead of `masndo.sweeps.execute.QUIET`.
+  instead of `masndo.studies.sweeps.execute.QUIET`.
 
 Printed for each: wall time, runs/s and its ratio to the loop's (the goal
 is close to the number of workers); the steady ratio, the rate of the
@@ -79,13 +79,13 @@ def _cpu():
 
 
 def _tasks(sweep):
-    from masndo.sweeps.execute import _spec, plan_tasks
+    from masndo.studies.sweeps.execute import _spec, plan_tasks
     return [(tid, [_spec(sweep, r, False) for r in group])
             for tid, group in plan_tasks(sweep)]
 
 
 def _loop(tasks):
-    from masndo.sweeps.execute import run_tasks
+    from masndo.studies.sweeps.execute import run_tasks
     t0, c0 = time.perf_counter(), _cpu()
     rows, done = [], []
     for tid, specs in tasks:
@@ -107,7 +107,7 @@ def _pool(tasks, workers):
 
 
 def _star(task):
-    from masndo.sweeps.execute import run_tasks
+    from masndo.studies.sweeps.execute import run_tasks
     return run_tasks(*task)
 
 
@@ -115,7 +115,7 @@ def _star(task):
 def _settings(quiet):
     """The embedded cluster with masndo's `QUIET` settings, or (not
     `quiet`) with Dask's defaults."""
-    from masndo.sweeps import execute
+    from masndo.studies.sweeps import execute
     saved = execute.QUIET
     if not quiet:
         execute.QUIET = {}
@@ -126,7 +126,7 @@ def _settings(quiet):
 
 
 def _cluster(sweep, workers, folder, quiet=True):
-    from masndo.sweeps import run_sweep
+    from masndo.studies.sweeps import run_sweep
     with _settings(quiet):
         t_wall, c0 = time.time(), _cpu()
         t0 = time.perf_counter()
@@ -155,7 +155,7 @@ def _embedded(workers, quiet):
     """A client of an embedded cluster, as `run_sweep` starts it (with
     masndo's settings, or Dask's defaults), closed afterwards and the
     environment its nannies wrote into put back."""
-    from masndo.sweeps import execute
+    from masndo.studies.sweeps import execute
     saved = dict(os.environ)
     try:
         with _settings(quiet):
@@ -205,7 +205,7 @@ def _case(sweep, tasks, runs, w, repeat, folder):
           f"{'wall overhead/run':>19}")
     summary = {n: [] for n in names}
     ref = None
-    from masndo.sweeps.execute import run_tasks
+    from masndo.studies.sweeps.execute import run_tasks
     run_tasks(*tasks[0])        # warm this process once: every loop alike
     for k in range(repeat):
         order = names[k % 4:] + names[:k % 4]
@@ -251,7 +251,7 @@ def _faults(tasks, workers, quiet):
     """Minor page faults and kernel seconds of the embedded cluster's
     workers over `tasks` (warm: each has run one task first)."""
     import pickle
-    from masndo.sweeps.execute import _run_packed
+    from masndo.studies.sweeps.execute import _run_packed
     with _embedded(workers, quiet) as client:
         first = pickle.dumps(tasks[0][1])
         client.gather([client.submit(_run_packed, f"warm-{a}", first,
@@ -268,7 +268,7 @@ def _faults(tasks, workers, quiet):
 
 
 def main(argv=None):
-    from masndo.sweeps import load_sweep
+    from masndo.studies.sweeps import load_sweep
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=16,
                     help="interconnect runs (one per task); 0 skips them")

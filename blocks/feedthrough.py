@@ -8,7 +8,7 @@ passes through k feedthrough blocks listed "backwards" costs k more sweeps
 of all blocks.  Listing the blocks so that every block comes after the
 blocks whose outputs it passes straight through (a topological order of the
 feedthrough graph) lets one pass compute every signal from the values
-python-control's sweeps converge to (`masndo.onepass.OnePass`).
+python-control's sweeps converge to (`masndo.loop.onepass.OnePass`).
 
 A block's direct feedthrough (the inputs its outputs depend on at the same
 instant) is

@@ -72,7 +72,7 @@ class NonlinearGain:
 
 def _real_unless_complex(value):
     """A float array, or a complex one for complex arguments (the
-    complex-step Jacobians of `masndo.linearize`)."""
+    complex-step Jacobians of `masndo.analysis.linearize`)."""
     out = np.asarray(value)
     return out if np.iscomplexobj(out) else out.astype(float, copy=False)
 

@@ -12,8 +12,8 @@ import argparse
 import numpy as np
 
 import masndo
-from masndo.linearize import linearize_along
-from masndo.plot import plot_eigenvalues, save_figure
+from masndo.analysis.linearize import linearize_along
+from masndo.io.plot import plot_eigenvalues, save_figure
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("--out", default="eigenvalues.png")

@@ -13,7 +13,7 @@ Run: ``python examples/floquet.py`` (about a minute).
 import math
 
 import masndo
-from masndo.analysis import common_period, floquet, perturbation_decay
+from masndo.analysis.trajectory import common_period, floquet, perturbation_decay
 
 scenario = masndo.load_scenario("paper")
 net = scenario.network

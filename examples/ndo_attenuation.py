@@ -12,8 +12,8 @@ import argparse
 import numpy as np
 
 import masndo
-from masndo.analysis import disturbance_attenuation
-from masndo.plot import plot_attenuation, save_figure
+from masndo.analysis.trajectory import disturbance_attenuation
+from masndo.io.plot import plot_attenuation, save_figure
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("--out", default="attenuation.png")

@@ -14,11 +14,11 @@ Blocks live in `masndo.blocks`, agent models in `masndo.models`.
 from masndo.errors import (
     DimensionError, GraphError, MasndoError, ModelError, ScenarioError,
     SimulationError)
-from masndo.graph import Topology
-from masndo.metrics import METRIC_KEYS, compute_metrics
-from masndo.network import Agent, ClosedLoop, Network
-from masndo.scenario import Scenario, load_scenario, parse_scenario
-from masndo.simulate import SimulationResult, simulate
+from masndo.loop.graph import Topology
+from masndo.loop.metrics import METRIC_KEYS, compute_metrics
+from masndo.loop.network import Agent, ClosedLoop, Network
+from masndo.io.scenario import Scenario, load_scenario, parse_scenario
+from masndo.loop.simulate import SimulationResult, simulate
 
 __version__ = "0.1.0"
 

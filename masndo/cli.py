@@ -38,7 +38,7 @@ def build_parser():
     """The `argparse.ArgumentParser` of the ``masndo`` command."""
     from masndo import __version__
     from masndo.blocks import PROTOCOLS
-    from masndo.scenario import SHIPPED
+    from masndo.io.scenario import SHIPPED
 
     parser = argparse.ArgumentParser(
         prog="masndo",
@@ -265,7 +265,7 @@ def build_parser():
         "sweep", help="a parameter sweep or Monte Carlo study on Dask",
         description="Run the runs of a sweep file (a base scenario plus "
                     "[grid], [zip] and [random] parameters; see "
-                    "masndo.sweeps.spec) on an embedded Dask LocalCluster, "
+                    "masndo.studies.sweeps.spec) on an embedded Dask LocalCluster, "
                     "or on an existing cluster with --scheduler.  Each "
                     "run's row (parameters, metrics, status, error) goes "
                     "to DIR/results.csv as its task finishes; re-running "
@@ -331,7 +331,7 @@ def main(argv=None):
 # -- commands -----------------------------------------------------------------
 
 def _cmd_reproduce(args):
-    from masndo.reproduce import reproduce
+    from masndo.studies.reproduce import reproduce
     rep = reproduce(args.out, progress=not args.quiet, workers=args.workers)
     print(f"wrote {os.path.abspath(args.out)} "
           f"({rep['timing']['wall_time_s']:.1f} s)")
@@ -343,7 +343,7 @@ def _cmd_reproduce(args):
 
 def _cmd_simulate(args):
     from masndo.errors import ScenarioError
-    from masndo.scenario import load_scenario
+    from masndo.io.scenario import load_scenario
     out = os.path.abspath(args.out)
     if os.path.exists(out) and not os.path.isdir(out):
         raise ScenarioError(f"`--out` {args.out!r} exists and is not a "
@@ -355,7 +355,7 @@ def _cmd_simulate(args):
     names = ["timeseries.csv", "metrics.json"]
     writers = []
     if args.plot:
-        from masndo.plot import plot_result
+        from masndo.io.plot import plot_result
         writers.append(lambda directory: names.extend(
             os.path.basename(p) for p in plot_result(res, directory)))
     res.save(out, writers=writers)
@@ -375,8 +375,8 @@ def _cmd_simulate(args):
 
 
 def _cmd_check(args):
-    from masndo.design import check_design
-    from masndo.scenario import load_scenario
+    from masndo.analysis.design import check_design
+    from masndo.io.scenario import load_scenario
     sc = load_scenario(args.scenario)
     rep = check_design(sc.network, k=args.k)
     if args.json:
@@ -450,8 +450,8 @@ def _cmd_export_fmu(args):
 
 def _cmd_verify_fmu(args):
     from masndo.fmu.archive import check_fmu
-    from masndo.scenario import load_scenario
-    from masndo.verify import verify_swap
+    from masndo.io.scenario import load_scenario
+    from masndo.studies.verify import verify_swap
     check_fmu(args.fmu)                 # a bad FMU fails before any run
     sc = load_scenario(args.scenario)
     agents = _select_agents(sc.network, args.agents, sc.name, args.model)
@@ -465,8 +465,8 @@ def _cmd_verify_fmu(args):
 
 def _cmd_sample_study(args):
     from masndo.errors import FMUError, MasndoError, ScenarioError
-    from masndo.sample_study import sample_study
-    from masndo.scenario import load_scenario
+    from masndo.studies.sample_study import sample_study
+    from masndo.io.scenario import load_scenario
     try:
         steps = [float(h) for h in args.steps.split(",") if h.strip()]
     except ValueError:
@@ -482,7 +482,7 @@ def _cmd_sample_study(args):
                            "give --fmu FILE.fmu")
     else:
         from masndo.fmu.archive import check_fmu
-        from masndo.sampled import CoSimulationPlant
+        from masndo.loop.sampled import CoSimulationPlant
         cs = args.interface == "co-simulation"
         check_fmu(args.fmu, "CoSimulation" if cs else "ModelExchange")
         if start and not cs:
@@ -532,11 +532,11 @@ def _parse_times(text):
 def _cmd_linearize(args):
     import shutil
     from masndo.errors import ScenarioError
-    from masndo.linearize import linearize_along
-    from masndo.outdir import OutputDirectory
-    from masndo.plot import plot_eigenvalues, save_figure
-    from masndo.scenario import load_scenario
-    from masndo.simulate import simulate
+    from masndo.analysis.linearize import linearize_along
+    from masndo.io.outdir import OutputDirectory
+    from masndo.io.plot import plot_eigenvalues, save_figure
+    from masndo.io.scenario import load_scenario
+    from masndo.loop.simulate import simulate
     times = _parse_times(args.times)
     target = OutputDirectory(args.out, "masndo linearize",
                              "linearization.json")
@@ -586,7 +586,7 @@ def _cmd_linearize(args):
 
 
 def _cmd_bench(args):
-    from masndo.bench import run_bench
+    from masndo.studies.bench import run_bench
     from masndo.errors import ScenarioError
     try:
         sizes = [int(v) for v in args.sizes.split(",") if v.strip()]
@@ -605,8 +605,8 @@ def _cmd_bench(args):
 
 
 def _cmd_sweep(args):
-    from masndo.sweeps import load_sweep, run_sweep
-    from masndo.sweeps.spec import SweepError
+    from masndo.studies.sweeps import load_sweep, run_sweep
+    from masndo.studies.sweeps.spec import SweepError
     if args.scheduler is not None and args.workers is not None:
         raise SweepError("give --workers (a local cluster) or --scheduler "
                          "(an existing one), not both")
@@ -628,7 +628,7 @@ def _cmd_sweep(args):
 
 
 def _cmd_sweep_report(args):
-    from masndo.sweeps.report import write_report
+    from masndo.studies.sweeps.report import write_report
     path = write_report(args.dir, metric=args.metric, best=args.best)
     print(f"wrote {path}")
     return 0

@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from masndo.metrics import METRIC_KEYS
+from masndo.loop.metrics import METRIC_KEYS
 from masndo.models import MODELS
 
 PAPER_TOML = (pathlib.Path(__file__).resolve().parents[1] / "masndo" /

@@ -1,4 +1,4 @@
-"""The compiled fast path (masndo.compiled): the integrator and the cache.
+"""The compiled fast path (masndo.fast.compiled): the integrator and the cache.
 
 Oracles: analytic solutions, and scipy's `solve_ivp` RK45, of which
 `dopri5` is the same algorithm (same steps, same evaluations, results to
@@ -11,8 +11,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import masndo
-from masndo.compiled import codegen
-from masndo.fused import FusedLoop
+from masndo.fast.compiled import codegen
+from masndo.fast.fused import FusedLoop
 
 _TEST_RHS = '''
 @nb.njit(cache=True)
@@ -222,7 +222,7 @@ def test_parallel_kernels_are_the_serial_ones(paper_scenario):
     """The threaded kernels (chunks of agents, `PARALLEL_FROM_AGENTS`)
     compute the serial ones' numbers exactly: each agent's arithmetic is
     the same, only the order of agents over threads differs."""
-    from masndo.compiled import CompiledLoop
+    from masndo.fast.compiled import CompiledLoop
     from helpers import ring_network
     fused = FusedLoop(ring_network("paper", N=130, seed=4, disturbance=True))
     serial = CompiledLoop(fused, parallel=False)

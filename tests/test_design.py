@@ -1,4 +1,4 @@
-"""The design check (`masndo.design.check_design`) against independent
+"""The design check (`masndo.analysis.design.check_design`) against independent
 computations: lambda_max(Delta) from an explicit inverse, lambda_max(L + I)
 analytically, and each condition of Eq. 11 / Theorem 1 with a design chosen
 to satisfy or to violate it."""
@@ -11,10 +11,10 @@ import pytest
 
 import masndo
 from masndo.blocks import LinearGain, NonlinearGain, Sinusoid, SumOfSinusoids
-from masndo.design import PAPER_LAMBDA_MAX_DELTA, DesignReport, check_design
+from masndo.analysis.design import PAPER_LAMBDA_MAX_DELTA, DesignReport, check_design
 
 # The paper's graph (Section 1) and pinning (Section 3), written out here so
-# that the oracle does not share code with masndo.graph.
+# that the oracle does not share code with masndo.loop.graph.
 A_PAPER = np.array([[0, 1, 0, 0],
                     [1, 0, 1, 0],
                     [0, 1, 0, 1],

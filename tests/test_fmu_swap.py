@@ -12,7 +12,7 @@ import masndo
 from masndo.errors import FMUError
 from masndo.fmu import export_fmu
 from masndo.fmu.archive import UNZIP_PREFIX
-from masndo.verify import verify_swap
+from masndo.studies.verify import verify_swap
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +78,7 @@ def test_an_fmu_of_another_model_is_refused_naming_each_variable(
 
 
 def test_a_scenario_with_fmu_agents_runs(tmp_path, fmus, scenario):
-    text = masndo.scenario.shipped_scenario("paper").read_text()
+    text = masndo.io.scenario.shipped_scenario("paper").read_text()
     text = text.replace('name = "A1"\n', 'name = "A1"\nfmu = "plant.fmu"\n')
     text = text.replace("horizon = 20.0", "horizon = 0.5").replace(
         "t_after = 3.0", "t_after = 0.2")

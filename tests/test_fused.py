@@ -1,4 +1,4 @@
-"""The fused fast path (masndo.fused.FusedLoop) against the interconnect.
+"""The fused fast path (masndo.fast.fused.FusedLoop) against the interconnect.
 
 Oracle: the interconnect built from the same network (python-control's
 evaluation of the blocks).  The right-hand sides and outputs agree to
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import masndo
-from masndo.fused import FusedLoop
+from masndo.fast.fused import FusedLoop
 
 from helpers import ring_network
 
@@ -115,12 +115,12 @@ def test_interconnect_memory_estimate(paper_scenario):
 
 def test_too_large_an_interconnect_is_refused_before_building():
     import time
-    from masndo.network import _check_interconnect_memory
+    from masndo.loop.closed_loop import check_interconnect_memory
     net = _ring("paper", N=300)
     need = net.interconnect_bytes()
     with pytest.raises(MemoryError, match="300 agents.*fused path"):
-        _check_interconnect_memory(net, available=need / 2)
-    _check_interconnect_memory(net, available=need * 2)      # fits: fine
+        check_interconnect_memory(net, available=need / 2)
+    check_interconnect_memory(net, available=need * 2)      # fits: fine
     big = _ring("paper", N=3000)               # ~310 GB of dense maps
     t0 = time.perf_counter()
     with pytest.raises(MemoryError, match="3000 agents.*GB"):
@@ -163,7 +163,7 @@ def test_generated_networks_are_valid_and_fused(graph):
     """Generated graphs pass the graph checks (symmetric, every agent
     reached from a pinned one), agents differ in their parameters, and the
     fused loop equals the interconnect on them at a random point."""
-    from masndo.generators import large_network
+    from masndo.fast.generators import large_network
     net = large_network(12, graph=graph, pinned_agents=2, seed=3)
     top = net.topology
     assert top.N == 12 and np.count_nonzero(top.h) == 2
@@ -183,7 +183,7 @@ def test_generated_networks_are_valid_and_fused(graph):
 
 def test_generator_errors():
     from masndo.errors import GraphError
-    from masndo.generators import large_network, pinned, random_geometric_graph
+    from masndo.fast.generators import large_network, pinned, random_geometric_graph
     with pytest.raises(GraphError, match="`graph` must be"):
         large_network(10, graph="star")
     with pytest.raises(GraphError, match="`k` pinned agents"):
@@ -197,9 +197,9 @@ def test_generator_errors():
 def test_batch_metrics_are_the_separate_runs(paper_scenario):
     """Three Monte Carlo draws simulated as one fused system (compiled)
     give each run's metrics as simulating it alone (numpy backend, metrics
-    computed there from the full outputs by masndo.metrics), to the
+    computed there from the full outputs by masndo.loop.metrics), to the
     solver's tolerance."""
-    from masndo.batch import monte_carlo, simulate_batch
+    from masndo.fast.batch import monte_carlo, simulate_batch
     nets, draws = monte_carlo(paper_scenario, 3, seed=1, gain=0.1)
     kw = dict(horizon=4.0, dt=0.01, rtol=1e-9, atol=1e-11, t_after=2.0)
     batch = simulate_batch(nets, draws=draws, **kw)
@@ -219,7 +219,7 @@ def test_batch_metrics_are_the_separate_runs(paper_scenario):
 
 
 def test_batch_refuses_different_leaders_and_protocols(paper_scenario):
-    from masndo.batch import simulate_batch
+    from masndo.fast.batch import simulate_batch
     a = paper_scenario.network
     b = paper_scenario.with_options(protocol="paper").network
     with pytest.raises(ValueError, match="same protocol"):
@@ -250,8 +250,8 @@ def test_cli_bench_runs_and_refuses_bad_input():
 # ------------------------------------------------ after review
 
 def test_auto_engine_fuses_large_networks():
-    from masndo.generators import large_network
-    from masndo.scenario import FUSED_FROM_AGENTS, Scenario
+    from masndo.fast.generators import large_network
+    from masndo.io.scenario import FUSED_FROM_AGENTS, Scenario
     net = large_network(FUSED_FROM_AGENTS, seed=2, pinned_agents=20,
                         spacing="even")
     sc = Scenario(name="big", network=net, simulation=dict(
@@ -295,7 +295,7 @@ def test_fused_simulate_refuses_bad_settings(paper_scenario):
 
 
 def test_fused_result_is_not_linearised(paper_scenario):
-    from masndo.linearize import linearize_along
+    from masndo.analysis.linearize import linearize_along
     res = FusedLoop(paper_scenario.network).simulate(horizon=0.5,
                                                      t_after=0.2)
     with pytest.raises(ValueError, match="fused path.*interconnect"):
@@ -304,9 +304,9 @@ def test_fused_result_is_not_linearised(paper_scenario):
 
 def test_design_check_on_a_sparse_graph():
     import networkx as nx
-    from masndo.design import check_design
-    from masndo.generators import large_network
-    from masndo.graph import SPARSE_FROM
+    from masndo.analysis.design import check_design
+    from masndo.fast.generators import large_network
+    from masndo.loop.graph import SPARSE_FROM
     net = large_network(SPARSE_FROM, seed=0, pinned_agents=100,
                         spacing="even")
     assert net.topology.sparse
@@ -319,6 +319,6 @@ def test_design_check_on_a_sparse_graph():
 
 def test_generator_gain_count_is_checked():
     from masndo.errors import GraphError
-    from masndo.generators import draw_agents
+    from masndo.fast.generators import draw_agents
     with pytest.raises(GraphError, match="`C` must give one gain or n = 3"):
         draw_agents(2, model="arm", C=[1.0, 2.0])

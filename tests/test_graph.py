@@ -176,7 +176,7 @@ def test_sparse_graph_matches_the_dense_one():
 
 
 def test_large_networkx_graph_is_held_sparse():
-    from masndo.graph import SPARSE_FROM
+    from masndo.loop.graph import SPARSE_FROM
     g = nx.cycle_graph(SPARSE_FROM)
     top = Topology.from_graph(g, {0: 1.0})
     assert top.sparse and top.A.nnz == 2 * SPARSE_FROM

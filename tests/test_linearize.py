@@ -1,4 +1,4 @@
-"""Linearisation along trajectories (masndo.linearize) and the blocks'
+"""Linearisation along trajectories (masndo.analysis.linearize) and the blocks'
 Jacobians (masndo.blocks.jacobian).
 
 Oracles: central differences of each block's own functions (property test
@@ -16,7 +16,7 @@ from hypothesis import given, settings, strategies as st, HealthCheck
 import masndo
 from masndo.blocks.jacobian import (
     block_jacobian, central_difference_jacobian)
-from masndo.linearize import Linearization, linearize_along, linearize_at
+from masndo.analysis.linearize import Linearization, linearize_along, linearize_at
 
 from helpers import ring_network
 
@@ -340,7 +340,7 @@ def test_fmu_plant_directional_derivatives_match_the_native_plant(
 # ------------------------------------------------------ analyses
 
 def test_frozen_eigenvalues_are_the_state_space_poles(paper_run):
-    from masndo.analysis import frozen_eigenvalues
+    from masndo.analysis.trajectory import frozen_eigenvalues
     loop, res = paper_run
     lin = linearize_along(loop, res, timepts=[0.5, 3.0])
     t, ev = frozen_eigenvalues(lin)
@@ -359,7 +359,7 @@ def test_disturbance_attenuation(paper_scenario):
     computed here, and the NDO lowers the gain from A1's disturbances to
     the tracking errors at the disturbances' frequencies (0.05-0.8 rad/s)
     by what a first-order observer of gain L predicts."""
-    from masndo.analysis import disturbance_attenuation
+    from masndo.analysis.trajectory import disturbance_attenuation
     omega = np.array([0.05, 0.1, 0.3, 0.5, 0.8, 5.0, 50.0])
     att = disturbance_attenuation(paper_scenario, "A1", 5.0, omega=omega)
     assert att.inputs == ["A1_d1[0]", "A1_d1[1]", "A1_d2[0]", "A1_d2[1]"]
@@ -387,7 +387,7 @@ def test_disturbance_attenuation(paper_scenario):
 def test_qr_exponents_are_the_multipliers():
     """The QR exponents equal log|eig(M)| of the monodromy product, also
     where one QR pass over one period would not (non-normal M)."""
-    from masndo.analysis import qr_exponents
+    from masndo.analysis.trajectory import qr_exponents
     cases = [[np.array([[0.01, 100.0], [1e-4, 1.0]])],
              [np.array([[0.0, 1.0], [0.01, 0.0]])],
              [np.array([[0.5, 3.0], [0.0, 0.2]]),
@@ -404,7 +404,7 @@ def test_qr_exponents_are_the_multipliers():
 
 
 def test_incommensurate_forcing_has_no_period():
-    from masndo.analysis import common_period
+    from masndo.analysis.trajectory import common_period
     net = _ring("paper")
     net.leader[0] = masndo.blocks.SumOfSinusoids(
         [masndo.blocks.Sinusoid(1.0, 0.5), masndo.blocks.Sinusoid(0.1,
@@ -414,7 +414,7 @@ def test_incommensurate_forcing_has_no_period():
 
 
 def test_common_period(paper_scenario):
-    from masndo.analysis import common_period
+    from masndo.analysis.trajectory import common_period
     assert common_period(paper_scenario.network) == pytest.approx(20 * np.pi,
                                                                   rel=1e-12)
     net = _ring("paper")               # leader only, 0.5 rad/s
@@ -427,7 +427,7 @@ def test_floquet_multipliers_of_the_paper_loop(paper_scenario):
     orbit: every Floquet multiplier over one period (20 pi s) lies inside
     the unit circle, and the slowest Floquet exponent matches the decay of
     a small perturbation of the nonlinear loop."""
-    from masndo.analysis import common_period, floquet, perturbation_decay
+    from masndo.analysis.trajectory import common_period, floquet, perturbation_decay
     net = paper_scenario.network
     T = common_period(net)
     t0 = 10.0

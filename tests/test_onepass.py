@@ -1,4 +1,4 @@
-"""The one-pass evaluator (masndo.onepass.OnePass) that `masndo.simulate`
+"""The one-pass evaluator (masndo.loop.onepass.OnePass) that `masndo.simulate`
 uses for sampled and continuous loops.
 
 Oracle: python-control's own evaluation of the same interconnect (its
@@ -13,7 +13,7 @@ import pytest
 
 import masndo
 from masndo.fmu import export_fmu
-from masndo.onepass import OnePass
+from masndo.loop.onepass import OnePass
 
 H = 1e-3
 
@@ -73,12 +73,12 @@ def test_sampled_loop_with_cs_plant_is_python_controls(paper_scenario,
     """A sampled loop with a Co-Simulation plant (which only steps in
     order, so is compared over whole runs): one pass and python-control's
     sweeps give the same run bit for bit."""
-    from masndo.sampled import CoSimulationPlant
+    from masndo.loop.sampled import CoSimulationPlant
     net = paper_scenario.network.with_plants(
         {"A3": CoSimulationPlant(paper_fmu, tempdir=tmp_path)})
     with net.sampled_loop(H) as loop:
         fast = masndo.simulate(loop, horizon=0.05, dt=H, t_after=0.01)
-    monkeypatch.setattr(sys.modules["masndo.simulate"], "_one_pass",
+    monkeypatch.setattr(sys.modules["masndo.loop.simulate"], "_one_pass",
                         lambda lp: None)
     with net.sampled_loop(H) as loop:
         plain = masndo.simulate(loop, horizon=0.05, dt=H, t_after=0.01)
@@ -135,7 +135,7 @@ def test_continuous_simulation_is_python_controls(paper_scenario,
     input_output_response with the one-pass evaluator: the same trajectory
     bit for bit as with python-control's own sweeps, and the system is
     left as it was."""
-    simulate_module = sys.modules["masndo.simulate"]
+    simulate_module = sys.modules["masndo.loop.simulate"]
     with paper_scenario.network.closed_loop() as loop:
         fast = masndo.simulate(loop, horizon=0.5, dt=0.01)
         assert "_rhs" not in vars(loop.system)          # restored

@@ -1,4 +1,4 @@
-"""The figures of `masndo.plot`, inspected through their lines, axes and
+"""The figures of `masndo.io.plot`, inspected through their lines, axes and
 labels (not merely saved): each line must carry the data of the signal it
 claims to show."""
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import masndo
-from masndo import plot
+from masndo.io import plot
 
 matplotlib = pytest.importorskip("matplotlib")
 import matplotlib.pyplot as plt  # noqa: E402

@@ -3,7 +3,7 @@
 All numbers come from the session's 20 s runs (conftest.py: tau = 0.02,
 RK45 at rtol 1e-6).  Errors are computed here from the output signals,
 component by component as the paper's figures are, independently of
-`masndo.metrics`.
+`masndo.loop.metrics`.
 """
 
 import numpy as np

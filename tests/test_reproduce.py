@@ -13,8 +13,8 @@ import time
 import numpy as np
 import pytest
 
-from masndo.metrics import METRIC_KEYS
-from masndo.reproduce import (NDO_PEAK_FACTOR, NDO_PEAK_TOLERANCE,
+from masndo.loop.metrics import METRIC_KEYS
+from masndo.studies.reproduce import (NDO_PEAK_FACTOR, NDO_PEAK_TOLERANCE,
                               OutputDirectoryError, reproduce)
 
 RUNS = [("corrected", "ndo"), ("corrected", "no_ndo"), ("paper", "ndo"),
@@ -55,8 +55,8 @@ def test_cli_refusal_exits_2(tmp_path):
 
 
 def test_a_previous_reproduction_is_replaced_atomically(tmp_path):
-    from masndo.outdir import OutputDirectory
-    from masndo.reproduce import GENERATOR
+    from masndo.io.outdir import OutputDirectory
+    from masndo.studies.reproduce import GENERATOR
     out = tmp_path / "out"
     out.mkdir()
     (out / "report.json").write_text(json.dumps({"generator": GENERATOR}))

@@ -1,5 +1,5 @@
 """Sampled loops from scenario files (``[sampling]``, Co-Simulation FMU
-plants) and the sample study (`masndo.sample_study`, ``masndo
+plants) and the sample study (`masndo.studies.sample_study`, ``masndo
 sample-study``).
 
 Oracles: a sampled loop built and simulated directly from Python for the
@@ -19,10 +19,10 @@ import pytest
 import masndo
 from masndo.errors import ScenarioError, SimulationError
 from masndo.fmu import export_fmu
-from masndo.outdir import OutputDirectoryError
-from masndo.sample_study import TRACKING_BAND, sample_study
-from masndo.sampled import CoSimulationPlant
-from masndo.scenario import parse_scenario
+from masndo.io.outdir import OutputDirectoryError
+from masndo.studies.sample_study import TRACKING_BAND, sample_study
+from masndo.loop.sampled import CoSimulationPlant
+from masndo.io.scenario import parse_scenario
 
 H = 1e-3
 SAME_TOL = 1e-12                # the same RK4 in native and CS plants
@@ -120,7 +120,7 @@ def test_co_simulation_plants_from_a_scenario_file(source, paper_fmu,
     d = tmp_path / "case"
     d.mkdir()
     os.symlink(paper_fmu, d / "plant.fmu")
-    text = (masndo.scenario.shipped_scenario("paper").read_text()
+    text = (masndo.io.scenario.shipped_scenario("paper").read_text()
             .replace("horizon = 20.0", "horizon = 0.2")
             .replace("t_after = 3.0", "t_after = 0.1")
             .replace("[defaults]", "[sampling]\nstep = 0.001\n\n[defaults]\n"
@@ -181,7 +181,7 @@ def test_study_rows_are_direct_runs(study, paper_scenario):
     net = paper_scenario.network.with_plants(plants)
     with net.sampled_loop(0.002) as loop:
         direct = masndo.simulate(loop, horizon=STUDY_HORIZON, dt=0.01)
-    from masndo.metrics import METRIC_KEYS
+    from masndo.loop.metrics import METRIC_KEYS
     for k in METRIC_KEYS:
         assert rows[0.002][k] == direct.metrics[k], k
     ok = direct.metrics["tracking_error_max_after"] <= TRACKING_BAND
@@ -240,7 +240,7 @@ def test_study_of_a_scenario_with_cs_plants(paper_fmu, tmp_path):
     d = tmp_path / "case"
     d.mkdir()
     os.symlink(paper_fmu, d / "plant.fmu")
-    text = (masndo.scenario.shipped_scenario("paper").read_text()
+    text = (masndo.io.scenario.shipped_scenario("paper").read_text()
             .replace("[defaults]", "[sampling]\nstep = 0.01\n\n[defaults]\n"
                      'fmu = { path = "plant.fmu", interface = '
                      '"co-simulation" }'))

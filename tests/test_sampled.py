@@ -1,4 +1,4 @@
-"""The sampled networked loop (masndo.sampled): blocks discretised at step h,
+"""The sampled networked loop (masndo.loop.sampled): blocks discretised at step h,
 its convergence to the continuous loop, and plants swapped in it (native,
 Model Exchange FMU over each step, Co-Simulation FMU, mixed)."""
 
@@ -12,7 +12,7 @@ import masndo
 from masndo.blocks.discretize import SampledBlock, discretize
 from masndo.errors import SimulationError
 from masndo.fmu import FMUSlave, export_fmu
-from masndo.sampled import CoSimulationPlant
+from masndo.loop.sampled import CoSimulationPlant
 
 H = 1e-3                        # the swap tests' step
 SWAP_HORIZON = 0.1              # 100 samples

@@ -9,7 +9,7 @@ import pytest
 
 import masndo
 from masndo import ScenarioError
-from masndo.scenario import parse_scenario, shipped_scenario
+from masndo.io.scenario import parse_scenario, shipped_scenario
 
 
 @pytest.fixture(scope="module")

@@ -115,7 +115,7 @@ def test_plants_for_unknown_agents_are_refused(scenario):
 
 
 def test_scenario_fmu_key_is_a_path_relative_to_the_file(tmp_path):
-    text = masndo.scenario.shipped_scenario("paper").read_text()
+    text = masndo.io.scenario.shipped_scenario("paper").read_text()
     text = text.replace('name = "A2"\n', 'name = "A2"\nfmu = "plants/a2.fmu"\n')
     path = tmp_path / "swap.toml"
     path.write_text(text)

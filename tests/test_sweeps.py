@@ -1,4 +1,4 @@
-"""Parameter sweeps on Dask (masndo.sweeps, `masndo sweep`).
+"""Parameter sweeps on Dask (masndo.studies.sweeps, `masndo sweep`).
 
 Oracles: runs simulated directly (`Scenario.run` on the run's own
 scenario), the same sweep on another cluster (bitwise equal metrics), an
@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 
 import masndo
-from masndo.metrics import METRIC_KEYS
-from masndo.sweeps import load_sweep, parse_sweep, run_sweep
-from masndo.sweeps.spec import SweepError
+from masndo.loop.metrics import METRIC_KEYS
+from masndo.studies.sweeps import load_sweep, parse_sweep, run_sweep
+from masndo.studies.sweeps.spec import SweepError
 
 pd = pytest.importorskip("pandas")
 
@@ -158,7 +158,7 @@ def test_ranges_and_zip(tmp_path):
 def test_agents_without_a_name_are_addressed_by_their_default_name(
         tmp_path):
     # the scenario parser names an unnamed agent A<k+1>; so does a path
-    text = (Path(masndo.scenario.shipped_scenario("paper")).read_text()
+    text = (Path(masndo.io.scenario.shipped_scenario("paper")).read_text()
             .replace('name = "A2"\n', "").replace('name = "A3"\n', ""))
     (tmp_path / "unnamed.toml").write_text(text)
     sw = parse_sweep({"sweep": {"scenario": "unnamed.toml"},
@@ -293,7 +293,7 @@ def test_the_embedded_cluster_runs_with_quiet_workers(monkeypatch):
     """`QUIET` reaches the worker processes (their config and the
     environment their nanny spawns them with), and only the embedded
     cluster's: this process keeps Dask's defaults."""
-    from masndo.sweeps import execute
+    from masndo.studies.sweeps import execute
     monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
     before, environ = _worker_settings(), dict(os.environ)
     client, cluster = execute._connect(None, 1, 5.0)
@@ -333,7 +333,7 @@ class _StubClient:
                 for a, w in self.workers.items()}
 
     def get_versions(self, packages=None):
-        from masndo.sweeps.execute import CHECKED
+        from masndo.studies.sweeps.execute import CHECKED
         assert set(packages) == set(CHECKED) - {"masndo"}
         mine = {p: "1.0" for p in packages}
         return {"client": {"packages": mine},
@@ -353,7 +353,7 @@ def test_workers_without_this_masndo_are_refused(tmp_path, monkeypatch):
     worker on connecting, and checked by each task on its worker); other
     numeric packages that differ are warned about."""
     import warnings
-    from masndo.sweeps import execute
+    from masndo.studies.sweeps import execute
     with warnings.catch_warnings():
         warnings.simplefilter("error")                   # no warning
         execute._check_workers(_StubClient({"tcp://a:1": {}}))
@@ -733,7 +733,7 @@ def test_scenario_values_that_are_not_numbers_name_the_key(key, value,
     import copy
     import tomllib
     from masndo.errors import MasndoError
-    from masndo.scenario import shipped_scenario
+    from masndo.io.scenario import shipped_scenario
     with open(shipped_scenario("paper"), "rb") as f:
         doc = tomllib.load(f)
     doc = copy.deepcopy(doc)

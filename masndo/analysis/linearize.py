@@ -54,7 +54,7 @@ def loop_jacobian(system, t, x, w, method="auto"):
 
 
 def _one_pass(system):
-    from masndo.onepass import one_pass_or_none
+    from masndo.loop.onepass import one_pass_or_none
     return one_pass_or_none(system)
 
 

@@ -22,7 +22,7 @@ import control as ct
 from scipy.integrate import solve_ivp
 
 from masndo.blocks.signals import closed_loop_label, vec
-from masndo.linearize import linearize_along
+from masndo.analysis.linearize import linearize_along
 
 __all__ = ["frozen_eigenvalues", "disturbance_attenuation",
            "DisturbanceAttenuation", "common_period", "floquet",
@@ -88,7 +88,7 @@ def disturbance_attenuation(scenario, agent, time, omega=None, levels=None,
     levels : sequence of int, optional
         The disturbance levels q whose inputs are used (default: all).
     """
-    from masndo.simulate import simulate
+    from masndo.loop.simulate import simulate
     net = scenario.network
     if agent not in net.names:
         raise KeyError(f"no agent {agent!r}; the agents are {net.names}")
@@ -312,7 +312,7 @@ def perturbation_decay(loop, result, t0, t1, size=1e-4, seed=0, rtol=1e-9,
 def _shifted(loop, X0, t_start, kw):
     """States of `loop` from X0 at time `t_start` (the loop is
     time-varying, so time is shifted through its inputs' clock)."""
-    from masndo.simulate import simulate
+    from masndo.loop.simulate import simulate
     shifted = _TimeShift(loop.system, t_start)
     res = simulate(_Wrapped(shifted, loop), X0=X0, **kw)
     return np.asarray(res.response.states)
@@ -322,7 +322,7 @@ class _TimeShift(ct.NonlinearIOSystem):
     """`sysm` seen from time `t_start` on (evaluated in one pass)."""
 
     def __init__(self, sysm, t_start):
-        from masndo.onepass import OnePass
+        from masndo.loop.onepass import OnePass
         fast = OnePass(sysm)
         self._t0 = float(t_start)
         super().__init__(

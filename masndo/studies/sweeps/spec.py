@@ -132,7 +132,7 @@ class Sweep:
     def key(self):
         """A hash of everything that defines the runs and their results
         (`batch` included: a fused batch's tolerances depend on its
-        size, `masndo.batch`)."""
+        size, `masndo.fast.batch`)."""
         return _hash({"base": self.base, "simulation": self.simulation,
                       "grid": self.grid, "zip": self.zipped,
                       "random": self.random, "seed": self.seed,
@@ -189,14 +189,14 @@ def _jsonable(v):
 def load_sweep(path):
     """Read and check a sweep file; refuses it with every problem listed
     (before any run)."""
-    from masndo.scenario import read_toml
+    from masndo.io.scenario import read_toml
     data = read_toml(path, SweepError, "sweep file")
     return parse_sweep(data, origin=str(path), base_dir=Path(path).parent)
 
 
 def parse_sweep(data, origin="<sweep>", base_dir="."):
     """A `Sweep` from a parsed sweep file's dict."""
-    from masndo.scenario import SHIPPED, read_toml, shipped_scenario
+    from masndo.io.scenario import SHIPPED, read_toml, shipped_scenario
     problems = []
 
     def bad(key, rule, found, fix):
@@ -417,7 +417,7 @@ def _check_paths(sweep, origin):
     or perturb where there is no number; and a point whose scenario does
     not parse (every grid/zip point, up to `CHECK_POINTS`, at draw 0) or
     that the engine cannot run."""
-    from masndo.scenario import parse_scenario, _fusable
+    from masndo.io.scenario import parse_scenario, _fusable
     problems = []
     placed = []                       # (where.path, kind, locations)
     for where, table in (("grid", sweep.grid), ("zip", sweep.zipped),

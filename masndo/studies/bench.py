@@ -38,8 +38,8 @@ def _peak_mb():
 
 def _case_paper(kind, horizon):
     import masndo
-    from masndo.fused import FusedLoop
-    sim_module = sys.modules["masndo.simulate"]
+    from masndo.fast.fused import FusedLoop
+    sim_module = sys.modules["masndo.loop.simulate"]
     sc = masndo.load_scenario("paper")
     settings = {**sc.simulation, "horizon": horizon}
     t0 = time.perf_counter()
@@ -90,8 +90,8 @@ def _case_solver_overhead(evals, horizon, n=40):
 
 
 def _case_ring(N, horizon):
-    from masndo.fused import FusedLoop
-    from masndo.generators import large_network
+    from masndo.fast.fused import FusedLoop
+    from masndo.fast.generators import large_network
     t0 = time.perf_counter()
     net = large_network(N, graph="ring", seed=0,
                         pinned_agents=max(1, N // 10), spacing="even")
@@ -112,7 +112,7 @@ def _case_ring(N, horizon):
 
 def _case_monte_carlo(runs, horizon):
     import masndo
-    from masndo.batch import monte_carlo, simulate_batch
+    from masndo.fast.batch import monte_carlo, simulate_batch
     t0 = time.perf_counter()
     sc = masndo.load_scenario("paper")
     nets, draws = monte_carlo(sc, runs, seed=0)

@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from masndo.outdir import OutputDirectory, OutputDirectoryError
+from masndo.io.outdir import OutputDirectory, OutputDirectoryError
 
 __all__ = ["reproduce", "OutputDirectoryError", "PROTOCOL_ORDER",
            "NDO_PEAK_FACTOR", "NDO_PEAK_TOLERANCE", "GENERATOR"]
@@ -84,7 +84,7 @@ def reproduce(out_dir, progress=True, workers=2, scenario="paper"):
     tmp = target.partial()
     try:
         # load the scenario here first, so a bad file fails before any work
-        from masndo.scenario import load_scenario
+        from masndo.io.scenario import load_scenario
         sc = load_scenario(scenario)
         runs = _run_all(scenario, tmp, progress, workers)
         t_sim = time.perf_counter() - t_start
@@ -114,7 +114,7 @@ def reproduce(out_dir, progress=True, workers=2, scenario="paper"):
 def _run_one(scenario, protocol, use_ndo, run_dir):
     """Worker: load the scenario, simulate, save; return the data needed
     for figures and the report (a picklable dict)."""
-    from masndo.scenario import load_scenario
+    from masndo.io.scenario import load_scenario
     t0 = time.perf_counter()
     sc = load_scenario(scenario).with_options(protocol=protocol,
                                               use_ndo=use_ndo)
@@ -168,7 +168,7 @@ def _run_all(scenario, tmp, progress, workers):
 
 
 class _StoredRun:
-    """A run's outputs, with the interface `masndo.plot` reads."""
+    """A run's outputs, with the interface `masndo.io.plot` reads."""
 
     def __init__(self, data):
         self.protocol = data["protocol"]
@@ -200,7 +200,7 @@ def _ndo_key(use_ndo):
 # -- figures ------------------------------------------------------------------
 
 def _figures(runs, out):
-    from masndo import plot
+    from masndo.io import plot
     written = {}
     best = runs[("corrected", True)]
     for name in plot.plot_result(best, out):
@@ -255,7 +255,7 @@ def _ndo_ratio(runs, protocol, agent):
 
 def _report(sc, runs, figures, scenario, workers, t_sim):
     from masndo import __version__
-    from masndo.design import PAPER_LAMBDA_MAX_DELTA, check_design
+    from masndo.analysis.design import PAPER_LAMBDA_MAX_DELTA, check_design
     import control
     design = check_design(sc.network)
     ddict = design.to_dict()

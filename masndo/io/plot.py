@@ -23,10 +23,10 @@ callers and tests can inspect what was drawn.
 `plot_attenuation`         disturbance-to-error gain with and without NDO
 =========================  ===================================================
 
-`plot_sample_study` takes the dict `masndo.sample_study.sample_study`
+`plot_sample_study` takes the dict `masndo.studies.sample_study.sample_study`
 returns (the content of ``sample_study.json``) instead of a run;
-`plot_eigenvalues` a `masndo.linearize.Linearization`; `plot_attenuation` a
-`masndo.analysis.DisturbanceAttenuation`.
+`plot_eigenvalues` a `masndo.analysis.linearize.Linearization`; `plot_attenuation` a
+`masndo.analysis.trajectory.DisturbanceAttenuation`.
 """
 
 import math
@@ -340,7 +340,7 @@ def plot_sample_study(study, title=None):
     Parameters
     ----------
     study : dict
-        As returned by `masndo.sample_study.sample_study`.
+        As returned by `masndo.studies.sample_study.sample_study`.
     title : str, optional
     """
     rows, ref, verdict = study["rows"], study["reference"], study["verdict"]
@@ -402,7 +402,7 @@ def plot_eigenvalues(lin, title=None):
 
     Parameters
     ----------
-    lin : masndo.linearize.Linearization
+    lin : masndo.analysis.linearize.Linearization
     """
     ev = lin.eigenvalues()
     t = lin.times
@@ -435,7 +435,7 @@ def plot_attenuation(att, title=None):
 
     Parameters
     ----------
-    att : masndo.analysis.DisturbanceAttenuation
+    att : masndo.analysis.trajectory.DisturbanceAttenuation
     """
     fig, axes = _figure(2, 1, (8.0, 6.4))
     lines = _empty(axes)
@@ -556,7 +556,7 @@ def _describe(result, ndo=True):
     return ", ".join(parts) if parts else "closed-loop run"
 
 
-# -- sweeps (masndo.sweeps.report computes the numbers) -------------------------
+# -- sweeps (masndo.studies.sweeps.report computes the numbers) -------------------------
 
 def plot_sweep_versus(values, stats, parameter, metric):
     """A metric against one swept parameter: `stats` has, per value, the

@@ -29,14 +29,14 @@ FMU or other swapped plants, or nonlinear observer gains, is refused with
 a message pointing to the interconnect path.
 
 Two backends evaluate these equations.  ``"numba"`` (the default when
-numba imports) is `masndo.compiled`: kernels generated from the models'
+numba imports) is `masndo.fast.compiled`: kernels generated from the models'
 SymPy definitions and scipy's RK45 compiled, about 6 us per evaluation of
 the paper loop including the solver, against about 230 us here
 (`masndo bench`).
 ``"numpy"`` is this module's vectorised code with scipy's `solve_ivp`;
 it is the compiled path's second implementation in the tests.  The
 compiled kernels run on numba's threads from
-`masndo.compiled.PARALLEL_FROM_AGENTS` agents on.
+`masndo.fast.compiled.PARALLEL_FROM_AGENTS` agents on.
 """
 
 import time as _time
@@ -276,8 +276,8 @@ class FusedLoop:
     """
 
     def __init__(self, network, backend="auto"):
-        from masndo.sampled import is_sampled_plant
-        from masndo import compiled as _compiled
+        from masndo.loop.sampled import is_sampled_plant
+        from masndo.fast import compiled as _compiled
         if backend not in BACKENDS:
             raise ValueError(f"`backend` must be one of {BACKENDS}, got "
                              f"{backend!r}")
@@ -458,12 +458,12 @@ class FusedLoop:
 
     @property
     def compiled(self):
-        """The `masndo.compiled.CompiledLoop` of this loop (numba
+        """The `masndo.fast.compiled.CompiledLoop` of this loop (numba
         backend), built on first use; None on the numpy backend."""
         if self.backend != "numba":
             return None
         if self._compiled is None:
-            from masndo.compiled import CompiledLoop
+            from masndo.fast.compiled import CompiledLoop
             self._compiled = CompiledLoop(self)
         return self._compiled
 
@@ -577,11 +577,11 @@ class FusedLoop:
         """Integrate at the output times ``0, dt, ..., horizon``; returns
         ``(solution, rhs evaluations, seconds)``, the solution with
         ``t`` and ``y`` as `solve_ivp`'s.  RK45 on the numba backend is the
-        compiled integrator (`masndo.compiled.dopri`); every other case is
+        compiled integrator (`masndo.fast.compiled.dopri`); every other case is
         scipy's `solve_ivp` (with the compiled right-hand side on numba).
         A state beyond `max_state` or a solver failure raises
         `SimulationError` with the time (`what` names the system)."""
-        from masndo.simulate import check_settings
+        from masndo.loop.simulate import check_settings
         check_settings(horizon, dt, method, rtol, atol, max_state)
         timepts = np.linspace(0.0, horizon, int(round(horizon / dt)) + 1)
         if X0 is None:
@@ -638,7 +638,7 @@ class FusedLoop:
         if status == 1:
             raise _blown(what, t_stop, max_state)
         if status != 0:
-            from masndo.compiled.dopri import STATUS
+            from masndo.fast.compiled.dopri import STATUS
             raise _failed(what, t_stop, STATUS.get(status, status))
         sol = types.SimpleNamespace(t=timepts, y=Y, nfev=nfev, status=0,
                                     success=True, message=STATUS_OK)
@@ -647,8 +647,8 @@ class FusedLoop:
     def simulate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
                  atol=1e-8, t_after=3.0, X0=None, max_state=1e6):
         """Integrate (`integrate`) and return a
-        `masndo.simulate.SimulationResult` named as the interconnect's."""
-        from masndo.simulate import SimulationResult
+        `masndo.loop.simulate.SimulationResult` named as the interconnect's."""
+        from masndo.loop.simulate import SimulationResult
         sol, calls, elapsed = self.integrate(horizon, dt, method, rtol, atol,
                                              X0, max_state)
         if self.backend == "numba":

@@ -1,7 +1,7 @@
 """Output directories written whole or not at all.
 
-A command that writes a directory of results (`masndo.reproduce`,
-`masndo.sample_study`) writes into a temporary directory beside it and
+A command that writes a directory of results (`masndo.studies.reproduce`,
+`masndo.studies.sample_study`) writes into a temporary directory beside it and
 renames it into place at the end, so an interrupted or failed run leaves
 nothing half-written.  It refuses an existing directory that holds anything
 but an earlier output of the same command (recognised by a JSON file whose

@@ -10,9 +10,9 @@
 - `report`: the figures and tables of `masndo sweep-report`.
 """
 
-from masndo.sweeps.spec import Run, Sweep, SweepError, load_sweep, parse_sweep
-from masndo.sweeps.execute import plan_tasks, run_sweep
-from masndo.sweeps.store import ResultStore, read_results
+from masndo.studies.sweeps.spec import Run, Sweep, SweepError, load_sweep, parse_sweep
+from masndo.studies.sweeps.execute import plan_tasks, run_sweep
+from masndo.studies.sweeps.store import ResultStore, read_results
 
 __all__ = ["Run", "Sweep", "SweepError", "load_sweep", "parse_sweep",
            "plan_tasks", "run_sweep", "ResultStore", "read_results"]

@@ -91,7 +91,7 @@ def draw_agents(N, model="paper", seed=0, spread=0.2, C=None,
     component a sinusoid of amplitude `disturbance`, frequency 0.5 rad/s
     and a random phase."""
     from masndo.models import get_model
-    from masndo.network import Agent
+    from masndo.loop.network import Agent
     mdl = get_model(model)
     n, m = mdl.n, mdl.m
     rng = np.random.default_rng(seed)
@@ -124,7 +124,7 @@ def large_network(N, graph="ring", pinned_agents=None, seed=0,
     (as square as N allows), ``"geometric"``; ``pinned_agents`` defaults to
     ``max(1, N // 100)``, placed as `pinned` places them (`spacing`);
     keywords go to `draw_agents`."""
-    from masndo.network import Network
+    from masndo.loop.network import Network
     if graph == "ring":
         g = ring_graph(N)
     elif graph == "grid":

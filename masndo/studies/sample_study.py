@@ -1,6 +1,6 @@
 """How much tracking accuracy each communication step h costs.
 
-`sample_study` runs a scenario's loop in sampled form (`masndo.sampled`)
+`sample_study` runs a scenario's loop in sampled form (`masndo.loop.sampled`)
 at each step h of a list, and the continuous loop once as the reference,
 and writes into ``out_dir``::
 
@@ -23,7 +23,7 @@ The continuous reference runs the scenario without ``[sampling]``, with
 the native plant for every agent whose plant is a Co-Simulation FMU (which
 has no continuous form).  Runs go to worker processes, longest (smallest
 h) first; the output directory is written whole at the end or not at all
-(`masndo.outdir`).
+(`masndo.io.outdir`).
 """
 
 import concurrent.futures as cf
@@ -37,8 +37,8 @@ import time
 
 from masndo.blocks.discretize import _check_step, samples_per
 from masndo.errors import MasndoError, ScenarioError
-from masndo.metrics import METRIC_KEYS, SETTLING_BAND
-from masndo.outdir import OutputDirectory
+from masndo.loop.metrics import METRIC_KEYS, SETTLING_BAND
+from masndo.io.outdir import OutputDirectory
 
 __all__ = ["sample_study", "TRACKING_BAND", "GENERATOR", "STATUSES"]
 
@@ -62,7 +62,7 @@ def sample_study(scenario, steps, out_dir, plants=None, substeps=None,
     Parameters
     ----------
     scenario : Scenario, str or path-like
-        A `masndo.scenario.Scenario`, a scenario file or a shipped name.
+        A `masndo.io.scenario.Scenario`, a scenario file or a shipped name.
         The worker processes rebuild it from its file content
         (``Scenario.source``): change a scenario through `with_options` or
         its file, not by editing its `network`; swap plants with
@@ -91,7 +91,7 @@ def sample_study(scenario, steps, out_dir, plants=None, substeps=None,
     dict
         The content of ``sample_study.json``.
     """
-    from masndo.scenario import Scenario, load_scenario
+    from masndo.io.scenario import Scenario, load_scenario
     t_start = time.perf_counter()
     sc = scenario if isinstance(scenario, Scenario) else \
         load_scenario(scenario)
@@ -158,7 +158,7 @@ def _check_steps(steps):
 def _check_plants(plants):
     """Refuse a plant that no run could use, before any run starts."""
     from masndo.fmu.archive import check_fmu
-    from masndo.sampled import CoSimulationPlant
+    from masndo.loop.sampled import CoSimulationPlant
     for agent, p in plants.items():
         if isinstance(p, CoSimulationPlant):
             check_fmu(p.path, "CoSimulation")
@@ -167,7 +167,7 @@ def _check_plants(plants):
 
 
 def _with_simulation(sc, **settings):
-    from masndo.scenario import parse_scenario
+    from masndo.io.scenario import parse_scenario
     data = dict(sc.source)
     data["simulation"] = {**data.get("simulation", {}), **settings}
     return parse_scenario(data, origin=sc.name, base_dir=sc.base_dir)
@@ -176,9 +176,9 @@ def _with_simulation(sc, **settings):
 
 def _run_one(source, base_dir, name, kind, h, plants, substeps, run_dir):
     """Worker: one run; returns its row (a picklable dict)."""
-    from masndo.sampled import is_sampled_plant
-    from masndo.scenario import parse_scenario
-    from masndo.simulate import simulate
+    from masndo.loop.sampled import is_sampled_plant
+    from masndo.io.scenario import parse_scenario
+    from masndo.loop.simulate import simulate
     t0 = time.perf_counter()
     row = {"h": h, "message": "", "blew_up_at_s": None}
     sim = {}
@@ -308,7 +308,7 @@ def _study(sc, rows, reference, substeps, plants, workers, wall):
 
 
 def _describe_plant(p):
-    from masndo.sampled import CoSimulationPlant
+    from masndo.loop.sampled import CoSimulationPlant
     if isinstance(p, CoSimulationPlant):
         return f"co-simulation FMU {os.path.basename(os.fspath(p.path))}"
     if p is None:
@@ -327,7 +327,7 @@ def _write(study, tmp):
                         for c in _COLUMNS])
     with open(os.path.join(tmp, "sample_study.md"), "w") as f:
         f.write(_markdown(study))
-    from masndo.plot import plot_sample_study, save_figure
+    from masndo.io.plot import plot_sample_study, save_figure
     save_figure(plot_sample_study(study),
                 os.path.join(tmp, "sample_study.png"))
     with open(os.path.join(tmp, "sample_study.json"), "w") as f:

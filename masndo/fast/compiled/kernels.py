@@ -3,8 +3,8 @@
 Written once by hand; the model-specific part, a function
 ``level(q, row, xbar, P, j, F, G, dF)`` that writes ``F^q, G^q, DeltaF^q``
 of agent ``j`` (parameters ``P[j]``) into row `row` of ``F, G, dF``, is generated from the model's SymPy definition
-(`masndo.compiled.codegen`) and passed in as a compiled function.  The
-equations are those of `masndo.fused` (its module docstring), evaluated
+(`masndo.fast.compiled.codegen`) and passed in as a compiled function.  The
+equations are those of `masndo.fast.fused` (its module docstring), evaluated
 agent by agent instead of vectorised over agents:
 
 * `phase1` stores every agent's ``x^1`` and, for the corrected protocol,
@@ -16,7 +16,7 @@ agent by agent instead of vectorised over agents:
 The state layout is `FusedLoop`'s: a group's block holds plant, eta and
 abar rows, each row all the group's agents (``X[off + r*N + j]``).
 
-Group tuple ``g`` (built by `masndo.compiled.pack`): ``index`` (N,)
+Group tuple ``g`` (built by `masndo.fast.compiled.pack`): ``index`` (N,)
 global agent indices, ``off`` the block's offset, ``dims`` = (n, m, s,
 use_ndo, corrected, K), then agent-major parameters ``P`` (N, k), ``C``
 (N, n, m, m), ``tau`` (N, n-1 | 1, m), ``L`` (N, n, m, m), ``pp`` (N, n, m),

@@ -2,9 +2,9 @@
 
 `simulate_batch(networks)` joins independent networks that share a leader
 into one network (the disjoint union of their graphs: a block-diagonal
-adjacency) and simulates it once on the fused path (`masndo.fused`), so
+adjacency) and simulates it once on the fused path (`masndo.fast.fused`), so
 the solver and the vectorised right-hand side serve every run together;
-the metrics of each run (the keys of `masndo.metrics`) are accumulated
+the metrics of each run (the keys of `masndo.loop.metrics`) are accumulated
 over the output times without keeping the outputs.  Agents of run r are
 named ``R<r>A<i>``.  scipy's step control bounds the RMS error over all
 states, which would let one run's error be up to sqrt(R) times what the
@@ -24,7 +24,7 @@ import numpy as np
 import scipy.sparse as sps
 
 from masndo.blocks import Sinusoid, SumOfSinusoids
-from masndo.metrics import METRIC_KEYS, SETTLING_BAND
+from masndo.loop.metrics import METRIC_KEYS, SETTLING_BAND
 
 __all__ = ["simulate_batch", "monte_carlo", "BatchResult"]
 
@@ -35,7 +35,7 @@ class BatchResult:
     Attributes
     ----------
     metrics : list of dict
-        One dict per run, with the `masndo.metrics` keys.
+        One dict per run, with the `masndo.loop.metrics` keys.
     settings : dict
         Solver settings, wall time, right-hand-side evaluations.
     draws : list of dict or None
@@ -57,7 +57,7 @@ class BatchResult:
 def union_network(networks):
     """The disjoint union of `networks` (same leader, same protocol and
     NDO setting) as one `Network`; agents of run r named ``R<r>A<i>``."""
-    from masndo.network import Network
+    from masndo.loop.network import Network
     if not networks:
         raise ValueError("`networks` is empty; give at least one network")
     first = networks[0]
@@ -83,8 +83,8 @@ def union_network(networks):
 
 def _output_rows(g, pos):
     """The output indices (rows, N_g) of a group's e, z1, u, D (all
-    levels) and Dhat (all levels), from `masndo.fused.agent_outputs`."""
-    from masndo.fused import agent_outputs
+    levels) and Dhat (all levels), from `masndo.fast.fused.agent_outputs`."""
+    from masndo.fast.fused import agent_outputs
     rows, k = {}, 0
     for base, size in agent_outputs(g.n, g.m, g.s):
         key = base.rstrip("0123456789") if base[:1] == "D" else base
@@ -101,7 +101,7 @@ def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
     With `per_run_tolerance` the solver's `rtol` and `atol` are divided by
     sqrt(runs), so that each run's RMS error is held to the tolerance it
     would have alone (module docstring)."""
-    from masndo.fused import FusedLoop
+    from masndo.fast.fused import FusedLoop
     union = union_network(networks)
     fused = FusedLoop(union)
     sizes = [net.topology.N for net in networks]
@@ -123,7 +123,7 @@ def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
 
 
 def _metrics(fused, sol, run_of, runs, t_after, chunk=64):
-    """`masndo.metrics.compute_metrics` per run, accumulated over the
+    """`masndo.loop.metrics.compute_metrics` per run, accumulated over the
     output times from the loop's outputs (`chunk` times at a time, so the
     outputs of a large batch are never all held)."""
     t = sol.t
@@ -194,7 +194,7 @@ def monte_carlo(scenario, runs, seed=0, amplitude=0.2, phase=np.pi,
     -------
     (list of Network, list of dict)
     """
-    from masndo.network import Agent, Network
+    from masndo.loop.network import Agent, Network
     rng = np.random.default_rng(seed)
     net = scenario.network
     nets, draws = [], []

@@ -1,6 +1,6 @@
 """The fused loop compiled: generated numba kernels and integrator.
 
-`CompiledLoop(fused)` takes a `masndo.fused.FusedLoop` (the vectorised
+`CompiledLoop(fused)` takes a `masndo.fast.fused.FusedLoop` (the vectorised
 numpy definition) and builds the same right-hand side and outputs as
 compiled code: a per-model level function generated from SymPy
 (`codegen`), hand-written kernels over agents (`kernels`) and scipy's
@@ -93,7 +93,7 @@ class CompiledLoop:
     """
 
     def __init__(self, fused, parallel=None):
-        from masndo.compiled import codegen
+        from masndo.fast.compiled import codegen
         t0 = _time.perf_counter()
         self.fused = fused
         if parallel is None:

@@ -4,7 +4,7 @@
 the run list, so a task means the same runs on every machine and on every
 re-run), skips the runs the output folder already holds, submits the rest
 to a Dask cluster and records each task's rows as it finishes
-(`masndo.sweeps.store`).  The cluster is an embedded `LocalCluster` of
+(`masndo.studies.sweeps.store`).  The cluster is an embedded `LocalCluster` of
 worker processes (``workers``, one thread each) unless ``scheduler``
 names an existing one; a scheduler that does not answer within
 ``connect_timeout`` seconds, or whose workers do not have this masndo, is
@@ -12,7 +12,7 @@ reported before anything runs.  The embedded cluster runs with `QUIET`
 worker settings, so that its event loops leave the cores to the runs.
 
 A task (`run_tasks`, on a worker) runs its runs as one fused batch
-(`masndo.batch.simulate_batch`) when they run on the fused path (engine
+(`masndo.fast.batch.simulate_batch`) when they run on the fused path (engine
 ``fused``, or ``auto`` where the fused path applies) and can share a
 batch, else one by one; a batch that fails is
 re-run one by one so each failure is recorded against its own run.  A
@@ -30,8 +30,8 @@ import pickle
 import sys
 import time
 
-from masndo.sweeps.spec import SweepError
-from masndo.sweeps.store import ResultStore
+from masndo.studies.sweeps.spec import SweepError
+from masndo.studies.sweeps.store import ResultStore
 
 __all__ = ["run_sweep", "run_tasks", "plan_tasks"]
 
@@ -75,7 +75,7 @@ def _message(exc):
 def _engine(sc, engine):
     """The engine a run uses: ``auto`` is the fused path wherever it
     applies (native plants, linear NDO gains, continuous loop)."""
-    from masndo.scenario import _fusable
+    from masndo.io.scenario import _fusable
     if engine != "auto":
         return engine
     return "fused" if (not sc.sampling and _fusable(sc.network)) else \
@@ -84,7 +84,7 @@ def _engine(sc, engine):
 
 def _one(spec):
     """Run one spec; returns ``(row, time series or None)``."""
-    from masndo.scenario import parse_scenario
+    from masndo.io.scenario import parse_scenario
     t0 = time.perf_counter()
     engine = spec["engine"]
     try:
@@ -105,8 +105,8 @@ def _one(spec):
 
 def _as_batch(specs):
     """The runs as one fused batch, or None if they cannot share one."""
-    from masndo.batch import simulate_batch
-    from masndo.scenario import parse_scenario
+    from masndo.fast.batch import simulate_batch
+    from masndo.io.scenario import parse_scenario
     t0 = time.perf_counter()
     scs = [parse_scenario(s["doc"], origin=s["origin"],
                           base_dir=s["base_dir"]) for s in specs]

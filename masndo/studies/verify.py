@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from masndo.simulate import simulate
+from masndo.loop.simulate import simulate
 
 __all__ = ["verify_swap", "SwapReport"]
 

@@ -28,7 +28,7 @@ from masndo.blocks.discretize import samples_per
 
 from masndo.blocks.signals import closed_loop_label, dotted, undotted
 from masndo.errors import SimulationError
-from masndo.metrics import compute_metrics
+from masndo.loop.metrics import compute_metrics
 
 __all__ = ["simulate", "SimulationResult", "SOLVER_METHODS"]
 
@@ -189,10 +189,10 @@ def _simulate_sampled(loop, timepts, U, X0, max_state, progress, t_after):
 
 
 def _one_pass(loop):
-    """The loop's `masndo.onepass.OnePass` evaluator (each block once per
+    """The loop's `masndo.loop.onepass.OnePass` evaluator (each block once per
     sample), or None to use python-control's own sweeps (a system that is
     not a masndo loop, or one with an algebraic loop)."""
-    from masndo.onepass import one_pass_or_none
+    from masndo.loop.onepass import one_pass_or_none
     if not hasattr(loop, "blocks"):
         return None
     return one_pass_or_none(loop.system)
@@ -202,7 +202,7 @@ def _one_pass(loop):
 def _evaluated_in_one_pass(loop):
     """python-control's `input_output_response` as it is (its input
     interpolation, solver call and output times), with the loop's
-    right-hand side and outputs evaluated by `masndo.onepass.OnePass`: the
+    right-hand side and outputs evaluated by `masndo.loop.onepass.OnePass`: the
     same values as the interconnect's own sweeps, about 4.5 times faster.
     The system is restored afterwards."""
     fast = _one_pass(loop)
@@ -347,7 +347,7 @@ class SimulationResult:
 
     @functools.cached_property
     def metrics(self):
-        """The metrics of `masndo.metrics` for this run."""
+        """The metrics of `masndo.loop.metrics` for this run."""
         net = self.loop.network
         agents = [(nm, a.model.n) for nm, a in zip(net.names, net.agents)]
         return compute_metrics(self.time, self.agent_signal, agents,

@@ -15,7 +15,7 @@ From ``DIR/results.csv`` it writes ``DIR/report/`` (whole or not at all):
   points ranked by their share of failed runs, then by the median metric
   over their draws, with the worst draw) and the first errors.
 
-The numbers are computed here; the figures are drawn by `masndo.plot`.
+The numbers are computed here; the figures are drawn by `masndo.io.plot`.
 """
 
 import json
@@ -27,9 +27,9 @@ from collections import defaultdict
 
 import numpy as np
 
-from masndo.metrics import METRIC_KEYS
-from masndo.sweeps.spec import SweepError
-from masndo.sweeps.store import read_results
+from masndo.loop.metrics import METRIC_KEYS
+from masndo.studies.sweeps.spec import SweepError
+from masndo.studies.sweeps.store import read_results
 
 __all__ = ["write_report", "summarise"]
 
@@ -74,7 +74,7 @@ def summarise(rows, metric="tracking_error_max_after"):
 
 def write_report(out, metric="tracking_error_max_after", best=10):
     """Write ``out/report/``; returns its path."""
-    from masndo.outdir import OutputDirectory
+    from masndo.io.outdir import OutputDirectory
     if metric not in METRIC_KEYS:
         raise SweepError(f"--metric {metric!r}: not a metric; use one of "
                          f"{list(METRIC_KEYS)}")
@@ -134,7 +134,7 @@ def _finished(rs, metric):
 
 
 def _versus(rows, p, metric, folder):
-    from masndo.plot import plot_sweep_versus, save_figure
+    from masndo.io.plot import plot_sweep_versus, save_figure
     vals = _values(rows, p)
     stats = {k: [] for k in ("median", "p10", "p90", "min", "max",
                              "failed")}
@@ -152,7 +152,7 @@ def _versus(rows, p, metric, folder):
 
 
 def _heatmap(rows, a, b, metric, folder):
-    from masndo.plot import plot_sweep_map, save_figure
+    from masndo.io.plot import plot_sweep_map, save_figure
     va, vb = _values(rows, a), _values(rows, b)
     M = np.full((len(vb), len(va)), np.nan)
     F = np.zeros((len(vb), len(va)), int)
@@ -170,7 +170,7 @@ def _heatmap(rows, a, b, metric, folder):
 
 
 def _histogram(rows, metric, folder):
-    from masndo.plot import plot_sweep_histogram, save_figure
+    from masndo.io.plot import plot_sweep_histogram, save_figure
     m = _finished(rows, metric)
     failed = sum(r["status"] != "done" for r in rows)
     path = os.path.join(folder, f"{_slug(metric)}_distribution.png")

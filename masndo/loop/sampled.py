@@ -49,6 +49,8 @@ from masndo.blocks.discretize import discretize, _check_step
 from masndo.blocks.external_plant import (
     disturbance_passthrough, plant_signals, signal_problems)
 from masndo.blocks.signals import block_name
+from masndo.loop.closed_loop import (
+    ClosedLoop, check_interconnect_memory, close_blocks)
 
 __all__ = ["CoSimulationPlant", "sampled_loop", "is_sampled_plant"]
 
@@ -119,19 +121,15 @@ def sampled_loop(network, h, substeps=1):
         state is the slave's `initial_state`).  Close it (or use it as a
         context manager) to release FMU plants.
     """
-    from masndo.network import (
-        ClosedLoop, Network, _check_interconnect_memory, _close_blocks)
     h, substeps = _check_step(h, substeps)
-    _check_interconnect_memory(network)
+    check_interconnect_memory(network)
     discrete = {nm: ag.plant for nm, ag in zip(network.names, network.agents)
                 if is_sampled_plant(ag.plant)}
     native = network
     if discrete:
-        native = Network(network.topology,
-                         [replace(ag, plant=None) if nm in discrete else ag
-                          for nm, ag in zip(network.names, network.agents)],
-                         network.leader, protocol=network.protocol,
-                         use_ndo=network.use_ndo)
+        native = network.with_agents(
+            [replace(ag, plant=None) if nm in discrete else ag
+             for nm, ag in zip(network.names, network.agents)])
     blocks = native.blocks()
     try:
         init = {}
@@ -151,7 +149,7 @@ def sampled_loop(network, h, substeps=1):
                             for b, sys in blocks[name].items()}
         loop = ClosedLoop(network, blocks, init, dt=h)
     except BaseException:
-        _close_blocks(blocks)
+        close_blocks(blocks)
         raise
     loop.h, loop.substeps = h, substeps
     return loop

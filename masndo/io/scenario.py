@@ -10,7 +10,7 @@ code.  See ``masndo/scenarios/paper.toml`` for a complete example.
 
 Sampled loops.  A ``[sampling]`` table (``step = h`` in seconds, optional
 ``substeps``, RK4 steps per sample, default 1) makes the scenario run as
-the sampled loop of `masndo.sampled` at communication step h instead of the
+the sampled loop of `masndo.loop.sampled` at communication step h instead of the
 continuous loop; ``simulation.dt`` must then be a multiple of h and the
 solver keys are not used.
 
@@ -18,7 +18,7 @@ FMU plants.  An agent's ``fmu`` key swaps its plant for an FMI 2.0 FMU,
 either a path (its Model Exchange interface) or a table ``{path = "...",
 interface = "model-exchange" | "co-simulation", start_values = {...}}``;
 paths are relative to the scenario file.  A Co-Simulation plant
-(`masndo.sampled.CoSimulationPlant`, its states started at the agent's
+(`masndo.loop.sampled.CoSimulationPlant`, its states started at the agent's
 ``x0``, ``start_values`` such as ``cs_step`` for an FMU exported by
 masndo) needs ``[sampling]``.
 
@@ -38,8 +38,8 @@ import numpy as np
 from masndo.blocks import LinearGain, PROTOCOLS, Sinusoid, SumOfSinusoids
 from masndo.blocks.discretize import samples_per
 from masndo.errors import MasndoError, ScenarioError
-from masndo.network import Agent, Network
-from masndo.simulate import SOLVER_METHODS
+from masndo.loop.network import Agent, Network
+from masndo.loop.simulate import SOLVER_METHODS
 
 __all__ = ["Scenario", "load_scenario", "parse_scenario", "shipped_scenario",
            "SHIPPED"]
@@ -114,12 +114,12 @@ class Scenario:
         returns the `SimulationResult`.
 
         `engine` is ``"interconnect"`` (the python-control blocks),
-        ``"fused"`` (`masndo.fused.FusedLoop`, one compiled right-hand
+        ``"fused"`` (`masndo.fast.fused.FusedLoop`, one compiled right-hand
         side and integrator; native plants and linear NDO gains,
         continuous loops) or
         ``"auto"``: fused for networks of `FUSED_FROM_AGENTS` agents or
         more when it applies, the interconnect otherwise."""
-        from masndo.simulate import simulate
+        from masndo.loop.simulate import simulate
         unknown = sorted(set(settings) - set(_SIMULATION))
         if unknown:
             raise ScenarioError(f"Scenario.run: unknown setting(s) {unknown}"
@@ -137,7 +137,7 @@ class Scenario:
                 raise ScenarioError("the fused engine runs the continuous "
                                     "loop; remove [sampling] or use "
                                     "engine='interconnect'")
-            from masndo.fused import FusedLoop
+            from masndo.fast.fused import FusedLoop
             try:
                 fused = FusedLoop(self.network)
             except ValueError as exc:
@@ -414,7 +414,7 @@ def _fmu(fmu, key, p, base_dir, sampling):
               " (step = h): a Co-Simulation FMU only runs in the sampled "
               "loop", interface)
         return None
-    from masndo.sampled import CoSimulationPlant
+    from masndo.loop.sampled import CoSimulationPlant
     return CoSimulationPlant(path, start_values={
         k: float(v) for k, v in start.items()})
 

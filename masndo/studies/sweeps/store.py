@@ -22,8 +22,8 @@ import os
 import tempfile
 from pathlib import Path
 
-from masndo.metrics import METRIC_KEYS
-from masndo.sweeps.spec import SweepError
+from masndo.loop.metrics import METRIC_KEYS
+from masndo.studies.sweeps.spec import SweepError
 
 __all__ = ["ResultStore", "COLUMNS", "read_results"]
 

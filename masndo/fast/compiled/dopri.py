@@ -12,7 +12,7 @@ against `solve_ivp` on systems with known solutions and on the loop.
 
 A state beyond `max_state` in magnitude stops the run (status 1) at the
 crossing, located on the dense output by bisection (scipy's terminal
-event, `masndo.fused.FusedLoop.integrate`).
+event, `masndo.fast.fused.FusedLoop.integrate`).
 """
 
 import numpy as np
@@ -86,7 +86,7 @@ def _maxabs(y):
 def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state):
     """Integrate ``y' = rhs(t, y, out, args)`` from 0 to `t_end`.
 
-    A template, as the kernels' phases: `masndo.compiled.codegen` compiles
+    A template, as the kernels' phases: `masndo.fast.compiled.codegen` compiles
     its text with ``rhs`` bound to a generated right-hand side
     (`codegen.integrator_source`), since numba's cache cannot key a
     function on another passed in as a value.

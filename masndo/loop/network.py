@@ -15,32 +15,29 @@ channels (zero in a plain simulation; the scenario's disturbances are
 generated inside the loop by each agent's disturbance block).
 """
 
-import os
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
-import control as ct
 
 from masndo.blocks import (
     PROTOCOLS, LinearGain, backstepping_law, consensus_block,
     corrected_first_law, disturbance_block, dsc_filter, leader_block,
-    ndo_block, ndo_initial_state, null_observer, paper_first_law,
+    ndo_block, null_observer, paper_first_law,
     plant_block, tracking_monitor, velocity_message)
 from masndo.blocks.external_plant import (
-    disturbance_passthrough, external_plant, plant_initial_state)
+    disturbance_passthrough, external_plant)
 from masndo.blocks.gains import as_matrix, as_vector
 from masndo.blocks.signals import (
-    LEADER_SIGNALS, block_name, closed_loop_label, vec)
+    block_name)
 from masndo.blocks.sources import SumOfSinusoids
 from masndo.errors import DimensionError, GraphError
-from masndo.graph import Topology
+from masndo.loop.closed_loop import (
+    ClosedLoop, check_interconnect_memory, close_blocks)
+from masndo.loop.graph import Topology
+from masndo.loop.sampled import sampled_loop
 from masndo.models import get_model
 
 __all__ = ["Agent", "Network", "ClosedLoop"]
-
-_SIG = re.compile(r"^(?P<base>.+)\[(?P<idx>\d+)\]$")
-
 
 @dataclass
 class Agent:
@@ -219,6 +216,12 @@ class Network:
                        protocol=self.protocol, use_ndo=self.use_ndo,
                        plants=plants)
 
+    def with_agents(self, agents):
+        """The same graph, leader and protocol with other `agents` (one per
+        node, in order)."""
+        return Network(self.topology, agents, self.leader,
+                       protocol=self.protocol, use_ndo=self.use_ndo)
+
     # -- blocks ------------------------------------------------------------
 
     def agent_blocks(self, i):
@@ -266,7 +269,7 @@ class Network:
             for i, name in enumerate(self.names):
                 out[name] = self.agent_blocks(i)
         except BaseException:
-            _close_blocks(out)      # FMUs opened for earlier agents
+            close_blocks(out)      # FMUs opened for earlier agents
             raise
         return out
 
@@ -312,7 +315,7 @@ class Network:
 
         Refuses (`MemoryError`, before building anything) a network whose
         interconnect would need more memory than the machine has available
-        (`interconnect_bytes`); the fused path (`masndo.fused.FusedLoop`)
+        (`interconnect_bytes`); the fused path (`masndo.fast.fused.FusedLoop`)
         simulates such networks.
 
         Parameters
@@ -323,19 +326,18 @@ class Network:
             the same signal names.  A value ``(sys, x0)`` also gives the
             replacement's initial state (zeros otherwise).
         """
-        _check_interconnect_memory(self)
+        check_interconnect_memory(self)
         blocks = self.blocks()
         try:
             return self._close_loop(blocks, replace)
         except BaseException:
-            _close_blocks(blocks)
+            close_blocks(blocks)
             raise
 
     def sampled_loop(self, h, substeps=1):
         """The loop as discrete-time blocks of step `h` (a `ClosedLoop`
         whose `system` has ``dt = h``); `substeps` RK4 steps per sample in
-        the nonlinear blocks.  See `masndo.sampled`."""
-        from masndo.sampled import sampled_loop
+        the nonlinear blocks.  See `masndo.loop.sampled`."""
         return sampled_loop(self, h, substeps)
 
     def _close_loop(self, blocks, replace):
@@ -351,264 +353,3 @@ class Network:
             blocks[agent][blk] = sys
             init[sys.name] = x0
         return ClosedLoop(self, blocks, init)
-
-
-#: Networks with fewer agents are not estimated (their maps are small).
-_ESTIMATE_FROM_AGENTS = 200
-
-
-def _available_bytes():
-    """MemAvailable (free memory plus what the page cache can give back),
-    else the free pages; None if unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):   # pragma: no cover
-        return None
-
-
-def _check_interconnect_memory(network, available=None):
-    if network.topology.N < _ESTIMATE_FROM_AGENTS:
-        return
-    need = network.interconnect_bytes()
-    have = _available_bytes() if available is None else available
-    if have is not None and need > have:
-        raise MemoryError(
-            f"the interconnect of {network.topology.N} agents would need "
-            f"about {need / 1e9:.1f} GB (python-control's dense connection "
-            f"maps), more than the {have / 1e9:.1f} GB this machine has "
-            f"available; simulate it with the fused path: "
-            f"masndo.fused.FusedLoop(network).simulate(...) or "
-            f"`masndo simulate SCENARIO --engine fused`")
-
-
-def _close_blocks(blocks):
-    for agent, blks in blocks.items():
-        if isinstance(blks, dict):
-            for sys in blks.values():
-                if hasattr(sys, "close") and not getattr(sys, "closed", False):
-                    sys.close()
-
-
-class ClosedLoop:
-    """The interconnected closed loop of a `Network`.
-
-    Attributes
-    ----------
-    system : control.InterconnectedSystem
-        The python-control system (inputs, outputs, states named);
-        discrete (``dt = h``) for `Network.sampled_loop`.
-    network : Network
-
-    `dt`, if given, is passed to `control.interconnect` (the blocks of a
-    sampled loop all have ``dt = h``).
-    """
-
-    def __init__(self, network, blocks, init, dt=None):
-        self.network = network
-        self.blocks = blocks
-        self._init = init
-        syslist = [blocks["leader"]]
-        for name in network.names:
-            syslist += list(blocks[name].values())
-        self._publishers = self._publish(blocks)
-        connections = []
-        for name in network.names:
-            for sys in blocks[name].values():
-                for sig in sys.input_labels:
-                    src = self._source(name, sig, sys.name)
-                    connections.append([(sys.name, sig), src])
-        inplist, inputs = [], []
-        for name in network.names:
-            plant = blocks[name]["plant"]
-            for sig in plant.input_labels:
-                if sig.startswith("d"):
-                    inplist.append((plant.name, sig))
-                    inputs.append(closed_loop_label(name, sig))
-        outlist, outputs = self._outputs()
-        self.system = ct.interconnect(
-            syslist, connections=connections, inplist=inplist,
-            inputs=inputs, outlist=outlist, outputs=outputs,
-            check_unused=False, name="closed_loop",
-            **({} if dt is None else {"dt": dt}))
-        self._slices = {}
-        k = 0
-        for sys in syslist:
-            self._slices[sys.name] = slice(k, k + sys.nstates)
-            k += sys.nstates
-
-    # -- lifetime ----------------------------------------------------------
-
-    def close(self):
-        """Release the blocks that hold resources (FMU plants)."""
-        _close_blocks(self.blocks)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False
-
-    # -- naming ------------------------------------------------------------
-
-    @staticmethod
-    def _publish(blocks):
-        pub = {"leader": {}}
-        for sig in blocks["leader"].output_labels:
-            pub["leader"][_SIG.match(sig)["base"]] = blocks["leader"].name
-        for agent, blks in blocks.items():
-            if agent == "leader":
-                continue
-            pub[agent] = {}
-            for sys in blks.values():
-                for sig in sys.output_labels:
-                    base = _SIG.match(sig)["base"]
-                    other = pub[agent].setdefault(base, sys.name)
-                    if other != sys.name:
-                        raise ValueError(
-                            f"agent {agent}: blocks {other} and {sys.name} "
-                            f"both publish signal {base!r}; rename one")
-        return pub
-
-    def _source(self, agent, sig, sysname):
-        mt = _SIG.match(sig)
-        if mt is None:
-            raise ValueError(f"block {sysname}: input {sig!r} is not of the "
-                             f"form name[i]")
-        base, idx = mt["base"], mt["idx"]
-        if base in LEADER_SIGNALS:
-            owner, sbase = "leader", base
-        elif "__" in base:
-            owner, sbase = base.split("__", 1)
-        else:
-            owner, sbase = agent, base
-        pub = self._publishers.get(owner, {})
-        if sbase not in pub:
-            raise ValueError(
-                f"block {sysname}: input {sig!r} reads signal {sbase!r} of "
-                f"{owner!r}, which no block publishes; published: "
-                f"{sorted(pub)}")
-        return (pub[sbase], f"{sbase}[{idx}]")
-
-    def _outputs(self):
-        net = self.network
-        outlist, outputs = [], []
-
-        def add(agent, sig, label, size):
-            for k in range(size):
-                outlist.append(self._source(agent, f"{sig}[{k}]", "outputs"))
-                outputs.append(closed_loop_label(agent, f"{label}[{k}]"))
-
-        for i, name in enumerate(net.names):
-            model = net.agents[i].model
-            n, m, s = model.n, model.m, model.s
-            add(name, "x1", "y", m)
-            for q in range(1, n + 1):
-                add(name, f"x{q}", f"x{q}", m)
-            add(name, "u", "u", s)
-            for q in range(1, n + 1):
-                add(name, f"Dhat{q}", f"Dhat{q}", m)
-            for q in range(1, n + 1):
-                add(name, f"D{q}", f"D{q}", m)
-            add(name, "z1", "z1", m)
-            add(name, "e", "e", m)
-            for q in range(1, n):
-                add(name, f"alpha{q}", f"alpha{q}", m)
-            for q in range(2, n + 1):
-                add(name, f"z{q}", f"z{q}", m)
-        for k in range(net.m):
-            outlist.append(("leader", f"yr[{k}]"))
-            outputs.append(f"yr[{k}]")
-        return outlist, outputs
-
-    def agent_subsystem(self, agent):
-        """Agent `agent`'s blocks interconnected on their own (a
-        `control.InterconnectedSystem` named after the agent): what the
-        agent reads from elsewhere (its neighbours' signals ``A2__v[0]``,
-        the leader's ``yr[0]``, ...) becomes an input of that name, the
-        loop's inputs into the agent (``A1_d1[0]`` ...) stay inputs, and
-        every block output is an output ``<block>_<signal>``.  Its states
-        are those of the agent's blocks; `masndo.linearize.linearize_along`
-        linearises it along a run of this loop."""
-        if agent not in self.network.names:
-            raise KeyError(f"no agent {agent!r}; the agents are "
-                           f"{self.network.names}")
-        blocks = list(self.blocks[agent].values())
-        own = {b.name for b in blocks}
-        connections, external = [], {}
-        for sys in blocks:
-            for sig in sys.input_labels:
-                src = self._source(agent, sig, sys.name)
-                if src[0] in own:
-                    connections.append([(sys.name, sig), src])
-                else:
-                    external.setdefault(sig, []).append((sys.name, sig))
-        # the loop's own inputs into this agent (the additive disturbance
-        # channels of its plant), under the loop's names
-        for sys in blocks:
-            for sig in sys.input_labels:
-                lab = closed_loop_label(agent, sig)
-                if lab in self.system.input_labels:
-                    external.setdefault(lab, []).append((sys.name, sig))
-        names = list(external)
-        outlist = [(b.name, y) for b in blocks for y in b.output_labels]
-        return ct.interconnect(
-            blocks, connections=connections,
-            inplist=[external[n] for n in names], inputs=names,
-            outlist=outlist, outputs=[f"{b}_{y}" for b, y in outlist],
-            check_unused=False, name=agent,
-            **({} if not self.system.dt else {"dt": self.system.dt}))
-
-    # -- initial state -----------------------------------------------------
-
-    def state_slice(self, agent, block):
-        """The slice of the closed-loop state vector held by a block."""
-        return self._slices[block_name(agent, block)]
-
-    def initial_state(self, t0=0.0):
-        """The consistent initial state of the whole loop.
-
-        Plants at each agent's ``x0``; NDO states at ``eta(0) = Dhat(0) -
-        P(xbar(0))``; filters at ``abar^q(0) = alpha^q(0)``, set in the
-        order q = 1, ..., n-1 since alpha^q depends on abar^{q-1}.
-        Replaced blocks start at the state given with them (zeros
-        otherwise; a replaced plant given without one starts at ``x0``).
-        """
-        net, X = self.network, np.zeros(self.system.nstates)
-        for sysname, x0 in self._init.items():
-            if x0 is not None:
-                X[self._slices[sysname]] = x0
-        nmax = 0
-        for i, name in enumerate(net.names):
-            ag = net.agents[i]
-            n, m = ag.model.n, ag.model.m
-            nmax = max(nmax, n)
-            if self._init.get(block_name(name, "plant")) is None:
-                X[self.state_slice(name, "plant")] = plant_initial_state(
-                    self.blocks[name]["plant"], ag.model, ag.x0)
-            if net.use_ndo:
-                for q in range(1, n + 1):
-                    if block_name(name, f"ndo{q}") in self._init:
-                        continue
-                    D0 = None if ag.Dhat0 is None else ag.Dhat0[q - 1]
-                    X[self.state_slice(name, f"ndo{q}")] = ndo_initial_state(
-                        ag.ndo[q - 1], ag.x0[:q * m], D0)
-        u0 = np.zeros(self.system.ninputs)
-        labels = self.system.output_labels
-        for q in range(1, nmax):
-            y = self.system.output(t0, X, u0)
-            for i, name in enumerate(net.names):
-                if q >= net.agents[i].model.n or \
-                        block_name(name, f"filter{q}") in self._init:
-                    continue
-                idx = [labels.index(closed_loop_label(name, v))
-                       for v in vec(f"alpha{q}", self.network.m)]
-                X[self.state_slice(name, f"filter{q}")] = y[idx]
-        return X
