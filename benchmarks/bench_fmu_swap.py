@@ -11,31 +11,43 @@ functions against the native plant block's.
 """
 
 import argparse
+import importlib
 import os
+import sys
 import tempfile
 import time
+import types
 
 import numpy as np
 
 import masndo
+from masndo.loop import control_adapter
+from masndo.loop.onepass import OnePass
 from masndo.blocks import plant_block
 from masndo.fmu import FMUPlant, export_fmu
 from masndo.models import get_model
 
+sim_module = importlib.import_module("masndo.loop.simulate")
+
 
 def loop_time(network, settings):
     with network.closed_loop() as loop:
+        fast = OnePass(loop.system)          # what simulate evaluates
         calls = [0]
-        rhs = loop.system._rhs
 
         def counting(t, x, u):
             calls[0] += 1
-            return rhs(t, x, u)
+            return fast.update(t, x, u)
 
-        loop.system._rhs = counting          # benchmark-only instrumentation
-        t0 = time.perf_counter()
-        res = masndo.simulate(loop, **settings)
-        return time.perf_counter() - t0, calls[0], res
+        keep = sim_module._one_pass          # benchmark-only instrumentation
+        sim_module._one_pass = lambda lp: types.SimpleNamespace(
+            update=counting, output=fast.output)
+        try:
+            t0 = time.perf_counter()
+            res = masndo.simulate(loop, **settings)
+            return time.perf_counter() - t0, calls[0], res
+        finally:
+            sim_module._one_pass = keep
 
 
 def per_call(sys_, n=2000):
@@ -45,11 +57,11 @@ def per_call(sys_, n=2000):
     us = rng.normal(size=(n, sys_.ninputs)) * 0.1
     t0 = time.perf_counter()
     for k in range(n):
-        sys_._rhs(0.001 * k, xs[k], us[k])
+        control_adapter.update(sys_, 0.001 * k, xs[k], us[k])
     upd = (time.perf_counter() - t0) / n
     t0 = time.perf_counter()
     for k in range(n):
-        sys_._out(0.001 * k + 0.5, xs[k], us[k])
+        control_adapter.output(sys_, 0.001 * k + 0.5, xs[k], us[k])
     out = (time.perf_counter() - t0) / n
     return upd, out
 

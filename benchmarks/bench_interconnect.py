@@ -9,31 +9,44 @@ to RK45's measured in the same run (this machine is shared: compare ratios).
 """
 
 import argparse
+import importlib
+import sys
 import time
+import types
+
+import numpy as np
 
 import masndo
+from masndo.loop.onepass import OnePass
+
+sim_module = importlib.import_module("masndo.loop.simulate")
 
 
 def run(method, horizon):
     sc = masndo.load_scenario("paper")
     loop = sc.network.closed_loop()
-    sys_ = loop.system
+    fast = OnePass(loop.system)          # what simulate evaluates
     calls = [0]
-    rhs = sys_._rhs
 
-    def counting_rhs(t, x, u):
+    def counting_update(t, x, u):
         calls[0] += 1
-        return rhs(t, x, u)
+        return fast.update(t, x, u)
 
-    sys_._rhs = counting_rhs          # benchmark-only instrumentation
-    settings = dict(sc.simulation, horizon=horizon, method=method)
-    t0 = time.perf_counter()
-    res = masndo.simulate(loop, **settings)
-    wall = time.perf_counter() - t0
+    counting = types.SimpleNamespace(update=counting_update,
+                                     output=fast.output)
+    keep = sim_module._one_pass          # benchmark-only instrumentation
+    sim_module._one_pass = lambda lp: counting
+    try:
+        settings = dict(sc.simulation, horizon=horizon, method=method)
+        t0 = time.perf_counter()
+        res = masndo.simulate(loop, **settings)
+        wall = time.perf_counter() - t0
+    finally:
+        sim_module._one_pass = keep
     t1 = time.perf_counter()
     x0 = loop.initial_state()
     for _ in range(200):
-        rhs(0.0, x0, [0.0] * sys_.ninputs)
+        fast.update(0.0, x0, np.zeros(loop.system.ninputs))
     per_rhs = (time.perf_counter() - t1) / 200
     return wall, calls[0], per_rhs, res.metrics["tracking_error_max_after"]
 

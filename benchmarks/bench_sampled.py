@@ -19,7 +19,6 @@ inputs).
 """
 
 import argparse
-import sys
 import tempfile
 import time
 
@@ -28,8 +27,7 @@ import numpy as np
 import masndo
 from masndo.fmu import export_fmu
 from masndo.loop.sampled import CoSimulationPlant
-
-simulate_module = sys.modules["masndo.loop.simulate"]
+import masndo.loop.simulate as simulate_module
 
 
 def run(network, h, horizon, one_pass=True):

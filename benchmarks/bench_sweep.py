@@ -18,7 +18,7 @@ the other:
   (start-up, writing the results, which the loop and pool do not, and
   shut-down included);
 - ``dask, defaults``: the same with Dask's default worker settings
-  instead of `masndo.studies.sweeps.execute.QUIET`.
+  instead of `masndo.studies.parallel.QUIET`.
 
 Printed for each: wall time, runs/s and its ratio to the loop's (the goal
 is close to the number of workers); the steady ratio, the rate of the
@@ -35,6 +35,12 @@ defaults: the CPU an idle embedded cluster takes, and the page faults and
 kernel time of its warm workers over 30 tasks of 10 fused runs.  Every run must be
 done, with metrics bitwise equal in every way and round (else the
 benchmark stops).
+
+First, how long the studies take to refuse what they cannot run (times
+the tests do not assert): `run_sweep` given a scheduler nobody answers,
+with a 2 s ``connect_timeout`` (it should take about that), and
+`reproduce` given a folder that holds something else (it should take
+well under a second: nothing is simulated).
 
     python benchmarks/bench_sweep.py [--runs 16] [--fused-runs 320]
                                      [--horizon 20] [--workers 2]
@@ -115,14 +121,14 @@ def _star(task):
 def _settings(quiet):
     """The embedded cluster with masndo's `QUIET` settings, or (not
     `quiet`) with Dask's defaults."""
-    from masndo.studies.sweeps import execute
-    saved = execute.QUIET
+    from masndo.studies import parallel
+    saved = parallel.QUIET
     if not quiet:
-        execute.QUIET = {}
+        parallel.QUIET = {}
     try:
         yield
     finally:
-        execute.QUIET = saved
+        parallel.QUIET = saved
 
 
 def _cluster(sweep, workers, folder, quiet=True):
@@ -155,19 +161,19 @@ def _embedded(workers, quiet):
     """A client of an embedded cluster, as `run_sweep` starts it (with
     masndo's settings, or Dask's defaults), closed afterwards and the
     environment its nannies wrote into put back."""
-    from masndo.studies.sweeps import execute
+    from masndo.studies import parallel
     saved = dict(os.environ)
     try:
         with _settings(quiet):
-            client, cluster = execute._connect(None, workers, 5.0)
+            client, cluster = parallel._connect(None, workers, 5.0)
         try:
             yield client
         finally:
-            execute._quiet_shutdown(client)
+            parallel._quiet_shutdown(client)
             client.close()
             cluster.close()
     finally:
-        execute._restore_environ(saved)
+        parallel._restore_environ(saved)
 
 
 def _idle_cpu(workers, quiet, seconds=10.0):
@@ -267,6 +273,45 @@ def _faults(tasks, workers, quiet):
                 {f1[a][2] for a in f1})
 
 
+def _refusals(folder):
+    """Seconds `run_sweep` and `reproduce` take to refuse (printed)."""
+    import socket
+    from masndo.errors import ClusterError
+    from masndo.io.outdir import OutputDirectoryError
+    from masndo.studies.reproduce import reproduce
+    from masndo.studies.sweeps import load_sweep, run_sweep
+    folder = Path(folder)
+    path = folder / "refused.toml"
+    path.write_text(SWEEP.format(runs=2, engine="fused", batch=1,
+                                 horizon=1.0, t_after=0.5))
+    with socket.socket() as s:              # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.perf_counter()
+    try:
+        run_sweep(load_sweep(path), folder / "sweep", progress=False,
+                  scheduler=f"tcp://127.0.0.1:{port}", connect_timeout=2.0)
+    except ClusterError:
+        pass
+    else:
+        raise AssertionError("run_sweep did not refuse the scheduler")
+    t_sweep = time.perf_counter() - t0
+    busy = folder / "busy"
+    busy.mkdir()
+    (busy / "notes.txt").write_text("mine")
+    t0 = time.perf_counter()
+    try:
+        reproduce(busy, progress=False)
+    except OutputDirectoryError:
+        pass
+    else:
+        raise AssertionError("reproduce did not refuse the folder")
+    t_rep = time.perf_counter() - t0
+    print(f"refused: run_sweep, no scheduler answering (connect_timeout "
+          f"2 s), in {t_sweep:.2f} s; reproduce, a folder holding "
+          f"something else, in {t_rep:.3f} s")
+
+
 def main(argv=None):
     from masndo.studies.sweeps import load_sweep
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -282,6 +327,8 @@ def main(argv=None):
     w = args.workers
     print(f"{os.cpu_count()} cores; {w} workers; paper scenario, "
           f"{args.horizon:g} s")
+    with tempfile.TemporaryDirectory() as tmp:
+        _refusals(tmp)
     cases = [("interconnect, one run per task", "interconnect", 1,
               args.runs),
              ("fused, batches of 10", "fused", 10, args.fused_runs)]

@@ -27,6 +27,8 @@ releases them as the continuous loop does.
 import numpy as np
 import control as ct
 
+from masndo.errors import SettingsError
+
 __all__ = ["discretize", "SampledBlock", "rk4_step", "DISCRETIZE_METHODS",
            "samples_per"]
 
@@ -132,13 +134,13 @@ def discretize(sys, h, method="rk4", substeps=1):
     """
     h, substeps = _check_step(h, substeps)
     if method not in DISCRETIZE_METHODS:
-        raise ValueError(f"`method` must be one of {DISCRETIZE_METHODS}, got "
-                         f"{method!r}")
+        raise SettingsError(f"`method` must be one of "
+                            f"{DISCRETIZE_METHODS}, got {method!r}")
     if ct.isdtime(sys, strict=True):
         if not np.isclose(sys.dt, h, rtol=1e-9, atol=0.0):
-            raise ValueError(f"block {sys.name}: it is discrete with dt = "
-                             f"{sys.dt}, not the loop's step h = {h}; build "
-                             f"it with dt={h}")
+            raise SettingsError(f"block {sys.name}: it is discrete with "
+                                f"dt = {sys.dt}, not the loop's step h = "
+                                f"{h}; build it with dt={h}")
         return sys
     names = dict(inputs=list(sys.input_labels),
                  outputs=list(sys.output_labels), name=sys.name)
@@ -170,13 +172,13 @@ def _check_step(h, substeps):
     except (TypeError, ValueError):
         h = np.nan
     if not (np.isfinite(h) and h > 0):
-        raise ValueError(f"the sample step `h` must be a finite number > 0 "
-                         f"(seconds), got {given!r}; e.g. h=0.001")
+        raise SettingsError(f"the sample step `h` must be a finite number "
+                            f"> 0 (seconds), got {given!r}; e.g. h=0.001")
     if isinstance(substeps, bool) or not isinstance(
             substeps, (int, np.integer)) or substeps < 1:
-        raise ValueError(f"`substeps` must be an integer >= 1 (RK4 steps "
-                         f"per sample step), got {substeps!r}; e.g. "
-                         f"substeps=1")
+        raise SettingsError(f"`substeps` must be an integer >= 1 (RK4 "
+                            f"steps per sample step), got {substeps!r}; "
+                            f"e.g. substeps=1")
     return h, int(substeps)
 
 

@@ -17,7 +17,8 @@ import control as ct
 
 from masndo.blocks.consensus import static_block
 from masndo.blocks.signals import vec
-from masndo.errors import FMUError
+from masndo.errors import (
+    FMUError, ModelError, SettingsError, SettingsTypeError)
 
 __all__ = ["plant_signals", "signal_problems", "check_plant", "external_plant",
            "plant_initial_state", "disturbance_passthrough"]
@@ -86,20 +87,22 @@ def external_plant(source, model, agent, name):
                 f"variables must be named like the native plant's:"))
         return sys
     if not isinstance(source, ct.NonlinearIOSystem):
-        raise TypeError(f"agent {agent}: a plant must be an FMU path or a "
-                        f"control.NonlinearIOSystem, got {type(source)!r}; "
-                        f"a Co-Simulation plant (CoSimulationPlant, "
-                        f"FMUSlave) runs only in a sampled loop: use "
-                        f"network.sampled_loop(h)")
+        raise SettingsTypeError(
+            f"agent {agent}: a plant must be an FMU path or a "
+            f"control.NonlinearIOSystem, got {type(source)!r}; a "
+            f"Co-Simulation plant (CoSimulationPlant, FMUSlave) runs only "
+            f"in a sampled loop: use network.sampled_loop(h)")
     if not ct.isctime(source):
-        raise ValueError(f"agent {agent}: plant {source.name} is "
-                         f"discrete-time (dt = {source.dt}); the continuous "
-                         f"loop needs a continuous plant: use "
-                         f"network.sampled_loop(h) for sampled plants")
+        raise SettingsError(f"agent {agent}: plant {source.name} is "
+                            f"discrete-time (dt = {source.dt}); the "
+                            f"continuous loop needs a continuous plant: use "
+                            f"network.sampled_loop(h) for sampled plants")
     sys = source.copy(name)
     problems = check_plant(sys, model, agent)
     if problems:
-        raise ValueError("\n".join(problems))
+        raise ModelError(problems, header=None if len(problems) == 1 else (
+            f"plant {sys.name} does not fit agent {agent} (model "
+            f"{model.name!r}, n={model.n}, m={model.m}, s={model.s}):"))
     return sys
 
 

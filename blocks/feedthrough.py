@@ -32,6 +32,8 @@ import warnings
 import numpy as np
 import control as ct
 
+from masndo.loop import control_adapter as _ct
+
 __all__ = ["direct_feedthrough", "evaluation_order"]
 
 
@@ -50,10 +52,10 @@ def direct_feedthrough(sys, seed=0):
         return {lab for j, lab in enumerate(labels) if np.any(D[:, j] != 0)}
     if sys.ninputs == 0:
         return set()
-    declared = getattr(sys, "direct_feedthrough", None)
+    declared = _ct.fact(sys, "direct_feedthrough", inherited=True)
     if declared is not None:           # the native plant, FMU blocks
         return set(declared) & set(labels)
-    if getattr(sys, "jacobian_method", None) is None:
+    if _ct.fact(sys, "jacobian_method", inherited=True) is None:
         return set(labels)          # a block masndo does not know: all
     rng = np.random.default_rng(seed)
     x = rng.normal(scale=0.3, size=sys.nstates)
@@ -61,12 +63,12 @@ def direct_feedthrough(sys, seed=0):
     try:
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore")
-            y0 = np.asarray(sys._out(0.1, x, u), dtype=float)
+            y0 = np.asarray(_ct.output(sys, 0.1, x, u), dtype=float)
             found = set()
             for j, lab in enumerate(labels):
                 du = u.copy()
                 du[j] += 1e-3
-                y = np.asarray(sys._out(0.1, x, du), dtype=float)
+                y = np.asarray(_ct.output(sys, 0.1, x, du), dtype=float)
                 if not (np.all(np.isfinite(y)) and np.all(np.isfinite(y0))):
                     return set(labels)
                 if np.any(y != y0):

@@ -1,4 +1,9 @@
-"""Coercion of user gains to matrices, with errors that name the gain."""
+"""Coercion of user gains to matrices, with errors that name the gain.
+
+Each refusal is a `DimensionError` written as ```name` rule; found
+value``, the value as the caller gave it (an infinite gain is refused
+before it is broadcast, so no NaN appears that the caller never wrote).
+"""
 
 import numpy as np
 
@@ -7,19 +12,37 @@ from masndo.errors import DimensionError
 __all__ = ["as_matrix", "as_vector"]
 
 
+def _refuse(name, rule, value):
+    raise DimensionError(f"`{name}` {rule}; found {value!r}")
+
+
+def _not_numeric(value):
+    """True if `value` holds anything but numbers (a string, a bool, None,
+    at any depth of nested lists)."""
+    if isinstance(value, (list, tuple)):
+        return any(_not_numeric(v) for v in value)
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind not in "iuf"
+    return value is None or isinstance(value, (bool, np.bool_, str, bytes))
+
+
 def _floats(value, name, what):
+    if _not_numeric(value):
+        _refuse(name, f"must be {what} of numbers", value)
     try:
-        return np.asarray(value, dtype=float)
+        a = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise DimensionError(f"`{name}` must be {what} of numbers, got "
-                             f"{value!r}") from None
+        _refuse(name, f"must be {what} of numbers", value)
+    if not np.all(np.isfinite(a)):
+        _refuse(name, "must be finite", value)
+    return a
 
 
 def as_matrix(value, m, name, positive_definite=True):
     """A scalar (times I), a length-m vector (a diagonal) or an (m, m)
     matrix, returned as an (m, m) float array."""
-    a = _floats(value, name, f"a scalar, a length-{m} vector or an "
-                             f"({m}, {m}) matrix")
+    what = f"a scalar, a length-{m} vector or a ({m}, {m}) matrix"
+    a = _floats(value, name, what)
     if a.ndim == 0:
         M = a * np.eye(m)
     elif a.shape == (m,):
@@ -27,33 +50,25 @@ def as_matrix(value, m, name, positive_definite=True):
     elif a.shape == (m, m):
         M = a.copy()
     else:
-        raise DimensionError(
-            f"`{name}` must be a scalar, a length-{m} vector or an "
-            f"({m}, {m}) matrix, got shape {a.shape}")
-    if not np.all(np.isfinite(M)):
-        raise DimensionError(f"`{name}` must be finite, got {M.tolist()}")
+        _refuse(name, f"must be {what}, not of shape {a.shape}", value)
     if positive_definite:
         if not np.allclose(M, M.T, rtol=0, atol=1e-12 * max(1, abs(M).max())):
-            raise DimensionError(f"`{name}` must be symmetric, got "
-                                 f"{M.tolist()}; use (M + M.T) / 2")
-        if np.linalg.eigvalsh(M).min() <= 0:
-            raise DimensionError(
-                f"`{name}` must be positive definite, got eigenvalues "
-                f"{np.linalg.eigvalsh(M).tolist()}")
+            _refuse(name, "must be symmetric (use (M + M.T) / 2)", value)
+        eig = np.linalg.eigvalsh(M)
+        if eig.min() <= 0:
+            _refuse(name, f"must be positive definite (its eigenvalues are "
+                    f"{eig.tolist()})", value)
     return M
 
 
 def as_vector(value, m, name, positive=False):
     """A scalar (broadcast) or a length-m vector, as an (m,) float array."""
-    a = _floats(value, name, f"a scalar or a length-{m} vector")
+    what = f"a scalar or a length-{m} vector"
+    a = _floats(value, name, what)
     if a.ndim == 0:
         a = np.full(m, float(a))
     if a.shape != (m,):
-        raise DimensionError(f"`{name}` must be a scalar or a length-{m} "
-                             f"vector, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise DimensionError(f"`{name}` must be finite, got {a.tolist()}")
+        _refuse(name, f"must be {what}, not of shape {a.shape}", value)
     if positive and np.any(a <= 0):
-        raise DimensionError(f"every entry of `{name}` must be > 0, got "
-                             f"{a.tolist()}")
+        _refuse(name, "must be > 0 (every entry)", value)
     return a.copy()

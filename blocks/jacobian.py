@@ -39,8 +39,11 @@ import warnings
 import numpy as np
 import control as ct
 
+from masndo.errors import SettingsError
+from masndo.loop import control_adapter as _ct
+
 __all__ = ["block_jacobian", "mark_complex_step", "set_jacobian",
-           "central_difference_jacobian", "METHODS"]
+           "jacobian_method", "central_difference_jacobian", "METHODS"]
 
 METHODS = ("exact", "directional-derivative", "complex-step",
            "central-difference")
@@ -52,17 +55,26 @@ _AGREE = 1e-6          # complex step accepted for an unmarked block
 
 def mark_complex_step(sys):
     """Mark `sys` as linearisable by complex step (its update and output
-    functions accept complex arguments); returns `sys`."""
-    sys.jacobian_method = "complex-step"
+    functions accept complex arguments); returns `sys`.  The mark is kept
+    in `masndo.loop.control_adapter.facts`, not on the block."""
+    _ct.facts(sys)["jacobian_method"] = "complex-step"
     return sys
 
 
 def set_jacobian(sys, jacobian):
     """Give `sys` a closed-form Jacobian ``jacobian(t, x, u) -> (A, B, C,
-    D)``; returns `sys`."""
-    sys.jacobian = jacobian
-    sys.jacobian_method = "exact"
+    D)``; returns `sys`.  Kept in `masndo.loop.control_adapter.facts`."""
+    known = _ct.facts(sys)
+    known["jacobian"] = jacobian
+    known["jacobian_method"] = "exact"
     return sys
+
+
+def jacobian_method(sys):
+    """How `sys` was declared linearisable (``"exact"``,
+    ``"complex-step"``, ``"central-difference"`` once its complex step
+    failed its check), or None for a block masndo does not know."""
+    return _ct.fact(sys, "jacobian_method", inherited=True)
 
 
 def block_jacobian(sys, t, x, u, method="auto"):
@@ -84,15 +96,16 @@ def block_jacobian(sys, t, x, u, method="auto"):
         return (*central_difference_jacobian(sys, t, x, u),
                 "central-difference")
     if method != "auto":
-        raise ValueError(f"`method` must be 'auto' or 'central-difference',"
-                         f" not {method!r}")
+        raise SettingsError(f"`method` must be 'auto' or "
+                            f"'central-difference', not {method!r}")
     if isinstance(sys, ct.StateSpace):
         return (np.asarray(sys.A, float), np.asarray(sys.B, float),
                 np.asarray(sys.C, float), np.asarray(sys.D, float), "exact")
     if sys.nstates == 0 and sys.ninputs == 0:
         return (*_empty(sys), "exact")
-    if callable(getattr(sys, "jacobian", None)):
-        A, B, C, D = sys.jacobian(t, x, u)
+    closed_form = _ct.fact(sys, "jacobian")
+    if callable(closed_form):
+        A, B, C, D = closed_form(t, x, u)
         return A, B, C, D, "exact"
     if callable(getattr(sys, "jacobians", None)) and \
             getattr(sys, "provides_directional_derivative", False):
@@ -100,17 +113,18 @@ def block_jacobian(sys, t, x, u, method="auto"):
         if J is not None:
             return (*J, "directional-derivative")
     J = _complex_step(sys, t, x, u)
-    if getattr(sys, "jacobian_method", None) == "complex-step" and \
-            J is not None and getattr(sys, "_complex_step_checked", False):
+    known = _ct.facts(sys)
+    marked = jacobian_method(sys) == "complex-step"
+    if marked and J is not None and known.get("complex_step_checked"):
         return (*J, "complex-step")
     K = central_difference_jacobian(sys, t, x, u)
-    if getattr(sys, "jacobian_method", None) == "complex-step":
+    if marked:
         # a marked block runs user code too (its model, a NonlinearGain):
         # checked against central differences once
         ok = J is not None and _agree(J, K)
-        sys._complex_step_checked = ok
+        known["complex_step_checked"] = ok
         if not ok:
-            sys.jacobian_method = "central-difference"
+            known["jacobian_method"] = "central-difference"
         return (*(J if ok else K), "complex-step" if ok else
                 "central-difference")
     if J is not None and _agree(J, K):
@@ -133,11 +147,11 @@ def _functions(sys, t):
     nx = sys.nstates
 
     def f(v):
-        return np.asarray(sys._rhs(t, v[:nx], v[nx:])).reshape(-1) \
+        return np.asarray(_ct.update(sys, t, v[:nx], v[nx:])).reshape(-1) \
             if nx else np.zeros(0)
 
     def h(v):
-        return np.asarray(sys._out(t, v[:nx], v[nx:])).reshape(-1)
+        return np.asarray(_ct.output(sys, t, v[:nx], v[nx:])).reshape(-1)
 
     return f, h
 

@@ -18,6 +18,7 @@ import control as ct
 from masndo.blocks.gains import as_matrix, as_vector
 from masndo.blocks.jacobian import mark_complex_step
 from masndo.blocks.signals import vec
+from masndo.errors import DimensionError
 
 __all__ = ["LinearGain", "NonlinearGain", "ndo_block", "ndo_initial_state",
            "null_observer"]
@@ -30,7 +31,8 @@ class LinearGain:
         L = np.asarray(L, dtype=float)
         m = m if m is not None else (L.shape[0] if L.ndim else None)
         if m is None:
-            raise ValueError("LinearGain: give `m` when `L` is a scalar")
+            raise DimensionError("LinearGain: give `m` when `L` is a "
+                                 "scalar")
         self.m = m
         self.L_matrix = as_matrix(L, m, "L", positive_definite=False)
         self.p = as_vector(p, m, "p")

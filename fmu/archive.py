@@ -22,7 +22,7 @@ from pathlib import Path
 import fmpy
 from fmpy.model_description import read_model_description
 
-from masndo.errors import FMUError
+from masndo.errors import FMUError, SettingsError
 
 __all__ = ["SUPPORTED_FMI_VERSIONS", "PLATFORM", "UNZIP_PREFIX",
            "check_fmu", "extract_fmu", "remove_folder"]
@@ -64,8 +64,8 @@ def check_fmu(path, kind="ModelExchange"):
         binary problems are reported together when both occur.
     """
     if kind not in _KINDS:
-        raise ValueError(f"`kind` must be one of {sorted(_KINDS)}, "
-                         f"not {kind!r}")
+        raise SettingsError(f"`kind` must be one of {sorted(_KINDS)}, "
+                            f"not {kind!r}")
     path = Path(path)
     where = f"FMU file '{path}'"
     if not path.exists():

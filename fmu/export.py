@@ -49,6 +49,8 @@ import numpy as np
 
 from masndo.errors import FMUError, ModelError
 from masndo.fmu import codegen
+from masndo.io.outdir import (OutputDirectoryError, atomic_file,
+                              check_writable)
 
 __all__ = ["export_fmu", "model_description_xml", "fmu_variables",
            "DEFAULT_CS_STEP", "RUNTIME_FILES"]
@@ -113,6 +115,10 @@ def export_fmu(model, path, params=None, cs_step=DEFAULT_CS_STEP, *,
     if os.path.isdir(path):
         raise FMUError(f"`path` {path!r} is a directory; give a file name "
                        f"ending in .fmu")
+    try:                                 # before compiling anything
+        check_writable(path, what="`path`")
+    except OutputDirectoryError as exc:
+        raise FMUError(str(exc)) from None
     platform, ext = _platform()
     compiler = _find_compiler(cc)
 
@@ -131,26 +137,20 @@ def export_fmu(model, path, params=None, cs_step=DEFAULT_CS_STEP, *,
         _write(os.path.join(docdir, "_main.html"),
                _documentation(spec, platform, ext))
 
-        tmp = None
         try:
-            fd, tmp = tempfile.mkstemp(prefix=".masndo-",
-                                       suffix=".fmu.part", dir=parent)
-            os.close(fd)
-            _zip(work, tmp)
-            problems = _validate(tmp)
-            if problems:
-                raise FMUError(problems, header=(
-                    f"internal error: the FMU of model {spec.model.name!r} "
-                    f"does not pass fmpy.validate_fmu (please report):"))
-            os.replace(tmp, path)
-        except BaseException as exc:
-            if tmp is not None and os.path.exists(tmp):
-                os.unlink(tmp)
-            if isinstance(exc, OSError):
-                raise FMUError(f"could not write {path!r}: {exc}; check "
-                               f"that its directory is writable and has "
-                               f"space") from None
-            raise
+            with atomic_file(path, binary=True) as fh:
+                _zip(work, fh)
+                fh.flush()
+                problems = _validate(fh.name)
+                if problems:
+                    raise FMUError(problems, header=(
+                        f"internal error: the FMU of model "
+                        f"{spec.model.name!r} does not pass "
+                        f"fmpy.validate_fmu (please report):"))
+        except OSError as exc:
+            raise FMUError(f"could not write {path!r}: {exc}; check "
+                           f"that its directory is writable and has "
+                           f"space") from None
     return path
 
 

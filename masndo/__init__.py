@@ -9,16 +9,13 @@ The public API::
 and one `Agent` per node; `simulate` runs it through
 `control.input_output_response`; `load_scenario` reads a TOML scenario.
 Blocks live in `masndo.blocks`, agent models in `masndo.models`.
+
+``import masndo`` itself is light: each public name is imported from its
+module on first use (PEP 562), so the command line starts without loading
+python-control, NumPy or SciPy.
 """
 
-from masndo.errors import (
-    DimensionError, GraphError, MasndoError, ModelError, ScenarioError,
-    SimulationError)
-from masndo.loop.graph import Topology
-from masndo.loop.metrics import METRIC_KEYS, compute_metrics
-from masndo.loop.network import Agent, ClosedLoop, Network
-from masndo.io.scenario import Scenario, load_scenario, parse_scenario
-from masndo.loop.simulate import SimulationResult, simulate
+from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
 
@@ -28,3 +25,52 @@ __all__ = [
     "compute_metrics", "METRIC_KEYS", "MasndoError", "ModelError",
     "GraphError", "DimensionError", "ScenarioError", "SimulationError",
 ]
+
+#: The module each public name is imported from on first use.
+_SOURCES = {
+    "MasndoError": "masndo.errors", "ModelError": "masndo.errors",
+    "GraphError": "masndo.errors", "DimensionError": "masndo.errors",
+    "ScenarioError": "masndo.errors", "SimulationError": "masndo.errors",
+    "Topology": "masndo.loop.graph",
+    "METRIC_KEYS": "masndo.loop.metrics",
+    "compute_metrics": "masndo.loop.metrics",
+    "Agent": "masndo.loop.network", "ClosedLoop": "masndo.loop.network",
+    "Network": "masndo.loop.network",
+    "Scenario": "masndo.io.scenario", "load_scenario": "masndo.io.scenario",
+    "parse_scenario": "masndo.io.scenario",
+    "SimulationResult": "masndo.loop.simulate",
+    "simulate": "masndo.loop.simulate",
+}
+
+#: Subpackages and modules reachable as attributes (``masndo.blocks``, ...),
+#: imported on first use as well.
+_SUBMODULES = frozenset({
+    "analysis", "blocks", "cli", "errors", "fast", "fmu", "io", "loop",
+    "models", "progress", "studies"})
+
+if TYPE_CHECKING:                                   # pragma: no cover
+    from masndo.errors import (
+        DimensionError, GraphError, MasndoError, ModelError, ScenarioError,
+        SimulationError)
+    from masndo.io.scenario import Scenario, load_scenario, parse_scenario
+    from masndo.loop.graph import Topology
+    from masndo.loop.metrics import METRIC_KEYS, compute_metrics
+    from masndo.loop.network import Agent, ClosedLoop, Network
+    from masndo.loop.simulate import SimulationResult, simulate
+
+
+def __getattr__(name):
+    """Import a public name from its module on first use (PEP 562)."""
+    import importlib
+    if name in _SUBMODULES:
+        return importlib.import_module(f"masndo.{name}")
+    source = _SOURCES.get(name)
+    if source is None:
+        raise AttributeError(f"module 'masndo' has no attribute {name!r}")
+    value = getattr(importlib.import_module(source), name)
+    globals()[name] = value                         # later lookups: direct
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__) | _SUBMODULES)

@@ -17,9 +17,14 @@
     masndo sweep-report DIR [--metric M] the sweep's figures and best settings
 
 ``SCENARIO`` is a TOML file or the name of a shipped scenario (``paper``).
-Any masndo error (a bad scenario file, a bad graph, a simulation that blows
-up) prints ``masndo: error: <message>`` on stderr and exits with status 2,
-having written nothing.  Long runs show progress on stderr.
+Any masndo error (a bad scenario file, a bad graph, a bad option value, a
+simulation that blows up) and any file or folder named on the command line
+that cannot be read or written prints ``masndo: error: <message>`` on
+stderr (a list of problems follows, one per indented line) and exits with
+status 2, having written nothing.  Every command that writes checks that
+its output can be written before it computes anything.  Long runs show
+progress on stderr; output into a pipe closed early (``| head``) ends
+quietly with status 1.
 """
 
 import argparse
@@ -27,18 +32,39 @@ import json
 import os
 import sys
 
-import numpy as np
-
 __all__ = ["main", "build_parser"]
 
 _EXIT_ERROR = 2
+
+# The parser is built from light constants so that `masndo --version` and
+# `masndo --help` load neither python-control nor NumPy; tests/test_cli.py
+# checks that each equals the value of the module it stands for.
+
+#: `masndo.blocks.PROTOCOLS`.
+PROTOCOLS = ("corrected", "paper")
+#: `masndo.io.scenario.SHIPPED`.
+SHIPPED = ("paper",)
+#: `masndo.io.scenario.ENGINES`.
+ENGINES = ("auto", "interconnect", "fused")
+#: `masndo.fmu.export.DEFAULT_CS_STEP` (seconds).
+DEFAULT_CS_STEP = 0.001
+#: The default ``--metric`` of ``sweep-report``, one of
+#: `masndo.loop.metrics.METRIC_KEYS`.
+DEFAULT_METRIC = "tracking_error_max_after"
+
+#: The operating-system errors on a file or folder the user named, reported
+#: like a masndo error (one message, exit status 2) rather than a traceback.
+_FILE_ERRORS = (FileNotFoundError, PermissionError, IsADirectoryError,
+                NotADirectoryError)
+
+#: How the positional arguments are named in messages.
+_POSITIONAL = {"scenario": "SCENARIO", "model": "MODEL", "fmu": "FILE.fmu",
+               "sweep": "SWEEP.toml", "dir": "DIR"}
 
 
 def build_parser():
     """The `argparse.ArgumentParser` of the ``masndo`` command."""
     from masndo import __version__
-    from masndo.blocks import PROTOCOLS
-    from masndo.io.scenario import SHIPPED
 
     parser = argparse.ArgumentParser(
         prog="masndo",
@@ -88,7 +114,7 @@ def build_parser():
                    help="override the scenario's protocol")
     p.add_argument("--no-ndo", action="store_true",
                    help="run without the disturbance observers (Dhat = 0)")
-    p.add_argument("--engine", choices=("auto", "interconnect", "fused"),
+    p.add_argument("--engine", choices=ENGINES,
                    default="auto",
                    help="interconnect: the python-control blocks; fused: "
                         "the same loop as one compiled right-hand side and "
@@ -136,8 +162,8 @@ def build_parser():
                    help="a parameter's start value, e.g. --param c=0.2 "
                         "(repeatable; defaults: the model's)")
     p.add_argument("--cs-step", type=float, default=None, metavar="H",
-                   help="the Co-Simulation RK4 sub-step in seconds "
-                        "(default: 0.001)")
+                   help=f"the Co-Simulation RK4 sub-step in seconds "
+                        f"(default: {DEFAULT_CS_STEP:g})")
     p.set_defaults(func=_cmd_export_fmu)
 
     p = sub.add_parser(
@@ -265,8 +291,9 @@ def build_parser():
         "sweep", help="a parameter sweep or Monte Carlo study on Dask",
         description="Run the runs of a sweep file (a base scenario plus "
                     "[grid], [zip] and [random] parameters; see "
-                    "masndo.studies.sweeps.spec) on an embedded Dask LocalCluster, "
-                    "or on an existing cluster with --scheduler.  Each "
+                    "masndo.studies.sweeps.spec) on an embedded Dask "
+                    "LocalCluster, or on an existing cluster with "
+                    "--scheduler.  Each "
                     "run's row (parameters, metrics, status, error) goes "
                     "to DIR/results.csv as its task finishes; re-running "
                     "the same command skips the runs already there.")
@@ -298,9 +325,9 @@ def build_parser():
                     "parameters with failed runs marked, and report.md "
                     "with the best settings.")
     p.add_argument("dir", help="a folder written by `masndo sweep`")
-    p.add_argument("--metric", default="tracking_error_max_after",
-                   help="the metric to rank and map (default "
-                        "tracking_error_max_after)")
+    p.add_argument("--metric", default=DEFAULT_METRIC,
+                   help=f"the metric to rank and map (default "
+                        f"{DEFAULT_METRIC})")
     p.add_argument("--best", type=int, default=10, metavar="K",
                    help="rows in the best-settings table (default 10)")
     p.set_defaults(func=_cmd_sweep_report)
@@ -309,6 +336,11 @@ def build_parser():
 
 def main(argv=None):
     """Run the command line; returns the exit status.
+
+    A masndo error, or a file or folder the user named that cannot be read
+    or written, prints ``masndo: error: <message>`` on stderr and returns
+    2; a closed output pipe (``masndo check paper --json | head -1``) ends
+    quietly.
 
     Parameters
     ----------
@@ -319,18 +351,98 @@ def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args) or 0
+        status = args.func(args) or 0
+        sys.stdout.flush()              # a closed pipe fails here, not at exit
+        return status
+    except BrokenPipeError:
+        _silence_stdout()
+        return 1
     except MasndoError as exc:
-        print(f"masndo: error: {exc}", file=sys.stderr)
+        _print_error(str(exc) or type(exc).__name__)
+        return _EXIT_ERROR
+    except _FILE_ERRORS as exc:
+        if exc.filename is None:        # not about a path: a bug, show it
+            raise
+        _print_error(_file_message(exc, args))
         return _EXIT_ERROR
     except KeyboardInterrupt:
         print("masndo: interrupted", file=sys.stderr)
         return 130
 
 
+def _print_error(message):
+    """``masndo: error: <first line>``, then any problem list, one problem
+    per indented line."""
+    if message.startswith("  - "):              # a list without a header
+        count = sum(ln.startswith("  - ") for ln in message.splitlines())
+        message = f"{count} problems:\n{message}"
+    print(f"masndo: error: {message}", file=sys.stderr)
+
+
+def _silence_stdout():
+    """After a `BrokenPipeError`: point stdout at devnull so that the
+    interpreter's final flush does not fail again (as the Python docs
+    recommend for SIGPIPE)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass                            # stdout is not a file (captured)
+
+
+def _file_message(exc, args):
+    """One line for an `OSError` on a path: which argument, which path,
+    what is wrong and what to do."""
+    path = os.fsdecode(exc.filename)
+    label = _argument_of(path, args)
+    where = f"{label} {path!r}" if label else repr(path)
+    if isinstance(exc, FileNotFoundError):
+        what, fix = ("does not exist (or a folder above it does not)",
+                     "check the path")
+    elif isinstance(exc, PermissionError):
+        what, fix = ("cannot be accessed: permission denied",
+                     "choose a path you may read and write, or change its "
+                     "permissions")
+    elif isinstance(exc, IsADirectoryError):
+        what, fix = "is a folder where a file is expected", "give a file"
+    else:
+        what, fix = ("has a part that is a file where a folder is expected",
+                     "give a path whose parents are folders")
+    return f"{where}: {what} ({exc.strerror}); {fix}"
+
+
+def _argument_of(path, args):
+    """The option (``--out``) or positional argument (``SCENARIO``) whose
+    value is `path` or a folder holding it; None if none is."""
+    target = os.path.abspath(path)
+    for dest, value in sorted(vars(args).items()):
+        if not isinstance(value, str) or not value or dest == "command":
+            continue
+        mine = os.path.abspath(value)
+        if target == mine or target.startswith(mine.rstrip(os.sep) + os.sep):
+            return _POSITIONAL.get(dest, "--" + dest.replace("_", "-"))
+    return None
+
+
+def _check_workers(workers):
+    """Refuse ``--workers`` below 1 (None: the command's default)."""
+    from masndo.errors import SettingsError
+    if workers is not None and workers < 1:
+        raise SettingsError(f"--workers {workers}: give at least 1 worker "
+                            f"process, e.g. --workers 2")
+
+
+def _check_out(path, what="--out"):
+    """Refuse an output path that cannot be written, before any work."""
+    from masndo.io.outdir import check_writable
+    check_writable(path, what)
+
+
 # -- commands -----------------------------------------------------------------
 
 def _cmd_reproduce(args):
+    _check_workers(args.workers)
+    _check_out(args.out)
     from masndo.studies.reproduce import reproduce
     rep = reproduce(args.out, progress=not args.quiet, workers=args.workers)
     print(f"wrote {os.path.abspath(args.out)} "
@@ -342,12 +454,13 @@ def _cmd_reproduce(args):
 
 
 def _cmd_simulate(args):
-    from masndo.errors import ScenarioError
-    from masndo.io.scenario import load_scenario
+    from masndo.errors import SettingsError
     out = os.path.abspath(args.out)
     if os.path.exists(out) and not os.path.isdir(out):
-        raise ScenarioError(f"`--out` {args.out!r} exists and is not a "
+        raise SettingsError(f"--out {args.out!r} exists and is not a "
                             f"directory; give a directory path")
+    _check_out(args.out)
+    from masndo.io.scenario import load_scenario
     sc = load_scenario(args.scenario)
     sc = sc.with_options(protocol=args.protocol,
                          use_ndo=False if args.no_ndo else None)
@@ -401,32 +514,38 @@ def _cmd_models(args):
 
 
 def _key_values(items, flag, example):
-    """``["k=v", ...]`` of a repeatable option as ``{k: float(v)}``."""
-    from masndo.errors import FMUError
-    out = {}
+    """``["k=v", ...]`` of a repeatable option as ``{k: float(v)}``; every
+    bad item is listed."""
+    from masndo.errors import SettingsError
+    out, problems = {}, []
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
-            raise FMUError(f"{flag} {item!r} must be NAME=VALUE, e.g. "
-                           f"{flag} {example}")
+            problems.append(f"{flag} {item!r} must be NAME=VALUE, e.g. "
+                            f"{flag} {example}")
+            continue
         try:
             out[key.strip()] = float(value)
         except ValueError:
-            raise FMUError(f"{flag} {item!r}: the value {value!r} is not a"
-                           f" number; e.g. {flag} {example}") from None
+            problems.append(f"{flag} {item!r}: the value {value!r} is not "
+                            f"a number; e.g. {flag} {example}")
+    if problems:
+        raise SettingsError(problems, header=None if len(problems) == 1
+                            else f"{len(problems)} bad {flag} values:")
     return out
 
 
 def _select_agents(net, agents, scenario, model=None):
     """The agents named by ``--agents A1,A2``; without it, every agent of
     `model` (or every agent if `model` is None)."""
-    from masndo.errors import FMUError
+    from masndo.errors import FMUError, UnknownNameError
     if agents:
         chosen = [a.strip() for a in agents.split(",") if a.strip()]
         unknown = [a for a in chosen if a not in net.names]
         if unknown:
-            raise FMUError(f"--agents: no agent(s) {unknown} in scenario "
-                           f"{scenario!r}; its agents are {net.names}")
+            raise UnknownNameError(f"--agents: no agent(s) {unknown} in "
+                                   f"scenario {scenario!r}; its agents are "
+                                   f"{net.names}")
         return chosen
     if model is None:
         return list(net.names)
@@ -439,8 +558,9 @@ def _select_agents(net, agents, scenario, model=None):
 
 
 def _cmd_export_fmu(args):
-    from masndo.fmu.export import DEFAULT_CS_STEP, export_fmu
     params = _key_values(args.param, "--param", "c=0.2")
+    _check_out(args.out)
+    from masndo.fmu.export import export_fmu
     cs_step = DEFAULT_CS_STEP if args.cs_step is None else args.cs_step
     path = export_fmu(args.model, args.out, params=params, cs_step=cs_step)
     print(f"wrote {path} (model {args.model!r}, FMI 2.0 Model Exchange and "
@@ -449,6 +569,7 @@ def _cmd_export_fmu(args):
 
 
 def _cmd_verify_fmu(args):
+    _check_tolerances(args)
     from masndo.fmu.archive import check_fmu
     from masndo.io.scenario import load_scenario
     from masndo.studies.verify import verify_swap
@@ -463,16 +584,39 @@ def _cmd_verify_fmu(args):
     return 0 if rep.passed else 1
 
 
+def _check_tolerances(args):
+    """``--tol`` >= 0, ``--rtol`` and ``--atol`` > 0 (every bad one)."""
+    import math
+    from masndo.errors import SettingsError
+    problems = [f"--{name} {value!r}: must be a finite number {rule}"
+                for name, value, rule, ok in (
+                    ("tol", args.tol, ">= 0", args.tol >= 0),
+                    ("rtol", args.rtol, "> 0", args.rtol > 0),
+                    ("atol", args.atol, "> 0", args.atol > 0))
+                if not (ok and math.isfinite(value))]
+    if problems:
+        raise SettingsError(problems, header=None if len(problems) == 1
+                            else f"{len(problems)} bad tolerances:")
+
+
 def _cmd_sample_study(args):
-    from masndo.errors import FMUError, MasndoError, ScenarioError
-    from masndo.studies.sample_study import sample_study
-    from masndo.io.scenario import load_scenario
+    from masndo.errors import FMUError, SettingsError
     try:
         steps = [float(h) for h in args.steps.split(",") if h.strip()]
     except ValueError:
-        raise ScenarioError(f"--steps {args.steps!r} must be numbers "
+        raise SettingsError(f"--steps {args.steps!r} must be numbers "
                             f"separated by commas, e.g. --steps "
                             f"0.001,0.002,0.005") from None
+    bad = [h for h in steps if not (h > 0 and h != float("inf"))]
+    if not steps or bad:
+        raise SettingsError(f"--steps {args.steps!r}: every step must be a "
+                            f"finite number of seconds > 0"
+                            + (f", found {bad}" if bad else "")
+                            + "; e.g. --steps 0.001,0.002,0.005")
+    _check_workers(args.workers)
+    _check_out(args.out)
+    from masndo.io.scenario import load_scenario
+    from masndo.studies.sample_study import sample_study
     sc = load_scenario(args.scenario)
     plants = {}
     start = _key_values(args.start, "--start", "cs_step=0.0005")
@@ -494,50 +638,62 @@ def _cmd_sample_study(args):
             os.path.abspath(args.fmu)
         plants = {a: spec for a in _select_agents(sc.network, args.agents,
                                                   sc.name)}
-    try:
-        study = sample_study(sc, steps, args.out, plants=plants,
-                             substeps=args.substeps, horizon=args.horizon,
-                             workers=args.workers, progress=not args.quiet)
-    except ValueError as exc:
-        if isinstance(exc, MasndoError):
-            raise
-        raise ScenarioError(str(exc)) from None
+    study = sample_study(sc, steps, args.out, plants=plants,
+                         substeps=args.substeps, horizon=args.horizon,
+                         workers=args.workers, progress=not args.quiet)
     with open(os.path.join(args.out, "sample_study.md")) as f:
         print(f.read())
     print(f"verdict: {study['verdict']['text']}")
     return 0
 
 
+#: The most linearisation times ``--times`` may ask for.
+_MAX_TIMES = 100_000
+
+
 def _parse_times(text):
-    from masndo.errors import ScenarioError
+    """``--times`` as a sorted array of distinct times (s)."""
+    import math
+    import numpy as np
+    from masndo.errors import SettingsError
+    form = (f"--times {text!r} must be numbers separated by commas "
+            f"(0,1,2.5) or START:STOP:STEP with STEP > 0 and STOP >= START "
+            f"(0:20:0.1)")
     try:
-        if ":" in text:
-            start, stop, step = (float(v) for v in text.split(":"))
-            if step <= 0 or stop < start:
-                raise ValueError
-            n = int(np.floor((stop - start) / step + 1e-9))
-            times = start + step * np.arange(n + 1)     # none past STOP
-        else:
-            times = np.array([float(v) for v in text.split(",") if v.strip()])
+        values = [float(v) for v in text.split(":" if ":" in text else ",")
+                  if v.strip() or ":" in text]
     except ValueError:
-        raise ScenarioError(f"--times {text!r} must be numbers separated by "
-                            f"commas (0,1,2.5) or START:STOP:STEP with "
-                            f"STEP > 0 and STOP >= START (0:20:0.1)") \
-            from None
-    if times.size == 0 or np.any(times < 0) or not np.all(np.isfinite(times)):
-        raise ScenarioError(f"--times {text!r}: give one or more times >= 0")
+        raise SettingsError(form) from None
+    if not all(map(math.isfinite, values)):
+        raise SettingsError(f"--times {text!r}: every number must be "
+                            f"finite")
+    if ":" in text:
+        if len(values) != 3 or not (values[2] > 0 and values[1] >= values[0]):
+            raise SettingsError(form)
+        start, stop, step = values
+        n = math.floor((stop - start) / step + 1e-9)
+        if n + 1 > _MAX_TIMES:
+            raise SettingsError(f"--times {text!r} asks for {n + 1} times; "
+                                f"give at most {_MAX_TIMES} (a larger STEP)")
+        times = start + step * np.arange(n + 1)         # none past STOP
+    else:
+        times = np.array(values)
+    if times.size == 0 or np.any(times < 0):
+        raise SettingsError(f"--times {text!r}: give one or more times >= 0")
     return np.unique(times)
 
 
 def _cmd_linearize(args):
     import shutil
+    times = _parse_times(args.times)
+    _check_out(args.out)
+    import numpy as np
     from masndo.errors import ScenarioError
     from masndo.analysis.linearize import linearize_along
     from masndo.io.outdir import OutputDirectory
     from masndo.io.plot import plot_eigenvalues, save_figure
     from masndo.io.scenario import load_scenario
     from masndo.loop.simulate import simulate
-    times = _parse_times(args.times)
     target = OutputDirectory(args.out, "masndo linearize",
                              "linearization.json")
     sc = load_scenario(args.scenario).with_options(
@@ -586,33 +742,35 @@ def _cmd_linearize(args):
 
 
 def _cmd_bench(args):
-    from masndo.studies.bench import run_bench
-    from masndo.errors import ScenarioError
+    from masndo.errors import SettingsError
     try:
         sizes = [int(v) for v in args.sizes.split(",") if v.strip()]
     except ValueError:
-        raise ScenarioError(f"--sizes {args.sizes!r} must be integers "
+        raise SettingsError(f"--sizes {args.sizes!r} must be integers "
                             f"separated by commas, e.g. 10,100,1000") \
             from None
     if not sizes or min(sizes) < 3:
-        raise ScenarioError(f"--sizes {args.sizes!r}: every ring needs at "
+        raise SettingsError(f"--sizes {args.sizes!r}: every ring needs at "
                             f"least 3 agents")
     if args.runs < 0 or not args.horizon > 3.0:
-        raise ScenarioError("--runs must be >= 0 and --horizon > 3 s (the "
+        raise SettingsError("--runs must be >= 0 and --horizon > 3 s (the "
                             "metrics start at t = 3 s)")
+    from masndo.studies.bench import run_bench
     run_bench(sizes, args.runs, args.horizon)
     return 0
 
 
 def _cmd_sweep(args):
-    from masndo.studies.sweeps import load_sweep, run_sweep
-    from masndo.studies.sweeps.spec import SweepError
+    from masndo.errors import SettingsError
     if args.scheduler is not None and args.workers is not None:
-        raise SweepError("give --workers (a local cluster) or --scheduler "
-                         "(an existing one), not both")
+        raise SettingsError("give --workers (a local cluster) or "
+                            "--scheduler (an existing one), not both")
     if not args.connect_timeout > 0:
-        raise SweepError(f"--connect-timeout {args.connect_timeout}: must "
-                         f"be > 0 seconds")
+        raise SettingsError(f"--connect-timeout {args.connect_timeout}: "
+                            f"must be > 0 seconds")
+    _check_workers(args.workers)
+    _check_out(args.out)
+    from masndo.studies.sweeps import load_sweep, run_sweep
     sweep = load_sweep(args.sweep)
     workers = args.workers if args.workers is not None else \
         (os.cpu_count() or 1)
@@ -628,6 +786,7 @@ def _cmd_sweep(args):
 
 
 def _cmd_sweep_report(args):
+    _check_out(os.path.join(args.dir, "report"), "the report folder of DIR")
     from masndo.studies.sweeps.report import write_report
     path = write_report(args.dir, metric=args.metric, best=args.best)
     print(f"wrote {path}")

@@ -8,6 +8,8 @@ find and raise once; the problems are kept on the exception as data.
 __all__ = [
     "MasndoError", "ModelError", "GraphError", "ScenarioError",
     "DimensionError", "SimulationError", "FMUError", "FMICallError",
+    "SettingsError", "SettingsTypeError", "UnknownNameError",
+    "ResourceError", "InputFileError", "ClusterError", "BlockError",
 ]
 
 
@@ -40,8 +42,58 @@ class DimensionError(_ProblemsError, ValueError):
     """Arrays of the wrong shape (initial states, gains, disturbances)."""
 
 
+class BlockError(_ProblemsError, ValueError):
+    """Blocks that cannot be wired into a loop: a signal published by two
+    blocks, an input that reads a signal no block publishes, a signal name
+    not of the form ``name[i]``."""
+
+
 class ScenarioError(_ProblemsError, ValueError):
     """A scenario file that is not valid; ``problems`` lists each key."""
+
+
+class SettingsError(_ProblemsError, ValueError):
+    """A keyword argument or command-line option with a bad value (a
+    solver method, a step, a list of times, a number of workers)."""
+
+
+class SettingsTypeError(_ProblemsError, TypeError):
+    """A keyword argument of the wrong type (e.g. a plant that is neither
+    an FMU path nor a plant specification)."""
+
+
+class UnknownNameError(_ProblemsError, KeyError):
+    """A name that does not exist: an agent, a block, an output signal, a
+    model.  Its message prints as written (not quoted as `KeyError`'s)."""
+
+    def __str__(self):
+        return Exception.__str__(self)
+
+
+class ResourceError(MasndoError, MemoryError):
+    """A problem too large to build or run here (e.g. a closed loop whose
+    interconnection would not fit in memory), refused from its sizes."""
+
+
+class InputFileError(MasndoError, OSError):
+    """A file or folder the user named that cannot be read or written
+    (missing, a folder where a file is expected, no permission).
+
+    ``path`` is the file or folder, ``reason`` the operating system's
+    reason (e.g. ``'No such file or directory'``).
+    """
+
+    def __init__(self, message, path=None, reason=None):
+        self.path, self.reason = path, reason
+        super().__init__(message)
+
+    def __str__(self):
+        return Exception.__str__(self)
+
+
+class ClusterError(MasndoError, RuntimeError):
+    """A Dask cluster that cannot run the jobs: no scheduler answers, it
+    has no worker, or its workers do not run this masndo."""
 
 
 class SimulationError(MasndoError, RuntimeError):

@@ -20,6 +20,9 @@ import control as ct
 import pytest
 
 import masndo
+# `import masndo` is lazy (PEP 562) and no longer loads its submodules;
+# several tests reach masndo.io.scenario as an attribute of `masndo`.
+import masndo.io.scenario  # noqa: F401
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -205,3 +205,78 @@ def test_simulate_options_protocol_and_no_ndo(tmp_path):
     # (protocols.md, the documented defect): y_r[1](1 s) = cos 0.5 = 0.88
     assert abs(col["A2.y[1]"][-1]) < 0.05
     assert col["yr[1]"][-1] == pytest.approx(np.cos(0.5), abs=1e-9)
+
+
+# -- a light start, a closed pipe ---------------------------------------------
+
+HEAVY = ("control", "numpy", "scipy", "dask", "numba", "matplotlib")
+
+
+def test_version_and_help_import_nothing_heavy():
+    code = (
+        "import sys\n"
+        "from masndo.cli import main, build_parser\n"
+        "build_parser()\n"
+        "try:\n"
+        "    main(['--version'])\n"
+        "except SystemExit as exc:\n"
+        "    assert exc.code == 0, exc.code\n"
+        f"print(sorted(m for m in {HEAVY!r} if m in sys.modules))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines() == ["masndo 0.1.0", "[]"]
+
+
+def test_import_masndo_is_light_and_names_resolve_lazily():
+    code = (
+        "import sys, masndo\n"
+        f"print(sorted(m for m in {HEAVY!r} if m in sys.modules))\n"
+        "missing = [n for n in masndo.__all__ if n not in dir(masndo)]\n"
+        "print(missing)\n"
+        "masndo.Network\n"
+        "print('control' in sys.modules)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines() == ["[]", "[]", "True"]
+
+
+def test_lazy_public_names_are_the_modules_objects():
+    import importlib
+    import masndo
+    assert set(masndo._SOURCES) == set(masndo.__all__)
+    for name, source in masndo._SOURCES.items():
+        assert getattr(masndo, name) is getattr(
+            importlib.import_module(source), name), name
+    assert masndo.blocks is importlib.import_module("masndo.blocks")
+    with pytest.raises(AttributeError, match="no attribute 'Nope'"):
+        masndo.Nope
+
+
+def test_light_constants_equal_the_modules_they_stand_for():
+    from masndo import cli
+    from masndo.blocks import PROTOCOLS
+    from masndo.fmu.export import DEFAULT_CS_STEP
+    from masndo.io.scenario import ENGINES, SHIPPED
+    assert cli.PROTOCOLS == tuple(PROTOCOLS)
+    assert cli.SHIPPED == tuple(SHIPPED)
+    assert cli.ENGINES == tuple(ENGINES)
+    assert cli.DEFAULT_CS_STEP == DEFAULT_CS_STEP
+    assert cli.DEFAULT_METRIC in METRIC_KEYS
+
+
+def test_closed_pipe_ends_quietly():
+    """``masndo check paper --json | head -1``: the reader is gone before
+    masndo writes; no BrokenPipeError traceback, the exit status of a
+    closed pipe (1)."""
+    read, write = os.pipe()
+    os.close(read)                               # closed before any output
+    try:
+        r = subprocess.run([sys.executable, "-m", "masndo", "check", "paper",
+                            "--json"], stdout=write, stderr=subprocess.PIPE,
+                           text=True, timeout=300)
+    finally:
+        os.close(write)
+    assert r.stderr == ""
+    assert r.returncode == 1

@@ -14,6 +14,9 @@ import masndo
 from masndo.fast.compiled import codegen
 from masndo.fast.fused import FusedLoop
 
+#: the watchdog off: a window of 1 step, no minimum span, no ulps bound
+OFF = (1, 0.0, 0.0)
+
 _TEST_RHS = '''
 @nb.njit(cache=True)
 def rhs(t, x, out, args):
@@ -59,8 +62,8 @@ def test_dopri5_is_scipys_rk45(test_module, rtol):
     x0 = rng.normal(size=n)
     t_eval = np.linspace(0.0, 7.0, 701)
     atol = rtol * 1e-2
-    status, t_stop, Y, nfev, _ = test_module.integrate(
-        (0, M), x0, t_eval, 7.0, rtol, atol, np.inf)
+    status, t_stop, Y, nfev, _, _ = test_module.integrate(
+        (0, M), x0, t_eval, 7.0, rtol, atol, np.inf, *OFF)
     ref = _scipy(M, x0, t_eval, rtol, atol)
     assert status == 0 and t_stop == 7.0
     assert nfev == ref.nfev
@@ -85,8 +88,8 @@ def test_dopri5_meets_its_tolerance_against_the_analytic_solution(
     exact = np.column_stack([expm(M * t) @ (x0 - b) + a * np.sin(t) +
                              b * np.cos(t) for t in t_eval])
     for rtol in (1e-6, 1e-10):
-        _, _, Y, _, _ = test_module.integrate((0, M), x0, t_eval, 10.0, rtol,
-                                              rtol * 1e-2, np.inf)
+        _, _, Y, _, _, _ = test_module.integrate(
+            (0, M), x0, t_eval, 10.0, rtol, rtol * 1e-2, np.inf, *OFF)
         err = np.max(np.abs(Y - exact) / (rtol * 1e-2 + rtol * np.abs(exact)))
         assert err < 50, (rtol, err)
 
@@ -94,8 +97,9 @@ def test_dopri5_meets_its_tolerance_against_the_analytic_solution(
 def test_dopri5_stops_where_a_state_crosses_max_state(test_module):
     """x' = x^2, x(0) = 1: x = 1/(1 - t) reaches 1e6 at t = 1 - 1e-6."""
     t_eval = np.linspace(0.0, 2.0, 21)
-    status, t_stop, Y, _, _ = test_module.integrate(
-        (1, np.zeros((1, 1))), np.ones(1), t_eval, 2.0, 1e-8, 1e-10, 1e6)
+    status, t_stop, Y, _, _, _ = test_module.integrate(
+        (1, np.zeros((1, 1))), np.ones(1), t_eval, 2.0, 1e-8, 1e-10, 1e6,
+        *OFF)
     assert status == 1
     assert t_stop == pytest.approx(1 - 1e-6, rel=1e-7)
     reached = t_eval <= t_stop
@@ -105,10 +109,54 @@ def test_dopri5_stops_where_a_state_crosses_max_state(test_module):
 
 
 def test_dopri5_reports_a_step_too_small_on_nan(test_module):
-    status, t_stop, _, _, _ = test_module.integrate(
+    status, t_stop, _, _, _, _ = test_module.integrate(
         (2, np.zeros((1, 1))), np.ones(1), np.linspace(0, 1, 11), 1.0, 1e-6,
-        1e-8, 1e6)
+        1e-8, 1e6, *OFF)
     assert status == -1 and 0.4 < t_stop <= 0.5
+
+
+def test_dopri5_watchdog_pace_rule(test_module):
+    """x' = -k x with k = 1e6: RK45's stability bound keeps its steps near
+    3.3 / k (scipy's RK45 takes the same steps), so 100 steps cover about
+    3.3e-4 s.  A budget allowing a mean step of 1e-3 s over windows of 100
+    steps stops the run at the 100th step, at the time scipy's RK45 ends
+    its 100th step (to rounding)."""
+    M = -1e6 * np.eye(1)
+    t_eval = np.linspace(0.0, 1.0, 11)
+    status, t_stop, _, nfev, nsteps, mean = test_module.integrate(
+        (0, M), np.ones(1), t_eval, 1.0, 1e-6, 1e-8, np.inf, 100, 0.1, 0.0)
+    ts = []
+    solve_ivp(lambda t, x: M @ x + np.sin(t), (0, 1.0), np.ones(1),
+              rtol=1e-6, atol=1e-8,
+              events=lambda t, x: ts.append(t) or 1.0)
+    ts = np.array(ts)                   # the start, then each step's end
+    assert status == 2 and nsteps == 100
+    assert t_stop == pytest.approx(ts[100], rel=1e-9)
+    assert mean == pytest.approx((ts[100] - ts[0]) / 100, rel=1e-9)
+    assert 0.5 * 3.3e-6 < mean < 2 * 3.3e-6
+    # off, the same system runs to the end
+    status, t_stop, Y, nfev_off, _, _ = test_module.integrate(
+        (0, M), np.ones(1), t_eval, 0.01, 1e-6, 1e-8, np.inf, *OFF)
+    assert status == 0 and nfev_off > nfev
+
+
+def test_dopri5_watchdog_collapse_rule(test_module):
+    """x' = x^2 from 1 (x = 1/(1 - t)) with no max_state: the steps
+    shrink towards t = 1 until one is under the given units in the last
+    place of t (status 3), before the solver's own limit of 10 (status
+    -1); the collapsed step is returned and is below that bound."""
+    t_eval = np.linspace(0.0, 2.0, 21)
+    ulps = 1e6
+    status, t_stop, _, _, _, step = test_module.integrate(
+        (1, np.zeros((1, 1))), np.ones(1), t_eval, 2.0, 1e-8, 1e-10, np.inf,
+        1, 0.0, ulps)
+    assert status == 3
+    assert 0 < step < ulps * np.spacing(t_stop)
+    assert t_stop == pytest.approx(1.0, abs=1e-3)
+    status_off, _, _, _, _, _ = test_module.integrate(
+        (1, np.zeros((1, 1))), np.ones(1), t_eval, 2.0, 1e-8, 1e-10, np.inf,
+        *OFF)
+    assert status_off == -1
 
 
 def test_blow_ups_are_reported_at_the_same_time_on_both_backends(
@@ -182,7 +230,9 @@ def test_generated_modules_are_named_by_their_source(tmp_path, monkeypatch):
     fixed = codegen.load_module(src)
     with open(fixed.__file__) as fh:
         assert fh.read() == src
-    assert not list(tmp_path.glob("*.tmp"))
+    assert sorted(p.name for p in tmp_path.iterdir()
+                  if not p.name.startswith("__pycache__")) == sorted(
+        os.path.basename(f) for f in (path, other.__file__))  # no temporary
     # the level function is the model's F, G, DeltaF
     F = np.empty((2, 2))
     G = np.empty((2, 2, 2))

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import masndo
+from masndo.errors import DimensionError, SettingsError
 from masndo.fast.fused import FusedLoop
 
 from helpers import ring_network
@@ -95,7 +96,7 @@ def test_runs_agree_with_the_interconnect(paper_scenario, case, horizon):
 
 def test_swapped_plants_are_refused(paper_scenario, tmp_path):
     net = paper_scenario.network.with_plants({"A2": "plant.fmu"})
-    with pytest.raises(ValueError, match="agent A2 has a swapped plant.*"
+    with pytest.raises(SettingsError, match="agent A2 has a swapped plant.*"
                        "engine='interconnect'"):
         FusedLoop(net)
 
@@ -113,8 +114,7 @@ def test_interconnect_memory_estimate(paper_scenario):
         assert net.interconnect_bytes() == pytest.approx(actual, rel=0.05)
 
 
-def test_too_large_an_interconnect_is_refused_before_building():
-    import time
+def test_too_large_an_interconnect_is_refused_before_building(monkeypatch):
     from masndo.loop.closed_loop import check_interconnect_memory
     net = _ring("paper", N=300)
     need = net.interconnect_bytes()
@@ -122,10 +122,12 @@ def test_too_large_an_interconnect_is_refused_before_building():
         check_interconnect_memory(net, available=need / 2)
     check_interconnect_memory(net, available=need * 2)      # fits: fine
     big = _ring("paper", N=3000)               # ~310 GB of dense maps
-    t0 = time.perf_counter()
+
+    def built(self, *args, **kw):
+        raise AssertionError("the blocks were built before the refusal")
+    monkeypatch.setattr(type(big), "blocks", built)   # refused, nothing built
     with pytest.raises(MemoryError, match="3000 agents.*GB"):
         big.closed_loop()
-    assert time.perf_counter() - t0 < 30        # refused, nothing built
 
 
 def test_engines_from_a_scenario(paper_scenario, tmp_path):
@@ -222,12 +224,12 @@ def test_batch_refuses_different_leaders_and_protocols(paper_scenario):
     from masndo.fast.batch import simulate_batch
     a = paper_scenario.network
     b = paper_scenario.with_options(protocol="paper").network
-    with pytest.raises(ValueError, match="same protocol"):
+    with pytest.raises(SettingsError, match="same protocol"):
         simulate_batch([a, b], horizon=1.0)
     c = _ring("paper", N=4)
-    with pytest.raises(ValueError, match="same leader"):
+    with pytest.raises(SettingsError, match="same leader"):
         simulate_batch([a, c], horizon=1.0)
-    with pytest.raises(ValueError, match="`networks` is empty"):
+    with pytest.raises(SettingsError, match="`networks` is empty"):
         simulate_batch([], horizon=1.0)
 
 
@@ -286,11 +288,11 @@ def test_sparse_and_mixed_model_networks_are_fused_exactly():
 
 def test_fused_simulate_refuses_bad_settings(paper_scenario):
     fused = FusedLoop(paper_scenario.network)
-    with pytest.raises(ValueError, match="must divide `horizon`"):
+    with pytest.raises(SettingsError, match="must divide `horizon`"):
         fused.simulate(horizon=1.0, dt=0.3)
-    with pytest.raises(ValueError, match="`method` must be one of"):
+    with pytest.raises(SettingsError, match="`method` must be one of"):
         fused.simulate(horizon=1.0, method="Euler")
-    with pytest.raises(ValueError, match="fused layout"):
+    with pytest.raises(DimensionError, match="fused layout"):
         fused.simulate(horizon=1.0, X0=np.zeros(3))
 
 

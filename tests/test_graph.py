@@ -29,9 +29,9 @@ def test_non_square_adjacency_is_refused():
 def test_non_symmetric_adjacency_is_refused():
     A = PATH.copy()
     A[0, 1] = 2.0
-    msg = refused(A)
-    assert "symmetric" in msg and "a[0,1] = 2.0" in msg and "a[1,0] = 1.0" \
-        in msg
+    msg = refused(A, names=["P", "Q", "R", "S"])
+    assert "`graph` must be symmetric" in msg and "a[P, Q] = 2" in msg \
+        and "a[Q, P] = 1" in msg
 
 
 def test_negative_weight_is_refused():
@@ -45,12 +45,13 @@ def test_non_zero_diagonal_is_refused():
     A = PATH.copy()
     A[1, 1] = 1.0
     msg = refused(A)
-    assert "diagonal" in msg and "a[1,1] = 1.0" in msg
+    assert "diagonal" in msg and "a[A2, A2] = 1" in msg
 
 
 def test_wrong_pinning_length_is_refused():
     msg = refused(PATH, [0, 1, 0])
-    assert "`pinning`" in msg and "length 4" in msg and "(3,)" in msg
+    assert "`pinning` must have one weight per agent (length N = 4)" in msg \
+        and "found shape (3,)" in msg
 
 
 def test_agent_without_a_path_to_a_pinned_agent_is_refused_by_name():
@@ -64,7 +65,7 @@ def test_agent_without_a_path_to_a_pinned_agent_is_refused_by_name():
 @pytest.mark.parametrize("pinning", [None, [0, 0, 0, 0]])
 def test_nothing_pinned_is_refused(pinning):
     msg = refused(PATH, pinning)
-    assert "no agent is pinned" in msg
+    assert "`pinning` must pin at least one agent" in msg
 
 
 def test_every_problem_is_listed_at_once():
@@ -73,6 +74,36 @@ def test_every_problem_is_listed_at_once():
     A[2, 3] = -1.0
     msg = refused(A, [0, 1])
     assert "diagonal" in msg and ">= 0" in msg and "`pinning`" in msg
+
+
+def test_messages_name_the_agents_and_the_callers_keys():
+    A = PATH.copy()
+    A[2, 3] = -0.5                   # negative and not symmetric
+    with pytest.raises(GraphError) as info:
+        Topology.from_graph(A, [0, 1, 0, float("inf")],
+                            names=["P", "Q", "R", "S"],
+                            keys={"graph": "graph.adjacency",
+                                  "pinning": "graph.pinning"})
+    assert info.value.problems == [
+        "`graph.pinning` weights must be finite and >= 0; found h[S] = inf",
+        "`graph.adjacency` weights must be >= 0; found a[R, S] = -0.5",
+        "`graph.adjacency` must be symmetric (an undirected graph); found "
+        "a[R, S] = -0.5 but a[S, R] = 1"]
+
+
+def test_a_non_square_graph_still_gets_its_names_checked():
+    msg = refused(np.zeros((3, 4)), [1, 0, 0], names=["A1", "1x", "A1"])
+    assert "`graph` must be a square (N, N) array" in msg \
+        and "found shape (3, 4)" in msg
+    assert "`names` must be valid agent names" in msg and "['1x']" in msg
+    assert "`names` must not repeat a name; found ['A1'] more than once" \
+        in msg
+
+
+def test_names_of_another_length_than_the_graph_are_refused():
+    msg = refused(PATH, names=["A1", "A2", "A3"])
+    assert "`names` must name each of the N = 4 agents of the 4 x 4 " \
+        "adjacency; found 3 names" in msg
 
 
 def test_network_refuses_a_bad_graph_when_it_is_described(paper_scenario):
@@ -184,10 +215,12 @@ def test_large_networkx_graph_is_held_sparse():
 
 
 @pytest.mark.parametrize("edit, says", [
-    (lambda A: A.__setitem__((0, 1), 5.0), "must be undirected"),
+    (lambda A: A.__setitem__((0, 1), 5.0),
+     r"must be symmetric \(an undirected graph\); found a\[A1, A2\] = 5 "),
     (lambda A: (A.__setitem__((0, 1), -1.0), A.__setitem__((1, 0), -1.0)),
      "weights must be >= 0"),
-    (lambda A: A.__setitem__((2, 2), 1.0), "diagonal must be zero"),
+    (lambda A: A.__setitem__((2, 2), 1.0),
+     r"zero diagonal \(no self-loops\); found a\[A3, A3\] = 1"),
     (lambda A: A.__setitem__((3, 4), np.inf), "must be finite"),
 ])
 def test_sparse_graph_errors(edit, says):

@@ -43,7 +43,7 @@ def _rel(a, b):
 
 # ------------------------------------------------------ block Jacobians
 
-@settings(max_examples=25, deadline=None,
+@settings(max_examples=25, derandomize=True, database=None, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2 ** 32 - 1),
        case=st.sampled_from([(m, p) for m in MODELS
@@ -117,6 +117,36 @@ def test_complex_step_falls_back_when_a_block_casts_to_float(marked):
     *J, method = block_jacobian(sys, 0.0, x, u)
     assert method == "central-difference"
     np.testing.assert_allclose(J[0], np.diag(np.cos(x)), rtol=1e-8)
+    if marked:                  # what was learnt is kept off the block
+        from masndo.blocks.jacobian import jacobian_method
+        from masndo.loop.control_adapter import facts
+        assert jacobian_method(sys) == "central-difference"
+        assert facts(sys)["complex_step_checked"] is False
+        assert not {"jacobian_method", "_complex_step_checked"} & set(
+            vars(sys))
+
+
+def test_a_checked_complex_step_is_checked_once():
+    """A marked block whose complex step agrees with central differences
+    is checked at its first Jacobian only: its update function runs
+    nx + nu times for the complex step and 2 (nx + nu) more for the
+    differences the first time, nx + nu times later."""
+    from masndo.blocks.jacobian import mark_complex_step
+    calls = [0]
+
+    def upd(t, x, u, p):
+        calls[0] += 1
+        return np.sin(x) * u
+    sys = mark_complex_step(ct.nlsys(upd, None, states=2, inputs=2,
+                                     outputs=2, name="smooth"))
+    x, u = np.array([0.3, -0.2]), np.array([0.5, 2.0])
+    *J, method = block_jacobian(sys, 0.0, x, u)
+    first = calls[0]
+    *J2, method2 = block_jacobian(sys, 0.0, x, u)
+    assert method == method2 == "complex-step"
+    assert first == 4 + 2 * 4                # complex step + differences
+    assert calls[0] - first == 4             # the complex step alone
+    np.testing.assert_allclose(J2[0], np.diag(np.cos(x) * u), rtol=1e-12)
 
 
 def test_a_silently_wrong_complex_step_is_caught():

@@ -124,8 +124,12 @@ def test_feedthrough_cycle_is_refused():
     loop = ct.interconnect([a, b], connections=[["A.a", "B.a"],
                                                 ["B.b", "A.b"]],
                            outlist=["A.b"], outputs=["y"], dt=0.1)
-    with pytest.raises(ValueError, match="algebraic loop"):
+    from masndo.loop.onepass import AlgebraicLoopError, one_pass_or_none
+    with pytest.raises(AlgebraicLoopError, match="algebraic loop") as info:
         OnePass(loop)
+    assert isinstance(info.value, ValueError)
+    assert repr(loop.name) in str(info.value)
+    assert one_pass_or_none(loop) is None       # python-control's sweeps
 
 
 

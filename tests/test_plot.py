@@ -160,17 +160,58 @@ def test_fig7_with_and_without_ndo(runs):
 
 
 def test_agent_subset_and_unknown_agent(run):
+    from masndo.errors import SettingsTypeError, UnknownNameError
     h = plot.plot_tracking_errors(run, agents=["A2"])
     assert [ln.get_label() for ln in h.lines[0, 0]] == ["A2"]
-    with pytest.raises(ValueError, match="`agents`.*A9"):
+    with pytest.raises(UnknownNameError, match=r"`agents`: \['A9'\] are not "
+                       r"agents of this run; its agents are \['A1', 'A2', "
+                       r"'A3', 'A4'\]"):
         plot.plot_outputs(run, agents=["A9"])
+    with pytest.raises(SettingsTypeError, match=r"`result`: a _NoOutputs "
+                       r"with no agent outputs \(no label like 'A1_y\[0\]' "
+                       r"among \['yr\[0\]'\]\)"):
+        plot.plot_outputs(_NoOutputs())
+
+
+class _NoOutputs:
+    labels = ["yr[0]"]
+
+
+@pytest.mark.parametrize("make", [
+    lambda runs: plot.plot_outputs(runs[True]),
+    lambda runs: plot.plot_tracking_errors(runs[True]),
+    lambda runs: plot.plot_consensus_errors(runs[True]),
+    lambda runs: plot.plot_inputs(runs[True]),
+    lambda runs: plot.plot_disturbances(runs[True]),
+    lambda runs: plot.plot_ndo_comparison(runs[True], runs[False], "A1"),
+], ids=["fig2", "fig3", "fig4", "fig5", "fig6", "fig7"])
+def test_titles_fit_inside_the_figure(runs, make):
+    """Drawn, every title (of each Axes, and the figure's) lies inside
+    the figure: none is cut off at an edge (Fig. 7's long titles were)."""
+    h = make(runs)
+    fig = h.figure
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    box = fig.bbox
+    titles = [ax.title for ax in fig.axes if ax.get_visible()] + \
+        [fig._suptitle]
+    for t in titles:
+        if not t.get_text():
+            continue
+        ext = t.get_window_extent(renderer)
+        assert (ext.x0 >= box.x0 and ext.x1 <= box.x1 and ext.y0 >= box.y0
+                and ext.y1 <= box.y1), (t.get_text(), ext, box)
 
 
 def test_plot_result_writes_legible_pngs(run, tmp_path):
     before = set(plt.get_fignums())
-    paths = plot.plot_result(run, tmp_path)
+    done = []
+    paths = plot.plot_result(run, tmp_path,
+                             done=lambda p: done.append((p, os.path.getsize(
+                                 p))))                  # called once written
     assert [pathlib.Path(p).name for p in paths] == [
         plot.FIGURES[k] for k in (2, 3, 4, 5, 6)]
+    assert [p for p, _ in done] == paths and all(n > 0 for _, n in done)
     for p in paths:
         img = matplotlib.image.imread(p)
         # 150 dpi: every figure is at least ~1000 x 600 pixels

@@ -5,17 +5,19 @@ refusal of an output directory that holds something else (fast)."""
 import json
 import os
 import pathlib
+import re
 import shutil
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
 
+from masndo.errors import SettingsError
 from masndo.loop.metrics import METRIC_KEYS
+from masndo.studies import reproduce as reproduce_module
 from masndo.studies.reproduce import (NDO_PEAK_FACTOR, NDO_PEAK_TOLERANCE,
-                              OutputDirectoryError, reproduce)
+                                      OutputDirectoryError, reproduce)
 
 RUNS = [("corrected", "ndo"), ("corrected", "no_ndo"), ("paper", "ndo"),
         ("paper", "no_ndo")]
@@ -31,14 +33,17 @@ def _script():
 
 # -- fast ---------------------------------------------------------------------
 
-def test_refuses_a_foreign_non_empty_directory(tmp_path):
+def _no_runs(*args):
+    raise AssertionError("reproduce started its runs")
+
+
+def test_refuses_a_foreign_non_empty_directory(tmp_path, monkeypatch):
     out = tmp_path / "out"
     out.mkdir()
     (out / "precious.txt").write_text("keep me")
-    t0 = time.perf_counter()
+    monkeypatch.setattr(reproduce_module, "_run_all", _no_runs)
     with pytest.raises(OutputDirectoryError, match="`out_dir`.*not empty"):
-        reproduce(out, progress=False)
-    assert time.perf_counter() - t0 < 5          # refused before any run
+        reproduce(out, progress=False)          # refused before any run
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
     assert (out / "precious.txt").read_text() == "keep me"
 
@@ -71,10 +76,22 @@ def test_a_previous_reproduction_is_replaced_atomically(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
 
-def test_bad_workers_is_refused(tmp_path):
-    with pytest.raises(ValueError, match="`workers`"):
-        reproduce(tmp_path / "out", workers=0, progress=False)
+@pytest.mark.parametrize("workers", [0, 1.5, True, "2"])
+def test_bad_workers_is_refused(tmp_path, monkeypatch, workers):
+    monkeypatch.setattr(reproduce_module, "_run_all", _no_runs)
+    with pytest.raises(SettingsError, match=re.escape(
+            f"`workers` {workers!r}: the number of worker processes must "
+            f"be an integer >= 1")):
+        reproduce(tmp_path / "out", workers=workers, progress=False)
     assert not (tmp_path / "out").exists()
+
+
+def test_claim_values_are_formatted_for_the_report():
+    """A paper value given as a table (claim 2's band and time) is
+    written as text, not as a Python dict."""
+    assert reproduce_module._fmt({"band": 0.01, "t_after": 3.0}) == \
+        "band = 0.01, t_after = 3"
+    assert reproduce_module._fmt([0.5, None, True]) == "[0.5, never, yes]"
 
 
 # -- slow: one full reproduction ----------------------------------------------
@@ -83,16 +100,13 @@ def test_bad_workers_is_refused(tmp_path):
 def reproduction(tmp_path_factory):
     base = tmp_path_factory.mktemp("reproduce")
     out = base / "rep"
-    t0 = time.perf_counter()
-    r = subprocess.run([_script(), "reproduce", "--out", str(out)],
+    r = subprocess.run([_script(), "reproduce", "--out", str(out),
+                        "--workers", "2"],
                        capture_output=True, text=True, timeout=900,
                        env=dict(os.environ, MPLBACKEND="Agg"))
-    wall = time.perf_counter() - t0
-    print(f"\nmasndo reproduce: {wall:.1f} s wall time (budget 180 s)")
     assert r.returncode == 0, r.stderr
     report = json.loads((out / "report.json").read_text())
-    return {"out": out, "base": base, "report": report, "wall": wall,
-            "proc": r}
+    return {"out": out, "base": base, "report": report, "proc": r}
 
 
 def _csv(path):
@@ -107,11 +121,41 @@ def _claim(report, cid):
 
 
 @pytest.mark.slow
-def test_structure_and_time(reproduction):
+def test_progress_and_the_final_line(reproduction):
+    """Progress of the runs and of the figures on stderr; the runs named
+    running are never more than the 2 workers; the final line once."""
+    proc, rep = reproduction["proc"], reproduction["report"]
+    err = proc.stderr
+    assert "[4/4]" in err                               # each run reported
+    assert "simulations: 100%" in err and "4/4" in err
+    n = len(rep["figures"])
+    assert n == 10 and "figures: 100%" in err and f"{n}/{n}" in err
+    lists = re.findall(r", running ([^;\]\r\n]*)", err)     # the bar's
+    assert lists, err
+    for names in lists:
+        assert 1 <= len(names.split(", ")) <= 2, names
+    assert "wrote" not in err
+    assert proc.stdout.count("wrote ") == 1
+
+
+@pytest.mark.slow
+def test_report_says_each_thing_once(reproduction):
+    """The lambda_max(Delta) explanation once in report.md; claim 2's
+    paper value as text."""
     rep, out = reproduction["report"], reproduction["out"]
-    print(f"reported wall time {rep['timing']['wall_time_s']} s, "
-          f"subprocess {reproduction['wall']:.1f} s")
-    assert "[4/4]" in reproduction["proc"].stderr        # progress shown
+    md = " ".join((out / "report.md").read_text().split())
+    explanation = " ".join(rep["lambda_explanation"].split())
+    assert md.count(explanation) == 1
+    for sentence in explanation.split(". "):            # not even wrapped
+        assert md.count(sentence) == 1, sentence
+    assert "{'band'" not in md and "band = 0.01, t_after = 3" in md
+    for c in rep["design_check"]["conditions"]:
+        assert f"| {c['name']} | {c['agent'] or '-'} |" in md
+
+
+@pytest.mark.slow
+def test_structure(reproduction):
+    rep, out = reproduction["report"], reproduction["out"]
     assert rep["lambda_max_delta"] == pytest.approx(5.783, abs=5e-4)
     assert rep["lambda_max_L_plus_I"] == pytest.approx(3 + np.sqrt(2))
     assert rep["design_check"]["holds"] is False

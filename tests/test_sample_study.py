@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import masndo
-from masndo.errors import ScenarioError, SimulationError
+from masndo.errors import ScenarioError, SettingsError, SimulationError
 from masndo.fmu import export_fmu
 from masndo.io.outdir import OutputDirectoryError
 from masndo.studies.sample_study import TRACKING_BAND, sample_study
@@ -89,19 +89,19 @@ def test_bad_sampling_is_refused(source, sampling, key, rule):
 
 @pytest.mark.parametrize("fmu, sampling, key, rule", [
     ({"path": "p.fmu", "interface": "co-simulation"}, None,
-     "agents[0].fmu.interface", "needs a [sampling] table"),
+     "agents[0] (A1).fmu.interface", "needs a [sampling] table"),
     ({"path": "p.fmu", "interface": "cs"}, {"step": 0.001},
-     "agents[0].fmu.interface", "must be one of"),
+     "agents[0] (A1).fmu.interface", "must be one of"),
     ({"interface": "co-simulation"}, {"step": 0.001},
-     "agents[0].fmu.path", "is required"),
+     "agents[0] (A1).fmu.path", "is required"),
     ({"path": "p.fmu", "start_values": {"cs_step": 1e-3}}, None,
-     "agents[0].fmu.start_values", "co-simulation interface only"),
+     "agents[0] (A1).fmu.start_values", "co-simulation interface only"),
     ({"path": "p.fmu", "interface": "co-simulation",
       "start_values": {"cs_step": "fine"}}, {"step": 0.001},
-     "agents[0].fmu.start_values", "table of numbers"),
-    ({"path": "p.fmu", "kind": "cs"}, None, "agents[0].fmu.kind",
+     "agents[0] (A1).fmu.start_values", "table of numbers"),
+    ({"path": "p.fmu", "kind": "cs"}, None, "agents[0] (A1).fmu.kind",
      "unknown key"),
-    (42, None, "agents[0].fmu", "must be a path"),
+    (42, None, "agents[0] (A1).fmu", "must be a path"),
 ])
 def test_bad_fmu_table_is_refused(source, fmu, sampling, key, rule):
     data = _with(source, sampling=sampling)
@@ -286,8 +286,18 @@ def test_study_refuses_a_foreign_directory_before_running(tmp_path):
     ([0.01, 0.01], "twice"), ([0.003], "does not divide the horizon"),
 ])
 def test_study_bad_steps(tmp_path, steps, rule):
-    with pytest.raises(ValueError, match=rule):
+    with pytest.raises(SettingsError, match=rule):
         sample_study("paper", steps, tmp_path / "out", horizon=3.5,
+                     progress=False)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("workers", [0, 2.0, "2"])
+def test_study_bad_workers(tmp_path, workers):
+    with pytest.raises(SettingsError, match=r"`workers` .*: the number of "
+                                            r"worker processes must be an "
+                                            r"integer >= 1"):
+        sample_study("paper", [0.01], tmp_path / "out", workers=workers,
                      progress=False)
     assert not (tmp_path / "out").exists()
 

@@ -81,53 +81,52 @@ def test_with_options_changes_only_protocol_and_ndo(paper_scenario):
 
 def test_unknown_key(paper_data):
     msg = refused(paper_data, lambda d: d["simulation"].update(horizn=5.0))
-    assert "`simulation.horizn`" in msg and "unknown key" in msg \
-        and "horizon" in msg and "found 5.0" in msg
+    assert "`simulation.horizn` unknown key (known: atol, dt, horizon, " \
+        "method, rtol, t_after); found 5.0; did you mean `horizon`?" in msg
 
 
 def test_wrong_type(paper_data):
     msg = refused(paper_data, lambda d: d["simulation"].update(horizon="20"))
-    assert "`simulation.horizon`" in msg and "must be a number > 0" in msg \
-        and "found '20'" in msg
+    assert "`simulation.horizon` must be a number > 0, not a string; found " \
+        "'20'; write 20 without quotes" in msg
 
 
 def test_missing_required_key(paper_data):
     msg = refused(paper_data, lambda d: d["agents"][2].pop("x0"))
-    assert "`agents[2].x0`" in msg and "is required" in msg \
-        and "found None" in msg
+    assert "`agents[2] (A3).x0` is required" in msg and "found" not in msg
 
 
 def test_bad_protocol(paper_data):
     msg = refused(paper_data, lambda d: d.update(protocol="papr"))
-    assert "`protocol`" in msg and "'corrected'" in msg and "'paper'" in msg \
-        and "found 'papr'" in msg
+    assert "`protocol` must be one of ['corrected', 'paper']; found 'papr'; " \
+        "did you mean `paper`?" in msg
 
 
 def test_bad_sinusoid(paper_data):
     def mutate(d):
         d["agents"][1]["disturbance"][0][1][0]["basis"] = "tan"
     msg = refused(paper_data, mutate)
-    assert "`agents[1].disturbance[0][1][0].basis`" in msg \
-        and '"sin" or "cos"' in msg and "found 'tan'" in msg
+    assert "`agents[1] (A2).disturbance[0][1][0].basis` must be one of " \
+        "['sin', 'cos']; found 'tan'" in msg
 
 
 def test_bad_x0_length(paper_data):
     msg = refused(paper_data, lambda d: d["agents"][3].update(x0=[1, 2, 3]))
-    assert "agents[3]" in msg and "`x0`" in msg and "n*m = 4" in msg \
-        and "got 3" in msg
+    assert "`agents[3] (A4).x0` must have n*m = 4 entries for model 'paper' " \
+        "(n = 2, m = 2); found 3 entries" in msg
 
 
 def test_bad_gain_shape(paper_data):
     msg = refused(paper_data,
                   lambda d: d["agents"][0].update(C=[[1.0, 2.0, 3.0], 10]))
-    assert "agents[0]" in msg and "C^1" in msg and "(2, 2)" in msg \
-        and "shape (3,)" in msg
+    assert "`agents[0] (A1).C[0]` must be a scalar, a length-2 vector or a " \
+        "(2, 2) matrix, not of shape (3,); found [1.0, 2.0, 3.0]" in msg
 
 
 def test_unknown_model(paper_data):
     msg = refused(paper_data, lambda d: d["agents"][1].update(model="robot"))
-    assert "`agents[1].model`" in msg and "unknown model 'robot'" in msg \
-        and "'paper'" in msg
+    assert "`agents[1] (A2).model` unknown model (known: arm, " \
+        "flexible_joint, overactuated, paper); found 'robot'" in msg
 
 
 def test_dt_greater_than_horizon(paper_data):
@@ -168,18 +167,19 @@ def test_all_problems_reported_at_once(paper_data):
 
 def test_bad_tau_is_refused_when_loading(paper_data):
     msg = refused(paper_data, lambda d: d["agents"][0].update(tau=-0.1))
-    assert "agents[0]" in msg and "tau" in msg and "> 0" in msg \
-        and "-0.1" in msg
+    assert "`agents[0] (A1).tau` must be > 0 (every entry); found -0.1" in msg
 
 
 def test_unknown_model_parameter_is_refused_when_loading(paper_data):
     msg = refused(paper_data,
                   lambda d: d["agents"][2].update(params={"cc": 1.0}))
-    assert "agents[2]" in msg and "'cc'" in msg and "['c']" in msg
+    assert "`agents[2] (A3).params.cc` unknown parameter of model 'paper' " \
+        "(known: c); found 1.0; did you mean `c`?" in msg
 
 
 def test_bad_Dhat0_is_refused_when_loading(paper_data):
     msg = refused(paper_data,
                   lambda d: d["agents"][0].update(Dhat0=[0.1, 0.2, 0.3]))
-    assert "agents[0]" in msg and "`Dhat0`" in msg and "n*m = 4" in msg \
-        and "[0.1, 0.2, 0.3]" in msg
+    assert "`agents[0] (A1).Dhat0` must hold n*m = 4 numbers (levels 1..2, " \
+        "2 each) for model 'paper' (n = 2, m = 2); found [0.1, 0.2, 0.3]" \
+        in msg

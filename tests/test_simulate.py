@@ -11,6 +11,7 @@ import sympy as sp
 
 import masndo
 from masndo import SimulationError
+from masndo.errors import DimensionError, SettingsError
 from masndo.blocks import SumOfSinusoids
 from masndo.models import StrictFeedbackModel
 
@@ -70,8 +71,69 @@ def test_a_stable_run_of_the_same_model_does_not_raise():
     (dict(horizon=float("nan")), "horizon"),
 ])
 def test_bad_simulation_settings_are_refused(kw, match):
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(SettingsError, match=match):
         masndo.simulate(cubic_network(), **kw)
+
+
+def test_every_bad_setting_is_listed_at_once():
+    """One error names each bad setting (not the first only); numeric
+    strings and booleans are not numbers."""
+    with pytest.raises(SettingsError) as info:
+        masndo.simulate(cubic_network(), horizon="20", dt=True, method="X",
+                        rtol=-1.0, atol=float("inf"), t_after=-1.0,
+                        max_state=0.0, max_steps=2.5, progress="yes")
+    assert isinstance(info.value, ValueError)
+    assert len(info.value.problems) == 9
+    for name, given in [("horizon", "'20'"), ("dt", "True"),
+                        ("method", "'X'"), ("rtol", "-1.0"),
+                        ("atol", "inf"), ("t_after", "-1.0"),
+                        ("max_state", "0.0"), ("max_steps", "2.5"),
+                        ("progress", "'yes'")]:
+        assert any(p.startswith(f"`{name}`") and p.endswith(given)
+                   for p in info.value.problems), name
+
+
+def test_the_entry_points_take_one_set_of_keywords():
+    """simulate, FusedLoop.simulate, simulate_batch and Scenario.run (its
+    keywords, through SIMULATION_DEFAULTS) take the same simulation
+    keywords with the same defaults."""
+    import inspect
+    from masndo.fast.batch import simulate_batch
+    from masndo.fast.fused import FusedLoop
+    from masndo.loop.simulate import SIMULATION_DEFAULTS, check_settings
+
+    def defaults(fn, skip=()):
+        return {k: p.default for k, p in
+                inspect.signature(fn).parameters.items()
+                if p.default is not inspect.Parameter.empty
+                and k not in skip}
+    assert defaults(masndo.simulate) == SIMULATION_DEFAULTS
+    assert defaults(FusedLoop.simulate) == SIMULATION_DEFAULTS
+    assert defaults(simulate_batch, skip=("draws", "per_run_tolerance")) \
+        == SIMULATION_DEFAULTS
+    checked = defaults(check_settings)
+    assert checked == {k: v for k, v in SIMULATION_DEFAULTS.items()
+                       if k not in ("X0", "U")}
+    assert inspect.signature(masndo.Scenario.run).parameters[
+        "progress"].default is False
+
+
+def test_entry_points_refuse_what_they_cannot_honour(paper_scenario):
+    from masndo.fast.batch import simulate_batch
+    from masndo.fast.fused import FusedLoop
+    with pytest.raises(SettingsError, match="FusedLoop.simulate cannot "
+                       "honour `U`: the fused loop has no inputs"):
+        FusedLoop(paper_scenario.network).simulate(horizon=0.1, U=1.0)
+    with pytest.raises(SettingsError, match="simulate_batch cannot honour "
+                       "`X0`, `U`"):
+        simulate_batch([paper_scenario.network], horizon=0.1, X0=[0.0],
+                       U=[1.0])
+    with pytest.raises(SettingsError, match="needs.*engine|give engine="):
+        paper_scenario.run(X0=np.zeros(3))
+    with pytest.raises(SettingsError, match="unknown setting.*'h'"):
+        paper_scenario.run(h=0.1)
+    with pytest.raises(SettingsError, match="`max_steps`"):
+        paper_scenario.run(engine="fused", max_steps=-1)
 
 
 @pytest.mark.parametrize("X0", [np.zeros(3), [0.1, 0, 0, np.nan, 0]],
@@ -81,7 +143,7 @@ def test_a_bad_initial_state_is_refused(X0):
     refuse it (this loop has 5 states: x^1, x^2, eta^1, eta^2, abar^1)."""
     loop = cubic_network().closed_loop()
     assert loop.system.nstates == 5
-    with pytest.raises(ValueError, match="`X0`"):
+    with pytest.raises(DimensionError, match="`X0`"):
         masndo.simulate(loop, horizon=0.1, dt=0.05, t_after=0.05, X0=X0)
 
 

@@ -124,8 +124,8 @@ def test_scenario_fmu_key_is_a_path_relative_to_the_file(tmp_path):
     assert all(a.plant is None for i, a in enumerate(sc.network.agents)
                if i != 1)
     path.write_text(text.replace('fmu = "plants/a2.fmu"', "fmu = 3"))
-    with pytest.raises(ScenarioError, match=r"`agents\[1\]\.fmu` must be a "
-                                            r"path"):
+    with pytest.raises(ScenarioError, match=r"`agents\[1\] \(A2\)\.fmu` must "
+                                            r"be a path"):
         masndo.load_scenario(path)
 
 

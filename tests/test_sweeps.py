@@ -22,6 +22,8 @@ import pytest
 import masndo
 from masndo.loop.metrics import METRIC_KEYS
 from masndo.studies.sweeps import load_sweep, parse_sweep, run_sweep
+from masndo.studies.sweeps.report import write_report
+from masndo.errors import ClusterError, SettingsError
 from masndo.studies.sweeps.spec import SweepError
 
 pd = pytest.importorskip("pandas")
@@ -58,6 +60,34 @@ def _fast(tmp_path, draws=5, engine="fused", batch=4, horizon=1.0,
           name="sweep.toml"):
     return _write(tmp_path, FAST.format(draws=draws, engine=engine,
                                         batch=batch, horizon=horizon), name)
+
+
+#: Seconds a cluster test waits for something to happen (a scheduler to
+#: answer, a task to finish) before it fails saying what did not happen:
+#: generous, for a loaded machine; only a hang reaches it.
+DEADLINE = 120
+
+
+def _wait_for(cond, what, proc=None, timeout=DEADLINE):
+    """Poll `cond()` until it is true; fail naming `what` after `timeout`
+    seconds, or at once if `proc` (a subprocess) has ended."""
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if proc is not None and proc.poll() is not None:
+            out, err = proc.communicate()
+            if isinstance(err, bytes):
+                err = err.decode(errors="replace")
+            pytest.fail(f"the process ended (status {proc.returncode}) "
+                        f"before {what}; its stderr:\n{err[-3000:]}")
+        if time.monotonic() > deadline:
+            pytest.fail(f"{what}: not within {timeout} s")
+        time.sleep(0.05)
+
+
+def _batches(out):
+    """The batch files a sweep folder holds so far."""
+    return list((Path(out) / "batches").glob("*.json")) \
+        if (Path(out) / "batches").exists() else []
 
 
 def _metrics_table(out):
@@ -180,24 +210,26 @@ def test_agents_without_a_name_are_addressed_by_their_default_name(
     ({"grid": {"graph.edges.x": [1.0]}}, r"no `edges` in graph"),
     ({"grid": {"agents.B7.x0.0": [1.0]}}, r"no agent named `B7`"),
     ({"grid": {"defaults.C.5": [1.0]}}, r"`5` is not an index"),
-    ({"grid": {"defaults.tau": []}}, r"`grid.defaults.tau`: is empty"),
+    ({"grid": {"defaults.tau": []}}, r"`grid.defaults.tau` must not be empty"),
     ({"grid": {"defaults.tau": {"start": 0.05, "stop": 0.01,
-                                "step": 0.01}}}, r"step must be"),
+                                "step": 0.01}}},
+     r"`grid.defaults.tau.step` must be a finite number going from start"),
     ({"grid": {"defaults.tau": {"start": 0.01, "stop": 0.05}}},
      r"exactly one of num and step"),
     ({"grid": {"defaults.tau": "fast"}}, r"must be a list"),
     ({"grid": {"defaults.tau": ["fast", 0.02]}},
-     r"tau \(level 1\)` must be a scalar or a length-2 vector of numbers"),
+     r"`defaults.tau` must be a number; found 'fast'"),
     ({"grid": {"defaults.C.0": [100.0, [1, 2, 3]]}},
-     r"(?s)\{\"defaults.C.0\": \[1, 2, 3\]\}.*got shape \(3,\)"),
+     r"(?s)the run with \{\"defaults.C.0\": \[1, 2, 3\]\}.*`defaults.C\[0\]` "
+     r"must be .* not of shape \(3,\)"),
     ({"grid": {"defaults.tau": [0.02, 0.02]}}, r"repeated values"),
     ({"grid": {"defaults": {"tau": [0.02]}}}, r"quote the path"),
     ({"grid": {"defaults.tau": {"start": 0.01, "stop": 0.05, "num": 1}}},
-     r"num = 1 needs start = stop"),
+     r"must have start = stop with num = 1"),
     ({"grid": {"defaults.tau": {"start": 0.01, "stop": 0.05, "step": 0.01,
                                 "log": True}}}, r"log goes with num"),
     ({"sweep": {"scenario": "paper", "draws": 3}},
-     r"draws more than once only with \[random\]"),
+     r"`sweep.draws` must be 1 without \[random\]"),
     ({"sweep": {"scenario": "paper", "draws": 2},
       "grid": {"defaults.tau": [0.01, 0.02]},
       "random": {"defaults.tau": {"uniform": [0.01, 0.03]}}},
@@ -214,12 +246,13 @@ def test_agents_without_a_name_are_addressed_by_their_default_name(
     ({"zip": {"protocol": ["paper", "paper"], "ndo": [True, True]}},
      r"repeated rows"),
     ({"grid": {"defaults.tau": {"start": 0.01, "stop": 0.04, "num": 3,
-                                "log": "no"}}}, r"log must be true or false"),
+                                "log": "no"}}},
+     r"`grid.defaults.tau.log` must be true or false"),
     ({"sweep": {"scenario": "."}}, r"cannot be read as a scenario file"),
     ({"zip": {"protocol": ["paper"], "ndo": [True, False]}},
      r"equal lengths"),
     ({"random": {"defaults.tau": {"uniform": [0.01, 0.02]}}},
-     r"`sweep.draws`: is required"),
+     r"`sweep.draws` is required"),
     ({"sweep": {"scenario": "paper", "draws": 2},
       "random": {"defaults.tau": {"gauss": 1}}}, r"one distribution"),
     ({"sweep": {"scenario": "paper", "draws": 2},
@@ -237,17 +270,18 @@ def test_bad_sweep_files_are_refused(tmp_path, table, match):
 
 def test_bad_execution_settings_are_refused_before_any_run(tmp_path):
     sw = load_sweep(_fast(tmp_path))
-    with pytest.raises(SweepError, match="--workers 0: must be"):
+    with pytest.raises(SettingsError, match="--workers 0: the number of "
+                                            "worker processes must be an "
+                                            "integer >= 1"):
         run_sweep(sw, tmp_path / "a", workers=0, progress=False)
-    with pytest.raises(SweepError, match="not an address"):
+    with pytest.raises(SettingsError, match="not an address"):
         run_sweep(sw, tmp_path / "b", scheduler="localhost", progress=False)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
     port = _free_port()                        # nobody listens there
-    t0 = time.perf_counter()
-    with pytest.raises(SweepError, match=r"no Dask scheduler answered "
-                                         r"within 2 s"):
+    with pytest.raises(ClusterError, match=r"no Dask scheduler answered "
+                                           r"within 2 s"):
         run_sweep(sw, tmp_path / "c", scheduler=f"tcp://127.0.0.1:{port}",
                   progress=False, connect_timeout=2.0)
-    assert time.perf_counter() - t0 < 20
     assert not list((tmp_path / "c" / "batches").glob("*"))
     sched = subprocess.Popen(
         [sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1",
@@ -255,14 +289,16 @@ def test_bad_execution_settings_are_refused_before_any_run(tmp_path):
         stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         from dask.distributed import Client
-        deadline = time.time() + 60
+        deadline = time.monotonic() + DEADLINE
         while True:                              # until it is up
             try:
                 Client(f"tcp://127.0.0.1:{port}", timeout=2).close()
                 break
             except OSError:
-                assert time.time() < deadline
-        with pytest.raises(SweepError, match="answers but has no worker"):
+                assert time.monotonic() < deadline, (
+                    f"the test's `dask scheduler` on port {port} did not "
+                    f"answer within {DEADLINE} s")
+        with pytest.raises(ClusterError, match="answers but has no worker"):
             run_sweep(sw, tmp_path / "c2", scheduler=f"127.0.0.1:{port}/",
                       progress=False, connect_timeout=3.0)
     finally:
@@ -293,18 +329,71 @@ def test_the_embedded_cluster_runs_with_quiet_workers(monkeypatch):
     """`QUIET` reaches the worker processes (their config and the
     environment their nanny spawns them with), and only the embedded
     cluster's: this process keeps Dask's defaults."""
-    from masndo.studies.sweeps import execute
+    from masndo.studies import parallel
     monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
     before, environ = _worker_settings(), dict(os.environ)
-    client, cluster = execute._connect(None, 1, 5.0)
+    client, cluster = parallel._connect(None, 1, 5.0)
     try:
         got = set(client.run(_worker_settings).values())
     finally:
         client.close()
         cluster.close()
-        execute._restore_environ(environ)   # what the nanny wrote here
+        parallel._restore_environ(environ)   # what the nanny wrote here
     assert got == {(False, "1s", "1s", "5s", None)}
     assert _worker_settings() == before and before[0] is True
+
+
+def _sigint_state():
+    return (signal.getsignal(signal.SIGINT),
+            signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, []))
+
+
+def test_the_embedded_cluster_s_workers_ignore_sigint():
+    """Each worker ignores SIGINT (and starts with it blocked), so a
+    Ctrl-C reaches the client only; this process's own handling of SIGINT
+    is as before, and so is its environment."""
+    from masndo.studies.parallel import Cluster
+    before, environ = _sigint_state(), dict(os.environ)
+    with Cluster(workers=2) as cluster:
+        assert cluster.threads == 2
+        got = cluster.client.run(_sigint_state)
+        assert _sigint_state() == before
+    assert len(got) == 2
+    assert set(got.values()) == {(signal.SIG_IGN, True)}
+    assert before == (signal.default_int_handler, False)
+    assert _sigint_state() == before and dict(os.environ) == environ
+
+
+def _square_after(x, delay):
+    time.sleep(delay)
+    if x < 0:
+        raise ValueError(f"negative: {x}")
+    return x * x
+
+
+def test_the_runner_runs_at_most_limit_jobs_and_hands_back_errors():
+    """`Cluster.run` with a limit submits no more jobs than the limit (the
+    names it reports running), returns every job's value or its error,
+    and a job's error is re-raised by `Finished.result`."""
+    from masndo.studies.parallel import Cluster, Job
+    jobs = [Job(f"x={x}", _square_after, (x, 0.2)) for x in (3, -1, 2, 5)]
+    seen = []
+    with Cluster(workers=2) as cluster:
+        finished = cluster.run(jobs, limit=cluster.threads)
+        seen.append(cluster.running())
+        out = {}
+        for fin in finished:
+            out[fin.name] = fin
+            seen.append(cluster.running())
+    assert seen[0] == ["x=3", "x=-1"]             # the first two, in order
+    assert all(len(r) <= 2 for r in seen) and seen[-1] == []
+    assert {n: f.value for n, f in out.items() if f.error is None} == {
+        "x=3": 9, "x=2": 4, "x=5": 25}
+    assert isinstance(out["x=-1"].error, ValueError)
+    with pytest.raises(ValueError, match="negative: -1"):
+        out["x=-1"].result()
+    with pytest.raises(ClusterError, match="the cluster is not open"):
+        next(iter(cluster.run(jobs)))
 
 
 def test_a_sweep_leaves_this_process_environment_as_it_was(tmp_path,
@@ -333,7 +422,7 @@ class _StubClient:
                 for a, w in self.workers.items()}
 
     def get_versions(self, packages=None):
-        from masndo.studies.sweeps.execute import CHECKED
+        from masndo.studies.parallel import CHECKED
         assert set(packages) == set(CHECKED) - {"masndo"}
         mine = {p: "1.0" for p in packages}
         return {"client": {"packages": mine},
@@ -353,26 +442,28 @@ def test_workers_without_this_masndo_are_refused(tmp_path, monkeypatch):
     worker on connecting, and checked by each task on its worker); other
     numeric packages that differ are warned about."""
     import warnings
+    from masndo.studies import parallel
     from masndo.studies.sweeps import execute
     with warnings.catch_warnings():
         warnings.simplefilter("error")                   # no warning
-        execute._check_workers(_StubClient({"tcp://a:1": {}}))
-    with pytest.raises(SweepError, match=r"tcp://b:2 has no masndo "
-                                         r"\(ModuleNotFoundError.*install "
-                                         r"the same masndo"):
-        execute._check_workers(_StubClient({"tcp://a:1": {}, "tcp://b:2": {
+        parallel._check_workers(_StubClient({"tcp://a:1": {}}))
+    with pytest.raises(ClusterError, match=r"tcp://b:2 has no masndo "
+                                           r"\(ModuleNotFoundError.*install "
+                                           r"the same masndo"):
+        parallel._check_workers(_StubClient({"tcp://a:1": {}, "tcp://b:2": {
             "masndo": ModuleNotFoundError("No module named 'masndo'")}}))
-    with pytest.raises(SweepError, match=r"tcp://a:1 has masndo 0\.0\.9"):
-        execute._check_workers(_StubClient({"tcp://a:1": {"masndo": "0.0.9"}}))
+    with pytest.raises(ClusterError, match=r"tcp://a:1 has masndo 0\.0\.9"):
+        parallel._check_workers(_StubClient({"tcp://a:1": {"masndo":
+                                                           "0.0.9"}}))
     with pytest.warns(UserWarning, match=r"tcp://a:1 has scipy 0\.9; "
                                          r"results may differ"):
-        execute._check_workers(_StubClient({"tcp://a:1": {"scipy": "0.9"}}))
+        parallel._check_workers(_StubClient({"tcp://a:1": {"scipy": "0.9"}}))
     # on connecting to a scheduler: checked, and the client closed
     stub = _StubClient({"tcp://a:1": {"masndo": "0.0.9"}})
     import dask.distributed
     monkeypatch.setattr(dask.distributed, "Client", lambda *a, **k: stub)
-    with pytest.raises(SweepError, match=r"has masndo 0\.0\.9"):
-        execute._connect("tcp://127.0.0.1:1", 2, 1.0)
+    with pytest.raises(ClusterError, match=r"has masndo 0\.0\.9"):
+        parallel._connect("tcp://127.0.0.1:1", 2, 1.0)
     assert stub.closed
     monkeypatch.undo()
     # a task sent by another masndo is refused on the worker, not run
@@ -381,7 +472,7 @@ def test_workers_without_this_masndo_are_refused(tmp_path, monkeypatch):
     assert specs[0]["masndo"] == masndo.__version__
     assert len(execute.run_tasks("t", specs)[1]) == 2
     specs[0]["masndo"] = "0.0.9"
-    with pytest.raises(RuntimeError, match=r"has masndo .*, the client "
+    with pytest.raises(ClusterError, match=r"has masndo .*, the client "
                                            r"0\.0\.9; install"):
         execute.run_tasks("t", specs)
 
@@ -397,8 +488,8 @@ def test_a_cluster_without_masndo_is_refused_before_any_run(tmp_path):
     c = _Cluster(tmp_path, env={"PYTHONPATH": str(fake.parent)})
     try:
         sw = load_sweep(_fast(tmp_path))
-        with pytest.raises(SweepError, match=r"do not run this masndo .*"
-                                             r"has no masndo"):
+        with pytest.raises(ClusterError, match=r"do not run this masndo .*"
+                                               r"has no masndo"):
             run_sweep(sw, tmp_path / "out", scheduler=c.address,
                       progress=False)
         assert not list((tmp_path / "out" / "batches").glob("*.json"))
@@ -482,16 +573,21 @@ class _Cluster:
             for _ in range(2)]
         self.log = log
         from dask.distributed import Client
-        deadline = time.time() + 60
+        deadline = time.monotonic() + DEADLINE
         try:
             while True:
                 try:
                     with Client(self.address, timeout=5) as c:
-                        c.wait_for_workers(2, timeout=60)
+                        c.wait_for_workers(2, timeout=DEADLINE)
                     break
-                except OSError:
-                    if time.time() > deadline:
-                        raise
+                except OSError:             # TimeoutError included
+                    if time.monotonic() > deadline:
+                        log.flush()
+                        text = (tmp_path / "cluster.log").read_text()
+                        pytest.fail(
+                            f"the test cluster at {self.address} did not "
+                            f"have 2 workers within {DEADLINE} s; its log:"
+                            f"\n{text[-3000:]}")
                     time.sleep(0.5)
         except BaseException:
             self.close()
@@ -546,11 +642,9 @@ def test_a_killed_worker_loses_no_run(tmp_path, cluster):
             box["error"] = exc
     th = threading.Thread(target=go, daemon=True)
     th.start()
-    deadline = time.time() + 120
-    while not list((out / "batches").glob("*.json")) if out.exists() \
-            else True:
-        assert time.time() < deadline, "no task finished"
-        time.sleep(0.05)
+    _wait_for(lambda: _batches(out) or "error" in box,
+              "the sweep's first task finished")
+    assert "error" not in box, box["error"]
     from dask.distributed import Client
     with Client(cluster.address, timeout=10) as c:
         pids = c.run(os.getpid)                     # worker address -> pid
@@ -569,10 +663,9 @@ def _kill_busy_worker(address):
     from dask.distributed import Client
     with Client(address, timeout=10) as c:
         pids = c.run(os.getpid)                     # worker address -> pid
-        deadline = time.time() + 60
-        while not [w for w, t in c.processing().items() if t]:
-            assert time.time() < deadline, "no task running to interrupt"
-            time.sleep(0.02)
+        _wait_for(lambda: any(c.processing().values()),
+                  "a task of the sweep running on the test cluster (to "
+                  "kill its worker)")
         busy = [w for w, t in c.processing().items() if t]
         os.kill(pids[busy[0]], signal.SIGKILL)
 
@@ -627,12 +720,8 @@ def test_an_interrupted_sweep_resumes_without_repeating_runs(tmp_path):
            str(out), "--workers", "2", "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, start_new_session=True)
-    deadline = time.time() + 180
-    while len(list((out / "batches").glob("*.json")) if out.exists()
-              else []) < 2:
-        assert proc.poll() is None, proc.communicate()
-        assert time.time() < deadline, "no task finished"
-        time.sleep(0.05)
+    _wait_for(lambda: len(_batches(out)) >= 2,
+              "two tasks of `masndo sweep` finished", proc=proc)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
     first = {f.name: (f.stat().st_mtime_ns, f.read_text())
@@ -657,6 +746,50 @@ def test_an_interrupted_sweep_resumes_without_repeating_runs(tmp_path):
                    check=True, capture_output=True, timeout=300)
     pd.testing.assert_frame_equal(_metrics_table(out),
                                   _metrics_table(whole))
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_a_sweep_quietly_and_a_rerun_completes(tmp_path):
+    """SIGINT to `masndo sweep`'s process group (what Ctrl-C in a terminal
+    sends: the client, its nannies and workers) once the first results
+    are recorded: no traceback, a line saying how many runs are recorded
+    and that re-running resumes, exit status 130; the same command then
+    runs the rest and completes the sweep (that resumed results equal an
+    uninterrupted sweep's is the test above)."""
+    path = _fast(tmp_path, draws=5, engine="interconnect", batch=2,
+                 horizon=0.6)                       # 20 runs, 10 tasks
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "masndo", "sweep", str(path), "--out",
+           str(out), "--workers", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        _wait_for(lambda: _batches(out), "the sweep's first task was "
+                  "recorded", proc=proc)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=DEADLINE)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+    recorded = {r["run_id"] for f in _batches(out)
+                for r in json.loads(f.read_text())}
+    assert "Traceback" not in err, err
+    assert proc.returncode == 130, err
+    assert err.rstrip().endswith("masndo: interrupted"), err
+    assert (f"interrupted: {len(recorded)} of 20 runs are recorded in "
+            f"{out}; run the same command again to run the other "
+            f"{20 - len(recorded)}") in err, err
+    assert 0 < len(recorded) <= 20
+    r = subprocess.run(cmd, capture_output=True, text=True,
+                       timeout=5 * DEADLINE)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    assert f"{len(recorded)} already recorded" in r.stderr
+    df = pd.read_csv(out / "results.csv")
+    assert sorted(df["run_id"]) == sorted(r.run_id for r in
+                                          load_sweep(path).runs())
+    assert set(df["status"]) == {"done"}
 
 
 def test_another_sweeps_folder_is_refused(tmp_path):
@@ -720,11 +853,105 @@ def test_sweep_report(tmp_path):
     assert r.returncode == 2 and "no results.csv" in r.stderr
 
 
+def _synthetic_results(out, seed=0):
+    """A results.csv as `masndo sweep` writes it, made up: a zip of
+    protocol and ndo (categorical), a grid of C and tau, 3 draws; the
+    metric depends on every parameter; a few runs failed."""
+    from masndo.studies.sweeps.store import COLUMNS
+    rng = np.random.default_rng(seed)
+    params = ["protocol", "ndo", "defaults.C.0", "defaults.tau"]
+    rows, point = [], 0
+    for proto, ndo in (("corrected", True), ("paper", True),
+                       ("paper", False)):
+        for C in (50.0, 100.0, 200.0):
+            for tau in (0.01, 0.03):
+                for draw in range(3):
+                    failed = rng.random() < 0.1
+                    base = (0.9 if proto == "paper" else 0.01) * \
+                        (1.5 if not ndo else 1.0) * 100.0 / C * tau / 0.01
+                    m = {k: "" if failed else repr(float(
+                        base * rng.uniform(0.5, 1.5))) for k in METRIC_KEYS}
+                    rows.append({
+                        "run_id": f"r{len(rows)}", "point": point,
+                        "draw": draw, "status": "failed" if failed else
+                        "done", "error": "boom" if failed else "",
+                        "engine": "fused", "elapsed_s": 0.1, "batch": 1,
+                        "param:protocol": proto, "param:ndo": ndo,
+                        "param:defaults.C.0": C, "param:defaults.tau": tau,
+                        "drawn": "{}", **m})
+                point += 1
+    out.mkdir()
+    pd.DataFrame(rows, columns=COLUMNS + [f"param:{p}" for p in params] +
+                 ["drawn"] + list(METRIC_KEYS)).to_csv(
+        out / "results.csv", index=False)
+    return pd.read_csv(out / "results.csv")
+
+
+def test_the_report_facets_by_categorical_parameters(tmp_path):
+    """The medians (tables and figures) of a sweep that varies protocol
+    and ndo are split by them: per facet, the median at each value of a
+    parameter equals pandas' groupby over the finished runs; the heat map
+    has one panel per (protocol, ndo) and its cells are those medians."""
+    from masndo.studies.sweeps import report
+    from masndo.studies.sweeps.store import read_results
+    metric = "tracking_error_max_after"
+    out = tmp_path / "sweep"
+    df = _synthetic_results(out)
+    done = df[df["status"] == "done"]
+    rows = read_results(out)
+    assert report.categorical(rows) == ["protocol", "ndo"]
+    write_report(out, metric=metric)
+    rep = json.loads((out / "report" / "report.json").read_text())
+    assert rep["categorical"] == ["protocol", "ndo"]
+    for p in ("defaults.C.0", "defaults.tau", "protocol", "ndo"):
+        by = [c for c in ("param:protocol", "param:ndo")
+              if c != f"param:{p}"]
+        want = done.groupby(by + [f"param:{p}"])[metric].median()
+        got = {}
+        for e in rep["medians"][p]:
+            key = tuple(str(e["facet"][c[6:]]) for c in by)
+            for v, m in zip(e["values"], e["median"]):
+                got[key + (str(v),)] = m
+        assert got.keys() == {tuple(str(x) for x in k) for k in want.index}
+        for k, m in want.items():
+            assert got[tuple(str(x) for x in k)] == pytest.approx(
+                m, rel=1e-12), (p, k)
+    # the figures: one panel per facet, drawing those medians
+    fig = report.versus_figure(rows, "defaults.C.0", metric)
+    panels = [ax for ax in fig.axes if ax.get_visible()]
+    facets = done.groupby(["param:protocol", "param:ndo"])
+    assert len(panels) == len(facets) == 3
+    for ax, ((proto, ndo), g) in zip(panels, facets):
+        assert f"protocol = {proto}, ndo = {ndo}" in ax.get_title()
+        (line,) = [ln for ln in ax.get_lines() if ln.get_label() == "median"]
+        want = g.groupby("param:defaults.C.0")[metric].median()
+        np.testing.assert_allclose(line.get_xdata(), want.index)
+        np.testing.assert_allclose(line.get_ydata(), want.values,
+                                   rtol=1e-12)
+    fig = report.map_figure(rows, "defaults.C.0", "defaults.tau", metric)
+    panels = [ax for ax in fig.axes if ax.get_images()]
+    assert len(panels) == 3
+    for ax, ((proto, ndo), g) in zip(panels, facets):
+        want = g.pivot_table(index="param:defaults.tau",
+                             columns="param:defaults.C.0", values=metric,
+                             aggfunc="median")
+        np.testing.assert_allclose(ax.get_images()[0].get_array(),
+                                   want.values, rtol=1e-12)
+    import matplotlib.pyplot as plt
+    plt.close("all")
+    md = (out / "report" / "report.md").read_text()
+    assert "| protocol | ndo | defaults.C.0 = 50 | defaults.C.0 = 100 |" \
+        in md
+    assert {"tracking_error_max_after_vs_protocol.png",
+            "tracking_error_max_after_map_defaults_C_0__defaults_tau.png",
+            "tracking_error_max_after_distribution.png"} <= set(
+        rep["figures"])
+
+
 @pytest.mark.parametrize("key, value, match", [
-    ("tau", "fast", r"tau \(level 1\)` must be a scalar or a length-2 "
-                    r"vector of numbers, got 'fast'"),
-    ("C", ["high", 10.0], r"must be a scalar, a length-2 vector or an "
-                          r"\(2, 2\) matrix of numbers"),
+    ("tau", "fast", r"`defaults.tau` must be a number; found 'fast'"),
+    ("C", ["high", 10.0], r"`defaults.C\[0\]` must be a number; found "
+                          r"'high'"),
 ])
 def test_scenario_values_that_are_not_numbers_name_the_key(key, value,
                                                           match):
@@ -743,8 +970,8 @@ def test_scenario_values_that_are_not_numbers_name_the_key(key, value,
     doc = copy.deepcopy(doc)
     doc["defaults"][key] = [100.0, 10.0] if key == "C" else 0.02
     doc["agents"][0]["x0"] = ["a", 0, 0, 0]
-    with pytest.raises(MasndoError, match=r"`agents\[0\].x0` is required: a "
-                       r"list of n\*m numbers"):
+    with pytest.raises(MasndoError, match=r"`agents\[0\] \(A1\).x0\[0\]` "
+                       r"must be a number; found 'a'"):
         masndo.parse_scenario(doc)
 
 

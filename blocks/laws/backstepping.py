@@ -17,6 +17,7 @@ import control as ct
 
 from masndo.blocks.jacobian import mark_complex_step
 from masndo.blocks.signals import vec
+from masndo.errors import SettingsError
 
 __all__ = ["backstepping_law"]
 
@@ -30,8 +31,8 @@ def backstepping_law(compiled_model, q, Cq, name=None):
     cm = compiled_model
     n, m, s = cm.n, cm.m, cm.s
     if not 2 <= q <= n:
-        raise ValueError(f"backstepping_law: level `q` must be in 2..{n}, "
-                         f"got {q}")
+        raise SettingsError(f"backstepping_law: level `q` must be in "
+                            f"2..{n}, got {q}")
     nbar = q * m
     final = q == n
 

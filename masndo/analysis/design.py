@@ -40,6 +40,7 @@ import numpy as np
 
 from masndo.blocks.gains import as_matrix
 from masndo.blocks.ndo import LinearGain
+from masndo.errors import SettingsError
 
 __all__ = ["check_design", "DesignReport", "PAPER_LAMBDA_MAX_DELTA"]
 
@@ -214,16 +215,21 @@ def check_design(network, k=2.0, result=None, box=1.0, samples=_BOX_SAMPLES,
     N = top.N
     k_arr = np.broadcast_to(np.asarray(k, dtype=float), (N,)) \
         if np.ndim(k) == 0 else np.asarray(k, dtype=float)
+    problems = []
     if k_arr.shape != (N,):
-        raise ValueError(f"`k` must be a number or one value per agent "
-                         f"(length {N}), got shape {k_arr.shape}; e.g. "
-                         f"check_design(network, k=2.0)")
-    if not np.all(np.isfinite(k_arr)):
-        raise ValueError(f"`k` must be finite, got {k_arr.tolist()}")
+        problems.append(f"`k` must be a number or one value per agent "
+                        f"(length {N}), got shape {k_arr.shape}; e.g. "
+                        f"check_design(network, k=2.0)")
+    elif not np.all(np.isfinite(k_arr)):
+        problems.append(f"`k` must be finite, got {k_arr.tolist()}")
     if not (np.isfinite(box) and box >= 0):
-        raise ValueError(f"`box` must be a finite number >= 0, got {box!r}")
+        problems.append(f"`box` must be a finite number >= 0, got {box!r}")
     if int(samples) < 0:
-        raise ValueError(f"`samples` must be >= 0, got {samples!r}")
+        problems.append(f"`samples` must be >= 0, got {samples!r}")
+    if problems:
+        raise SettingsError(problems, header=None if len(problems) == 1
+                            else f"check_design: {len(problems)} bad "
+                                 f"settings:")
 
     if top.sparse:              # a large graph: the extreme eigenvalues
         from scipy.sparse.linalg import eigsh

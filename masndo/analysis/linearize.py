@@ -38,6 +38,9 @@ import control as ct
 from scipy.integrate import solve_ivp
 
 from masndo.blocks.jacobian import block_jacobian
+from masndo.errors import (DimensionError, SettingsError, SimulationError,
+                           UnknownNameError)
+from masndo.loop import control_adapter as _ct
 
 __all__ = ["linearize_along", "linearize_at", "Linearization",
            "loop_jacobian"]
@@ -49,7 +52,7 @@ def loop_jacobian(system, t, x, w, method="auto"):
     each block's name to how it was linearised."""
     fast = _one_pass(system)
     ulist, _ = fast.signals(t, x, w) if fast else \
-        system._compute_static_io(t, x, w)
+        _ct.static_io(system, t, x, w)
     return _assemble(system, t, x, ulist, method)
 
 
@@ -185,8 +188,8 @@ class Linearization(Sequence):
         t = float(t)
         ts = self.times
         if not ts[0] - 1e-12 <= t <= ts[-1] + 1e-12:
-            raise ValueError(f"t = {t} is outside the linearised times "
-                             f"[{ts[0]}, {ts[-1]}]")
+            raise SettingsError(f"t = {t} is outside the linearised times "
+                                f"[{ts[0]}, {ts[-1]}]")
         k = int(np.clip(np.searchsorted(ts, t, side="right") - 1, 0,
                         len(ts) - 2))
         s = (t - ts[k]) / (ts[k + 1] - ts[k])
@@ -214,12 +217,12 @@ class Linearization(Sequence):
             States dx and outputs dy at `timepts`, named as the system.
         """
         if len(self) < 2:
-            raise ValueError("a linear time-varying model needs at least "
-                             "two linearisation times")
+            raise SettingsError("a linear time-varying model needs at least "
+                                "two linearisation times")
         if self.system.dt not in (0, None):
-            raise ValueError("`simulate` integrates a continuous-time "
-                             "model; this linearisation is discrete: "
-                             "iterate dx[k+1] = A[k] dx[k] + B[k] du[k]")
+            raise SettingsError("`simulate` integrates a continuous-time "
+                                "model; this linearisation is discrete: "
+                                "iterate dx[k+1] = A[k] dx[k] + B[k] du[k]")
         n, p = self.A.shape[1], self.B.shape[2]
         dx0 = np.asarray(dx0, float).reshape(n)
         timepts = self.times if timepts is None else np.asarray(timepts)
@@ -235,8 +238,8 @@ class Linearization(Sequence):
         sol = solve_ivp(rhs, (timepts[0], timepts[-1]), dx0, t_eval=timepts,
                         method="DOP853", rtol=rtol, atol=atol)
         if not sol.success:
-            raise RuntimeError(f"linear time-varying simulation failed: "
-                               f"{sol.message}")
+            raise SimulationError(f"linear time-varying simulation failed: "
+                                  f"{sol.message}")
         Y = np.empty((self.C.shape[1], len(timepts)))
         U = np.empty((p, len(timepts)))
         for k, t in enumerate(timepts):
@@ -279,16 +282,17 @@ def linearize_along(sys, response, timepts=None, method="auto"):
         sys = sys.system
     if isinstance(sys, str):
         if top is None:
-            raise ValueError(f"block {sys!r} given by name needs a "
-                             f"closed-loop response (masndo.simulate)")
+            raise SettingsError(f"block {sys!r} given by name needs a "
+                                f"closed-loop response (masndo.simulate)")
         found = [s for s in top.syslist if s.name == sys]
         if not found:
-            raise KeyError(f"no block {sys!r} in the loop; its blocks are "
-                           f"{[s.name for s in top.syslist]}")
+            raise UnknownNameError(f"no block {sys!r} in the loop; its "
+                                   f"blocks are "
+                                   f"{[s.name for s in top.syslist]}")
         sys = found[0]
     if ct.isdtime(sys, strict=True) or (top is not None and
                                         ct.isdtime(top, strict=True)):
-        raise ValueError(
+        raise SettingsError(
             "linearize_along linearises continuous-time systems; this one is"
             " discrete (a sampled loop or a Co-Simulation block).  Linearise "
             "the continuous loop (network.closed_loop()) instead")
@@ -296,13 +300,13 @@ def linearize_along(sys, response, timepts=None, method="auto"):
     timepts = t_all if timepts is None else np.atleast_1d(
         np.asarray(timepts, float))
     if timepts.size == 0:
-        raise ValueError("`timepts` is empty; give at least one time")
+        raise SettingsError("`timepts` is empty; give at least one time")
     outside = timepts[(timepts < t_all[0] - 1e-12) |
                       (timepts > t_all[-1] + 1e-12)]
     if outside.size:
-        raise ValueError(f"`timepts`: t = {outside[0]:g} is outside the "
-                         f"response [{t_all[0]:g}, {t_all[-1]:g}]; give "
-                         f"times within the run, or simulate longer")
+        raise SettingsError(f"`timepts`: t = {outside[0]:g} is outside the "
+                            f"response [{t_all[0]:g}, {t_all[-1]:g}]; give "
+                            f"times within the run, or simulate longer")
     X = _interp(t_all, np.asarray(data.states), timepts)
     U = _interp(t_all, np.asarray(data.inputs).reshape(-1, len(t_all)),
                 timepts)
@@ -315,24 +319,26 @@ def linearize_along(sys, response, timepts=None, method="auto"):
         ks = [k for k, s in enumerate(top.syslist) if s is sys or
               s.name == sys.name]
         if not ks:
-            raise ValueError(f"{sys.name!r} is not a block of the response's "
-                             f"loop; give the loop's own block "
-                             f"(loop.blocks[agent][block]) or its name")
+            raise SettingsError(f"{sys.name!r} is not a block of the "
+                                f"response's loop; give the loop's own "
+                                f"block (loop.blocks[agent][block]) or its "
+                                f"name")
         block = ks[0]
         sys = top.syslist[block]
     if top is None and (X.shape[0] != sys.nstates or
                         U.shape[0] != sys.ninputs):
-        raise ValueError(f"the response has {X.shape[0]} states and "
-                         f"{U.shape[0]} inputs, {sys.name!r} has "
-                         f"{sys.nstates} and {sys.ninputs}; give the response"
-                         f" of this system (control.input_output_response)")
+        raise DimensionError(f"the response has {X.shape[0]} states and "
+                             f"{U.shape[0]} inputs, {sys.name!r} has "
+                             f"{sys.nstates} and {sys.ninputs}; give the "
+                             f"response of this system "
+                             f"(control.input_output_response)")
     fast = _one_pass(top) if top is not None else None
     sub_fast = _one_pass(sys) if part is not None else None
     mats, ops, methods = [], [], {}
     for k, t in enumerate(timepts):
         if top is not None:
             ulist, ylist = fast.signals(t, X[:, k], U[:, k]) if fast else \
-                top._compute_static_io(t, X[:, k], U[:, k])
+                _ct.static_io(top, t, X[:, k], U[:, k])
         if whole:
             A, B, C, D, how = _assemble(top, t, X[:, k], ulist, method)
             x, u = X[:, k], U[:, k]
@@ -344,7 +350,7 @@ def linearize_along(sys, response, timepts=None, method="auto"):
                          ulist[np.maximum(from_u, 0)])
             fsub = sub_fast if sub_fast is not None else None
             ul = fsub.signals(t, x, u)[0] if fsub else \
-                sys._compute_static_io(t, x, u)[0]
+                _ct.static_io(sys, t, x, u)[0]
             A, B, C, D, how = _assemble(sys, t, x, ul, method)
             y = np.asarray(sys.output(t, x, u)).reshape(-1)
         elif block is not None:
@@ -378,9 +384,9 @@ def _part_map(top, sub):
     index = {s.name: k for k, s in enumerate(top.syslist)}
     missing = [s.name for s in sub.syslist if s.name not in index]
     if missing:
-        raise ValueError(f"{sub.name!r} holds block(s) {missing} that are not "
-                         f"in the response's loop; build it from the loop's "
-                         f"blocks (ClosedLoop.agent_subsystem)")
+        raise SettingsError(f"{sub.name!r} holds block(s) {missing} that "
+                            f"are not in the response's loop; build it from "
+                            f"the loop's blocks (ClosedLoop.agent_subsystem)")
     states, top_in = [], []
     for s in sub.syslist:
         k = index[s.name]
@@ -397,15 +403,16 @@ def _part_map(top, sub):
             continue
         rows = np.flatnonzero(imap[:, j])
         if rows.size == 0:
-            raise ValueError(f"input {lab!r} of {sub.name!r} drives no "
-                             f"block; remove it from the subsystem")
+            raise SettingsError(f"input {lab!r} of {sub.name!r} drives no "
+                                f"block; remove it from the subsystem")
         r = top_in[rows[0]]
         gains = np.concatenate([cmap[r][cmap[r] != 0], tmap[r][tmap[r] != 0]])
         if gains.size != 1 or gains[0] != 1.0:
-            raise ValueError(f"input {lab!r} of {sub.name!r} feeds a block "
-                             f"input that the loop drives from {gains.size} "
-                             f"source(s) (gains {gains.tolist()}); give the "
-                             f"subsystem that input under the loop's name")
+            raise SettingsError(f"input {lab!r} of {sub.name!r} feeds a "
+                                f"block input that the loop drives from "
+                                f"{gains.size} source(s) (gains "
+                                f"{gains.tolist()}); give the subsystem that "
+                                f"input under the loop's name")
         from_u[j] = r
     return np.array(states, dtype=int), from_u, from_w
 
@@ -413,7 +420,7 @@ def _part_map(top, sub):
 def _loop_and_data(response):
     if hasattr(response, "response") and hasattr(response, "loop"):
         if not hasattr(response.loop, "system"):
-            raise ValueError(
+            raise SettingsError(
                 "this result comes from the fused path, which has no blocks "
                 "to linearise; simulate the interconnect (engine="
                 "'interconnect', network.closed_loop()) and linearise that")

@@ -23,6 +23,7 @@ from scipy.integrate import solve_ivp
 
 from masndo.blocks.signals import closed_loop_label, vec
 from masndo.analysis.linearize import linearize_along
+from masndo.errors import SettingsError, SimulationError, UnknownNameError
 
 __all__ = ["frozen_eigenvalues", "disturbance_attenuation",
            "DisturbanceAttenuation", "common_period", "floquet",
@@ -91,12 +92,14 @@ def disturbance_attenuation(scenario, agent, time, omega=None, levels=None,
     from masndo.loop.simulate import simulate
     net = scenario.network
     if agent not in net.names:
-        raise KeyError(f"no agent {agent!r}; the agents are {net.names}")
+        raise UnknownNameError(f"no agent {agent!r}; the agents are "
+                               f"{net.names}")
     n = net.agents[net.names.index(agent)].model.n
     levels = list(range(1, n + 1)) if levels is None else list(levels)
     bad = [q for q in levels if not 1 <= q <= n]
     if bad:
-        raise ValueError(f"`levels` {bad}: agent {agent} has levels 1..{n}")
+        raise SettingsError(f"`levels` {bad}: agent {agent} has levels "
+                            f"1..{n}")
     omega = np.logspace(-2, 3, 200) if omega is None else np.asarray(omega)
     sim = dict(scenario.simulation)
     sim["horizon"] = horizon or max(time, sim["dt"])
@@ -154,7 +157,7 @@ def common_period(network, max_denominator=1000):
     off = [f for f in freqs if abs(f * T / (2 * np.pi) -
                                    round(f * T / (2 * np.pi))) > 1e-9]
     if off:
-        raise ValueError(f"the forcing frequencies {sorted(set(freqs))} "
+        raise SettingsError(f"the forcing frequencies {sorted(set(freqs))} "
                          f"rad/s share no common period (e.g. {off[0]} is "
                          f"not a rational multiple of the others within "
                          f"denominator {max_denominator}); the loop is not "
@@ -228,11 +231,13 @@ def floquet(loop, result, period, t0, step=0.05, segment=1.0, rtol=1e-9,
         Repetitions of the period in the QR iteration.
     """
     if ct.isdtime(loop.system, strict=True):
-        raise ValueError("floquet integrates a continuous-time loop; this "
-                         "loop is sampled: use network.closed_loop()")
+        raise SettingsError("floquet integrates a continuous-time loop; "
+                            "this loop is sampled: use "
+                            "network.closed_loop()")
     if result.time[-1] < t0 + period - 1e-9:
-        raise ValueError(f"the run ends at t = {result.time[-1]:g} s, before "
-                         f"t0 + period = {t0 + period:g} s; simulate longer")
+        raise SettingsError(f"the run ends at t = {result.time[-1]:g} s, "
+                            f"before t0 + period = {t0 + period:g} s; "
+                            f"simulate longer")
     K = int(math.ceil(period / step))
     times = np.linspace(t0, t0 + period, K + 1)
     lin = linearize_along(loop, result, timepts=times)
@@ -249,8 +254,8 @@ def floquet(loop, result, period, t0, step=0.05, segment=1.0, rtol=1e-9,
         sol = solve_ivp(rhs, (a, b), np.eye(n).reshape(-1), method="DOP853",
                         rtol=rtol, atol=atol)
         if not sol.success:
-            raise RuntimeError(f"monodromy integration failed on "
-                               f"[{a:g}, {b:g}]: {sol.message}")
+            raise SimulationError(f"monodromy integration failed on "
+                                  f"[{a:g}, {b:g}]: {sol.message}", time=a)
         Phi = sol.y[:, -1].reshape(n, n)
         segments.append(Phi)
         M = Phi @ M

@@ -24,6 +24,7 @@ import numpy as np
 import scipy.sparse as sps
 
 from masndo.blocks import Sinusoid, SumOfSinusoids
+from masndo.errors import SettingsError
 from masndo.loop.metrics import METRIC_KEYS, SETTLING_BAND
 
 __all__ = ["simulate_batch", "monte_carlo", "BatchResult"]
@@ -59,15 +60,23 @@ def union_network(networks):
     NDO setting) as one `Network`; agents of run r named ``R<r>A<i>``."""
     from masndo.loop.network import Network
     if not networks:
-        raise ValueError("`networks` is empty; give at least one network")
+        raise SettingsError("`networks` is empty; give at least one network")
     first = networks[0]
+    problems = []
     for r, net in enumerate(networks):
         if net.protocol != first.protocol or net.use_ndo != first.use_ndo:
-            raise ValueError(f"run {r}: every network of a batch must have "
-                             f"the same protocol and NDO setting")
+            problems.append(
+                f"run {r}: protocol {net.protocol!r}, NDO "
+                f"{'on' if net.use_ndo else 'off'}; run 0 has "
+                f"{first.protocol!r}, NDO {'on' if first.use_ndo else 'off'}"
+                f": every network of a batch must have the same protocol "
+                f"and NDO setting")
         if net.leader != first.leader:
-            raise ValueError(f"run {r}: every network of a batch must "
-                             f"follow the same leader")
+            problems.append(f"run {r}: every network of a batch must "
+                            f"follow the same leader (run 0's)")
+    if problems:
+        raise SettingsError(problems, header="the networks cannot share a "
+                            "batch (simulate them separately):")
     blocks, agents, h, names = [], [], [], []
     for r, net in enumerate(networks):
         top = net.topology
@@ -94,15 +103,30 @@ def _output_rows(g, pos):
 
 
 def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
-                   rtol=1e-6, atol=1e-8, t_after=3.0, max_state=1e6,
+                   rtol=1e-6, atol=1e-8, t_after=3.0, X0=None, U=None,
+                   max_state=1e6, max_steps=None, progress=False,
                    draws=None, per_run_tolerance=True):
     """Simulate independent runs together; returns a `BatchResult`.
 
-    With `per_run_tolerance` the solver's `rtol` and `atol` are divided by
-    sqrt(runs), so that each run's RMS error is held to the tolerance it
-    would have alone (module docstring)."""
+    The simulation keywords are `masndo.loop.simulate.simulate`'s
+    (checked by its `check_settings`); each run starts from its network's
+    initial state and has no inputs, so `X0` and a non-zero `U` are
+    refused.  With `per_run_tolerance` the solver's `rtol` and `atol` are
+    divided by sqrt(runs), so that each run's RMS error is held to the
+    tolerance it would have alone (module docstring)."""
     from masndo.fast.fused import FusedLoop
+    from masndo.loop.simulate import check_settings, refuse_settings
+    refuse_settings("simulate_batch", {"X0": X0, "U": U},
+                    "each run starts from its own network's initial state "
+                    "and has no inputs; change the networks' x0 or "
+                    "disturbances, or simulate a run alone")
+    s = check_settings(horizon=horizon, dt=dt, method=method, rtol=rtol,
+                       atol=atol, t_after=t_after, max_state=max_state,
+                       max_steps=max_steps, progress=progress)
     union = union_network(networks)
+    if s["t_after"] > s["horizon"]:
+        raise SettingsError(f"`t_after` = {t_after} is beyond the horizon "
+                            f"{horizon}; choose t_after < horizon")
     fused = FusedLoop(union)
     sizes = [net.topology.N for net in networks]
     run_of = np.repeat(np.arange(len(networks)), sizes)
@@ -110,6 +134,7 @@ def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
     t0 = _time.perf_counter()
     sol, calls, _ = fused.integrate(
         horizon, dt, method, rtol / scale, atol / scale, max_state=max_state,
+        max_steps=max_steps, progress=progress,
         what="the batch (a run, or the solver; simulate the runs "
              "separately to find which)")
     metrics = _metrics(fused, sol, run_of, len(networks), t_after)
@@ -118,7 +143,7 @@ def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
                     solver_atol=atol / scale, engine="fused batch",
                     runs=len(networks),
                     elapsed_s=_time.perf_counter() - t0,
-                    rhs_evaluations=calls)
+                    rhs_evaluations=calls, steps=sol.steps)
     return BatchResult(metrics, settings, draws)
 
 
@@ -128,8 +153,8 @@ def _metrics(fused, sol, run_of, runs, t_after, chunk=64):
     outputs of a large batch are never all held)."""
     t = sol.t
     if not np.any(t >= t_after):
-        raise ValueError(f"`t_after` = {t_after} is beyond the horizon "
-                         f"{t[-1]}; choose t_after < horizon")
+        raise SettingsError(f"`t_after` = {t_after} is beyond the horizon "
+                            f"{t[-1]}; choose t_after < horizon")
     N = fused.N
     e_max = np.zeros(N)
     z_max = np.zeros(N)

@@ -30,11 +30,11 @@ a message pointing to the interconnect path.
 
 Two backends evaluate these equations.  ``"numba"`` (the default when
 numba imports) is `masndo.fast.compiled`: kernels generated from the models'
-SymPy definitions and scipy's RK45 compiled, about 6 us per evaluation of
-the paper loop including the solver, against about 230 us here
-(`masndo bench`).
-``"numpy"`` is this module's vectorised code with scipy's `solve_ivp`;
-it is the compiled path's second implementation in the tests.  The
+SymPy definitions and scipy's RK45 compiled (`masndo bench` measures both
+backends).  ``"numpy"`` is this module's vectorised code with scipy's
+`solve_ivp`; it is the compiled path's second implementation in the
+tests.  Both run the watchdog of `masndo.loop.simulate` (a blow-up or a
+collapsing step size stops the run with a `SimulationError`).  The
 compiled kernels run on numba's threads from
 `masndo.fast.compiled.PARALLEL_FROM_AGENTS` agents on.
 """
@@ -51,7 +51,8 @@ from scipy.integrate import solve_ivp
 
 from masndo.blocks.ndo import LinearGain
 from masndo.blocks.signals import closed_loop_label, vec
-from masndo.errors import SimulationError
+from masndo.errors import DimensionError, SettingsError, SimulationError
+from masndo.progress import Progress
 
 __all__ = ["FusedLoop", "BACKENDS"]
 
@@ -226,15 +227,6 @@ def _tmatvec(G, v):
     return (G * v[:, None, :]).sum(axis=0)
 
 
-def _blown(what, t, max_state):
-    """The error of a run whose state crossed `max_state` at `t` (both
-    integrators)."""
-    return SimulationError(
-        f"{what} blew up at t = {t:.6g} s (a state exceeded max_state = "
-        f"{max_state:g} in magnitude); check the gains, the graph and the "
-        f"protocol", time=t)
-
-
 def _failed(what, t, message):
     return SimulationError(f"the solver failed at t = {t:.6g} s for {what}: "
                            f"{message}", time=t)
@@ -279,14 +271,14 @@ class FusedLoop:
         from masndo.loop.sampled import is_sampled_plant
         from masndo.fast import compiled as _compiled
         if backend not in BACKENDS:
-            raise ValueError(f"`backend` must be one of {BACKENDS}, got "
-                             f"{backend!r}")
+            raise SettingsError(f"`backend` must be one of {list(BACKENDS)},"
+                                f" got {backend!r}")
         if backend == "auto":
             backend = "numba" if _compiled.available() else "numpy"
         elif backend == "numba" and not _compiled.available():
-            raise ValueError("`backend`='numba' needs numba, which does not "
-                             "import here; install it (pip install numba) "
-                             "or use backend='numpy'")
+            raise SettingsError("`backend`='numba' needs numba, which does "
+                                "not import here; install it (pip install "
+                                "numba) or use backend='numpy'")
         self.backend = backend
         self._compiled = None
         problems = []
@@ -297,7 +289,7 @@ class FusedLoop:
                                            for g in ag.ndo):
                 problems.append(f"agent {nm} has a nonlinear NDO gain")
         if problems:
-            raise ValueError(
+            raise SettingsError(
                 "the fused path simulates native plants with linear NDO "
                 "gains only: " + "; ".join(problems) + ".  Use the "
                 "interconnect (engine='interconnect', network.closed_loop())")
@@ -573,23 +565,31 @@ class FusedLoop:
     # -- simulation --------------------------------------------------------
 
     def integrate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
-                  atol=1e-8, X0=None, max_state=1e6, what="the closed loop"):
+                  atol=1e-8, X0=None, max_state=1e6, max_steps=None,
+                  progress=False, what="the closed loop"):
         """Integrate at the output times ``0, dt, ..., horizon``; returns
         ``(solution, rhs evaluations, seconds)``, the solution with
         ``t`` and ``y`` as `solve_ivp`'s.  RK45 on the numba backend is the
         compiled integrator (`masndo.fast.compiled.dopri`); every other case is
         scipy's `solve_ivp` (with the compiled right-hand side on numba).
-        A state beyond `max_state` or a solver failure raises
-        `SimulationError` with the time (`what` names the system)."""
-        from masndo.loop.simulate import check_settings
-        check_settings(horizon, dt, method, rtol, atol, max_state)
-        timepts = np.linspace(0.0, horizon, int(round(horizon / dt)) + 1)
+        The settings are `masndo.loop.simulate.check_settings`'s; a state
+        beyond `max_state`, a step size that collapses (the watchdog of
+        `masndo.loop.simulate`) or a solver failure raises
+        `SimulationError` with the time (`what` names the system).  The
+        compiled integrator draws its progress bar when it ends."""
+        from masndo.loop.simulate import check_settings, output_times
+        s = check_settings(horizon=horizon, dt=dt, method=method, rtol=rtol,
+                           atol=atol, max_state=max_state,
+                           max_steps=max_steps, progress=progress)
+        horizon, rtol, atol = s["horizon"], s["rtol"], s["atol"]
+        max_state = s["max_state"]
+        timepts = output_times(horizon, s["dt"])
         if X0 is None:
             X0 = self.initial_state()
         else:
             X0 = np.asarray(X0, dtype=float)
             if X0.shape != (self.nstates,) or not np.all(np.isfinite(X0)):
-                raise ValueError(
+                raise DimensionError(
                     f"`X0` must be {self.nstates} finite numbers in the "
                     f"fused layout (`state_labels`), got shape {X0.shape}; "
                     f"start from fused.initial_state(), or map an "
@@ -605,7 +605,8 @@ class FusedLoop:
             rtol = 100 * np.finfo(float).eps
         if self.backend == "numba" and method == "RK45":
             return self._integrate_compiled(timepts, horizon, rtol, atol, X0,
-                                            max_state, what)
+                                            max_state, s, what)
+        from masndo.loop.simulate import _Stopped, _Watch
         calls = [0]
         rhs = self.rhs if self.backend == "numpy" else self.compiled.rhs
 
@@ -617,40 +618,78 @@ class FusedLoop:
             return max_state - np.max(np.abs(x))
         blown.terminal = True
         blown.direction = -1                    # crossing max_state upwards
+        # the watchdog and progress bar (its own max_state test is off:
+        # `blown` locates the crossing)
+        watch = _Watch(horizon, np.inf, s["max_steps"], s["progress"])
         t0 = _time.perf_counter()
-        sol = solve_ivp(f, (0.0, horizon), X0, method=method, t_eval=timepts,
-                        rtol=rtol, atol=atol, events=blown)
+        try:
+            sol = solve_ivp(f, (0.0, horizon), X0, method=method,
+                            t_eval=timepts, rtol=rtol, atol=atol,
+                            events=[blown, watch.event])
+        except _Stopped as stop:
+            raise stop.error(what) from None
+        finally:
+            watch.close()
         elapsed = _time.perf_counter() - t0
         if sol.status == 1:
             raise _blown(what, float(sol.t_events[0][0]), max_state)
         if not sol.success:
             raise _failed(what, float(sol.t[-1]) if sol.t.size else 0.0,
                           sol.message)
+        sol.steps = watch.steps
         return sol, calls[0], elapsed
 
     def _integrate_compiled(self, timepts, horizon, rtol, atol, X0,
-                            max_state, what):
+                            max_state, s, what):
+        from masndo.loop import simulate as _sim
         comp = self.compiled
-        t0 = _time.perf_counter()
-        status, t_stop, Y, nfev = comp.integrate(X0, timepts, horizon, rtol,
-                                                 atol, max_state)
-        elapsed = _time.perf_counter() - t0
+        window, min_span, ulps = _sim.watchdog_limits(horizon,
+                                                      s["max_steps"])
+        with Progress(total=horizon, desc="simulating", unit="s",
+                      enabled=s["progress"]) as bar:
+            t0 = _time.perf_counter()
+            status, t_stop, Y, nfev, nsteps, value = comp.integrate(
+                X0, timepts, horizon, rtol, atol, max_state, window,
+                min_span, ulps)
+            elapsed = _time.perf_counter() - t0
+            bar.update_to(t_stop)
         if status == 1:
             raise _blown(what, t_stop, max_state)
+        if status == 2:
+            raise _sim.pace_error(what, t_stop, value, min_span / window,
+                                  s["max_steps"])
+        if status == 3:
+            raise _sim.collapse_error(what, t_stop, value)
         if status != 0:
             from masndo.fast.compiled.dopri import STATUS
             raise _failed(what, t_stop, STATUS.get(status, status))
         sol = types.SimpleNamespace(t=timepts, y=Y, nfev=nfev, status=0,
-                                    success=True, message=STATUS_OK)
+                                    success=True, message=STATUS_OK,
+                                    steps=nsteps)
         return sol, nfev, elapsed
 
     def simulate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
-                 atol=1e-8, t_after=3.0, X0=None, max_state=1e6):
+                 atol=1e-8, t_after=3.0, X0=None, U=None, max_state=1e6,
+                 max_steps=None, progress=False):
         """Integrate (`integrate`) and return a
-        `masndo.loop.simulate.SimulationResult` named as the interconnect's."""
-        from masndo.loop.simulate import SimulationResult
+        `masndo.loop.simulate.SimulationResult` named as the interconnect's.
+
+        The keywords are `masndo.loop.simulate.simulate`'s, `X0` in the
+        fused layout (`state_labels`); the fused loop has no inputs, so a
+        non-zero `U` is refused (the disturbances are the agents')."""
+        from masndo.loop.simulate import (SimulationResult, check_settings,
+                                          refuse_settings)
+        refuse_settings("FusedLoop.simulate", {"U": U},
+                        "the fused loop has no inputs (its disturbances are "
+                        "the agents' own); give the disturbances in the "
+                        "network, or simulate the interconnect "
+                        "(masndo.simulate(network, U=...))")
+        check_settings(horizon=horizon, dt=dt, method=method, rtol=rtol,
+                       atol=atol, t_after=t_after, max_state=max_state,
+                       max_steps=max_steps, progress=progress)
         sol, calls, elapsed = self.integrate(horizon, dt, method, rtol, atol,
-                                             X0, max_state)
+                                             X0, max_state, max_steps,
+                                             progress)
         if self.backend == "numba":
             Y = self.compiled.outputs_at(sol.t, sol.y)
         else:
@@ -671,4 +710,9 @@ class FusedLoop:
             settings=dict(horizon=horizon, dt=dt, method=method, rtol=rtol,
                           atol=atol, engine="fused", backend=self.backend,
                           elapsed_s=elapsed,
-                          rhs_evaluations=calls))
+                          rhs_evaluations=calls, steps=sol.steps))
+
+
+def _blown(what, t, max_state):
+    from masndo.loop.simulate import blown_error
+    return blown_error(what, t, max_state)

@@ -25,8 +25,8 @@ callers and tests can inspect what was drawn.
 
 `plot_sample_study` takes the dict `masndo.studies.sample_study.sample_study`
 returns (the content of ``sample_study.json``) instead of a run;
-`plot_eigenvalues` a `masndo.analysis.linearize.Linearization`; `plot_attenuation` a
-`masndo.analysis.trajectory.DisturbanceAttenuation`.
+`plot_eigenvalues` a `masndo.analysis.linearize.Linearization`;
+`plot_attenuation` a `masndo.analysis.trajectory.DisturbanceAttenuation`.
 """
 
 import math
@@ -46,6 +46,8 @@ if (sys.platform.startswith("linux") and not os.environ.get("DISPLAY")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import control as ct  # noqa: E402
+
+from masndo.errors import SettingsTypeError, UnknownNameError  # noqa: E402
 
 __all__ = ["plot_sample_study", "plot_eigenvalues", "plot_attenuation",
            "plot_outputs", "plot_tracking_errors", "plot_consensus_errors",
@@ -239,8 +241,9 @@ def plot_ndo_comparison(with_ndo, without_ndo, agent="A1", title=None):
     control.ControlPlot
         Four rows of m Axes: ``e`` over the run, ``e`` for t >= t_after,
         ``z^1`` over the run, ``z^1`` for t >= t_after; in each, two lines
-        labelled ``with NDO`` and ``without NDO``.  The lower-row titles give
-        the peak |.| over t >= t_after of each and their ratio.
+        labelled ``with NDO`` and ``without NDO``.  The titles of the
+        t >= t_after rows give the peak |.| over t >= t_after of each and
+        their ratio (on a second line, so that they fit the figure).
     """
     _agents(with_ndo, [agent])
     _agents(without_ndo, [agent])
@@ -265,8 +268,9 @@ def plot_ndo_comparison(with_ndo, without_ndo, agent="A1", title=None):
                 ax.set_ylabel(rf"${sym}_{{{l + 1}}}$ of {agent}")
                 if half:
                     ratio = peaks[1] / peaks[0] if peaks[0] > 0 else np.inf
+                    # two lines: one is wider than a column's Axes
                     ax.set_title(
-                        f"{agent} ${sym}$ comp. {l + 1}, t >= {t_after:g} s: "
+                        f"{agent} ${sym}$ comp. {l + 1}, t >= {t_after:g} s\n"
                         f"peak |.| with {peaks[0]:.2e}, without "
                         f"{peaks[1]:.2e} (ratio {ratio:.2f})", fontsize=9)
                 else:
@@ -298,7 +302,7 @@ def save_figure(handle, path, dpi=DPI, close=True):
     return os.fspath(path)
 
 
-def plot_result(result, out_dir, prefix="", dpi=DPI):
+def plot_result(result, out_dir, prefix="", dpi=DPI, done=None):
     """Write the standard figures of one run (paper Figs. 2-6) as PNGs.
 
     Parameters
@@ -310,6 +314,8 @@ def plot_result(result, out_dir, prefix="", dpi=DPI):
         Prepended to each file name (``paper_`` gives
         ``paper_fig2_outputs.png``).
     dpi : int
+    done : callable, optional
+        Called with each file's path once it is written (for progress).
 
     Returns
     -------
@@ -324,6 +330,8 @@ def plot_result(result, out_dir, prefix="", dpi=DPI):
                     (6, plot_disturbances)):
         path = os.path.join(out_dir, prefix + FIGURES[num])
         paths.append(save_figure(fn(result), path, dpi=dpi))
+        if done is not None:
+            done(path)
     return paths
 
 
@@ -517,16 +525,18 @@ def _agent_names(result):
 
 def _agents(result, agents):
     names = _agent_names(result)
+    if not names:
+        raise SettingsTypeError(
+            f"`result`: a {type(result).__name__} with no agent outputs (no "
+            f"label like 'A1_y[0]' among {list(result.labels)[:3]}); pass "
+            f"the SimulationResult of a closed-loop run")
     if agents is None:
-        if not names:
-            raise ValueError("`result` has no agent outputs (no label like "
-                             "'A1_y[0]'); pass a SimulationResult")
         return names
     agents = [agents] if isinstance(agents, str) else list(agents)
     unknown = [a for a in agents if a not in names]
     if unknown:
-        raise ValueError(f"`agents`: {unknown} are not agents of this run; "
-                         f"its agents are {names}")
+        raise UnknownNameError(f"`agents`: {unknown} are not agents of this "
+                               f"run; its agents are {names}")
     return agents
 
 
@@ -556,15 +566,53 @@ def _describe(result, ndo=True):
     return ", ".join(parts) if parts else "closed-loop run"
 
 
-# -- sweeps (masndo.studies.sweeps.report computes the numbers) -------------------------
+# -- sweeps (masndo.studies.sweeps.report computes the numbers) ---------------
 
-def plot_sweep_versus(values, stats, parameter, metric):
-    """A metric against one swept parameter: `stats` has, per value, the
-    ``median``, the ``p10``/``p90`` band and the ``min``/``max`` range over
-    everything else that varies, and the ``failed`` share, marked in red."""
+def _panel_grid(n, width, height):
+    """A figure of `n` panels, at most three a row; the unused Axes of the
+    last row hidden.  Returns ``(figure, [Axes] * n)``."""
+    ncols = min(3, max(n, 1))
+    nrows = -(-max(n, 1) // ncols)
+    fig, axes = _figure(nrows, ncols, (width * ncols, height * nrows))
+    flat = list(axes.ravel())
+    for ax in flat[n:]:
+        ax.set_visible(False)
+    return fig, flat[:max(n, 1)]
+
+
+def _panel_title(ax, text, facet):
+    ax.set_title(f"{facet}\n{text}" if facet else text, fontsize=9)
+
+
+def plot_sweep_versus(panels, parameter, metric):
+    """A metric against one swept parameter, one panel per facet.
+
+    Parameters
+    ----------
+    panels : list of (str, list, dict)
+        Per facet (a combination of the categorical parameters' values):
+        its label (empty for none), the parameter's values and `stats`,
+        which has, per value, the ``median``, the ``p10``/``p90`` band and
+        the ``min``/``max`` range over everything else that varies, and
+        the ``failed`` share, marked in red.
+    parameter, metric : str
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Its visible Axes are the panels, in order; in each, the line
+        labelled ``median`` carries the medians.
+    """
+    fig, axes = _panel_grid(len(panels), 6.0, 4.2)
+    for ax, (facet, values, stats) in zip(axes, panels):
+        _versus_panel(ax, values, stats, parameter, metric)
+        _panel_title(ax, f"{metric} against {parameter}", facet)
+    return fig
+
+
+def _versus_panel(ax, values, stats, parameter, metric):
     numeric = all(isinstance(v, float) for v in values)
     xs = np.array(values, float) if numeric else np.arange(len(values))
-    fig, ax = plt.subplots(figsize=(6, 4))
     ax.fill_between(xs, stats["min"], stats["max"], color="C0", alpha=0.12,
                     label="range")
     ax.fill_between(xs, stats["p10"], stats["p90"], color="C0", alpha=0.3,
@@ -590,54 +638,74 @@ def plot_sweep_versus(values, stats, parameter, metric):
         ax.set_xticks(xs, [str(v) for v in values])
     ax.set_xlabel(parameter)
     ax.set_ylabel(metric)
-    ax.set_title(f"{metric} against {parameter}")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
+
+
+def plot_sweep_map(panels, xname, yname, metric):
+    """Heat maps of the median `metric`, one panel per facet.
+
+    Parameters
+    ----------
+    panels : list of (str, ndarray, ndarray, list, list)
+        Per facet: its label, ``M`` (``M[j, i]`` the median at
+        ``xvalues[i]``, ``yvalues[j]``), the counts of failed runs in the
+        same layout (those cells are hatched red with their count),
+        ``xvalues`` and ``yvalues``.  One colour scale for all panels.
+    xname, yname, metric : str
+    """
+    from matplotlib.colors import LogNorm, Normalize
+    fig, axes = _panel_grid(len(panels), 6.0, 4.6)
+    finite = np.concatenate([M[np.isfinite(M)] for _, M, *_ in panels])
+    norm = None
+    if finite.size:
+        lo, hi = finite.min(), finite.max()
+        norm = LogNorm(vmin=lo, vmax=hi) if lo > 0 and hi > 10 * lo else \
+            Normalize(vmin=lo, vmax=hi)
+    for ax, (facet, M, failed, xvalues, yvalues) in zip(axes, panels):
+        im = ax.imshow(np.ma.masked_invalid(M), origin="lower",
+                       aspect="auto", cmap="viridis", norm=norm)
+        for j in range(M.shape[0]):
+            for i in range(M.shape[1]):
+                if failed[j, i]:
+                    ax.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1,
+                                               fill=False, hatch="xx",
+                                               edgecolor="red", lw=0))
+                    ax.text(i, j, f"{failed[j, i]} failed", ha="center",
+                            va="center", color="red", fontsize=7)
+        ax.set_xticks(range(len(xvalues)), [f"{v:.3g}" for v in xvalues])
+        ax.set_yticks(range(len(yvalues)), [f"{v:.3g}" for v in yvalues])
+        ax.set_xlabel(xname)
+        ax.set_ylabel(yname)
+        _panel_title(ax, f"{metric} (red: failed runs)", facet)
+    fig.colorbar(im, ax=axes, label=f"median {metric}")
     return fig
 
 
-def plot_sweep_map(M, failed, xvalues, yvalues, xname, yname, metric):
-    """A heat map of the median `metric` (``M[j, i]`` at ``xvalues[i]``,
-    ``yvalues[j]``); cells with failed runs hatched red with their count."""
-    from matplotlib.colors import LogNorm
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    finite = M[np.isfinite(M)]
-    norm = LogNorm(vmin=finite.min(), vmax=finite.max()) if finite.size \
-        and finite.min() > 0 and finite.max() > 10 * finite.min() else None
-    im = ax.imshow(np.ma.masked_invalid(M), origin="lower", aspect="auto",
-                   cmap="viridis", norm=norm)
-    fig.colorbar(im, ax=ax, label=f"median {metric}")
-    for j in range(M.shape[0]):
-        for i in range(M.shape[1]):
-            if failed[j, i]:
-                ax.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1,
-                                           fill=False, hatch="xx",
-                                           edgecolor="red", lw=0))
-                ax.text(i, j, f"{failed[j, i]} failed", ha="center",
-                        va="center", color="red", fontsize=7)
-    ax.set_xticks(range(len(xvalues)), [f"{v:.3g}" for v in xvalues])
-    ax.set_yticks(range(len(yvalues)), [f"{v:.3g}" for v in yvalues])
-    ax.set_xlabel(xname)
-    ax.set_ylabel(yname)
-    ax.set_title(f"{metric} (red: failed runs)")
-    fig.tight_layout()
-    return fig
-
-
-def plot_sweep_histogram(values, failed, metric):
+def plot_sweep_histogram(panels, metric):
     """The distribution of `metric` over a sweep's runs (a Monte Carlo
-    study with nothing on a grid): histogram and empirical CDF."""
-    v = np.sort(np.asarray(values, float))
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
-    a1.hist(v, bins=max(5, min(40, v.size // 3)), color="C0", alpha=0.7)
-    a1.set_xlabel(metric)
-    a1.set_ylabel("runs")
-    a2.step(v, np.arange(1, v.size + 1) / max(v.size, 1), where="post")
-    a2.set_xlabel(metric)
-    a2.set_ylabel("share of runs <= value")
-    a2.grid(alpha=0.3)
-    fig.suptitle(f"{metric} over {v.size} runs"
-                 + (f" ({failed} failed, not shown)" if failed else ""))
-    fig.tight_layout()
+    study with nothing on a grid): histogram and empirical CDF, a pair of
+    panels per facet.
+
+    Parameters
+    ----------
+    panels : list of (str, array, int)
+        Per facet: its label, the finished runs' values and the number of
+        failed runs (not shown).
+    metric : str
+    """
+    n = len(panels)
+    fig, axes = _figure(n, 2, (9.0, 3.6 * n))
+    for (a1, a2), (facet, values, failed) in zip(axes, panels):
+        v = np.sort(np.asarray(values, float))
+        a1.hist(v, bins=max(5, min(40, v.size // 3)), color="C0", alpha=0.7)
+        a1.set_xlabel(metric)
+        a1.set_ylabel("runs")
+        a2.step(v, np.arange(1, v.size + 1) / max(v.size, 1), where="post")
+        a2.set_xlabel(metric)
+        a2.set_ylabel("share of runs <= value")
+        a2.grid(alpha=0.3)
+        _panel_title(a1, f"{metric} over {v.size} runs"
+                     + (f" ({failed} failed, not shown)" if failed else ""),
+                     facet)
     return fig

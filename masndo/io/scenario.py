@@ -22,8 +22,13 @@ paths are relative to the scenario file.  A Co-Simulation plant
 ``x0``, ``start_values`` such as ``cs_step`` for an FMU exported by
 masndo) needs ``[sampling]``.
 
-`load_scenario` validates the whole file and raises one `ScenarioError`
-listing every problem, each with its key, the rule and what was found.
+`load_scenario` checks the whole file, every section on its own (a bad
+section does not hide the next), and raises one `ScenarioError` listing
+every problem (`masndo.io.problems`), each with its key (``defaults.C``
+for a value an agent takes from ``[defaults]``, ``agents[2] (A3).C`` for
+an agent's own), the rule and what was found.  The `Network` is built when
+it is first used; `Scenario.closed_loop` refuses a loop too large for
+python-control's interconnect from the sizes alone, before building it.
 """
 
 import copy
@@ -37,7 +42,13 @@ import numpy as np
 
 from masndo.blocks import LinearGain, PROTOCOLS, Sinusoid, SumOfSinusoids
 from masndo.blocks.discretize import samples_per
-from masndo.errors import MasndoError, ScenarioError
+from masndo.blocks.gains import as_matrix, as_vector
+from masndo.errors import DimensionError, GraphError, MasndoError, \
+    ScenarioError
+from masndo.io.problems import (
+    MISSING, Found, Problems, close_matches, is_number)
+from masndo.loop.closed_loop import check_interconnect_memory
+from masndo.loop.graph import NAME_RULE, Topology, is_agent_name
 from masndo.loop.network import Agent, Network
 from masndo.loop.simulate import SOLVER_METHODS
 
@@ -51,24 +62,35 @@ _TOP = {"name", "description", "protocol", "ndo", "graph", "leader",
 _AGENT = {"name", "model", "params", "x0", "C", "tau", "ndo", "disturbance",
           "fmu",
           "Dhat0"}
+_DEFAULTS = _AGENT - {"name", "x0"}
+_GRAPH = {"adjacency", "pinning", "names"}
 _SIMULATION = {"horizon": 20.0, "dt": 0.01, "method": "RK45", "rtol": 1e-6,
                "atol": 1e-8, "t_after": 3.0}
 _SAMPLING = {"step", "substeps"}
 _FMU = {"path", "interface", "start_values"}
+_TERM = {"amplitude", "frequency", "phase", "basis"}
 FMU_INTERFACES = ("model-exchange", "co-simulation")
 
 
 @dataclass
 class Scenario:
-    """A validated scenario: the `Network` and the simulation settings."""
+    """A validated scenario: the `Network` and the simulation settings.
+
+    `network` is built on first use when the scenario was read from a file
+    (`parse_scenario` has checked everything it needs); `sizes` are the
+    keywords of `masndo.loop.closed_loop.interconnect_bytes`, so that
+    `closed_loop` refuses a loop too large before building anything.
+    """
 
     name: str
-    network: Network
+    network: Network = field(default=None, repr=False)
     simulation: dict = field(default_factory=dict)
     description: str = ""
     source: dict = field(default_factory=dict, repr=False)
     base_dir: str = "."
     sampling: dict = None
+    sizes: dict = field(default=None, repr=False, compare=False)
+    build: object = field(default=None, repr=False, compare=False)
 
     def with_options(self, protocol=None, use_ndo=None, step=None,
                      substeps=None):
@@ -102,36 +124,60 @@ class Scenario:
     def closed_loop(self):
         """The loop this scenario runs: ``network.sampled_loop(step,
         substeps)`` with ``[sampling]``, ``network.closed_loop()``
-        without.  Close it after use (it may hold FMU plants)."""
+        without.  Close it after use (it may hold FMU plants).
+
+        Raises
+        ------
+        ResourceError
+            For an interconnect larger than the memory available, from
+            the scenario's sizes, before the `Network` is built.
+        """
+        if self.sizes is not None:
+            check_interconnect_memory(sizes=self.sizes)
         if self.sampling:
             return self.network.sampled_loop(self.sampling["step"],
                                              self.sampling["substeps"])
         return self.network.closed_loop()
 
     def run(self, progress=False, engine="auto", **settings):
-        """Simulate the scenario's loop with its settings (`settings`
-        override ``[simulation]`` keys) and release its FMU plants;
-        returns the `SimulationResult`.
+        """Simulate the scenario's loop with its settings and release its
+        FMU plants; returns the `SimulationResult`.
+
+        `settings` are the simulation keywords of `masndo.simulate`
+        (`masndo.loop.simulate.SIMULATION_DEFAULTS`: ``horizon``, ``dt``,
+        ``method``, ``rtol``, ``atol``, ``t_after``, ``X0``, ``U``,
+        ``max_state``, ``max_steps``), overriding the ``[simulation]``
+        keys, and checked the same way on every engine.
 
         `engine` is ``"interconnect"`` (the python-control blocks),
         ``"fused"`` (`masndo.fast.fused.FusedLoop`, one compiled right-hand
         side and integrator; native plants and linear NDO gains,
-        continuous loops) or
+        continuous loops, no inputs `U`) or
         ``"auto"``: fused for networks of `FUSED_FROM_AGENTS` agents or
-        more when it applies, the interconnect otherwise."""
-        from masndo.loop.simulate import simulate
-        unknown = sorted(set(settings) - set(_SIMULATION))
+        more when it applies, the interconnect otherwise.  `X0` is in the
+        layout of the engine's states (their ``state_labels``), so it
+        needs an engine named explicitly."""
+        from masndo.errors import SettingsError
+        from masndo.loop.simulate import SIMULATION_DEFAULTS, simulate
+        known = set(SIMULATION_DEFAULTS) - {"progress"}
+        unknown = sorted(set(settings) - known)
         if unknown:
-            raise ScenarioError(f"Scenario.run: unknown setting(s) {unknown}"
-                                f"; known: {sorted(_SIMULATION)}")
+            raise SettingsError(f"Scenario.run: unknown setting(s) {unknown}"
+                                f"; known: {sorted(known)}")
         if engine not in ENGINES:
             raise ScenarioError(f"Scenario.run: `engine` must be one of "
                                 f"{list(ENGINES)}, not {engine!r}")
+        if engine == "auto" and settings.get("X0") is not None:
+            raise SettingsError("Scenario.run: `X0` is in the layout of the "
+                                "engine's states; give engine='interconnect'"
+                                " or engine='fused' with it")
         if engine == "auto":
             engine = "fused" if (self.network.topology.N >= FUSED_FROM_AGENTS
                                  and not self.sampling
-                                 and _fusable(self.network)) \
+                                 and _fusable(self.network)
+                                 and settings.get("U") is None) \
                 else "interconnect"
+        sim = {**self.simulation, **settings, "progress": progress}
         if engine == "fused":
             if self.sampling:
                 raise ScenarioError("the fused engine runs the continuous "
@@ -140,13 +186,11 @@ class Scenario:
             from masndo.fast.fused import FusedLoop
             try:
                 fused = FusedLoop(self.network)
-            except ValueError as exc:
+            except SettingsError as exc:
                 raise ScenarioError(str(exc)) from None
-            sim = {**self.simulation, **settings}
             return fused.simulate(**sim)
         with self.closed_loop() as loop:
-            return simulate(loop, **{**self.simulation, **settings},
-                            progress=progress)
+            return simulate(loop, **sim)
 
 
 #: The simulation engines of `Scenario.run`.
@@ -154,6 +198,22 @@ ENGINES = ("auto", "interconnect", "fused")
 
 #: `Scenario.run(engine="auto")` fuses networks of this many agents or more.
 FUSED_FROM_AGENTS = 200
+
+
+def _get_network(self):
+    net = self.__dict__.get("network")
+    if net is None and self.build is not None:
+        net = self.__dict__["network"] = self.build()
+    return net
+
+
+def _set_network(self, network):
+    self.__dict__["network"] = network
+
+
+# built on first use (the dataclass's __init__ sets it through the setter)
+Scenario.network = property(_get_network, _set_network,
+                            doc="The `Network` (built on first use).")
 
 
 def _fusable(network):
@@ -165,8 +225,11 @@ def _fusable(network):
 def shipped_scenario(name="paper"):
     """Path of a scenario shipped with masndo."""
     if name not in SHIPPED:
-        raise ScenarioError(f"no shipped scenario {name!r}; shipped: "
-                            f"{list(SHIPPED)}")
+        sugg = close_matches(name, SHIPPED)
+        raise ScenarioError(
+            f"no shipped scenario {name!r} (shipped: {', '.join(SHIPPED)})"
+            + (f"; did you mean `{sugg[0]}`?" if sugg else "")
+            + "; or give the path of a scenario file")
     return resources.files("masndo.scenarios") / f"{name}.toml"
 
 
@@ -195,181 +258,393 @@ def read_toml(path, error=ScenarioError, what="file"):
 
 def parse_scenario(data, origin="<scenario>", base_dir="."):
     """Validate a scenario given as a dict (the parsed TOML); relative FMU
-    paths (an agent's ``fmu`` key) are taken from `base_dir`."""
-    p = _Problems()
+    paths (an agent's ``fmu`` key) are taken from `base_dir`.
+
+    Every section is checked on its own and every problem is listed in
+    one `ScenarioError`; the `Network` is built on first use of
+    ``Scenario.network``.
+    """
     if not isinstance(data, dict):
         raise ScenarioError(f"{origin}: a scenario must be a table")
-    for k in sorted(set(data) - _TOP):
-        p.add(k, f"unknown key (known: {sorted(_TOP)})", data[k])
+    p = Problems(origin)
+    p.keys(data, "", _TOP)
+    for k in ("name", "description"):
+        if k in data and not isinstance(data[k], str):
+            p.add(k, "must be a string", data[k])
     protocol = data.get("protocol", "corrected")
     if protocol not in PROTOCOLS:
-        p.add("protocol", f"must be one of {list(PROTOCOLS)}", protocol)
+        p.choice("protocol", protocol, PROTOCOLS)
     use_ndo = data.get("ndo", True)
     if not isinstance(use_ndo, bool):
         p.add("ndo", "must be true or false", use_ndo)
-    graph = p.table(data, "graph", required=True)
-    adjacency = graph.get("adjacency")
-    if adjacency is None:
-        p.add("graph.adjacency", "is required (an N x N array)", None)
-    pinning = graph.get("pinning")
-    if pinning is None:
-        p.add("graph.pinning", "is required (one weight h_i per agent)", None)
-    for k in sorted(set(graph) - {"adjacency", "pinning", "names"}):
-        p.add(f"graph.{k}", "unknown key (known: adjacency, pinning, names)",
-              graph[k])
-    leader = p.table(data, "leader", required=True)
-    comps = leader.get("components")
+    leader = _leader(p, data)
+    sim, bad = _simulation(p, data)
+    sampling = _sampling(p.table(data, "sampling"), sim, bad, p) \
+        if "sampling" in data else None
+    models, agents, names = _agents(p, data, base_dir, sampling)
+    topology = _graph(p, data, names)
+    ms = {m.m for m in models if m is not None}
+    if len(ms) > 1:
+        p.add("agents", "must all have models with the same number of "
+              "outputs m", {nm: m.m for nm, m in zip(names, models)
+                            if m is not None})
+    elif ms and leader is not None and len(leader) != min(ms):
+        p.add("leader.components", f"must have m = {min(ms)} components, "
+              f"one signal per output of the agents' models",
+              Found(f"{len(leader)} components"))
+    p.raise_if_any()
+    top = topology
+    sizes = {"N": top.N, "m": min(ms), "n": [m.n for m in models],
+             "s": [m.s for m in models],
+             "edges": int((top.A > 0).sum()) // 2,
+             "pinned": int(np.count_nonzero(top.h > 0)), "protocol": protocol}
+
+    build = _Build(origin, top, agents, leader, protocol, use_ndo)
+    return Scenario(name=data.get("name", Path(origin).stem),
+                    simulation=sim, description=data.get("description", ""),
+                    source=data, base_dir=str(base_dir), sampling=sampling,
+                    sizes=sizes, build=build)
+
+
+class _Build:
+    """Builds a checked scenario's `Network` (a class, so that a
+    `Scenario` pickles)."""
+
+    def __init__(self, origin, *args):
+        self.origin, self.args = origin, args
+
+    def __call__(self):
+        top, agents, leader, protocol, use_ndo = self.args
+        try:
+            return Network(top, agents, leader, protocol=protocol,
+                           use_ndo=use_ndo)
+        except MasndoError as exc:
+            raise ScenarioError([str(exc)], header=f"{self.origin}:") \
+                from None
+
+
+# -- sections -----------------------------------------------------------------
+
+def _leader(p, data):
+    """The leader's components (a list of `SumOfSinusoids`), or None."""
+    if "leader" not in data:
+        return p.add("leader", "is required (a table with `components`)")
+    leader = p.table(data, "leader")
+    p.keys(leader, "leader", {"components"})
+    comps = leader.get("components", MISSING)
     if not isinstance(comps, list) or not comps:
-        p.add("leader.components", "must be a non-empty list, one signal "
-              "per output component", comps)
-        comps = []
-    leader_sig = [p.signal(c, f"leader.components[{l}]")
-                  for l, c in enumerate(comps)]
+        return p.add("leader.components", "must be a non-empty list, one "
+                     "signal per output component", comps)
+    return [_signal(p, c, f"leader.components[{q}]")
+            for q, c in enumerate(comps)]
+
+
+def _simulation(p, data):
+    """``([simulation] over its defaults, the keys refused)``: a refused
+    value keeps the default and is left out of the checks between keys."""
     sim = dict(_SIMULATION)
-    simt = p.table(data, "simulation")
-    for k, v in simt.items():
+    bad = set()
+    for k, v in p.table(data, "simulation").items():
         if k not in _SIMULATION:
-            p.add(f"simulation.{k}", f"unknown key (known: "
-                  f"{sorted(_SIMULATION)})", v)
+            p.unknown(f"simulation.{k}", k, _SIMULATION, v)
         elif k == "method":
             if v not in SOLVER_METHODS:
-                p.add("simulation.method", f"must be one of "
-                      f"{list(SOLVER_METHODS)}", v)
+                p.choice("simulation.method", v, SOLVER_METHODS)
             sim[k] = v
-        elif not _is_number(v) or v <= 0:
-            p.add(f"simulation.{k}", "must be a number > 0", v)
         else:
-            sim[k] = float(v)
-    if _is_number(sim["dt"]) and _is_number(sim["horizon"]):
-        if sim["dt"] > sim["horizon"]:
-            p.add("simulation.dt", f"must not exceed simulation.horizon = "
-                  f"{sim['horizon']}", sim["dt"])
-        if sim["t_after"] >= sim["horizon"]:
-            p.add("simulation.t_after", f"must be < simulation.horizon = "
-                  f"{sim['horizon']}", sim["t_after"])
-    sampling = _sampling(p.table(data, "sampling"), sim, p) \
-        if "sampling" in data else None
-    defaults = p.table(data, "defaults")
-    for k in sorted(set(defaults) - (_AGENT - {"name", "x0"})):
-        p.add(f"defaults.{k}", f"unknown key (known: "
-              f"{sorted(_AGENT - {'name', 'x0'})})", defaults[k])
-    agents_raw = data.get("agents")
-    if not isinstance(agents_raw, list) or not agents_raw:
-        p.add("agents", "must be a non-empty array of tables ([[agents]])",
-              agents_raw)
-        agents_raw = []
-    agents, names = [], []
-    for i, raw in enumerate(agents_raw):
-        key = f"agents[{i}]"
-        if not isinstance(raw, dict):
-            p.add(key, "must be a table", raw)
-            continue
-        for k in sorted(set(raw) - _AGENT):
-            p.add(f"{key}.{k}", f"unknown key (known: {sorted(_AGENT)})",
-                  raw[k])
-        merged = {**defaults, **raw}
-        names.append(raw.get("name", f"A{i + 1}"))
-        agents.append(_agent(merged, key, p, base_dir, sampling))
-    gnames = graph.get("names")
-    if gnames is not None and gnames != names:
-        p.add("graph.names", f"must list the agents in order; the agents "
-              f"are named {names}", gnames)
-    p.raise_if_any(origin)
-    try:
-        network = Network(adjacency, agents, leader_sig, pinning=pinning,
-                          names=names, protocol=protocol, use_ndo=use_ndo)
-    except MasndoError as exc:
-        raise ScenarioError([str(exc)], header=f"{origin}:") from None
-    return Scenario(name=data.get("name", Path(origin).stem),
-                    network=network, simulation=sim,
-                    description=data.get("description", ""), source=data,
-                    base_dir=str(base_dir), sampling=sampling)
+            x = p.number(f"simulation.{k}", v, positive=True)
+            if x is None:
+                bad.add(k)
+            else:
+                sim[k] = x
+    if not bad & {"dt", "horizon"} and sim["dt"] > sim["horizon"]:
+        p.add("simulation.dt", f"must not exceed simulation.horizon = "
+              f"{sim['horizon']}", sim["dt"])
+    if not bad & {"t_after", "horizon"} and sim["t_after"] >= sim["horizon"]:
+        p.add("simulation.t_after", f"must be < simulation.horizon = "
+              f"{sim['horizon']}", sim["t_after"])
+    return sim, bad
 
 
-def _sampling(table, sim, p):
-    """The ``[sampling]`` table: ``{"step": h, "substeps": k}``."""
-    for k in sorted(set(table) - _SAMPLING):
-        p.add(f"sampling.{k}", f"unknown key (known: {sorted(_SAMPLING)})",
-              table[k])
+def _sampling(table, sim, bad, p):
+    """The ``[sampling]`` table: ``{"step": h, "substeps": k}`` (`bad`:
+    the ``[simulation]`` keys whose values were refused)."""
+    p.keys(table, "sampling", _SAMPLING)
     step = table.get("step")
     if step is None:
         p.add("sampling.step", "is required in [sampling]: the sample step "
-              "h in seconds (remove [sampling] for the continuous loop)",
-              None)
-        step = None
-    elif not _is_number(step) or step <= 0:
-        p.add("sampling.step", "must be a number > 0 (seconds)", step)
-        step = None
-    substeps = table.get("substeps", 1)
-    if isinstance(substeps, bool) or not isinstance(substeps, int) or \
-            substeps < 1:
-        p.add("sampling.substeps", "must be an integer >= 1 (RK4 steps per "
-              "sample)", substeps)
-        substeps = 1
+              "h in seconds (remove [sampling] for the continuous loop)")
+    else:
+        step = p.number("sampling.step", step, positive=True,
+                        fix="the step in seconds")
+    substeps = p.integer("sampling.substeps", table.get("substeps", 1), 1,
+                         "RK4 steps per sample") or 1
     if step is None:
         return {"step": None, "substeps": substeps}
-    step = float(step)
-    if _is_number(sim["dt"]) and samples_per(sim["dt"], step) is None:
+    if "dt" not in bad and samples_per(sim["dt"], step) is None:
         p.add("sampling.step", f"must divide simulation.dt = "
-              f"{sim['dt']:g} (outputs exist at the samples only); e.g. "
-              f"step = {sim['dt'] / math.ceil(sim['dt'] / step):g} or "
-              f"simulation.dt = {step * math.ceil(sim['dt'] / step):g}",
-              step)
-    if _is_number(sim["horizon"]) and step > sim["horizon"]:
+              f"{sim['dt']:g} (outputs exist at the samples only)", step,
+              f"e.g. step = {sim['dt'] / math.ceil(sim['dt'] / step):g} or "
+              f"simulation.dt = {step * math.ceil(sim['dt'] / step):g}")
+    if "horizon" not in bad and step > sim["horizon"]:
         p.add("sampling.step", f"must not exceed simulation.horizon = "
               f"{sim['horizon']:g}", step)
     return {"step": step, "substeps": substeps}
 
 
-def _agent(raw, key, p, base_dir, sampling=None):
-    model = raw.get("model")
-    if not isinstance(model, str):
-        p.add(f"{key}.model", "is required (a model name, see `masndo "
-              "models`)", model)
-    x0 = raw.get("x0")
-    if not _is_numeric_list(x0):
-        p.add(f"{key}.x0", "is required: a list of n*m numbers", x0)
-    C = raw.get("C")
-    if not isinstance(C, list) or not C:
+def _agents(p, data, base_dir, sampling):
+    """``(models, agents, names)``, one entry per ``[[agents]]`` table (a
+    model None where it is not known); names None if ``agents`` is not a
+    list of tables."""
+    defaults = p.table(data, "defaults")
+    p.keys(defaults, "defaults", _DEFAULTS)
+    raw_agents = data.get("agents", MISSING)
+    if not isinstance(raw_agents, list) or not raw_agents:
+        p.add("agents", "must be a non-empty array of tables ([[agents]])",
+              raw_agents)
+        return [], [], None
+    models, agents, names = [], [], []
+    for i, raw in enumerate(raw_agents):
+        name = f"A{i + 1}"
+        if not isinstance(raw, dict):
+            p.add(f"agents[{i}]", "must be a table", raw)
+            models.append(None)
+            agents.append(None)
+            names.append(name)
+            continue
+        if "name" in raw:
+            if is_agent_name(raw["name"]):
+                name = raw["name"]
+            else:
+                p.add(f"agents[{i}].name", f"must be an agent name "
+                      f"({NAME_RULE})", raw["name"])
+        key = f"agents[{i}] ({name})"
+        p.keys(raw, key, _AGENT)
+        model, agent = _agent(p, raw, defaults, key, base_dir, sampling)
+        models.append(model)
+        agents.append(agent)
+        names.append(name)
+    twice = sorted({n for n in names if names.count(n) > 1})
+    for n in twice:
+        p.add("agents", "must have different names (`name`, A<k> when "
+              "absent)", Found(f"{n!r} given to agents " + ", ".join(
+                  f"[{i}]" for i, m in enumerate(names) if m == n)))
+    return models, agents, names
+
+
+def _agent(p, raw, defaults, key, base_dir, sampling):
+    """``(model, Agent)`` of one ``[[agents]]`` table over the defaults
+    (model None when unknown); a value taken from ``[defaults]`` is
+    blamed on ``defaults.<key>``."""
+
+    def where(k):
+        return f"{key}.{k}" if k in raw else f"defaults.{k}"
+
+    def get(k, default=MISSING):
+        return raw[k] if k in raw else defaults.get(k, default)
+
+    model = _model(p, get("model"), where("model"), key)
+    n, m = (model.n, model.m) if model is not None else (None, None)
+    for_model = f" for model {model.name!r} (n = {n}, m = {m})" \
+        if model is not None else ""
+    x0 = raw.get("x0", MISSING)
+    if x0 is MISSING:
+        p.add(f"{key}.x0", "is required: the initial state, a list of n*m "
+              "numbers")
+    elif not isinstance(x0, list):
+        p.add(f"{key}.x0", "must be a list of n*m numbers", x0)
+    elif p.numbers(f"{key}.x0", x0) and model is not None:
+        size = _size(x0)
+        if size != n * m:
+            p.add(f"{key}.x0", f"must have n*m = {n * m} entries{for_model}",
+                  Found(f"{size} entries" if size is not None
+                        else "lists of different lengths"))
+    C = get("C")
+    if C is MISSING:
         p.add(f"{key}.C", "is required: a list of n gains C^1..C^n (each a "
+              "number, a length-m list or an m x m array), here or in "
+              "[defaults]")
+    elif not isinstance(C, list) or not C:
+        p.add(where("C"), "must be a list of n gains C^1..C^n (each a "
               "number, a length-m list or an m x m array)", C)
-    ndo = raw.get("ndo")
-    gains = None
-    if ndo is not None:
-        if not isinstance(ndo, list):
-            p.add(f"{key}.ndo", "must be a list of n tables {L, p}", ndo)
+    elif p.numbers(where("C"), C) and model is not None:
+        if len(C) != n:
+            p.add(where("C"), f"must have n = {n} gains C^1..C^{n}"
+                  f"{for_model}", C)
         else:
-            gains = []
-            for q, g in enumerate(ndo):
-                if not isinstance(g, dict) or "L" not in g or \
-                        set(g) - {"L", "p"}:
-                    p.add(f"{key}.ndo[{q}]", "must be a table {L = ..., "
-                          "p = ...} (P = L x^q + p; p optional)", g)
-                    continue
-                gains.append(g)
-    dist = raw.get("disturbance")
-    levels = None
-    if dist is not None:
-        if not isinstance(dist, list):
-            p.add(f"{key}.disturbance", "must be a list of n levels, each a "
-                  "list of m signals", dist)
+            for q, c in enumerate(C):
+                _dims(p, as_matrix, c, m, f"{where('C')}[{q}]")
+    tau = get("tau", 0.02)
+    if p.numbers(where("tau"), tau) and model is not None:
+        if isinstance(tau, list) and len(tau) != n - 1:
+            p.add(where("tau"), f"must be a number or a list of n-1 = "
+                  f"{n - 1} time constants (each a number or a length-{m} "
+                  f"list){for_model}", tau)
         else:
-            levels = []
-            for q, lv in enumerate(dist):
-                if not isinstance(lv, list):
-                    p.add(f"{key}.disturbance[{q}]", "must be a list of m "
-                          "signals", lv)
-                    continue
-                levels.append([p.signal(c, f"{key}.disturbance[{q}][{l}]")
-                               for l, c in enumerate(lv)])
-    params = raw.get("params", {})
-    if not isinstance(params, dict) or not all(
-            _is_number(v) for v in params.values()):
-        p.add(f"{key}.params", "must be a table of numbers", params)
-        params = {}
-    fmu = _fmu(raw.get("fmu"), f"{key}.fmu", p, base_dir, sampling)
-    return _LazyAgent(model, x0, C, raw.get("tau", 0.02), gains, levels,
-                      params, raw.get("Dhat0"), key, fmu)
+            for q, t in enumerate(tau if isinstance(tau, list) else [tau]):
+                _dims(p, as_vector, t, m, f"{where('tau')}[{q}]"
+                      if isinstance(tau, list) else where("tau"),
+                      positive=True)
+    params = _params(p, get("params", {}), where("params"), model)
+    gains = _ndo(p, get("ndo", None), where("ndo"), model, for_model)
+    levels = _disturbance(p, get("disturbance", None), where("disturbance"),
+                          model, for_model)
+    Dhat0 = get("Dhat0", None)
+    if Dhat0 is not None and p.numbers(where("Dhat0"), Dhat0) and \
+            model is not None and _size(Dhat0) != n * m:
+        p.add(where("Dhat0"), f"must hold n*m = {n * m} numbers (levels "
+              f"1..{n}, {m} each){for_model}", Dhat0)
+    plant = _fmu(get("fmu", None), where("fmu"), p, base_dir, sampling)
+    return model, Agent(model, x0, C, tau, gains, levels, params, Dhat0,
+                        plant)
+
+
+def _model(p, name, where, key):
+    from masndo.models import MODELS, get_model
+    if name is MISSING:
+        return p.add(f"{key}.model", "is required: a model name (see "
+                     "`masndo models`), here or in [defaults]")
+    if not isinstance(name, str) or name not in MODELS:
+        return p.unknown(where, str(name), MODELS, name, what="model")
+    return get_model(name)
+
+
+def _size(v):
+    """The number of entries of a (nested) list of numbers; None if the
+    lists are ragged."""
+    try:
+        return np.array(v, dtype=float).size
+    except ValueError:
+        return None
+
+
+def _dims(p, check, value, m, where, **kw):
+    """`check` (`as_matrix`, `as_vector`) of `value`; its refusal is a
+    problem at `where`."""
+    try:
+        return check(value, m, where, **kw)
+    except DimensionError as exc:
+        p.extend(exc.problems)
+        return None
+
+
+def _params(p, params, where, model):
+    if not isinstance(params, dict):
+        p.add(where, "must be a table of numbers {name = value}", params)
+        return {}
+    for k, v in params.items():
+        if model is not None and k not in model.parameters:
+            p.unknown(f"{where}.{k}", k, model.parameters, v,
+                      what=f"parameter of model {model.name!r}")
+        else:
+            p.number(f"{where}.{k}", v)
+    return params
+
+
+def _ndo(p, ndo, where, model, for_model):
+    """The NDO gains (`LinearGain`), or None (``P^q = x^q``)."""
+    if ndo is None:
+        return None
+    if not isinstance(ndo, list):
+        return p.add(where, "must be a list of n tables {L, p}", ndo)
+    if model is not None and len(ndo) != model.n:
+        p.add(where, f"must have n = {model.n} tables {{L, p}} (P^1..P^"
+              f"{model.n}){for_model}", ndo)
+    gains = []
+    for q, g in enumerate(ndo):
+        w = f"{where}[{q}]"
+        if not isinstance(g, dict) or "L" not in g:
+            p.add(w, "must be a table {L = ..., p = ...} (P = L x^q + p; p "
+                  "optional)", g)
+            continue
+        p.keys(g, w, {"L", "p"})
+        ok = p.numbers(f"{w}.L", g["L"])
+        ok = p.numbers(f"{w}.p", g.get("p", 0.0)) and ok
+        if ok and model is not None:
+            L = _dims(p, as_matrix, g["L"], model.m, f"{w}.L",
+                      positive_definite=False)
+            off = _dims(p, as_vector, g.get("p", 0.0), model.m, f"{w}.p")
+            if L is not None and off is not None:
+                gains.append(LinearGain(L, off, m=model.m))
+    return gains
+
+
+def _disturbance(p, dist, where, model, for_model):
+    if dist is None:
+        return None
+    if not isinstance(dist, list):
+        return p.add(where, "must be a list of n levels, each a list of m "
+                     "signals", dist)
+    if model is not None and len(dist) != model.n:
+        p.add(where, f"must have n = {model.n} levels (each a list of m = "
+              f"{model.m} signals){for_model}", Found(f"{len(dist)} levels"))
+    levels = []
+    for q, lv in enumerate(dist):
+        if not isinstance(lv, list):
+            p.add(f"{where}[{q}]", "must be a list of m signals", lv)
+            continue
+        if model is not None and len(lv) != model.m:
+            p.add(f"{where}[{q}]", f"must have m = {model.m} signals (one "
+                  f"per output){for_model}", Found(f"{len(lv)} signals"))
+        levels.append([_signal(p, c, f"{where}[{q}][{k}]")
+                       for k, c in enumerate(lv)])
+    return levels
+
+
+def _graph(p, data, names):
+    """The `Topology` of ``[graph]`` for the agents `names` (None if
+    ``agents`` is not a list), or None."""
+    if "graph" not in data:
+        return p.add("graph", "is required (a table with adjacency and "
+                     "pinning)")
+    graph = p.table(data, "graph")
+    p.keys(graph, "graph", _GRAPH)
+    before = len(p)
+    N = len(names) if names is not None else None
+    listed = (f"{', '.join(names[:8])}{', ...' if N > 8 else ''}"
+              if N else "")
+    arrays = {}
+    for k, rule in (("adjacency", "an N x N array, one row and one column "
+                     "per agent"),
+                    ("pinning", "a list of N weights h_i >= 0, one per "
+                     "agent")):
+        v = graph.get(k, MISSING)
+        if v is MISSING:
+            p.add(f"graph.{k}", f"is required: {rule}")
+        elif not isinstance(v, list):
+            p.add(f"graph.{k}", f"must be {rule}", v)
+        elif p.numbers(f"graph.{k}", v):
+            arrays[k] = np.array(v, dtype=float) if _size(v) is not None \
+                else None
+    A, h = arrays.get("adjacency"), arrays.get("pinning")
+    if "adjacency" in arrays:
+        if A is None or A.ndim != 2 or A.shape[0] != A.shape[1]:
+            rows = graph["adjacency"]
+            p.add("graph.adjacency", "must be an N x N array, one row and "
+                  "one column per agent", Found("rows of lengths " + str(
+                      [len(r) if isinstance(r, list) else 1 for r in rows])))
+        elif N and A.shape[0] != N:
+            p.add("graph.adjacency", f"must be {N} x {N}: one row and one "
+                  f"column for each of the N = {N} agents ([[agents]] "
+                  f"{listed})", Found(f"a {A.shape[0]} x {A.shape[1]} array"))
+    if "pinning" in arrays and N and (h is None or h.shape != (N,)):
+        p.add("graph.pinning", f"must have one weight h_i for each of the "
+              f"N = {N} agents ([[agents]] {listed})",
+              Found(f"{len(graph['pinning'])} entries"))
+    gnames = graph.get("names")
+    if gnames is not None and names is not None and gnames != names:
+        p.add("graph.names", "must list the agents' names in order (the "
+              f"[[agents]] are named {names[:20]})", gnames)
+    if len(p) > before or A is None or h is None:
+        return None
+    try:
+        return Topology.from_graph(
+            A, h, names, keys={"graph": "graph.adjacency",
+                               "pinning": "graph.pinning",
+                               "names": "graph.names"})
+    except GraphError as exc:
+        p.extend(exc.problems)
+        return None
 
 
 def _fmu(fmu, key, p, base_dir, sampling):
@@ -380,140 +655,70 @@ def _fmu(fmu, key, p, base_dir, sampling):
     if isinstance(fmu, str):
         fmu = {"path": fmu}
     if not isinstance(fmu, dict):
-        p.add(key, "must be a path to an FMI 2.0 FMU (relative to the "
-              "scenario file) or a table {path, interface, start_values}",
-              fmu)
-        return None
-    for k in sorted(set(fmu) - _FMU):
-        p.add(f"{key}.{k}", f"unknown key (known: {sorted(_FMU)})", fmu[k])
+        return p.add(key, "must be a path to an FMI 2.0 FMU (relative to "
+                     "the scenario file) or a table {path, interface, "
+                     "start_values}", fmu)
+    p.keys(fmu, key, _FMU)
     path = fmu.get("path")
     if not isinstance(path, str) or not path:
-        p.add(f"{key}.path", "is required: the .fmu file, relative to the "
-              "scenario file", path)
-        return None
+        return p.add(f"{key}.path", "is required: the .fmu file, relative "
+                     "to the scenario file", path if path is not None
+                     else MISSING)
     path = str(Path(base_dir) / path)
     interface = fmu.get("interface", "model-exchange")
     if interface not in FMU_INTERFACES:
-        p.add(f"{key}.interface", f"must be one of {list(FMU_INTERFACES)}",
-              interface)
-        return None
+        return p.choice(f"{key}.interface", interface, FMU_INTERFACES)
     start = fmu.get("start_values", {})
-    if not isinstance(start, dict) or not all(
-            _is_number(v) for v in start.values()):
-        p.add(f"{key}.start_values", "must be a table of numbers "
-              "{variable name = value}", start)
-        return None
+    if not isinstance(start, dict):
+        return p.add(f"{key}.start_values", "must be a table of numbers "
+                     "{variable name = value}", start)
+    if not all(is_number(v) for v in start.values()):
+        return p.add(f"{key}.start_values", "must be a table of numbers "
+                     "{variable name = value} (finite, not strings or "
+                     "true/false)", start)
     if interface == "model-exchange":
         if start:
             p.add(f"{key}.start_values", "apply to the co-simulation "
-                  "interface only; export the Model Exchange FMU with the "
-                  "values you need (masndo export-fmu --param)", start)
+                  "interface only", start, "export the Model Exchange FMU "
+                  "with the values you need (masndo export-fmu --param)")
         return path
     if sampling is None:
-        p.add(f"{key}.interface", "\"co-simulation\" needs a [sampling] table"
-              " (step = h): a Co-Simulation FMU only runs in the sampled "
-              "loop", interface)
-        return None
+        return p.add(f"{key}.interface", "\"co-simulation\" needs a "
+                     "[sampling] table (step = h): a Co-Simulation FMU only "
+                     "runs in the sampled loop", interface)
     from masndo.loop.sampled import CoSimulationPlant
     return CoSimulationPlant(path, start_values={
         k: float(v) for k, v in start.items()})
 
 
-class _LazyAgent(Agent):
-    """An `Agent` whose NDO gains are built once the model's m is known, so
-    dimension errors name the scenario key."""
-
-    def __init__(self, model, x0, C, tau, gains, levels, params, Dhat0, key,
-                 fmu=None):
-        super().__init__(model, x0, C, tau, None, levels, params, Dhat0, fmu)
-        self._gains, self._key = gains, key
-
-    def resolved(self, name):
-        from masndo.models import get_model
-        try:
-            m = get_model(self.model).m
-        except MasndoError as exc:
-            raise ScenarioError(f"`{self._key}.model`: {exc}") from None
-        if self._gains is not None:
-            try:
-                self.ndo = [LinearGain(g["L"], g.get("p", 0.0), m=m)
-                            for g in self._gains]
-            except (MasndoError, ValueError) as exc:
-                raise ScenarioError(f"{self._key}.ndo: {exc}") from None
-        try:
-            return super().resolved(name)
-        except MasndoError as exc:
-            raise ScenarioError(f"{self._key} ({name}): {exc}") from None
-
-
-class _Problems:
-    def __init__(self):
-        self.items = []
-
-    def add(self, key, rule, found):
-        self.items.append(f"`{key}` {rule}; found {found!r}")
-
-    def table(self, data, key, required=False):
-        v = data.get(key)
-        if v is None:
-            if required:
-                self.add(key, "is required (a table)", None)
-            return {}
-        if not isinstance(v, dict):
-            self.add(key, "must be a table", v)
-            return {}
-        return v
-
-    def signal(self, c, key):
-        offset, terms = 0.0, c
-        if isinstance(c, dict):
-            extra = set(c) - {"offset", "terms"}
-            if extra:
-                self.add(key, "a signal table has only `offset` and `terms`",
-                         sorted(extra))
-            offset, terms = c.get("offset", 0.0), c.get("terms", [])
-            if not _is_number(offset):
-                self.add(f"{key}.offset", "must be a number", offset)
-                offset = 0.0
-        if not isinstance(terms, list):
-            self.add(key, "must be a list of sinusoid terms {amplitude, "
-                     "frequency, phase, basis}", terms)
-            return SumOfSinusoids()
-        out = []
-        for k, t in enumerate(terms):
-            tk = f"{key}[{k}]"
-            if not isinstance(t, dict):
-                self.add(tk, "must be a table {amplitude, frequency, phase, "
-                         "basis}", t)
-                continue
-            extra = set(t) - {"amplitude", "frequency", "phase", "basis"}
-            if extra:
-                self.add(tk, "unknown key(s); a term has amplitude, "
-                         "frequency, phase, basis", sorted(extra))
-            amp, freq = t.get("amplitude"), t.get("frequency")
-            phase, basis = t.get("phase", 0.0), t.get("basis", "sin")
-            bad = [n for n, v in (("amplitude", amp), ("frequency", freq),
-                                  ("phase", phase)) if not _is_number(v)]
-            for n in bad:
-                self.add(f"{tk}.{n}", "must be a finite number", t.get(n))
-            if basis not in ("sin", "cos"):
-                self.add(f"{tk}.basis", 'must be "sin" or "cos"', basis)
-            if bad or basis not in ("sin", "cos"):
-                continue
+def _signal(p, c, key):
+    """A `SumOfSinusoids` from a component: a list of terms, or a table
+    ``{offset, terms}``."""
+    offset, terms = 0.0, c
+    if isinstance(c, dict):
+        p.keys(c, key, {"offset", "terms"})
+        offset, terms = c.get("offset", 0.0), c.get("terms", [])
+        offset = p.number(f"{key}.offset", offset)
+    if not isinstance(terms, list):
+        p.add(key, "must be a list of sinusoid terms {amplitude, "
+              "frequency, phase, basis}", terms)
+        return SumOfSinusoids()
+    out = []
+    for k, t in enumerate(terms):
+        tk = f"{key}[{k}]"
+        if not isinstance(t, dict):
+            p.add(tk, "must be a table {amplitude, frequency, phase, basis}",
+                  t)
+            continue
+        p.keys(t, tk, _TERM)
+        values = [p.number(f"{tk}.{n}", t.get(n, default))
+                  for n, default in (("amplitude", MISSING),
+                                     ("frequency", MISSING), ("phase", 0.0))]
+        basis = t.get("basis", "sin")
+        if basis not in ("sin", "cos"):
+            p.choice(f"{tk}.basis", basis, ("sin", "cos"))
+        elif None not in values:
+            amp, freq, phase = values
             shift = np.pi / 2 if basis == "cos" else 0.0
-            out.append(Sinusoid(float(amp), float(freq), float(phase) + shift))
-        return SumOfSinusoids(out, float(offset))
-
-    def raise_if_any(self, origin):
-        if self.items:
-            raise ScenarioError(self.items, header=f"{origin}: invalid "
-                                f"scenario ({len(self.items)} problem(s)):")
-
-
-def _is_number(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and \
-        np.isfinite(v)
-
-
-def _is_numeric_list(v):
-    return isinstance(v, list) and len(v) > 0 and all(_is_number(e) for e in v)
+            out.append(Sinusoid(amp, freq, phase + shift))
+    return SumOfSinusoids(out, offset or 0.0)

@@ -15,10 +15,12 @@ import control as ct
 
 from masndo.blocks import ndo_initial_state
 from masndo.blocks.external_plant import plant_initial_state
+from masndo.errors import BlockError, UnknownNameError
 from masndo.blocks.signals import (
     LEADER_SIGNALS, block_name, closed_loop_label, vec)
 
-__all__ = ["ClosedLoop", "check_interconnect_memory", "close_blocks"]
+__all__ = ["ClosedLoop", "check_interconnect_memory", "close_blocks",
+           "interconnect_bytes", "network_sizes"]
 
 _SIG = re.compile(r"^(?P<base>.+)\[(?P<idx>\d+)\]$")
 
@@ -43,14 +45,93 @@ def _available_bytes():
         return None
 
 
-def check_interconnect_memory(network, available=None):
-    if network.topology.N < _ESTIMATE_FROM_AGENTS:
+def interconnect_bytes(N, m, n, s, edges, pinned, protocol="corrected"):
+    """An estimate of the memory python-control's interconnect of a network
+    needs, from its sizes alone (no block, no `Network` is built): the
+    dense ``connect_map`` (internal inputs x internal outputs),
+    ``input_map`` and ``output_map``, 8 bytes an entry.
+
+    Parameters
+    ----------
+    N : int
+        The number of agents.
+    m : int
+        The outputs per agent (the same for every agent and the leader).
+    n, s : int or sequence of N ints
+        Each agent's order and number of inputs (one value for all).
+    edges : int
+        The undirected edges of the graph (pairs with a_ij > 0).
+    pinned : int
+        The agents pinned to the leader (h_i > 0).
+    protocol : {'corrected', 'paper'}
+
+    Notes
+    -----
+    The counts are those of the blocks of `masndo.loop.network.Network`:
+    per agent, the plant ``(s + nm, 2nm)``, the disturbance ``(0, nm)``,
+    the consensus ``(m (1 + d_i + p_i), m)``, the monitor ``(2m, m)``,
+    ``ndo q`` ``((q + 1) m, m)`` (``(nm + s, m)`` at q = n), the message
+    ``(3m, m)`` (corrected protocol), the first law ``(m (3 + d_i + p_i),
+    2m)`` (``(m (3 + p_i), 2m)`` for the paper's), ``filter q`` ``(m,
+    2m)``, ``law q`` ``((q + 4) m, 3m)`` (``s + m`` outputs at q = n); the
+    leader has ``3m`` outputs.  d_i is agent i's number of neighbours,
+    p_i 1 if it is pinned.  The closed loop has ``nm`` inputs per agent
+    and ``m (3n + 3) + s + 2m (n - 1)`` outputs per agent, and the
+    leader's ``m``.
+    """
+    n = np.broadcast_to(np.asarray(n, dtype=np.int64), (N,))
+    s = np.broadcast_to(np.asarray(s, dtype=np.int64), (N,))
+    corrected = protocol == "corrected"
+    tri = n * (n + 1) // 2 - 1                # sum_{k=2}^{n} k
+    ni = ((s + n * m) + m + 2 * m + (tri * m + n * m + s)
+          + (3 * m if corrected else 0) + 3 * m + (n - 1) * m
+          + (tri + 4 * (n - 1)) * m)
+    no = (2 * n * m + n * m + m + m + n * m + (m if corrected else 0)
+          + 2 * m + 2 * m * (n - 1) + 3 * m * np.maximum(n - 2, 0) + s + m)
+    NI = int(ni.sum()) + 2 * int(edges) * m * (2 if corrected else 1) + \
+        int(pinned) * 2 * m
+    NO = int(no.sum()) + 3 * m
+    NW = int((n * m).sum())
+    NY = int((m * (3 * n + 3) + s + 2 * m * (n - 1)).sum()) + m  # + y_r
+    return 8 * (NI * NO + NI * NW + NY * (NO + NI))
+
+
+def network_sizes(network):
+    """The `interconnect_bytes` keywords of a `Network`."""
+    top = network.topology
+    return {"N": top.N, "m": network.m,
+            "n": [a.model.n for a in network.agents],
+            "s": [a.model.s for a in network.agents],
+            "edges": int((top.A > 0).sum()) // 2,
+            "pinned": int(np.count_nonzero(np.asarray(top.h) > 0)),
+            "protocol": network.protocol}
+
+
+def check_interconnect_memory(network=None, available=None, sizes=None):
+    """Refuse (`ResourceError`) an interconnect that would not fit in the
+    memory this machine has available.
+
+    Parameters
+    ----------
+    network : Network, optional
+        The network, or else:
+    sizes : dict, optional
+        The keywords of `interconnect_bytes` (``N, m, n, s, edges,
+        pinned, protocol``): the check from the sizes alone, before any
+        `Network` is built.
+    available : int, optional
+        Bytes available (MemAvailable by default).
+    """
+    from masndo.errors import ResourceError
+    N = network.topology.N if network is not None else sizes["N"]
+    if N < _ESTIMATE_FROM_AGENTS:
         return
-    need = network.interconnect_bytes()
+    need = network.interconnect_bytes() if network is not None else \
+        interconnect_bytes(**sizes)
     have = _available_bytes() if available is None else available
     if have is not None and need > have:
-        raise MemoryError(
-            f"the interconnect of {network.topology.N} agents would need "
+        raise ResourceError(
+            f"the interconnect of {N} agents would need "
             f"about {need / 1e9:.1f} GB (python-control's dense connection "
             f"maps), more than the {have / 1e9:.1f} GB this machine has "
             f"available; simulate it with the fused path: "
@@ -142,7 +223,7 @@ class ClosedLoop:
                     base = _SIG.match(sig)["base"]
                     other = pub[agent].setdefault(base, sys.name)
                     if other != sys.name:
-                        raise ValueError(
+                        raise BlockError(
                             f"agent {agent}: blocks {other} and {sys.name} "
                             f"both publish signal {base!r}; rename one")
         return pub
@@ -150,7 +231,7 @@ class ClosedLoop:
     def _source(self, agent, sig, sysname):
         mt = _SIG.match(sig)
         if mt is None:
-            raise ValueError(f"block {sysname}: input {sig!r} is not of the "
+            raise BlockError(f"block {sysname}: input {sig!r} is not of the "
                              f"form name[i]")
         base, idx = mt["base"], mt["idx"]
         if base in LEADER_SIGNALS:
@@ -161,7 +242,7 @@ class ClosedLoop:
             owner, sbase = agent, base
         pub = self._publishers.get(owner, {})
         if sbase not in pub:
-            raise ValueError(
+            raise BlockError(
                 f"block {sysname}: input {sig!r} reads signal {sbase!r} of "
                 f"{owner!r}, which no block publishes; published: "
                 f"{sorted(pub)}")
@@ -208,8 +289,8 @@ class ClosedLoop:
         are those of the agent's blocks; `masndo.analysis.linearize.linearize_along`
         linearises it along a run of this loop."""
         if agent not in self.network.names:
-            raise KeyError(f"no agent {agent!r}; the agents are "
-                           f"{self.network.names}")
+            raise UnknownNameError(f"no agent {agent!r}; the agents are "
+                                   f"{self.network.names}")
         blocks = list(self.blocks[agent].values())
         own = {b.name for b in blocks}
         connections, external = [], {}

@@ -16,9 +16,17 @@ import scipy.sparse as sps
 
 from masndo.errors import GraphError
 
-__all__ = ["Topology", "default_names"]
+__all__ = ["Topology", "default_names", "is_agent_name", "KEYS"]
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9]*$")
+
+#: The rule of an agent's name, as the messages state it.
+NAME_RULE = "a letter, then letters or digits, e.g. 'A1'"
+
+
+def is_agent_name(name):
+    """True for a valid agent name (a letter, then letters or digits)."""
+    return isinstance(name, str) and _NAME.match(name) is not None
 
 
 def default_names(N):
@@ -30,30 +38,68 @@ def default_names(N):
 SPARSE_FROM = 1000
 
 
-def _sparse_problems(A):
+#: The names the messages of `Topology.from_graph` give the graph, the
+#: pinning weights and the agent names (a scenario file passes its keys).
+KEYS = {"graph": "graph", "pinning": "pinning", "names": "names"}
+
+
+def _problem(key, rule, found, fix=None):
+    """One problem, written as `masndo.io.problems.Problem` writes it."""
+    return f"`{key}` {rule}; found {found}" + (f"; {fix}" if fix else "")
+
+
+def _entry(A, i, j, label):
+    """``a[A1, A2] = 0.5``: an entry of A with the agents' names."""
+    return f"a[{label(i)}, {label(j)}] = {float(A[i, j]):g}"
+
+
+def _sparse_problems(A, key, label):
     """The graph checks of `Topology.from_graph` for a sparse A."""
     problems = []
     if not np.all(np.isfinite(A.data)):
-        return ["`graph`: weights must be finite"]
+        return [_problem(key, "weights must be finite", "inf or nan")]
     coo = A.tocoo()
     neg = np.flatnonzero(coo.data < 0)
     if neg.size:
         k = neg[0]
-        problems.append(f"`graph`: weights must be >= 0, got "
-                        f"a[{coo.row[k]},{coo.col[k]}] = {coo.data[k]}")
+        problems.append(_problem(key, "weights must be >= 0", _entry(
+            A, coo.row[k], coo.col[k], label)))
     diag = A.diagonal()
     if np.any(diag != 0):
         i = int(np.flatnonzero(diag)[0])
-        problems.append(f"`graph`: the diagonal must be zero (no "
-                        f"self-loops), got a[{i},{i}] = {diag[i]}")
+        problems.append(_problem(key, "must have a zero diagonal (no "
+                                 "self-loops)", _entry(A, i, i, label)))
     asym = (A - A.T).tocoo()
     scale = max(1.0, float(np.abs(A.data).max()) if A.nnz else 1.0)
     bad = np.flatnonzero(np.abs(asym.data) > 1e-12 * scale)
     if bad.size:
         i, j = asym.row[bad[0]], asym.col[bad[0]]
-        problems.append(f"`graph`: the graph must be undirected (A "
-                        f"symmetric), got a[{i},{j}] = {A[i, j]} but "
-                        f"a[{j},{i}] = {A[j, i]}")
+        problems.append(_problem(
+            key, "must be symmetric (an undirected graph)",
+            f"{_entry(A, i, j, label)} but {_entry(A, j, i, label)}"))
+    return problems
+
+
+def _dense_problems(A, key, label):
+    """The graph checks of `Topology.from_graph` for a dense A."""
+    if not np.all(np.isfinite(A)):
+        i, j = np.argwhere(~np.isfinite(A))[0]
+        return [_problem(key, "weights must be finite",
+                         _entry(A, i, j, label))]
+    problems = []
+    if np.any(A < 0):
+        i, j = np.argwhere(A < 0)[0]
+        problems.append(_problem(key, "weights must be >= 0",
+                                 _entry(A, i, j, label)))
+    if np.any(np.diag(A) != 0):
+        i = int(np.flatnonzero(np.diag(A))[0])
+        problems.append(_problem(key, "must have a zero diagonal (no "
+                                 "self-loops)", _entry(A, i, i, label)))
+    if not np.allclose(A, A.T, rtol=1e-12, atol=0):
+        i, j = np.argwhere(~np.isclose(A, A.T, rtol=1e-12, atol=0))[0]
+        problems.append(_problem(
+            key, "must be symmetric (an undirected graph)",
+            f"{_entry(A, i, j, label)} but {_entry(A, j, i, label)}"))
     return problems
 
 
@@ -66,7 +112,7 @@ class Topology:
     names: tuple
 
     @classmethod
-    def from_graph(cls, graph, pinning=None, names=None):
+    def from_graph(cls, graph, pinning=None, names=None, keys=None):
         """Validate and build.
 
         Parameters
@@ -81,7 +127,19 @@ class Topology:
             node attribute ``pinning`` is used when this is not given.
         names : sequence of str, optional
             Agent names, ``A1 .. AN`` by default.
+        keys : dict, optional
+            What the messages call ``graph``, ``pinning`` and ``names``
+            (`KEYS` by default; a scenario file gives its keys, e.g.
+            ``graph.adjacency``).
+
+        Raises
+        ------
+        GraphError
+            Listing every problem found; entries of A are named by the
+            agents' names (``a[A3, A4] = -0.5``).
         """
+        keys = {**KEYS, **(keys or {})}
+        gkey, nkey = keys["graph"], keys["names"]
         nodes = None
         try:
             import networkx as nx
@@ -89,9 +147,9 @@ class Topology:
             nx = None
         if nx is not None and isinstance(graph, nx.Graph):
             if graph.is_directed():
-                raise GraphError("`graph`: a directed networkx graph was "
-                                 "given; the scheme needs an undirected graph"
-                                 " (use graph.to_undirected())")
+                raise GraphError(_problem(
+                    gkey, "must be undirected (use graph.to_undirected())",
+                    "a directed networkx graph"))
             nodes = list(graph.nodes)
             if len(nodes) >= SPARSE_FROM:
                 A = sps.csr_array(nx.to_scipy_sparse_array(
@@ -108,61 +166,65 @@ class Topology:
             try:
                 A = np.array(graph, dtype=float)
             except (TypeError, ValueError) as exc:
-                raise GraphError(f"`graph` must be a numeric (N, N) array or "
-                                 f"a networkx graph ({exc})") from None
+                raise GraphError(_problem(
+                    gkey, "must be a numeric (N, N) array or a networkx "
+                    "graph", f"{type(graph).__name__} ({exc})")) from None
         if sps.issparse(A):
             A.eliminate_zeros()         # a stored 0 is no edge
         problems = []
-        if A.ndim != 2 or A.shape[0] != A.shape[1]:
-            raise GraphError(f"`graph`: the adjacency matrix must be square "
-                             f"(N, N), got shape {A.shape}")
-        N = A.shape[0]
-        if N < 1:
-            raise GraphError("`graph`: the network needs at least one agent")
-        names = list(default_names(N) if names is None else names)
-        if len(names) != N:
-            problems.append(f"`names`: {len(names)} names for {N} agents")
-        bad = [n for n in names if not isinstance(n, str) or not _NAME.match(n)]
+        square = A.ndim == 2 and A.shape[0] == A.shape[1] and A.shape[0] > 0
+        if not square:
+            problems.append(_problem(
+                gkey, "must be a square (N, N) array with N >= 1 (one row "
+                "and column per agent)", f"shape {A.shape}"))
+        N = A.shape[0] if square else None
+        names = list(default_names(N) if names is None else names) \
+            if N is not None or names is not None else []
+        if N is not None and len(names) != N:
+            problems.append(_problem(
+                nkey, f"must name each of the N = {N} agents of the "
+                f"{N} x {N} adjacency", f"{len(names)} names"))
+        bad = [n for n in names if not is_agent_name(n)]
         if bad:
-            problems.append(f"`names`: {bad} are not valid agent names (a "
-                            f"letter, then letters or digits, e.g. 'A1')")
-        if len(set(names)) != len(names):
-            problems.append(f"`names`: duplicate agent names in {names}")
-        h = cls._pinning(pinning, N, nodes, names, problems)
-        if sps.issparse(A):
-            problems += _sparse_problems(A)
-        elif not np.all(np.isfinite(A)):
-            problems.append("`graph`: weights must be finite")
-        else:
-            if np.any(A < 0):
-                i, j = np.argwhere(A < 0)[0]
-                problems.append(f"`graph`: weights must be >= 0, got "
-                                f"a[{i},{j}] = {A[i, j]}")
-            if np.any(np.diag(A) != 0):
-                i = int(np.flatnonzero(np.diag(A))[0])
-                problems.append(f"`graph`: the diagonal must be zero (no "
-                                f"self-loops), got a[{i},{i}] = {A[i, i]}")
-            if not np.allclose(A, A.T, rtol=1e-12, atol=0):
-                i, j = np.argwhere(~np.isclose(A, A.T, rtol=1e-12, atol=0))[0]
-                problems.append(f"`graph`: the graph must be undirected (A "
-                                f"symmetric), got a[{i},{j}] = {A[i, j]} but "
-                                f"a[{j},{i}] = {A[j, i]}")
+            problems.append(_problem(
+                nkey, f"must be valid agent names ({NAME_RULE})", bad))
+        if len(set(map(str, names))) != len(names):
+            dup = sorted({str(n) for n in names
+                          if list(map(str, names)).count(str(n)) > 1})
+            problems.append(_problem(nkey, "must not repeat a name",
+                                     f"{dup} more than once"))
+        if N is None:
+            raise GraphError(problems, header="invalid graph:")
+        named = len(names) == N and not bad
+
+        def label(i):
+            return names[i] if named else f"A{i + 1}"
+
+        h = cls._pinning(pinning, N, nodes, names, problems, keys["pinning"],
+                         label)
+        problems += _sparse_problems(A, gkey, label) if sps.issparse(A) \
+            else _dense_problems(A, gkey, label)
         if problems:
             raise GraphError(problems, header="invalid graph:")
         top = cls(A=A, h=h, names=tuple(names))
         unreached = top._unpinned_agents()
+        more = " ..." if len(unreached) > 20 else ""
         if unreached:
-            raise GraphError(
-                f"agents {unreached} are connected by no path to a pinned "
-                f"agent, so L + H is singular and they cannot follow the "
-                f"leader; pin one of them (h_i > 0) or connect them")
+            raise GraphError(_problem(
+                keys["pinning"], "must pin an agent in every connected part "
+                "of the graph (otherwise L + H is singular and the agents no "
+                "path connects to a pinned agent cannot follow the leader)",
+                f"agents {unreached[:20]}{more}"
+                f" connected by no path to a pinned agent",
+                "pin one of them (h_i > 0) or connect them"))
         return top
 
     @staticmethod
-    def _pinning(pinning, N, nodes, names, problems):
+    def _pinning(pinning, N, nodes, names, problems, key, label):
         if pinning is None:
-            problems.append("`pinning`: no agent is pinned to the leader; "
-                            "give h with at least one h_i > 0")
+            problems.append(_problem(
+                key, "must pin at least one agent to the leader (h_i > 0)",
+                "no pinning weights", "give h with one weight per agent"))
             return np.zeros(N)
         if isinstance(pinning, dict):
             keys = nodes if nodes is not None else list(range(N))
@@ -173,20 +235,31 @@ class Topology:
                 elif k in names:
                     h[names.index(k)] = v
                 else:
-                    problems.append(f"`pinning`: unknown agent {k!r}")
+                    problems.append(_problem(
+                        key, f"must name agents (the agents are "
+                        f"{list(names)[:20]})", f"unknown agent {k!r}"))
         else:
-            h = np.array(pinning, dtype=float)
+            try:
+                h = np.array(pinning, dtype=float)
+            except (TypeError, ValueError):
+                problems.append(_problem(key, f"must be {N} numbers (one "
+                                         f"weight h_i per agent)",
+                                         repr(pinning)))
+                return np.zeros(N)
             if h.shape != (N,):
-                problems.append(f"`pinning` must have one entry per agent "
-                                f"(length {N}), got shape {h.shape}")
+                problems.append(_problem(
+                    key, f"must have one weight per agent (length N = {N})",
+                    f"shape {h.shape}"))
                 return np.zeros(N)
         if not np.all(np.isfinite(h)) or np.any(h < 0):
-            problems.append(f"`pinning`: weights must be finite and >= 0, "
-                            f"got {h.tolist()}")
+            i = int(np.flatnonzero(~np.isfinite(h) | (h < 0))[0])
+            problems.append(_problem(key, "weights must be finite and >= 0",
+                                     f"h[{label(i)}] = {h[i]:g}"))
         elif not np.any(h > 0):
-            problems.append(f"`pinning`: no agent is pinned to the leader "
-                            f"(every h_i = 0, got {h.tolist()}); give at "
-                            f"least one h_i > 0")
+            problems.append(_problem(
+                key, "must pin at least one agent to the leader (h_i > 0)",
+                f"every h_i = 0 ({h.tolist()[:20]})",
+                "give at least one h_i > 0"))
         return h
 
     def _unpinned_agents(self):

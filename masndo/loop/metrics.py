@@ -14,6 +14,7 @@ Definitions (as the paper's figures read):
 
 import numpy as np
 
+from masndo.errors import SettingsError
 __all__ = ["compute_metrics", "METRIC_KEYS", "SETTLING_BAND"]
 
 METRIC_KEYS = ("tracking_error_max_after", "consensus_error_max_after",
@@ -41,8 +42,8 @@ def compute_metrics(t, signals, agents, t_after=3.0):
     t = np.asarray(t)
     after = t >= t_after
     if not after.any():
-        raise ValueError(f"`t_after` = {t_after} is beyond the horizon "
-                         f"t_end = {t[-1]}; choose t_after < t_end")
+        raise SettingsError(f"`t_after` = {t_after} is beyond the horizon "
+                            f"t_end = {t[-1]}; choose t_after < t_end")
     e = np.vstack([signals(a, "e") for a, _ in agents])
     z = np.vstack([signals(a, "z1") for a, _ in agents])
     u = np.vstack([signals(a, "u") for a, _ in agents])

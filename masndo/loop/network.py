@@ -30,9 +30,11 @@ from masndo.blocks.gains import as_matrix, as_vector
 from masndo.blocks.signals import (
     block_name)
 from masndo.blocks.sources import SumOfSinusoids
-from masndo.errors import DimensionError, GraphError
+from masndo.errors import (
+    DimensionError, GraphError, SettingsError, UnknownNameError)
 from masndo.loop.closed_loop import (
-    ClosedLoop, check_interconnect_memory, close_blocks)
+    ClosedLoop, check_interconnect_memory, close_blocks, interconnect_bytes,
+    network_sizes)
 from masndo.loop.graph import Topology
 from masndo.loop.sampled import sampled_loop
 from masndo.models import get_model
@@ -177,8 +179,8 @@ class Network:
     def __init__(self, graph, agents, leader, pinning=None, names=None,
                  protocol="corrected", use_ndo=True, plants=None):
         if protocol not in PROTOCOLS:
-            raise ValueError(f"`protocol` must be one of {PROTOCOLS}, got "
-                             f"{protocol!r}")
+            raise SettingsError(f"`protocol` must be one of {PROTOCOLS}, "
+                                f"got {protocol!r}")
         self.topology = graph if isinstance(graph, Topology) else \
             Topology.from_graph(graph, pinning, names)
         top = self.topology
@@ -275,40 +277,9 @@ class Network:
 
     def interconnect_bytes(self):
         """An estimate of the memory python-control's interconnect of this
-        network needs: its dense ``connect_map`` (internal inputs x
-        internal outputs), ``input_map`` and ``output_map``, 8 bytes an
-        entry.  Counted from one agent's blocks per model, adjusted for
-        each agent's neighbours and pinning; no block of the others is
-        built."""
-        top = self.topology
-        deg = np.asarray((top.A > 0).sum(axis=1)).ravel()
-        pinned = np.asarray(top.h) > 0
-        per_model = {}
-        NI = NO = NW = NY = 0
-        for i, ag in enumerate(self.agents):
-            key = ag.model.name
-            if key not in per_model:
-                saved, ag.plant = ag.plant, None     # counted as native:
-                try:                                 # same signals, no FMU
-                    blks = self.agent_blocks(i)
-                finally:
-                    ag.plant = saved
-                per_model[key] = (sum(b.ninputs for b in blks.values()),
-                                  sum(b.noutputs for b in blks.values()),
-                                  deg[i], pinned[i])
-                for b in blks.values():
-                    if hasattr(b, "close"):
-                        b.close()
-            ni, no, d0, p0 = per_model[key]
-            m, n, s = ag.model.m, ag.model.n, ag.model.s
-            neighbour_inputs = m * (2 if self.protocol == "corrected" else 1)
-            ni += (deg[i] - d0) * neighbour_inputs + \
-                (int(pinned[i]) - int(p0)) * 2 * m
-            NI, NO = NI + ni, NO + no
-            NW += n * m
-            NY += m * (3 * n + 3) + s + 2 * m * (n - 1)
-        NO += 3 * self.m                                  # the leader
-        return 8 * (NI * NO + NI * NW + NY * (NO + NI))
+        network needs (`masndo.loop.closed_loop.interconnect_bytes` of its
+        sizes); no block is built."""
+        return interconnect_bytes(**network_sizes(self))
 
     def closed_loop(self, replace=None):
         """Interconnect the blocks.
@@ -345,9 +316,9 @@ class Network:
         for key, val in (replace or {}).items():
             agent, blk = key if isinstance(key, tuple) else key.split(".", 1)
             if agent not in blocks or blk not in blocks[agent]:
-                raise KeyError(f"`replace`: no block {blk!r} in agent "
-                               f"{agent!r}; its blocks are "
-                               f"{sorted(blocks.get(agent, {}))}")
+                raise UnknownNameError(
+                    f"`replace`: no block {blk!r} in agent {agent!r}; its "
+                    f"blocks are {sorted(blocks.get(agent, {}))}")
             sys, x0 = val if isinstance(val, tuple) else (val, None)
             sys = sys.copy(block_name(agent, blk))
             blocks[agent][blk] = sys

@@ -15,15 +15,22 @@ block's inputs formed from the interconnect's own ``connect_map`` and
 and next state are the ones python-control computes (the same functions
 on the same inputs; `tests/test_onepass.py` checks them against
 ``system.output`` and ``system.dynamics``), from one visit per block
-instead of 14.  `masndo.simulate` uses it for sampled loops and, through
+instead of 14.  `masndo.loop.simulate` uses it for sampled loops and, through
 python-control's own `input_output_response`, for continuous ones.
 """
 
 import numpy as np
 
 from masndo.blocks.feedthrough import evaluation_order
+from masndo.errors import MasndoError
+from masndo.loop import control_adapter as _ct
 
-__all__ = ["OnePass", "one_pass_or_none"]
+__all__ = ["OnePass", "one_pass_or_none", "AlgebraicLoopError"]
+
+
+class AlgebraicLoopError(MasndoError, ValueError):
+    """A system whose feedthrough graph has a cycle: it cannot be
+    evaluated in one pass (`OnePass`)."""
 
 
 class OnePass:
@@ -35,7 +42,7 @@ class OnePass:
 
     Raises
     ------
-    ValueError
+    AlgebraicLoopError
         If the feedthrough graph has a cycle (an algebraic loop): use the
         system's own ``output`` and ``dynamics``.
     """
@@ -54,8 +61,11 @@ class OnePass:
                     connections.append([(sys.name, lab), (names[src], None)])
         order = evaluation_order(syslist, connections)
         if order is None:
-            raise ValueError("the loop has an algebraic loop; evaluate it "
-                             "with its own output and dynamics")
+            raise AlgebraicLoopError(
+                f"{system.name!r} has an algebraic loop (a cycle of blocks "
+                f"whose outputs read their inputs at the same instant), so "
+                f"it cannot be evaluated in one pass; evaluate it with its "
+                f"own output and dynamics")
         self.system = system
         self.noutputs = cmap.shape[1]
         self._steps = []
@@ -74,7 +84,8 @@ class OnePass:
         self._input_map = np.asarray(system.input_map)
 
     def signals(self, t, x, u):
-        """``(ulist, ylist)`` as python-control's ``_compute_static_io``:
+        """``(ulist, ylist)`` as python-control's own sweeps
+        (`masndo.loop.control_adapter.static_io`):
         every block's inputs, and its outputs followed by its inputs."""
         ninp = self.system.connect_map.shape[0]
         ulist = np.zeros(ninp)
@@ -83,7 +94,8 @@ class OnePass:
         for sys, ins, outs, states, C, B in self._steps:
             uk = C @ y + B @ u
             ulist[ins] = uk
-            ylist[outs] = np.asarray(sys._out(t, x[states], uk)).reshape(-1)
+            ylist[outs] = np.asarray(
+                _ct.output(sys, t, x[states], uk)).reshape(-1)
         # A block without feedthrough may precede its sources: its outputs
         # did not need them, but its update does.
         ulist = self._connect @ y + self._input_map @ u
@@ -103,7 +115,7 @@ class OnePass:
         for sys, ins, outs, states, _, _ in self._steps:
             if sys.nstates:
                 xnext[states] = np.asarray(
-                    sys._rhs(t, x[states], ulist[ins])).reshape(-1)
+                    _ct.update(sys, t, x[states], ulist[ins])).reshape(-1)
         return xnext
 
     def output_and_update(self, t, x, u):
@@ -121,5 +133,5 @@ def one_pass_or_none(system):
         return None
     try:
         return OnePass(system)
-    except ValueError:
+    except AlgebraicLoopError:
         return None

@@ -49,6 +49,7 @@ from masndo.blocks.discretize import discretize, _check_step
 from masndo.blocks.external_plant import (
     disturbance_passthrough, plant_signals, signal_problems)
 from masndo.blocks.signals import block_name
+from masndo.errors import DimensionError, SettingsError
 from masndo.loop.closed_loop import (
     ClosedLoop, check_interconnect_memory, close_blocks)
 
@@ -164,7 +165,7 @@ def _discrete_plant(source, agent, name, h):
         sys = source.open(model, x0, h, sysname)
     else:
         if not np.isclose(source.dt, h, rtol=1e-9, atol=0.0):
-            raise ValueError(
+            raise SettingsError(
                 f"agent {name}'s plant {source.name} is discrete with dt = "
                 f"{source.dt}, not the loop's step h = {h}; build it with "
                 f"dt={h} or give CoSimulationPlant(path) to open it at the "
@@ -181,8 +182,10 @@ def _discrete_plant(source, agent, name, h):
         else:
             problems += _x0_problems(sys, X0, model, x0)
         if problems:
-            raise ValueError("\n".join(
-                f"agent {name}'s plant {sysname}: {p}" for p in problems))
+            raise DimensionError(
+                [f"agent {name}'s plant {sysname}: {p}" for p in problems],
+                header=None if len(problems) == 1 else
+                f"agent {name}'s plant {sysname}: {len(problems)} problems")
     except BaseException:
         if hasattr(sys, "close"):
             sys.close()

@@ -3,22 +3,51 @@
 `simulate` runs a `ClosedLoop` (or a `Network`, which it closes) from its
 consistent initial state and returns a `SimulationResult`: python-control's
 `TimeResponseData` (signal names intact) plus the metrics and saving.  A
-solver failure or a state that blows up raises `SimulationError` naming the
-time it happened; no NaN-filled result is ever returned or saved.
+solver failure, a state that blows up or a step size that collapses raises
+`SimulationError` naming the time it happened; no NaN-filled result is
+ever returned or saved.
 
 A sampled loop (`Network.sampled_loop`, ``loop.system.dt = h``) is run
 sample by sample at every ``t_k = k h`` (as python-control's discrete-time
 `input_output_response` does, with the state checked at each sample) and
 its result kept at the output step `dt`, a multiple of h.
+
+Every simulation entry point (`simulate`, `masndo.fast.fused.FusedLoop`'s
+``simulate``, `masndo.fast.batch.simulate_batch`, `masndo.Scenario.run`)
+takes the keywords of `SIMULATION_DEFAULTS`, checked by `check_settings`.
+
+The watchdog
+------------
+Besides ``max_state`` (a state beyond it in magnitude ends the run: the
+loop blew up), every adaptive run (the interconnect, the fused loop on
+either backend) is watched step by step for a step size that collapses,
+by two rules on the solver's accepted steps:
+
+- pace: the last `STEP_WINDOW` accepted steps together covered less than
+  ``STEP_WINDOW * horizon / max_steps`` of simulated time (their mean step
+  is below the mean step a budget of ``max_steps`` steps allows), and the
+  run has not reached the horizon.  Sliced into windows of `STEP_WINDOW`
+  steps, a run that passes this rule takes at most ``max_steps +
+  STEP_WINDOW`` steps, so the rule only stops a run on its way to more
+  than its budget, after `STEP_WINDOW` steps at that pace: a loop so stiff
+  (or blowing up) that an explicit method crawls;
+- collapse: one accepted step shorter than `COLLAPSE_ULPS` units in the
+  last place of t (other than a last step that only lands on the
+  horizon); the solver would fail at 10 units (scipy's limit).
+
+``max_steps`` defaults to `STEPS_PER_SECOND` steps per simulated second.
+The rules read the times of accepted steps only (the solver's own event
+hook, or the compiled integrator's step loop), so a run they do not stop
+is the same, bit for bit, as without them.  A sampled loop runs at its
+fixed step h and is checked at every sample against ``max_state``.
 """
 
 import contextlib
 import functools
 import json
+import math
+import numbers
 import os
-import shutil
-import sys
-import tempfile
 import time as _time
 
 import numpy as np
@@ -27,17 +56,37 @@ import control as ct
 from masndo.blocks.discretize import samples_per
 
 from masndo.blocks.signals import closed_loop_label, dotted, undotted
-from masndo.errors import SimulationError
+from masndo.errors import (DimensionError, SettingsError, SimulationError,
+                           UnknownNameError)
+from masndo.loop import control_adapter as _ct
 from masndo.loop.metrics import compute_metrics
+from masndo.progress import Progress
 
-__all__ = ["simulate", "SimulationResult", "SOLVER_METHODS"]
+__all__ = ["simulate", "SimulationResult", "SOLVER_METHODS",
+           "SIMULATION_DEFAULTS", "check_settings", "STEP_WINDOW",
+           "STEPS_PER_SECOND", "COLLAPSE_ULPS"]
 
 SOLVER_METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 
+#: Accepted steps over which the pace rule averages (module docstring).
+STEP_WINDOW = 1000
+#: The default step budget per simulated second (``max_steps = None``).
+STEPS_PER_SECOND = 5000
+#: A step shorter than this many units in the last place of t has
+#: collapsed (0 turns the rule off).
+COLLAPSE_ULPS = 256
+
+#: The simulation keywords of every entry point, with their defaults.
+SIMULATION_DEFAULTS = {
+    "horizon": 20.0, "dt": 0.01, "method": "RK45", "rtol": 1e-6,
+    "atol": 1e-8, "t_after": 3.0, "X0": None, "U": None, "max_state": 1e6,
+    "max_steps": None, "progress": False,
+}
+
 
 def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
-             atol=1e-8, t_after=3.0, X0=None, U=0.0, max_state=1e6,
-             progress=False):
+             atol=1e-8, t_after=3.0, X0=None, U=None, max_state=1e6,
+             max_steps=None, progress=False):
     """Simulate the closed loop.
 
     Parameters
@@ -58,22 +107,35 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
     X0 : array_like, optional
         Full closed-loop initial state; `ClosedLoop.initial_state` by
         default.
-    U : float or array_like
+    U : float or array_like, optional
         The closed-loop inputs (the additive disturbance channels
-        ``<agent>_d{q}[l]``), as for `control.input_output_response`; for
-        a sampled loop, values given at `timepts` are interpolated
-        linearly to the samples.
+        ``<agent>_d{q}[l]``), as for `control.input_output_response`; zero
+        by default.  For a sampled loop, values given at `timepts` are
+        interpolated linearly to the samples.
     max_state : float
         A state whose magnitude exceeds this ends the run with a
         `SimulationError` (the loop has blown up).
+    max_steps : int, optional
+        The solver's step budget for the horizon (the watchdog, module
+        docstring); ``STEPS_PER_SECOND * horizon`` by default, ``math.inf``
+        for none.
     progress : bool
-        Print a progress line to stderr.
+        Draw a progress bar on stderr (`masndo.progress.Progress`).
+
+    Raises
+    ------
+    SimulationError
+        The solver failed, the loop blew up or its step size collapsed;
+        ``time`` says when.
+    SettingsError, DimensionError
+        Settings or an initial state no run can use.
     """
-    check_settings(horizon, dt, method, rtol, atol, max_state)
+    s = check_settings(horizon=horizon, dt=dt, method=method, rtol=rtol,
+                       atol=atol, t_after=t_after, max_state=max_state,
+                       max_steps=max_steps, progress=progress)
     if not hasattr(loop, "system"):
         with loop.closed_loop() as closed:     # releases FMU plants after
-            return simulate(closed, horizon, dt, method, rtol, atol,
-                            t_after, X0, U, max_state, progress)
+            return simulate(closed, X0=X0, U=U, **s)
     sysm = loop.system
     if X0 is None:
         X0 = loop.initial_state()
@@ -81,25 +143,32 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
         X0 = np.asarray(X0, dtype=float)
         # python-control would silently pad a short X0 with zeros
         if X0.shape != (sysm.nstates,):
-            raise ValueError(
+            raise DimensionError(
                 f"`X0` must be the full closed-loop state, shape "
                 f"({sysm.nstates},), got shape {X0.shape}; start from "
                 f"loop.initial_state() and change the entries you need")
         if not np.all(np.isfinite(X0)):
-            raise ValueError("All components of the initial state `X0` "
-                             "must be finite.")
-    timepts = np.linspace(0.0, horizon, int(round(horizon / dt)) + 1)
+            raise DimensionError("All components of the initial state `X0` "
+                                 "must be finite; start from "
+                                 "loop.initial_state()")
+    U = 0.0 if U is None else U
+    timepts = output_times(s["horizon"], s["dt"])
     if ct.isdtime(sysm, strict=True):
-        return _simulate_sampled(loop, timepts, U, X0, max_state, progress,
-                                 t_after)
-    watch = _Watch(horizon, max_state, progress)
+        return _simulate_sampled(loop, timepts, U, X0, s)
+    watch = _Watch(s["horizon"], s["max_state"], s["max_steps"],
+                   s["progress"])
     t_start = _time.perf_counter()
-    with _evaluated_in_one_pass(loop):
-        resp = ct.input_output_response(
-            sysm, timepts, U, X0, ignore_errors=True,
-            solve_ivp_method=method,
-            solve_ivp_kwargs=dict(rtol=rtol, atol=atol, events=watch.event))
-    watch.close()
+    try:
+        with _evaluated_in_one_pass(loop):
+            resp = ct.input_output_response(
+                sysm, timepts, U, X0, ignore_errors=True,
+                solve_ivp_method=s["method"],
+                solve_ivp_kwargs=dict(rtol=s["rtol"], atol=s["atol"],
+                                      events=watch.event))
+    except _Stopped as stop:
+        raise stop.error("the closed loop") from None
+    finally:
+        watch.close()
     elapsed = _time.perf_counter() - t_start
     if not resp.success:
         raise SimulationError(
@@ -107,22 +176,65 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
             f"try a smaller `rtol`, a stiff method (method='Radau') or "
             f"check the gains", time=watch.t)
     if watch.blown is not None:
-        raise SimulationError(
-            f"the closed loop blew up at t = {watch.blown:.6g} s (a state "
-            f"exceeded max_state = {max_state:g} in magnitude); check the "
-            f"gains, the graph and the protocol", time=watch.blown)
+        raise blown_error("the closed loop", watch.blown, s["max_state"])
     if resp.time[-1] < timepts[-1] or not np.all(np.isfinite(resp.outputs)):
         raise SimulationError(
             f"the run stopped at t = {resp.time[-1]:.6g} s with non-finite "
             f"values", time=float(resp.time[-1]))
-    return SimulationResult(resp, loop, t_after=t_after,
-                            settings=dict(horizon=horizon, dt=dt,
-                                          method=method, rtol=rtol,
-                                          atol=atol, engine="interconnect",
-                                          elapsed_s=elapsed))
+    return SimulationResult(resp, loop, t_after=s["t_after"],
+                            settings=dict(horizon=s["horizon"], dt=s["dt"],
+                                          method=s["method"], rtol=s["rtol"],
+                                          atol=s["atol"],
+                                          engine="interconnect",
+                                          elapsed_s=elapsed,
+                                          steps=watch.steps))
 
 
-def _simulate_sampled(loop, timepts, U, X0, max_state, progress, t_after):
+def output_times(horizon, dt):
+    """The output times ``0, dt, ..., horizon`` of checked settings."""
+    return np.linspace(0.0, horizon, int(round(horizon / dt)) + 1)
+
+
+def blown_error(what, t, max_state):
+    """The error of a run of `what` whose state crossed `max_state` at `t`
+    (every engine)."""
+    return SimulationError(
+        f"{what} blew up at t = {t:.6g} s (a state exceeded max_state = "
+        f"{max_state:g} in magnitude); check the gains, the graph and the "
+        f"protocol", time=float(t))
+
+
+def pace_error(what, t, mean_step, budget_step, max_steps):
+    """The error of the watchdog's pace rule (module docstring)."""
+    return SimulationError(
+        f"the step size of {what} collapsed at t = {t:.6g} s: its last "
+        f"{STEP_WINDOW} steps averaged {mean_step:.3g} s, below the "
+        f"{budget_step:.3g} s a budget of max_steps = {max_steps:g} allows "
+        f"(the loop is blowing up, or too stiff for an explicit method); "
+        f"check the gains C and the filter constants tau, try a stiff "
+        f"method (method='Radau' or 'LSODA'), or raise max_steps",
+        time=float(t))
+
+
+def collapse_error(what, t, step):
+    """The error of the watchdog's collapse rule (module docstring)."""
+    return SimulationError(
+        f"the step size of {what} collapsed at t = {t:.6g} s (a step of "
+        f"{step:.3g} s, under {COLLAPSE_ULPS} units in the last place of "
+        f"t): the loop is blowing up; check the gains, the graph and the "
+        f"protocol, or try a stiff method (method='Radau')", time=float(t))
+
+
+def watchdog_limits(horizon, max_steps):
+    """``(window, min_span, collapse_ulps)`` of the watchdog for checked
+    settings: the pace rule stops a run whose last `window` steps covered
+    less than `min_span` seconds (``min_span = 0``: never)."""
+    if math.isinf(max_steps):
+        return STEP_WINDOW, 0.0, COLLAPSE_ULPS
+    return STEP_WINDOW, STEP_WINDOW * horizon / max_steps, COLLAPSE_ULPS
+
+
+def _simulate_sampled(loop, timepts, U, X0, s):
     """`simulate` for a discrete loop, sample by sample as
     `control.input_output_response` does for a discrete system (outputs at
     ``(t_k, x_k, u_k)``, then ``x_{k+1}`` from the update), but the state is
@@ -130,11 +242,12 @@ def _simulate_sampled(loop, timepts, U, X0, max_state, progress, t_after):
     sample whose state is non-finite or above `max_state` (python-control
     would go on with NaN and fail in the interconnect's static I/O loop)."""
     sysm = loop.system
+    max_state = s["max_state"]
     h = float(sysm.dt)
     dt, horizon = timepts[1] - timepts[0], timepts[-1]
     every = samples_per(dt, h)
     if every is None:
-        raise ValueError(
+        raise SettingsError(
             f"`dt` = {dt:g} must be a multiple of the sampled loop's step "
             f"h = {h:g} (its outputs exist at the samples k h only); choose "
             f"e.g. dt = {h * max(1, round(dt / h)):g}")
@@ -142,33 +255,31 @@ def _simulate_sampled(loop, timepts, U, X0, max_state, progress, t_after):
     tk = np.arange(K + 1) * h
     tk[-1] = horizon
     u = _sampled_inputs(U, timepts, tk, sysm.ninputs)
-    watch = _Watch(horizon, max_state, progress)
     y = np.empty((sysm.noutputs, K + 1))
     xs = np.empty((sysm.nstates, K + 1))
     x = np.asarray(X0, dtype=float)
     fast = _one_pass(loop)
     t_start = _time.perf_counter()
-    for k, t in enumerate(tk):
-        if not (np.all(np.isfinite(x)) and
-                (x.size == 0 or np.max(np.abs(x)) <= max_state)):
-            watch.close()
-            raise SimulationError(
-                f"the sampled loop blew up at t = {t:.6g} s (a state is "
-                f"non-finite or exceeded max_state = {max_state:g} in "
-                f"magnitude); try a smaller step h (now {h:g} s), check the "
-                f"gains, the graph and the protocol", time=float(t))
-        xs[:, k] = x
-        if fast is None:
-            y[:, k] = sysm.output(t, x, u[:, k])
-            if k < K:
-                x = np.asarray(sysm.dynamics(t, x, u[:, k]), dtype=float)
-        elif k < K:
-            y[:, k], x = fast.output_and_update(t, x, u[:, k])
-        else:                       # no step past the horizon
-            y[:, k] = fast.output(t, x, u[:, k])
-        if progress and k % 100 == 0:
-            watch._show(t)
-    watch.close()
+    with Progress(total=float(horizon), desc="simulating", unit="s",
+                  enabled=s["progress"]) as bar:
+        for k, t in enumerate(tk):
+            if not (np.all(np.isfinite(x)) and
+                    (x.size == 0 or np.max(np.abs(x)) <= max_state)):
+                raise SimulationError(
+                    f"the sampled loop blew up at t = {t:.6g} s (a state is "
+                    f"non-finite or exceeded max_state = {max_state:g} in "
+                    f"magnitude); try a smaller step h (now {h:g} s), check "
+                    f"the gains, the graph and the protocol", time=float(t))
+            xs[:, k] = x
+            if fast is None:
+                y[:, k] = sysm.output(t, x, u[:, k])
+                if k < K:
+                    x = np.asarray(sysm.dynamics(t, x, u[:, k]), dtype=float)
+            elif k < K:
+                y[:, k], x = fast.output_and_update(t, x, u[:, k])
+            else:                       # no step past the horizon
+                y[:, k] = fast.output(t, x, u[:, k])
+            bar.update_to(float(t))
     elapsed = _time.perf_counter() - t_start
     if not np.all(np.isfinite(y)):
         k = int(np.argmax(~np.all(np.isfinite(y), axis=0)))
@@ -182,7 +293,7 @@ def _simulate_sampled(loop, timepts, U, X0, max_state, progress, t_after):
         state_labels=sysm.state_labels, sysname=sysm.name,
         title="Input/output response for " + sysm.name)
     return SimulationResult(
-        resp, loop, t_after=t_after,
+        resp, loop, t_after=s["t_after"],
         settings=dict(horizon=float(horizon), dt=float(dt), method="sampled",
                       h=h, substeps=getattr(loop, "substeps", None),
                       elapsed_s=elapsed))
@@ -202,19 +313,16 @@ def _one_pass(loop):
 def _evaluated_in_one_pass(loop):
     """python-control's `input_output_response` as it is (its input
     interpolation, solver call and output times), with the loop's
-    right-hand side and outputs evaluated by `masndo.loop.onepass.OnePass`: the
-    same values as the interconnect's own sweeps, about 4.5 times faster.
-    The system is restored afterwards."""
+    right-hand side and outputs evaluated by `masndo.loop.onepass.OnePass`
+    (the same values as the interconnect's own sweeps, from one visit per
+    block), through `masndo.loop.control_adapter.evaluated_by`.  The
+    system is restored afterwards."""
     fast = _one_pass(loop)
-    sysm = loop.system
     if fast is None:
         yield
         return
-    sysm._rhs, sysm._out = fast.update, fast.output
-    try:
+    with _ct.evaluated_by(loop.system, fast.update, fast.output):
         yield
-    finally:
-        del sysm._rhs, sysm._out        # back to the class's methods
 
 
 def _sampled_inputs(U, timepts, tk, ninputs):
@@ -230,49 +338,119 @@ def _sampled_inputs(U, timepts, tk, ninputs):
     else:
         U = np.broadcast_to(U.reshape(-1, 1), (U.size, len(tk)))
     if U.shape[0] not in (1, ninputs):
-        raise ValueError(f"`U` must give the loop's {ninputs} inputs, got "
-                         f"{U.shape[0]} rows")
+        raise DimensionError(f"`U` must give the loop's {ninputs} inputs, "
+                             f"got {U.shape[0]} rows")
     return np.array(np.broadcast_to(U, (ninputs, len(tk))))
 
 
-def check_settings(horizon, dt, method, rtol, atol, max_state):
-    """Refuse simulation settings no run can use (each error names the
-    setting, the rule and a fix)."""
-    _check_positive(horizon=horizon, dt=dt, rtol=rtol, atol=atol,
-                    max_state=max_state)
+def check_settings(horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
+                   atol=1e-8, t_after=3.0, max_state=1e6, max_steps=None,
+                   progress=False):
+    """The simulation settings every entry point shares, checked.
+
+    Returns them as a dict (numbers as float, ``max_steps`` resolved to its
+    default); raises `SettingsError` listing every problem, each naming
+    the setting, the rule, what was given and a fix.  `X0` and `U` are
+    checked against the loop by the entry point that takes them.
+    """
+    problems = []
+
+    def number(name, v, low=0.0, strict=True):
+        ok = isinstance(v, numbers.Real) and not isinstance(v, bool) and \
+            math.isfinite(v) and (v > low if strict else v >= low)
+        if not ok:
+            rule = f"> {low:g}" if strict else f">= {low:g}"
+            problems.append(f"`{name}` must be a finite number {rule}, got "
+                            f"{v!r}")
+        return ok
+
+    good = {k: number(k, v) for k, v in dict(
+        horizon=horizon, dt=dt, rtol=rtol, atol=atol,
+        max_state=max_state).items()}
+    number("t_after", t_after, strict=False)
     if method not in SOLVER_METHODS:
-        raise ValueError(f"`method` must be one of {SOLVER_METHODS}, got "
-                         f"{method!r}")
-    if dt > horizon:
-        raise ValueError(f"`dt` = {dt} must not exceed `horizon` = "
-                         f"{horizon}")
-    steps = horizon / dt
-    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-        raise ValueError(f"`dt` = {dt} must divide `horizon` = {horizon} "
-                         f"(output times 0, dt, ..., horizon); choose e.g. "
-                         f"dt = {horizon / max(1, round(steps)):g}")
+        problems.append(f"`method` must be one of {list(SOLVER_METHODS)}, "
+                        f"got {method!r}")
+    if good["horizon"] and good["dt"]:
+        steps = horizon / dt
+        if dt > horizon:
+            problems.append(f"`dt` = {dt} must not exceed `horizon` = "
+                            f"{horizon}")
+        elif abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+            problems.append(
+                f"`dt` = {dt} must divide `horizon` = {horizon} (output "
+                f"times 0, dt, ..., horizon); choose e.g. dt = "
+                f"{horizon / max(1, round(steps)):g}")
+    if max_steps is None:
+        max_steps = max(STEP_WINDOW, math.ceil(STEPS_PER_SECOND * horizon)) \
+            if good["horizon"] else None
+    elif not (isinstance(max_steps, numbers.Real) and
+              not isinstance(max_steps, bool) and max_steps >= 1 and
+              (math.isinf(max_steps) or float(max_steps).is_integer())):
+        problems.append(f"`max_steps` must be a whole number >= 1 (or "
+                        f"math.inf for no step budget), got {max_steps!r}")
+    if not isinstance(progress, (bool, np.bool_)):
+        problems.append(f"`progress` must be True or False, got "
+                        f"{progress!r}")
+    if problems:
+        raise SettingsError(problems, header="bad simulation settings:"
+                            if len(problems) > 1 else None)
+    return dict(horizon=float(horizon), dt=float(dt), method=method,
+                rtol=float(rtol), atol=float(atol), t_after=float(t_after),
+                max_state=float(max_state), max_steps=max_steps,
+                progress=bool(progress))
 
 
-def _check_positive(**values):
-    for k, v in values.items():
-        if not (np.isscalar(v) and np.isfinite(v) and v > 0):
-            raise ValueError(f"`{k}` must be a finite number > 0, got {v!r}")
+def refuse_settings(entry, given, reason):
+    """Refuse the settings of `given` (``{name: value}``) that are not
+    None (nor zero inputs) at an entry point that cannot honour them."""
+    used = [k for k, v in given.items() if v is not None and not (
+        k == "U" and np.all(np.asarray(v, dtype=object) == 0))]
+    if used:
+        names = ", ".join(f"`{k}`" for k in used)
+        raise SettingsError(f"{entry} cannot honour {names}: {reason}")
+
+
+class _Stopped(Exception):
+    """Raised from the solver's event hook by the watchdog: the run
+    ends there (`error` builds the `SimulationError`)."""
+
+    def __init__(self, kind, t, value, limit, max_steps):
+        self.kind, self.t, self.value = kind, t, value
+        self.limit, self.max_steps = limit, max_steps
+
+    def error(self, what):
+        if self.kind == "pace":
+            return pace_error(what, self.t, self.value, self.limit,
+                              self.max_steps)
+        return collapse_error(what, self.t, self.value)
 
 
 class _Watch:
-    """A terminal solve_ivp event that stops a run that blows up, records
-    the last time reached and shows progress."""
+    """The solver event of an adaptive run: it stops a run that blows up
+    (a terminal event on ``max_state``), runs the watchdog (module
+    docstring) and records the last time reached and the accepted steps,
+    and draws the progress bar.
 
-    def __init__(self, horizon, max_state, progress):
+    solve_ivp calls the event once at the start and once per accepted
+    step, at increasing times; when a terminal event fires it calls it
+    again at earlier times to locate the crossing: those calls only
+    evaluate the state."""
+
+    def __init__(self, horizon, max_state, max_steps, progress):
         self.horizon, self.max_state = horizon, max_state
-        self.t, self.blown = 0.0, None
-        self.progress = progress
-        self._shown = -1
+        self.t, self.blown, self.steps = 0.0, None, 0
+        window, self.min_span, self.ulps = watchdog_limits(horizon,
+                                                           max_steps)
+        self.max_steps = max_steps
+        self._ring = np.zeros(window)           # ends of the last steps
+        self._bar = Progress(total=horizon, desc="simulating", unit="s",
+                             enabled=progress)
+        self._last = None
 
         def event(t, x):
-            self.t = t
-            if self.progress:
-                self._show(t)
+            if self._last is None or t > self._last:
+                self._step(t)
             big = np.max(np.abs(x)) if np.all(np.isfinite(x)) else np.inf
             if big > self.max_state:
                 self.blown = t if self.blown is None else self.blown
@@ -282,16 +460,23 @@ class _Watch:
         event.terminal = True
         self.event = event
 
-    def _show(self, t):
-        pct = int(100 * t / self.horizon)
-        if pct // 5 != self._shown:
-            self._shown = pct // 5
-            print(f"\r  simulating: t = {t:7.3f} / {self.horizon:g} s "
-                  f"({pct:3d} %)", end="", file=sys.stderr, flush=True)
+    def _step(self, t):
+        if self._last is not None:          # not the call at the start
+            k = self.steps = self.steps + 1
+            h = t - self._last
+            W = self._ring.size
+            if h < self.ulps * np.spacing(t) and t < self.horizon:
+                raise _Stopped("collapse", t, h, None, self.max_steps)
+            if k >= W and t < self.horizon and \
+                    t - self._ring[k % W] < self.min_span:
+                raise _Stopped("pace", t, (t - self._ring[k % W]) / W,
+                               self.min_span / W, self.max_steps)
+            self._ring[k % W] = t
+        self._last = self.t = t
+        self._bar.update_to(t)
 
     def close(self):
-        if self.progress:
-            print(file=sys.stderr, flush=True)
+        self._bar.close()
 
 
 class SimulationResult:
@@ -330,8 +515,9 @@ class SimulationResult:
         try:
             return self.response.outputs[self._index[undotted(label)]]
         except KeyError:
-            raise KeyError(f"no output {label!r}; outputs are named like "
-                           f"{self.labels[:3]}") from None
+            raise UnknownNameError(f"no output {label!r}; outputs are "
+                                   f"named like {self.labels[:3]}") \
+                from None
 
     def agent_signal(self, agent, base):
         """All components of an agent's signal ``base`` (``e``, ``u``,
@@ -342,7 +528,9 @@ class SimulationResult:
             rows.append(self._index[closed_loop_label(agent, f"{base}[{k}]")])
             k += 1
         if not rows:
-            raise KeyError(f"agent {agent!r} has no output {base!r}")
+            raise UnknownNameError(f"agent {agent!r} has no output "
+                                   f"{base!r}; its outputs are named like "
+                                   f"{self.labels[:3]}")
         return self.response.outputs[rows]
 
     @functools.cached_property
@@ -355,6 +543,10 @@ class SimulationResult:
 
     # -- saving -------------------------------------------------------------
 
+    #: The ``generator`` key of the ``metrics.json`` that `save` writes; a
+    #: folder whose ``metrics.json`` carries it is an earlier `save`.
+    SAVE_GENERATOR = "masndo.SimulationResult.save"
+
     def save(self, path, extra_metrics=None, writers=()):
         """Write ``timeseries.csv`` and ``metrics.json`` into directory
         ``path``.
@@ -362,42 +554,48 @@ class SimulationResult:
         Parameters
         ----------
         path : str or path-like
-            The directory (created if needed; files of the same names are
-            replaced).
+            The directory: absent, empty, or an earlier output of `save`
+            (its ``metrics.json`` has ``"generator":
+            "masndo.SimulationResult.save"``), which is replaced whole.
         extra_metrics : dict, optional
             More entries for ``metrics.json``.
         writers : sequence of callable
             ``writer(directory)`` writes more files (figures, say) beside
             the two; it runs before anything is moved into ``path``.
 
+        Returns
+        -------
+        str
+            `path`.
+
+        Raises
+        ------
+        masndo.io.outdir.OutputDirectoryError
+            If ``path`` is a file, a non-empty directory that `save` did not
+            write, or in a folder that cannot be written; nothing is written.
+
+        Notes
+        -----
         Everything is written to a temporary directory beside ``path`` and
-        moved into place at the end, so a failure leaves nothing
-        half-written.
+        renamed into place at the end (`masndo.io.outdir.OutputDirectory`),
+        so a failure leaves nothing half-written and an earlier output as
+        it was.
         """
-        path = os.fspath(path)
-        parent = os.path.dirname(os.path.abspath(path))
-        os.makedirs(parent, exist_ok=True)
-        tmp = tempfile.mkdtemp(prefix=".masndo-", dir=parent)
-        try:
+        from masndo.io.outdir import OutputDirectory
+        target = OutputDirectory(path, self.SAVE_GENERATOR, "metrics.json")
+        with target.writing() as tmp:
             header = ["t"] + [dotted(lab) for lab in self.labels]
             data = np.column_stack([self.time, self.response.outputs.T])
             np.savetxt(os.path.join(tmp, "timeseries.csv"), data,
                        delimiter=",", header=",".join(header), comments="",
                        fmt="%.10g")
-            metrics = dict(self.metrics)
+            metrics = {"generator": self.SAVE_GENERATOR}
+            metrics.update(self.metrics)
             metrics.update(extra_metrics or {})
             metrics["settings"] = self.settings
+            metrics["generator"] = self.SAVE_GENERATOR
             with open(os.path.join(tmp, "metrics.json"), "w") as f:
                 json.dump(metrics, f, indent=2)
             for writer in writers:
                 writer(tmp)
-            if not os.path.exists(path):
-                os.chmod(tmp, 0o755)        # mkdtemp makes it 0700
-                os.rename(tmp, path)        # atomic: all files or none
-            else:
-                for name in sorted(os.listdir(tmp)):
-                    os.replace(os.path.join(tmp, name),
-                               os.path.join(path, name))
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-        return path
+        return os.fspath(path)

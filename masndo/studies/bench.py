@@ -39,7 +39,7 @@ def _peak_mb():
 def _case_paper(kind, horizon):
     import masndo
     from masndo.fast.fused import FusedLoop
-    sim_module = sys.modules["masndo.loop.simulate"]
+    import masndo.loop.simulate as sim_module    # `import masndo` is lazy
     sc = masndo.load_scenario("paper")
     settings = {**sc.simulation, "horizon": horizon}
     t0 = time.perf_counter()
@@ -53,22 +53,29 @@ def _case_paper(kind, horizon):
         res = fused.simulate(**settings)
         n = res.settings["rhs_evaluations"]
     else:
-        if kind == "plain":                       # python-control's sweeps
-            sim_module._one_pass = lambda loop: None
+        from masndo.loop import control_adapter
         calls = [0]
         with sc.network.closed_loop() as loop:
             fast = sim_module._one_pass(loop)
-            target = fast if fast is not None else loop.system
-            name = "update" if fast is not None else "_rhs"
-            orig = getattr(target, name)
+            if kind == "plain":                   # python-control's sweeps
+                update, output = control_adapter.class_functions(
+                    loop.system)
+            else:
+                update, output = fast.update, fast.output
 
             def counted(t, x, u):
                 calls[0] += 1
-                return orig(t, x, u)
-            setattr(target, name, counted)
-            if fast is not None:
-                sim_module._one_pass = lambda lp: fast
-            res = masndo.simulate(loop, **settings)
+                return update(t, x, u)
+            # the run evaluates `counted` (simulate's own one-pass
+            # evaluator is turned off, as it would replace it)
+            keep = sim_module._one_pass
+            sim_module._one_pass = lambda lp: None
+            try:
+                with control_adapter.evaluated_by(loop.system, counted,
+                                                  output):
+                    res = masndo.simulate(loop, **settings)
+            finally:
+                sim_module._one_pass = keep
         n = calls[0]
     return {"wall": time.perf_counter() - t0, "evals": n,
             "peak_mb": _peak_mb(), "compile": compile_s,

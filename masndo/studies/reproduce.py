@@ -2,7 +2,8 @@
 
 `reproduce` runs the shipped ``paper`` scenario with both protocols
 (``corrected`` and ``paper``), each with and without the NDO -- four runs, in
-parallel worker processes -- and writes into ``out_dir``::
+parallel worker processes (`masndo.studies.parallel.Cluster`) -- and writes
+into ``out_dir``::
 
     report.md, report.json           the claims, measured, with verdicts
     fig2_outputs.png ... fig7_*.png  the paper's Figs. 2-7 (corrected protocol)
@@ -15,17 +16,18 @@ temporary directory beside ``out_dir`` and renamed into place at the end, so
 an interrupted run leaves nothing half-written.
 """
 
-import concurrent.futures as cf
 import json
 import os
 import platform
 import shutil
-import sys
 import time
 
 import numpy as np
 
+from masndo.errors import UnknownNameError
 from masndo.io.outdir import OutputDirectory, OutputDirectoryError
+from masndo.progress import Progress
+from masndo.studies.parallel import Cluster, Job, check_workers
 
 __all__ = ["reproduce", "OutputDirectoryError", "PROTOCOL_ORDER",
            "NDO_PEAK_FACTOR", "NDO_PEAK_TOLERANCE", "GENERATOR"]
@@ -58,9 +60,10 @@ def reproduce(out_dir, progress=True, workers=2, scenario="paper"):
         Directory to create.  It must not exist, be empty, or be the output
         of an earlier `reproduce` (which is then replaced).
     progress : bool
-        Print progress to stderr.
+        Show progress on stderr (the runs, then the figures).
     workers : int
-        Worker processes for the four runs (2 on a 2-core machine).
+        Worker processes of the embedded Dask cluster that runs the four
+        runs (2 on a 2-core machine).
     scenario : str or path-like
         The scenario (the shipped ``paper`` by default).  The claims judged
         are the paper's, so another scenario is for experiments only.
@@ -74,13 +77,12 @@ def reproduce(out_dir, progress=True, workers=2, scenario="paper"):
     ------
     OutputDirectoryError
         If ``out_dir`` exists and holds something else.
+    SettingsError
+        If `workers` is not an integer >= 1.
     """
     t_start = time.perf_counter()
     target = OutputDirectory(out_dir, GENERATOR, "report.json")
-    out_dir = target.path
-    if not (isinstance(workers, int) and workers >= 1):
-        raise ValueError(f"`workers` must be an int >= 1, got {workers!r}; "
-                         f"e.g. reproduce(out_dir, workers=2)")
+    check_workers(workers, "`workers`")
     tmp = target.partial()
     try:
         # load the scenario here first, so a bad file fails before any work
@@ -88,8 +90,7 @@ def reproduce(out_dir, progress=True, workers=2, scenario="paper"):
         sc = load_scenario(scenario)
         runs = _run_all(scenario, tmp, progress, workers)
         t_sim = time.perf_counter() - t_start
-        _say(progress, f"all runs done after {t_sim:.1f} s; plotting")
-        figures = _figures(runs, tmp)
+        figures = _figures(runs, tmp, progress)
         t_fig = time.perf_counter() - t_start
         report = _report(sc, runs, figures, scenario, workers, t_sim)
         report["timing"]["figures_done_s"] = round(t_fig, 2)
@@ -103,9 +104,6 @@ def reproduce(out_dir, progress=True, workers=2, scenario="paper"):
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    _say(progress, f"wrote {out_dir} in "
-                   f"{time.perf_counter() - t_start:.1f} s "
-                   f"(see report.md)")
     return report
 
 
@@ -130,41 +128,40 @@ def _run_one(scenario, protocol, use_ndo, run_dir):
 
 
 def _run_all(scenario, tmp, progress, workers):
+    """The four runs on an embedded cluster of `workers` processes, as
+    many at once as there are workers, longest first."""
+    if isinstance(scenario, os.PathLike) or os.path.exists(str(scenario)):
+        scenario = os.path.abspath(scenario)    # the same file on workers
+    jobs = [Job(f"{p}/{_ndo_key(u)}", _run_one,
+                (scenario, p, u, os.path.join(os.path.abspath(tmp), "runs",
+                                              p, _ndo_key(u))))
+            for p, u in _RUNS]
     runs = {}
-    t0 = time.perf_counter()
-    _say(progress, f"running {len(_RUNS)} simulations of {scenario!r} on "
-                   f"{workers} worker process(es)")
-    with cf.ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {}
-        for protocol, use_ndo in _RUNS:
-            run_dir = os.path.join(tmp, "runs", protocol, _ndo_key(use_ndo))
-            fut = pool.submit(_run_one, scenario, protocol, use_ndo, run_dir)
-            futures[fut] = (protocol, use_ndo)
-        pending = set(futures)
-        try:
-            while pending:
-                done, pending = cf.wait(pending, timeout=5.0,
-                                        return_when=cf.FIRST_COMPLETED)
-                for fut in done:
-                    protocol, use_ndo = futures[fut]
-                    data = fut.result()
-                    runs[(protocol, use_ndo)] = _StoredRun(data)
-                    _say(progress, f"  [{len(runs)}/{len(_RUNS)}] "
-                                   f"{protocol}/{_ndo_key(use_ndo)} done "
-                                   f"({data['wall_s']:.1f} s)")
-                if pending and not done:
-                    running = [f for f in futures if f in pending and
-                               f.running()]
-                    names = ", ".join(f"{p}/{_ndo_key(u)}" for p, u in
-                                      (futures[f] for f in running))
-                    _say(progress, f"  ... {time.perf_counter() - t0:.0f} s"
-                                   f" elapsed; running {names or '-'}, "
-                                   f"{len(pending) - len(running)} queued")
-        except BaseException:
-            for fut in pending:
-                fut.cancel()
-            raise
+    with Progress(len(jobs), "simulations", unit="run",
+                  enabled=progress) as bar:
+        bar.say(f"running {len(jobs)} simulations of {str(scenario)!r} on "
+                f"{workers} worker process(es)")
+        with Cluster(workers) as cluster:
+            finished = cluster.run(jobs, limit=cluster.threads)
+            bar.set_postfix_str(_running(cluster.running(), len(jobs)))
+            for k, fin in enumerate(finished, 1):
+                data = fin.result()
+                runs[(data["protocol"], data["use_ndo"])] = _StoredRun(data)
+                bar.say(f"  [{k}/{len(jobs)}] {fin.name} done "
+                        f"({data['wall_s']:.1f} s)")
+                bar.set_postfix_str(_running(cluster.running(),
+                                             len(jobs) - k))
+                bar.advance()
     return runs
+
+
+def _running(names, left):
+    """The bar's postfix: what runs now, and how many wait."""
+    if not names:
+        return ""
+    queued = left - len(names)
+    return (f"running {', '.join(names)}"
+            + (f"; {queued} queued" if queued else ""))
 
 
 class _StoredRun:
@@ -189,7 +186,10 @@ class _StoredRun:
         while f"{agent}_{base}[{len(rows)}]" in self._index:
             rows.append(self._index[f"{agent}_{base}[{len(rows)}]"])
         if not rows:
-            raise KeyError(f"agent {agent!r} has no output {base!r}")
+            raise UnknownNameError(
+                f"agent {agent!r} has no output {base!r} in this run (no "
+                f"label {agent}_{base}[0]); its labels are like "
+                f"{self.labels[:3]}")
         return self.outputs[rows]
 
 
@@ -199,24 +199,37 @@ def _ndo_key(use_ndo):
 
 # -- figures ------------------------------------------------------------------
 
-def _figures(runs, out):
+#: Figures `_figures` writes: Figs. 2-6 of the corrected protocol, Fig. 7
+#: of each protocol, Figs. 2, 3 and 5 of the printed protocol.
+_N_FIGURES = 5 + 2 + 3
+
+
+def _figures(runs, out, progress=False):
+    """Write the figures into `out`; ``{file name: what it shows}``."""
     from masndo.io import plot
     written = {}
-    best = runs[("corrected", True)]
-    for name in plot.plot_result(best, out):
-        written[os.path.basename(name)] = "corrected protocol, with NDO"
-    fig7 = plot.FIGURES[7].format(agent=_FIG7_AGENT)
-    for protocol, prefix in (("corrected", ""), ("paper", "paper_")):
-        h = plot.plot_ndo_comparison(runs[(protocol, True)],
-                                     runs[(protocol, False)], _FIG7_AGENT)
-        plot.save_figure(h, os.path.join(out, prefix + fig7))
-        written[prefix + fig7] = f"{protocol} protocol, with vs without NDO"
-    paper = runs[("paper", True)]
-    for num, fn in ((2, plot.plot_outputs), (3, plot.plot_tracking_errors),
-                    (5, plot.plot_inputs)):
-        name = "paper_" + plot.FIGURES[num]
-        plot.save_figure(fn(paper), os.path.join(out, name))
-        written[name] = "paper protocol (as printed), with NDO"
+    with Progress(_N_FIGURES, "figures", unit="figure",
+                  enabled=progress) as bar:
+        def saved(path):
+            written[os.path.basename(path)] = what
+            bar.advance()
+
+        what = "corrected protocol, with NDO"
+        plot.plot_result(runs[("corrected", True)], out, done=saved)
+        fig7 = plot.FIGURES[7].format(agent=_FIG7_AGENT)
+        for protocol, prefix in (("corrected", ""), ("paper", "paper_")):
+            what = f"{protocol} protocol, with vs without NDO"
+            h = plot.plot_ndo_comparison(runs[(protocol, True)],
+                                         runs[(protocol, False)],
+                                         _FIG7_AGENT)
+            saved(plot.save_figure(h, os.path.join(out, prefix + fig7)))
+        paper = runs[("paper", True)]
+        what = "paper protocol (as printed), with NDO"
+        for num, fn in ((2, plot.plot_outputs),
+                        (3, plot.plot_tracking_errors),
+                        (5, plot.plot_inputs)):
+            name = "paper_" + plot.FIGURES[num]
+            saved(plot.save_figure(fn(paper), os.path.join(out, name)))
     return written
 
 
@@ -319,7 +332,8 @@ def _claims(design, metrics, ratios, paper_lambda):
                      for p in PROTOCOL_ORDER},
         "verdict": {p: v1 for p in PROTOCOL_ORDER},
         "command": "masndo check paper",
-        "note": design.explanation,
+        "note": "why the paper's number differs: see lambda_max(Delta) "
+                "below (`lambda_explanation` in report.json)",
     })
 
     # 2 -- errors within +-1 % after about 3 s
@@ -456,6 +470,8 @@ def _fmt(v):
         return f"{v:.4g}"
     if isinstance(v, list):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return ", ".join(f"{k} = {_fmt(x)}" for k, x in v.items())
     return str(v)
 
 
@@ -535,15 +551,40 @@ def _markdown(rep):
                      f"{_fmt(m['settling_time_1pct'])} | "
                      f"{_fmt(m['u_max_after'])} | "
                      f"{_fmt(m['ndo_error_rms_after'])} |")
-    L += ["", "## Design check (Eq. 11, Theorem 1)", "", "```",
-          rep["design_check_text"], "```", "", "## Figures", ""]
+    L += ["", "## Design check (Eq. 11, Theorem 1)", ""]
+    L += _design_markdown(rep["design_check"])
+    L += ["", "## Figures", ""]
     for name, what in rep["figures"].items():
         L += [f"### {name} ({what})", "", f"![{name}]({name})", ""]
     return "\n".join(L) + "\n"
 
 
-# -- files --------------------------------------------------------------------
-
-def _say(progress, msg):
-    if progress:
-        print(msg, file=sys.stderr, flush=True)
+def _design_markdown(d):
+    """The design check as markdown: kappa, the bounds lambda_bar, the
+    table of conditions and their notes (lambda_max(Delta) and its
+    explanation have their own section)."""
+    conds = d["conditions"]
+    failed = sum(not c["holds"] for c in conds)
+    L = [f"Protocol `{d['protocol']}`, NDO {'on' if d['use_ndo'] else 'off'}"
+         f"; the conditions are those of the paper's proof (written for its "
+         f"printed protocol).  kappa = **{_fmt(d['kappa'])}**; {failed} of "
+         f"{len(conds)} conditions do not hold.", "",
+         "lambda_bar (upper bound of lambda_max(G G^T)): " + "; ".join(
+             f"{lb['agent']} q={lb['level']}: {_fmt(lb['value'])} "
+             f"({lb['method']})" for lb in d["lambda_bar"]) + ".", "",
+         "lmin, lmax: smallest, largest eigenvalue; lbar: lambda_bar.", "",
+         "| condition | agent | q | value | threshold | holds |",
+         "|---|---|---|---|---|---|"]
+    for c in conds:
+        L.append(f"| {c['name']} | {c['agent'] or '-'} | "
+                 f"{'-' if c['level'] is None else c['level']} | "
+                 f"{_fmt(c['value'])} | {_fmt(c['threshold'])} | "
+                 f"{'yes' if c['holds'] else '**no**'} |")
+    notes = {}
+    for c in conds:
+        if c.get("note"):
+            notes.setdefault(c["name"], c["note"])
+    if notes:
+        L += ["", "Notes:", ""]
+        L += [f"- {name}: {note}" for name, note in notes.items()]
+    return L

@@ -21,24 +21,25 @@ listed apart.
 
 The continuous reference runs the scenario without ``[sampling]``, with
 the native plant for every agent whose plant is a Co-Simulation FMU (which
-has no continuous form).  Runs go to worker processes, longest (smallest
-h) first; the output directory is written whole at the end or not at all
+has no continuous form).  Runs go to the worker processes of an embedded
+Dask cluster (`masndo.studies.parallel.Cluster`), longest (smallest h)
+first; the output directory is written whole at the end or not at all
 (`masndo.io.outdir`).
 """
 
-import concurrent.futures as cf
 import csv
 import json
 import math
 import os
 import shutil
-import sys
 import time
 
 from masndo.blocks.discretize import _check_step, samples_per
-from masndo.errors import MasndoError, ScenarioError
+from masndo.errors import MasndoError, ScenarioError, SettingsError
 from masndo.loop.metrics import METRIC_KEYS, SETTLING_BAND
 from masndo.io.outdir import OutputDirectory
+from masndo.progress import Progress, say
+from masndo.studies.parallel import Cluster, Job, check_workers
 
 __all__ = ["sample_study", "TRACKING_BAND", "GENERATOR", "STATUSES"]
 
@@ -82,9 +83,9 @@ def sample_study(scenario, steps, out_dir, plants=None, substeps=None,
     horizon : float, optional
         Override ``simulation.horizon``.
     workers : int
-        Worker processes.
+        Worker processes of the embedded Dask cluster.
     progress : bool
-        Report each finished run on stderr.
+        Show progress on stderr (a bar, and a line per finished run).
 
     Returns
     -------
@@ -96,8 +97,7 @@ def sample_study(scenario, steps, out_dir, plants=None, substeps=None,
     sc = scenario if isinstance(scenario, Scenario) else \
         load_scenario(scenario)
     steps = _check_steps(steps)
-    if not (isinstance(workers, int) and workers >= 1):
-        raise ValueError(f"`workers` must be an int >= 1, got {workers!r}")
+    check_workers(workers, "`workers`")
     if horizon is not None:
         sc = _with_simulation(sc, horizon=horizon)
     plants = dict(plants or {})
@@ -113,7 +113,7 @@ def sample_study(scenario, steps, out_dir, plants=None, substeps=None,
         dt = _output_step(h, sc.simulation["dt"])
         n = sc.simulation["horizon"] / dt
         if abs(n - round(n)) > 1e-9 * max(1.0, n):
-            raise ValueError(
+            raise SettingsError(
                 f"`steps`: h = {h:g} s needs the output step {dt:g} s (the "
                 f"smallest multiple of h not below simulation.dt = "
                 f"{sc.simulation['dt']:g}), which does not divide the "
@@ -133,8 +133,8 @@ def sample_study(scenario, steps, out_dir, plants=None, substeps=None,
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    _say(progress, f"wrote {target.path} in "
-                   f"{time.perf_counter() - t_start:.1f} s")
+    say(progress, f"wrote {target.path} in "
+                  f"{time.perf_counter() - t_start:.1f} s")
     return study
 
 
@@ -144,14 +144,16 @@ def _check_steps(steps):
     try:
         steps = [float(h) for h in steps]
     except (TypeError, ValueError):
-        raise ValueError(f"`steps` must be a list of numbers (seconds), got "
-                         f"{steps!r}; e.g. steps=[0.001, 0.005]") from None
+        raise SettingsError(f"`steps` must be a list of numbers (seconds), "
+                            f"got {steps!r}; e.g. steps=[0.001, 0.005]") \
+            from None
     bad = [h for h in steps if not (math.isfinite(h) and h > 0)]
     if not steps or bad:
-        raise ValueError(f"`steps` must be a non-empty list of numbers > 0, "
-                         f"got {steps!r}; e.g. steps=[0.001, 0.005]")
+        raise SettingsError(f"`steps` must be a non-empty list of numbers "
+                            f"> 0, got {steps!r}; e.g. steps=[0.001, 0.005]")
     if len(set(steps)) != len(steps):
-        raise ValueError(f"`steps` lists a step twice: {steps!r}")
+        raise SettingsError(f"`steps` lists a step twice: {steps!r}; give "
+                            f"each step once")
     return sorted(steps)
 
 
@@ -221,31 +223,27 @@ def _output_step(h, dt):
 
 
 def _run_all(sc, jobs, plants, substeps, tmp, workers, progress):
+    """The runs on an embedded cluster of `workers` processes, in the
+    order of `jobs`; ``(rows by h, the continuous reference's row)``."""
     rows, reference = [], None
-    _say(progress, f"sample study of {sc.name!r}: {len(jobs) - 1} step(s) "
-                   f"and the continuous reference, {workers} worker(s)")
-    with cf.ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = []
-        for kind, h in jobs:
-            run_dir = os.path.join(tmp, "runs", _run_key(h))
-            futures.append(pool.submit(_run_one, sc.source, sc.base_dir,
-                                       sc.name, kind, h, plants, substeps,
-                                       run_dir))
-        try:
-            for k, fut in enumerate(cf.as_completed(futures), 1):
-                kind, row = fut.result()
+    work = [Job("continuous" if h is None else f"h = {h:g} s", _run_one,
+                (sc.source, sc.base_dir, sc.name, kind, h, plants, substeps,
+                 os.path.join(os.path.abspath(tmp), "runs", _run_key(h))))
+            for kind, h in jobs]
+    with Progress(len(work), "sample study", unit="run",
+                  enabled=progress) as bar:
+        bar.say(f"sample study of {sc.name!r}: {len(jobs) - 1} step(s) and "
+                f"the continuous reference, {workers} worker(s)")
+        with Cluster(workers) as cluster:
+            for k, fin in enumerate(cluster.run(work), 1):
+                kind, row = fin.result()
                 if kind == "continuous":
                     reference = row
                 else:
                     rows.append(row)
-                label = "continuous" if kind == "continuous" else \
-                    f"h = {row['h']:g} s"
-                _say(progress, f"  [{k}/{len(jobs)}] {label}: "
-                               f"{row['status']} ({row['elapsed_s']:.1f} s)")
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            raise
+                bar.say(f"  [{k}/{len(work)}] {fin.name}: {row['status']} "
+                        f"({row['elapsed_s']:.1f} s)")
+                bar.advance()
     rows.sort(key=lambda r: r["h"])
     return rows, reference
 
@@ -369,7 +367,3 @@ def _markdown(study):
                   f"{study['timing']['wall_time_s']:.1f} s.", ""]
     return "\n".join(lines)
 
-
-def _say(progress, msg):
-    if progress:
-        print(msg, file=sys.stderr, flush=True)

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from masndo.errors import SettingsError
 from masndo.loop.simulate import simulate
 
 __all__ = ["verify_swap", "SwapReport"]
@@ -66,8 +67,8 @@ def verify_swap(scenario, plants, tol=1e-6, rtol=1e-8, atol=1e-10,
         The scenario's horizon by default.
     """
     if not plants:
-        raise ValueError("`plants` must name at least one agent to swap, "
-                         "e.g. {'A2': 'plant.fmu'}")
+        raise SettingsError("`plants` must name at least one agent to "
+                            "swap, e.g. {'A2': 'plant.fmu'}")
     net = scenario.network
     settings = dict(scenario.simulation, rtol=rtol, atol=atol)
     if horizon is not None:

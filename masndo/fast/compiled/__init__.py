@@ -85,11 +85,11 @@ def _pack(fused):
 class CompiledLoop:
     """`fused`'s right-hand side, outputs and RK45 integration, compiled.
 
-    ``compile_s`` is the time the first build took (code generation,
-    import and numba compilation or cache load).  `parallel` (default:
-    from `PARALLEL_FROM_AGENTS` agents) runs the kernels over chunks of
-    agents on numba's threads (``NUMBA_NUM_THREADS``, all cores by
-    default).
+    ``compile_s`` is the wall time the first build took (code
+    generation, import and numba compilation or cache load).  `parallel`
+    (default: from `PARALLEL_FROM_AGENTS` agents) runs the kernels over
+    chunks of agents on numba's threads (``NUMBA_NUM_THREADS``, all cores
+    by default).
     """
 
     def __init__(self, fused, parallel=None):
@@ -109,7 +109,7 @@ class CompiledLoop:
         self.module.outputs_at(np.zeros(1), X[:, None].copy(), self.ny,
                                fused._yr_position, self.args)
         self.module.integrate(self.args, X, np.zeros(1), 1e-9, 1e-3, 1e-6,
-                              np.inf)
+                              np.inf, 1, 0.0, 0.0)
         self.compile_s = _time.perf_counter() - t0
 
     def rhs(self, t, X):
@@ -133,10 +133,15 @@ class CompiledLoop:
             np.ascontiguousarray(Xs, dtype=float), self.ny,
             self.fused._yr_position, self.args)
 
-    def integrate(self, X0, t_eval, t_end, rtol, atol, max_state):
-        """Compiled RK45 (`dopri.dopri5`): ``(status, t_stop, Y, nfev)``."""
-        status, t_stop, Y, nfev, _ = self.module.integrate(
+    def integrate(self, X0, t_eval, t_end, rtol, atol, max_state,
+                  window=1, min_span=0.0, ulps=0.0):
+        """Compiled RK45 (`dopri.dopri5`) with the watchdog's `window`,
+        `min_span` and `ulps` (off by default): ``(status, t_stop, Y,
+        nfev, nsteps, value)``."""
+        status, t_stop, Y, nfev, nsteps, value = self.module.integrate(
             self.args, np.ascontiguousarray(X0, float),
             np.ascontiguousarray(t_eval, float), float(t_end), float(rtol),
-            float(atol), float(max_state))
-        return int(status), float(t_stop), Y, int(nfev)
+            float(atol), float(max_state), int(window), float(min_span),
+            float(ulps))
+        return (int(status), float(t_stop), Y, int(nfev), int(nsteps),
+                float(value))

@@ -28,6 +28,7 @@ import sympy as sp
 from sympy.printing.pycode import pycode
 
 from masndo.fast.compiled import kernels
+from masndo.io.outdir import atomic_file, check_writable
 
 __all__ = ["level_source", "module_source", "load_module", "cache_dir"]
 
@@ -179,11 +180,9 @@ def cache_dir():
         base = (Path(xdg) if xdg else Path.home() / ".cache") / "masndo"
     try:
         base.mkdir(parents=True, exist_ok=True)
-        probe = base / f".probe-{os.getpid()}"
-        probe.write_text("")
-        probe.unlink()
+        check_writable(base)
         return base
-    except OSError:
+    except OSError:                 # OutputNotWritableError is an OSError
         pass
     fallback = Path(tempfile.gettempdir()) / f"masndo-{os.getuid()}"
     try:
@@ -215,22 +214,10 @@ def load_module(source):
     folder = cache_dir()
     path = folder / f"{name}.py"
     if not _holds(path, source):
-        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w") as fh:
-                fh.write(source)
-            if path.exists():                    # wrong text: replace it
-                os.replace(tmp, path)
-            else:
-                try:
-                    os.link(tmp, path)           # first complete writer wins
-                except FileExistsError:
-                    pass
-                except OSError:                  # no hard links here
-                    os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        # wrong text (truncated, edited): replace it; none yet: the first
+        # complete writer wins
+        with atomic_file(path, keep_existing=not path.exists()) as fh:
+            fh.write(source)
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module

@@ -1,10 +1,9 @@
 """Dormand-Prince 5(4), compiled: scipy's RK45, step for step.
 
 `dopri5` is the algorithm of `scipy.integrate.RK45` as `solve_ivp` runs
-it, compiled with numba so the fused loop's ~10,000 evaluations are not
-dominated by the solver's Python overhead (about 7 us per evaluation):
-the same tableau, the same initial step (`select_initial_step`), the same
-RMS error norm with ``scale = atol + rtol max(|y|, |y_new|)``, the same
+it, compiled with numba so the fused loop's evaluations are not dominated
+by the solver's Python overhead: the same tableau, the same initial step
+(`select_initial_step`), the same RMS error norm with ``scale = atol + rtol max(|y|, |y_new|)``, the same
 step factors (safety 0.9, between 0.2 and 10, no growth right after a
 rejection), the same minimum step (10 ulp of t) and the same quartic
 dense output at the output times.  `tests/test_compiled.py` checks it
@@ -12,7 +11,11 @@ against `solve_ivp` on systems with known solutions and on the loop.
 
 A state beyond `max_state` in magnitude stops the run (status 1) at the
 crossing, located on the dense output by bisection (scipy's terminal
-event, `masndo.fast.fused.FusedLoop.integrate`).
+event, `masndo.fast.fused.FusedLoop.integrate`).  The watchdog of
+`masndo.loop.simulate` (its module docstring) runs on the accepted steps:
+the last `window` steps covering less than `min_span` seconds before the
+end (status 2), or one step shorter than `ulps` units in the last place
+of t (status 3), stops the run; neither changes a run it does not stop.
 """
 
 import numpy as np
@@ -21,6 +24,8 @@ import numba as nb
 __all__ = ["dopri5", "STATUS", "TABLEAU"]
 
 STATUS = {0: "success", 1: "a state exceeded max_state",
+          2: "the mean step of the last steps fell below the budget's",
+          3: "a step collapsed to a few units in the last place of t",
           -1: "required step size is less than spacing between numbers"}
 
 _C = np.array([0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1])
@@ -83,7 +88,8 @@ def _maxabs(y):
     return m
 
 
-def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state):
+def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state, window,
+           min_span, ulps):
     """Integrate ``y' = rhs(t, y, out, args)`` from 0 to `t_end`.
 
     A template, as the kernels' phases: `masndo.fast.compiled.codegen` compiles
@@ -91,9 +97,14 @@ def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state):
     (`codegen.integrator_source`), since numba's cache cannot key a
     function on another passed in as a value.
 
-    Returns ``(status, t_stop, Y, nfev, nsteps)``: `Y` (n, len(t_eval))
-    the solution at the output times reached (those past ``t_stop`` stay
-    NaN), `status` a key of `STATUS`.
+    `window`, `min_span` and `ulps` are the watchdog's (module
+    docstring; ``min_span = 0`` and ``ulps = 0`` turn its rules off).
+
+    Returns ``(status, t_stop, Y, nfev, nsteps, value)``: `Y` (n,
+    len(t_eval)) the solution at the output times reached (those past
+    ``t_stop`` stay NaN), `status` a key of `STATUS`, `value` the mean
+    step of the last `window` steps (status 2) or the step that collapsed
+    (status 3), else 0.
     """
     n = y0.size
     T = t_eval.size
@@ -108,6 +119,7 @@ def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state):
     nfev = 0
     nsteps = 0
     ke = 0
+    ring = np.zeros(max(window, 1))            # ends of the last steps
     while ke < T and t_eval[ke] <= t:          # output times at t = 0
         Y[:, ke] = y
         ke += 1
@@ -145,7 +157,7 @@ def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state):
         rejected = False
         while not accepted:
             if h_abs < min_step:
-                return -1, t, Y, nfev, nsteps
+                return -1, t, Y, nfev, nsteps, 0.0
             t_new = t + h_abs
             if t_new > t_end:
                 t_new = t_end
@@ -216,7 +228,14 @@ def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state):
                 Y[:, ke] = tmp
             ke += 1
         if blown:
-            return 1, t_stop, Y, nfev, nsteps
+            return 1, t_stop, Y, nfev, nsteps, 0.0
+        if t < t_end:                   # the watchdog, on accepted steps
+            if h < ulps * (np.nextafter(t, np.inf) - t):
+                return 3, t, Y, nfev, nsteps, h
+            slot = nsteps % ring.size
+            if nsteps >= window and t - ring[slot] < min_span:
+                return 2, t, Y, nfev, nsteps, (t - ring[slot]) / window
+            ring[slot] = t
         y[:] = ynew
         K[0] = K[6]
-    return 0, t, Y, nfev, nsteps
+    return 0, t, Y, nfev, nsteps, 0.0

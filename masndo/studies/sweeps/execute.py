@@ -8,8 +8,9 @@ to a Dask cluster and records each task's rows as it finishes
 worker processes (``workers``, one thread each) unless ``scheduler``
 names an existing one; a scheduler that does not answer within
 ``connect_timeout`` seconds, or whose workers do not have this masndo, is
-reported before anything runs.  The embedded cluster runs with `QUIET`
-worker settings, so that its event loops leave the cores to the runs.
+reported before anything runs (`masndo.studies.parallel.Cluster`, the
+runner of every study).  A Ctrl-C closes the cluster quietly and says how
+many runs are recorded; running the same sweep again resumes.
 
 A task (`run_tasks`, on a worker) runs its runs as one fused batch
 (`masndo.fast.batch.simulate_batch`) when they run on the fused path (engine
@@ -25,11 +26,12 @@ sweep ends with an error naming it, and re-running retries it.
 """
 
 import hashlib
-import os
 import pickle
-import sys
 import time
 
+from masndo.errors import ClusterError
+from masndo.progress import Progress, say
+from masndo.studies.parallel import Cluster, Job
 from masndo.studies.sweeps.spec import SweepError
 from masndo.studies.sweeps.store import ResultStore
 
@@ -131,7 +133,7 @@ def run_tasks(task_id, specs):
     wanted = specs[0].get("masndo") if specs else None
     if wanted is not None and wanted != __version__:
         import socket
-        raise RuntimeError(
+        raise ClusterError(
             f"worker on {socket.gethostname()} has masndo {__version__}, "
             f"the client {wanted}; install the client's masndo on every "
             f"worker")
@@ -158,196 +160,18 @@ def _run_packed(task_id, packed):
     return run_tasks(task_id, pickle.loads(packed))
 
 
-#: Dask settings of the embedded cluster.  A sweep's tasks are long and
-#: CPU-bound, and on a small machine every wake-up of the workers' and
-#: nannies' event loops takes a core (and a worker's GIL) from the runs:
-#: the statistical profiler (a stack sample of every thread each 10 ms),
-#: the event-loop health tick (20 ms), the memory monitor (100 ms) and the
-#: system monitor (500 ms).  With these, an idle 2-worker cluster takes
-#: about 2 % of a core instead of 7 to 12 % (benchmarks/bench_sweep.py).
-#: And the nannies do not set MALLOC_TRIM_THRESHOLD_ (Dask's 65536, for
-#: workers that hold data): set, it makes glibc map and unmap every
-#: allocation above 128 KB, and 30 tasks of 10 fused runs on warm workers
-#: took 271,235 page faults instead of 4,583, and 0.31 s in the kernel
-#: instead of 0.01 s (benchmarks/bench_sweep.py prints both).  A value
-#: the user exported is still inherited.
-#: A cluster given by ``--scheduler`` keeps its own settings.
-QUIET = {"distributed.worker.profile.enabled": False,
-         "distributed.admin.tick.interval": "1s",
-         "distributed.worker.memory.monitor-interval": "1s",
-         "distributed.admin.system-monitor.interval": "5s",
-         "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
-
-
-def _connect(scheduler, workers, connect_timeout):
-    import logging
-    from dask.distributed import Client, LocalCluster
-    if scheduler:
-        try:
-            client = Client(scheduler, timeout=connect_timeout)
-        except (OSError, TimeoutError) as exc:
-            raise SweepError(
-                f"--scheduler {scheduler}: no Dask scheduler answered within "
-                f"{connect_timeout:g} s ({type(exc).__name__}); start one "
-                f"(`dask scheduler`, then `dask worker {scheduler}`) or "
-                f"leave out --scheduler to run on this machine") from None
-        try:
-            client.wait_for_workers(1, timeout=connect_timeout)
-        except (OSError, TimeoutError):
-            client.close()
-            raise SweepError(
-                f"--scheduler {scheduler}: the scheduler answers but has no "
-                f"worker; start some (`dask worker {scheduler}`)") from None
-        try:
-            _check_workers(client)
-        except BaseException:
-            client.close()
-            raise
-        return client, None
-    import dask
-    with dask.config.set(QUIET):
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                               processes=True, dashboard_address=":0",
-                               silence_logs=logging.ERROR)
-    try:
-        return Client(cluster), cluster
-    except BaseException:
-        cluster.close()
-        raise
-
-
-def _silence_worker():
-    import logging
-    logging.getLogger("distributed.worker").setLevel(logging.CRITICAL)
-
-
-def _quiet_shutdown(client):
-    """Before the embedded cluster closes: a worker whose heartbeat
-    crosses the scheduler's shutdown logs a harmless traceback
-    (dask/distributed#7105); its errors no longer matter then."""
-    try:
-        client.run(_silence_worker, on_error="ignore")
-    except Exception:                   # the scheduler gone: no matter
-        pass
-
-
-def _restore_environ(saved):
-    """Dask's nannies write their workers' variables (OMP_NUM_THREADS,
-    MALLOC_TRIM_THRESHOLD_, ...) into this process's environment and
-    leave them there; put it back as it was."""
-    for k in set(os.environ) - set(saved):
-        del os.environ[k]
-    for k, v in saved.items():
-        if os.environ.get(k) != v:
-            os.environ[k] = v
-
-
-#: the packages whose versions decide a run's numbers
-CHECKED = ("masndo", "numpy", "scipy", "control", "numba")
-
-
-def _worker_masndo():
-    from masndo import __version__
-    return __version__
-
-
-def _check_workers(client):
-    """Refuse a cluster whose workers lack the client's masndo version
-    (``masndo.__version__``, asked of every worker; one without masndo
-    cannot even run the question); warn where numpy, scipy, control or
-    numba differ (the numbers may differ in their last digits)."""
-    import warnings
-    from masndo import __version__
-    wrong = []
-    answers = client.run(_worker_masndo, on_error="return")
-    for addr, v in sorted(answers.items()):
-        if isinstance(v, BaseException):
-            wrong.append(f"{addr} has no masndo ({type(v).__name__}: {v})")
-        elif v != __version__:
-            wrong.append(f"{addr} has masndo {v}")
-    if wrong:
-        raise SweepError(
-            f"the cluster's workers do not run this masndo ({__version__}):"
-            f" {'; '.join(wrong[:5])}{'; ...' if len(wrong) > 5 else ''}; "
-            f"install the same masndo on every worker")
-    others = list(CHECKED[1:])
-    versions = client.get_versions(packages=others)
-    mine = versions["client"]["packages"]
-    differ = []
-    for addr, info in sorted(versions["workers"].items()):
-        theirs = (info or {}).get("packages", {})
-        for p in others:
-            if theirs.get(p) != mine.get(p):
-                differ.append(f"{addr} has {p} {theirs.get(p) or '(none)'}")
-    if differ:
-        warnings.warn(
-            f"the cluster's packages differ from this machine's "
-            f"({', '.join(f'{p} {mine.get(p)}' for p in others)}): "
-            f"{'; '.join(differ[:5])}{'; ...' if len(differ) > 5 else ''}"
-            f"; results may differ in their last digits from runs here",
-            stacklevel=3)
-
-
-def _check_scheduler(scheduler):
-    """``tcp://host:port`` (``host:port`` means tcp)."""
-    if isinstance(scheduler, str):
-        scheduler = scheduler.rstrip("/")
-    if isinstance(scheduler, str) and "://" not in scheduler and \
-            scheduler.rpartition(":")[2].isdigit():
-        scheduler = "tcp://" + scheduler
-    if not isinstance(scheduler, str) or "://" not in scheduler or \
-            not scheduler.rpartition(":")[2].isdigit():
-        raise SweepError(f"--scheduler {scheduler!r}: not an address; give "
-                         f"one like tcp://127.0.0.1:8786")
-    return scheduler
-
-
-class _Progress:
-    def __init__(self, total, skipped, out):
-        self.total, self.out = total, out
-        self.done = self.failed = self.lost = 0
-        self.skipped = skipped
-        self.t0 = time.perf_counter()
-
-    def update(self, rows):
-        for r in rows:
-            if r["status"] == "done":
-                self.done += 1
-            else:
-                self.failed += 1
-        self.show()
-
-    def show(self, end=""):
-        if self.out is None:
-            return
-        n = self.done + self.failed
-        rate = n / max(time.perf_counter() - self.t0, 1e-9)
-        width = 30
-        frac = (n + self.skipped) / max(self.total, 1)
-        bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
-        self.out.write(f"\r[{bar}] {n + self.skipped}/{self.total} runs: "
-                       f"{self.done} done, {self.failed} failed"
-                       f"{f', {self.lost} lost' if self.lost else ''}"
-                       f"{f', {self.skipped} already recorded' if self.skipped else ''}"
-                       f", {rate:.2f} runs/s{end}")
-        self.out.flush()
-
-
 def run_sweep(sweep, out, workers=2, scheduler=None, progress=True,
               timeseries=False, connect_timeout=5.0, write_every=2.0):
     """Run `sweep` into folder `out`; returns the `ResultStore`.
 
     Runs already recorded in `out` are skipped.  `workers` local worker
     processes (ignored with `scheduler`, an address such as
-    ``tcp://host:8786``).  `progress` draws a bar on stderr.
+    ``tcp://host:8786``); see `masndo.studies.parallel.Cluster`.
+    `progress` draws a bar on stderr.  Interrupted (Ctrl-C), it closes
+    the cluster quietly, says how many runs are recorded and re-raises
+    `KeyboardInterrupt`; running it again resumes.
     """
-    from dask.distributed import as_completed
-    if scheduler is not None:
-        scheduler = _check_scheduler(scheduler)
-    elif not isinstance(workers, int) or isinstance(workers, bool) or \
-            workers < 1:
-        raise SweepError(f"--workers {workers!r}: must be an integer >= 1; "
-                         f"e.g. --workers 2")
+    cluster = Cluster(workers, scheduler, connect_timeout)   # checked first
     store = ResultStore(out, sweep)
     done = store.done()
     tasks = plan_tasks(sweep)
@@ -355,72 +179,75 @@ def run_sweep(sweep, out, workers=2, scheduler=None, progress=True,
             for tid, group in tasks]
     todo = [(tid, group) for tid, group in todo if group]
     total = sum(len(g) for _, g in tasks)
-    bar = _Progress(total, total - sum(len(g) for _, g in todo),
-                    sys.stderr if progress else None)
+    skipped = total - sum(len(g) for _, g in todo)
+    counts = {"done": 0, "failed": 0, "lost": 0}
     store.write_csv()
-    if not todo:
-        bar.show("\n")
-        return store
-    environ = dict(os.environ)
-    try:
-        client, cluster = _connect(scheduler, workers, connect_timeout)
-    except BaseException:
-        _restore_environ(environ)
-        raise
-    try:
+    with Progress(total, "runs", unit="run", enabled=progress,
+                  initial=skipped) as bar:
+        bar.set_postfix_str(_counts(counts, skipped))
+        if not todo:
+            return store
         specs = {tid: [_spec(sweep, r, timeseries) for r in g]
                  for tid, g in todo}
         # packed, or Dask walks each run's scenario document looking for
         # futures: 12 ms of this process's time per task of 10 runs
-        futures = {client.submit(_run_packed, tid, pickle.dumps(specs[tid]),
-                                 key=f"masndo-sweep-{sweep.key}-{tid}",
-                                 pure=False): tid for tid in specs}
+        jobs = [Job(tid, _run_packed, (tid, pickle.dumps(specs[tid])),
+                    key=f"masndo-sweep-{sweep.key}-{tid}") for tid in specs]
         last, wait = time.perf_counter(), write_every
         lost = []
-        for fut in as_completed(list(futures)):
-            tid = futures[fut]
-            try:
-                tid, rows, series = fut.result()
-            except Exception as exc:
-                # the task itself was lost (KilledWorker: it took down
-                # every worker that ran it; the scheduler gone; a worker
-                # without masndo): nothing is recorded, a re-run retries
-                lost.append((tid, _message(exc)))
-                bar.lost += len(specs[tid])
-                bar.show()
-                continue
-            store.add(tid, rows, series)
-            bar.update(rows)
-            if time.perf_counter() - last >= wait:
-                t = time.perf_counter()
-                store.write_csv()
-                last = time.perf_counter()
-                # the file is rewritten whole (0.17 s for 10,000 rows), on
-                # a core the workers may need: at most 2 % of the time
-                wait = max(write_every, 50 * (last - t))
-            fut.release()
-    finally:
         try:
-            store.write_csv()
-            bar.show("\n")
-            if cluster is not None:
-                _quiet_shutdown(client)
+            with cluster:
+                for fin in cluster.run(jobs):
+                    if fin.error is not None:
+                        # the task itself was lost (KilledWorker: it took
+                        # down every worker that ran it; the scheduler
+                        # gone; a worker without masndo): nothing is
+                        # recorded, a re-run retries it
+                        lost.append((fin.name, _message(fin.error)))
+                        counts["lost"] += len(specs[fin.name])
+                        bar.set_postfix_str(_counts(counts, skipped))
+                        bar.advance(len(specs[fin.name]))
+                        continue
+                    tid, rows, series = fin.value
+                    store.add(tid, rows, series)
+                    for r in rows:
+                        counts["done" if r["status"] == "done" else
+                               "failed"] += 1
+                    bar.set_postfix_str(_counts(counts, skipped))
+                    bar.advance(len(rows))
+                    if time.perf_counter() - last >= wait:
+                        t = time.perf_counter()
+                        store.write_csv()
+                        last = time.perf_counter()
+                        # the file is rewritten whole (0.17 s for 10,000
+                        # rows), on a core the workers may need: at most
+                        # 2 % of the time
+                        wait = max(write_every, 50 * (last - t))
+        except KeyboardInterrupt:
+            bar.close()
+            say(True, f"interrupted: {len(store.rows)} of {total} runs are "
+                      f"recorded in {store.out}; run the same command "
+                      f"again to run the other {total - len(store.rows)}")
+            raise
         finally:
-            try:
-                client.close()
-            finally:
-                if cluster is not None:
-                    try:
-                        cluster.close()
-                    finally:
-                        _restore_environ(environ)
+            store.write_csv()
     if lost:
         n = sum(len(specs[tid]) for tid, _ in lost)
         raise SweepError(
             f"{len(lost)} task(s) ({', '.join(t for t, _ in lost[:5])}"
             f"{', ...' if len(lost) > 5 else ''}) of {n} run(s) were lost; "
-            f"the first: {lost[0][1]}.  {bar.done + bar.failed} runs "
-            f"finished in this invocation and {len(store.rows)} are "
+            f"the first: {lost[0][1]}.  {counts['done'] + counts['failed']}"
+            f" runs finished in this invocation and {len(store.rows)} are "
             f"recorded in {store.out}; run the same command again to retry "
             f"the rest")
     return store
+
+
+def _counts(counts, skipped):
+    """The bar's postfix: what happened to the runs."""
+    text = f"{counts['done']} done, {counts['failed']} failed"
+    if counts["lost"]:
+        text += f", {counts['lost']} lost"
+    if skipped:
+        text += f", {skipped} already recorded"
+    return text

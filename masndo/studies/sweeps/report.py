@@ -3,17 +3,23 @@
 From ``DIR/results.csv`` it writes ``DIR/report/`` (whole or not at all):
 
 - ``<metric>_vs_<parameter>.png`` for each swept parameter: the metric's
-  median over everything else that varies (other parameters, Monte Carlo
-  draws) against the parameter, with the 10-90 % band and the range, and
-  the share of failed runs at each value;
+  median over everything else that varies (other numeric parameters,
+  Monte Carlo draws) against the parameter, with the 10-90 % band and the
+  range, and the share of failed runs at each value;
 - ``<metric>_map_<p1>__<p2>.png`` for each pair of numeric parameters: a
   heat map of the median over draws (and other parameters), cells with
   failed runs hatched and counted;
 - ``<metric>_distribution.png``: the metric over all runs (histogram and
   empirical CDF), the figure of a Monte Carlo study with no grid;
-- ``report.md`` and ``report.json``: counts, the best settings (grid/zip
-  points ranked by their share of failed runs, then by the median metric
-  over their draws, with the worst draw) and the first errors.
+- ``report.md`` and ``report.json``: counts, the medians of each
+  parameter's values, the best settings (grid/zip points ranked by their
+  share of failed runs, then by the median metric over their draws, with
+  the worst draw) and the first errors.
+
+A categorical parameter (one whose values are not all numbers, such as
+``protocol`` or ``ndo``) is never pooled: every figure and every median
+table is split by the categorical parameters, one panel (one row) per
+combination of their values that the sweep ran (`facets`).
 
 The numbers are computed here; the figures are drawn by `masndo.io.plot`.
 """
@@ -31,7 +37,7 @@ from masndo.loop.metrics import METRIC_KEYS
 from masndo.studies.sweeps.spec import SweepError
 from masndo.studies.sweeps.store import read_results
 
-__all__ = ["write_report", "summarise"]
+__all__ = ["write_report", "summarise", "facets", "medians"]
 
 
 def _slug(text):
@@ -91,12 +97,12 @@ def write_report(out, metric="tracking_error_max_after", best=10):
     target.check()
     tmp = target.partial()
     try:
+        cats = categorical(rows)
         figures = [_histogram(rows, metric, tmp)] if any(
             r["status"] == "done" for r in rows) else []
         for p in params:
             figures.append(_versus(rows, p, metric, tmp))
-        numeric = [p for p in params if all(
-            isinstance(r[f"param:{p}"], float) for r in rows)]
+        numeric = [p for p in params if p not in cats]
         for i, a in enumerate(numeric):
             for b in numeric[i + 1:]:
                 figures.append(_heatmap(rows, a, b, metric, tmp))
@@ -106,6 +112,8 @@ def write_report(out, metric="tracking_error_max_after", best=10):
             "generator": "masndo sweep-report", "metric": metric,
             "runs": len(rows), "done": len(rows) - len(failed),
             "failed": len(failed), "parameters": params,
+            "categorical": cats,
+            "medians": {p: medians(rows, p, metric) for p in params},
             "best": table[:best], "figures": [os.path.basename(f)
                                               for f in figures],
             "errors": [{"run_id": r["run_id"], "error": r["error"]}
@@ -127,54 +135,130 @@ def _values(rows, p):
                                  v if isinstance(v, float) else str(v)))
 
 
+def categorical(rows):
+    """The parameters whose values are not all numbers (``protocol``,
+    ``ndo``, ...), in the order of the columns."""
+    params = [k[6:] for k in (rows[0] if rows else {})
+              if k.startswith("param:")]
+    return [p for p in params
+            if not all(isinstance(r[f"param:{p}"], float) for r in rows)]
+
+
+def facets(rows, by):
+    """``[(facet, rows)]``: the rows split by the values of the
+    parameters `by` (a facet is ``{parameter: value}``), one entry per
+    combination the sweep ran, in the order of the values; ``[({},
+    rows)]`` when `by` is empty."""
+    groups = defaultdict(list)
+    for r in rows:
+        groups[tuple(r[f"param:{p}"] for p in by)].append(r)
+    order = [{v: k for k, v in enumerate(_values(rows, p))} for p in by]
+    keys = sorted(groups, key=lambda key: [o[v] for o, v in zip(order,
+                                                                 key)])
+    return [(dict(zip(by, key)), groups[key]) for key in keys]
+
+
+def _facet_label(facet):
+    return ", ".join(f"{p} = {v}" for p, v in facet.items())
+
+
 def _finished(rs, metric):
     m = np.array([r[metric] for r in rs if r["status"] == "done" and
                   isinstance(r[metric], float)], float)
     return m[np.isfinite(m)]
 
 
+def _stats(rs, metric):
+    """The median, 10 and 90 % points, range and share of failed runs
+    of `metric` over the runs `rs` (NaN where no run finished)."""
+    m = _finished(rs, metric)
+    out = {"runs": len(rs),
+           "failed": sum(r["status"] != "done" for r in rs) / len(rs)}
+    for k, f in (("median", np.median),
+                 ("p10", lambda a: np.percentile(a, 10)),
+                 ("p90", lambda a: np.percentile(a, 90)),
+                 ("min", np.min), ("max", np.max)):
+        out[k] = float(f(m)) if m.size else math.nan
+    return out
+
+
+def _by_value(rows, p, metric):
+    """Per facet of the other categorical parameters: the values of `p`
+    it ran and the `_stats` of `metric` at each, as lists."""
+    out = []
+    for facet, rs in facets(rows, [c for c in categorical(rows) if c != p]):
+        vals = _values(rs, p)
+        each = [_stats([r for r in rs if r[f"param:{p}"] == v], metric)
+                for v in vals]
+        out.append((facet, vals, {k: [e[k] for e in each]
+                                  for k in each[0]}))
+    return out
+
+
+def medians(rows, p, metric="tracking_error_max_after"):
+    """The median of `metric` at each value of parameter `p` (over the
+    finished runs with a finite value), split by the other categorical
+    parameters: ``[{"facet", "values", "median", "runs", "failed"}]``,
+    one entry per facet (None where no run finished)."""
+    fin = lambda v: None if not math.isfinite(v) else v
+    return [{"facet": facet, "values": vals,
+             "median": [fin(m) for m in st["median"]],
+             "runs": st["runs"],
+             "failed": [round(f * n) for f, n in zip(st["failed"],
+                                                     st["runs"])]}
+            for facet, vals, st in _by_value(rows, p, metric)]
+
+
 def _versus(rows, p, metric, folder):
-    from masndo.io.plot import plot_sweep_versus, save_figure
-    vals = _values(rows, p)
-    stats = {k: [] for k in ("median", "p10", "p90", "min", "max",
-                             "failed")}
-    for v in vals:
-        rs = [r for r in rows if r[f"param:{p}"] == v]
-        m = _finished(rs, metric)
-        stats["failed"].append(sum(r["status"] != "done" for r in rs) /
-                               len(rs))
-        for k, f in (("median", np.median), ("p10", lambda a: np.percentile(
-                a, 10)), ("p90", lambda a: np.percentile(a, 90)),
-                     ("min", np.min), ("max", np.max)):
-            stats[k].append(float(f(m)) if m.size else np.nan)
+    from masndo.io.plot import save_figure
     path = os.path.join(folder, f"{_slug(metric)}_vs_{_slug(p)}.png")
-    return save_figure(plot_sweep_versus(vals, stats, p, metric), path)
+    return save_figure(versus_figure(rows, p, metric), path)
+
+
+def versus_figure(rows, p, metric):
+    """The figure of `metric` against parameter `p`: one panel per facet
+    of the other categorical parameters."""
+    from masndo.io.plot import plot_sweep_versus
+    panels = [(_facet_label(f), vals, st)
+              for f, vals, st in _by_value(rows, p, metric)]
+    return plot_sweep_versus(panels, p, metric)
 
 
 def _heatmap(rows, a, b, metric, folder):
-    from masndo.io.plot import plot_sweep_map, save_figure
-    va, vb = _values(rows, a), _values(rows, b)
-    M = np.full((len(vb), len(va)), np.nan)
-    F = np.zeros((len(vb), len(va)), int)
-    for i, x in enumerate(va):
-        for j, y in enumerate(vb):
-            rs = [r for r in rows if r[f"param:{a}"] == x and
-                  r[f"param:{b}"] == y]
-            m = _finished(rs, metric)
-            F[j, i] = sum(r["status"] != "done" for r in rs)
-            if m.size:
-                M[j, i] = np.median(m)
+    from masndo.io.plot import save_figure
     path = os.path.join(folder, f"{_slug(metric)}_map_{_slug(a)}__"
                                 f"{_slug(b)}.png")
-    return save_figure(plot_sweep_map(M, F, va, vb, a, b, metric), path)
+    return save_figure(map_figure(rows, a, b, metric), path)
+
+
+def map_figure(rows, a, b, metric):
+    """The heat map of the median `metric` over parameters `a` and `b`:
+    one panel per facet of the categorical parameters."""
+    from masndo.io.plot import plot_sweep_map
+    panels = []
+    for facet, rs in facets(rows, categorical(rows)):
+        va, vb = _values(rs, a), _values(rs, b)
+        M = np.full((len(vb), len(va)), np.nan)
+        F = np.zeros((len(vb), len(va)), int)
+        for i, x in enumerate(va):
+            for j, y in enumerate(vb):
+                cell = [r for r in rs if r[f"param:{a}"] == x and
+                        r[f"param:{b}"] == y]
+                m = _finished(cell, metric)
+                F[j, i] = sum(r["status"] != "done" for r in cell)
+                if m.size:
+                    M[j, i] = np.median(m)
+        panels.append((_facet_label(facet), M, F, va, vb))
+    return plot_sweep_map(panels, a, b, metric)
 
 
 def _histogram(rows, metric, folder):
     from masndo.io.plot import plot_sweep_histogram, save_figure
-    m = _finished(rows, metric)
-    failed = sum(r["status"] != "done" for r in rows)
+    panels = [(_facet_label(f), _finished(rs, metric),
+               sum(r["status"] != "done" for r in rs))
+              for f, rs in facets(rows, categorical(rows))]
     path = os.path.join(folder, f"{_slug(metric)}_distribution.png")
-    return save_figure(plot_sweep_histogram(m, failed, metric), path)
+    return save_figure(plot_sweep_histogram(panels, metric), path)
 
 
 def _markdown(summary, table):
@@ -194,6 +278,7 @@ def _markdown(summary, table):
                                                for p in ps) +
                      f" | {fmt(s['median'])} | {fmt(s['worst'])} | "
                      f"{s['runs']} | {s['failed']} |")
+    lines += _median_tables(summary)
     lines += ["", "## Figures", ""]
     lines += [f"![{f}]({f})" for f in summary["figures"]]
     if summary["errors"]:
@@ -201,3 +286,35 @@ def _markdown(summary, table):
         lines += [f"- `{e['run_id']}`: {e['error']}"
                   for e in summary["errors"]]
     return "\n".join(lines) + "\n"
+
+
+def _median_tables(summary):
+    """``## Medians``: per parameter, one row per facet of the other
+    categorical parameters, one column per value."""
+    fmt = lambda v: "-" if v is None else (f"{v:.4g}" if isinstance(
+        v, float) else str(v))
+    lines = ["", f"## Median {summary['metric']} at each value", "",
+             "Over the finished runs at that value (other numeric "
+             "parameters and draws pooled); a run that failed is counted "
+             "in brackets.  Never pooled over a categorical parameter: one "
+             "row per combination of their values."]
+    for p, entries in summary["medians"].items():
+        by = list(entries[0]["facet"]) if entries else []
+        vals = []
+        for e in entries:
+            vals += [v for v in e["values"] if v not in vals]
+        lines += ["", f"### {p}", "",
+                  "| " + " | ".join(by + [f"{p} = {fmt(v)}" for v in vals])
+                  + " |", "|---" * (len(by) + len(vals)) + "|"]
+        for e in entries:
+            at = {v: (m, f) for v, m, f in zip(e["values"], e["median"],
+                                                e["failed"])}
+            cells = [fmt(e["facet"][c]) for c in by]
+            for v in vals:
+                if v not in at:
+                    cells.append("")
+                    continue
+                m, f = at[v]
+                cells.append(fmt(m) + (f" ({f} failed)" if f else ""))
+            lines.append("| " + " | ".join(cells) + " |")
+    return lines

@@ -55,6 +55,7 @@ fair).
 """
 
 import copy
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -65,6 +66,7 @@ from pathlib import Path
 import numpy as np
 
 from masndo.errors import MasndoError, ScenarioError
+from masndo.io.problems import MISSING, Problems, close_matches, is_number
 
 __all__ = ["Sweep", "Run", "load_sweep", "parse_sweep", "SweepError"]
 
@@ -195,27 +197,24 @@ def load_sweep(path):
 
 
 def parse_sweep(data, origin="<sweep>", base_dir="."):
-    """A `Sweep` from a parsed sweep file's dict."""
+    """A `Sweep` from a parsed sweep file's dict.
+
+    Every problem of the file is listed in one `SweepError`: those of each
+    table, of each path (once, however many runs it is in) and of the
+    runs' scenarios (each problem once, with the runs it is found in)."""
     from masndo.io.scenario import SHIPPED, read_toml, shipped_scenario
-    problems = []
-
-    def bad(key, rule, found, fix):
-        problems.append(f"`{key}`: {rule}, got {found!r}; {fix}")
-
+    p = Problems(origin, SweepError, "sweep file")
     for k in sorted(set(data) - _TOP):
-        bad(k, f"unknown table (known: {sorted(_TOP)})", k,
-            "remove it or fix its name")
-    head = data.get("sweep", {})
-    for k in sorted(set(head) - _SWEEP):
-        bad(f"sweep.{k}", f"unknown key (known: {sorted(_SWEEP)})", k,
-            "remove it or fix its name")
+        p.unknown(k, k, _TOP, what="table")
+    head = p.table(data, "sweep")
+    p.keys(head, "sweep", _SWEEP)
     base_dir = Path(base_dir)
     scen = head.get("scenario")
     base = None
     if not isinstance(scen, str) or not scen:
-        bad("sweep.scenario", "must name a shipped scenario or a scenario "
-            "file", scen, f"e.g. scenario = \"paper\" (shipped: "
-            f"{list(SHIPPED)})")
+        p.add("sweep.scenario", "must name a shipped scenario or a scenario "
+              "file", scen if scen is not None else MISSING,
+              f"e.g. scenario = \"paper\" (shipped: {list(SHIPPED)})")
     else:
         path = base_dir / scen
         if scen in SHIPPED and not path.exists():
@@ -224,209 +223,198 @@ def parse_sweep(data, origin="<sweep>", base_dir="."):
             base = read_toml(path, SweepError, "scenario file")
             base_dir = Path(path).parent
         except SweepError as exc:
-            bad("sweep.scenario", str(exc), scen,
-                f"give a scenario file's path relative to the sweep file, "
-                f"or one of {list(SHIPPED)}")
-    seed = head.get("seed", 0)
-    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-        bad("sweep.seed", "must be an integer >= 0", seed, "e.g. seed = 0")
-    draws = head.get("draws", 1)
-    if not isinstance(draws, int) or isinstance(draws, bool) or draws < 1:
-        bad("sweep.draws", "must be an integer >= 1", draws,
-            "e.g. draws = 20")
+            p.add("sweep.scenario", f"must be a readable scenario file "
+                  f"({exc})", scen, f"give a scenario file's path relative "
+                  f"to the sweep file, or one of {list(SHIPPED)}")
+    seed = p.integer("sweep.seed", head.get("seed", 0), 0, "e.g. seed = 0")
+    draws = p.integer("sweep.draws", head.get("draws", 1), 1,
+                      "e.g. draws = 20")
     engine = head.get("engine", "auto")
     if engine not in _ENGINES:
-        bad("sweep.engine", f"must be one of {list(_ENGINES)}", engine,
-            "e.g. engine = \"fused\"")
-    batch = head.get("batch", 10)
-    if not isinstance(batch, int) or isinstance(batch, bool) or batch < 1:
-        bad("sweep.batch", "must be an integer >= 1", batch, "e.g. batch = 10")
-    sim = data.get("simulation", {})
-    if not isinstance(sim, dict):
-        bad("simulation", "must be a table", sim, "e.g. [simulation]")
-        sim = {}
-    grid = _ranges(data.get("grid", {}), "grid", bad)
-    zipped = _ranges(data.get("zip", {}), "zip", bad, unique=False)
+        p.choice("sweep.engine", engine, _ENGINES, "e.g. engine = \"fused\"")
+    batch = p.integer("sweep.batch", head.get("batch", 10), 1,
+                      "e.g. batch = 10")
+    sim = p.table(data, "simulation")
+    grid = _ranges(p.table(data, "grid"), "grid", p)
+    zipped = _ranges(p.table(data, "zip"), "zip", p, unique=False)
     lengths = {len(v) for v in zipped.values()}
     if len(lengths) > 1:
-        bad("zip", "lists must have equal lengths",
-            {k: len(v) for k, v in zipped.items()},
-            "give every zip parameter as many values")
+        p.add("zip", "lists must have equal lengths",
+              {k: len(v) for k, v in zipped.items()},
+              "give every zip parameter as many values")
+        zipped = {}
     elif zipped:
-        rows = [json.dumps([float(v) if _is_num(v) else v for v in row],
-                           sort_keys=True) for row in zip(*zipped.values())]
+        rows = [_canonical(list(row)) for row in zip(*zipped.values())]
         if len(set(rows)) < len(rows):
-            bad("zip", "has repeated rows (they would be the same runs)",
-                sorted({r for r in rows if rows.count(r) > 1}),
-                "give each combination once")
+            p.add("zip", "has repeated rows (they would be the same runs)",
+                  sorted({r for r in rows if rows.count(r) > 1}),
+                  "give each combination once")
     both = sorted(set(grid) & set(zipped))
     if both:
-        bad("zip", "a parameter may vary in grid or zip, not both", both,
-            "keep it in one table")
-    random = data.get("random", {})
-    if not isinstance(random, dict):
-        bad("random", "must be a table", random, "e.g. [random]")
-        random = {}
-    for path, dist in random.items():
-        _check_distribution(f"random.{path}", dist, bad)
-    if not random and head.get("draws", 1) != 1:
-        bad("sweep.draws", "draws more than once only with [random]",
-            head.get("draws"), "add a [random] table, or remove draws")
-    if random and "draws" not in head:
-        bad("sweep.draws", "is required with [random]", None,
-            "say how many draws per point, e.g. draws = 20")
-    if problems:
-        raise SweepError(problems, header=f"{origin}:")
+        p.add("zip", "must not vary a parameter of grid (vary it in grid "
+              "or in zip, not both)", both, "keep it in one table")
+    random = p.table(data, "random")
+    random = {path: dist for path, dist in random.items()
+              if _check_distribution(f"random.{path}", dist, p)}
+    if not data.get("random") and head.get("draws", 1) != 1:
+        p.add("sweep.draws", "must be 1 without [random] (draws repeat the "
+              "random draws)", head.get("draws"),
+              "add a [random] table, or remove draws")
+    if data.get("random") and "draws" not in head:
+        p.add("sweep.draws", "is required with [random]", MISSING,
+              "say how many draws per point, e.g. draws = 20")
     sweep = Sweep(base=base, base_dir=base_dir, scenario=scen,
                   simulation=dict(sim), grid=grid, zipped=zipped,
-                  random=dict(random), seed=seed, draws=draws,
-                  engine=engine, batch=batch,
+                  random=dict(random), seed=seed or 0, draws=draws or 1,
+                  engine=engine if engine in _ENGINES else "auto",
+                  batch=batch or 1,
                   name=str(head.get("name", Path(origin).stem)),
                   origin=origin)
-    _check_paths(sweep, origin)
+    if base is not None:
+        _check_paths(sweep, p)
+    p.raise_if_any()
     return sweep
 
 
-def _ranges(table, where, bad, unique=True):
-    if not isinstance(table, dict):
-        bad(where, "must be a table of parameter = values", table,
-            f"e.g. [{where}] \"defaults.tau\" = [0.01, 0.02]")
-        return {}
+def _canonical(v):
+    """`v` as JSON with numbers as floats (1 and 1.0 are one value)."""
+    if isinstance(v, list):
+        return json.dumps([float(e) if is_number(e) else e for e in v],
+                          sort_keys=True)
+    return json.dumps(float(v) if is_number(v) else v, sort_keys=True)
+
+
+def _ranges(table, where, p, unique=True):
     out = {}
     for path, spec in table.items():
         key = f"{where}.{path}"
         if isinstance(spec, list):
             vals = spec
         elif isinstance(spec, dict) and not set(spec) & _RANGE_KEYS:
-            bad(key, "is a table, not values: an unquoted dotted path "
-                "makes nested tables", sorted(spec),
-                f"quote the path: \"{path}.{next(iter(spec), '...')}\" = "
-                f"[...]")
+            p.add(key, "is a table, not values: an unquoted dotted path "
+                  "makes nested tables", sorted(spec),
+                  f"quote the path: \"{path}.{next(iter(spec), '...')}\" = "
+                  f"[...]")
             continue
         elif isinstance(spec, dict):
-            vals = _range(key, spec, bad)
+            vals = _range(key, spec, p)
             if vals is None:
                 continue
         else:
-            bad(key, "must be a list of values or a range table", spec,
-                "e.g. [1, 2, 3] or { start = 1, stop = 3, num = 3 }")
+            p.add(key, "must be a list of values or a range table", spec,
+                  "e.g. [1, 2, 3] or { start = 1, stop = 3, num = 3 }")
             continue
         if not vals:
-            bad(key, "is empty", spec, "give at least one value")
+            p.add(key, "must not be empty", spec, "give at least one value")
             continue
-        canon = [json.dumps(float(v) if _is_num(v) else v, sort_keys=True)
-                 for v in vals]
+        canon = [_canonical(v) for v in vals]
         if unique and len(set(canon)) < len(canon):
             dup = sorted({c for c in canon if canon.count(c) > 1})
-            bad(key, "has repeated values (they would be the same run)",
-                dup, "give each value once")
+            p.add(key, "has repeated values (they would be the same run)",
+                  dup, "give each value once")
             continue
         out[path] = vals
     return out
 
 
-def _is_num(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+_RANGE_EXAMPLE = "e.g. { start = 0.01, stop = 0.05, num = 5 }"
 
 
-def _range(key, spec, bad):
+def _range(key, spec, p):
     keys = set(spec)
-    num = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
-    if keys - {"start", "stop", "num", "step", "log"} or not {"start",
-                                                              "stop"} <= keys:
-        bad(key, "a range needs start and stop, and num or step", spec,
-            "e.g. { start = 0.01, stop = 0.05, num = 5 }")
+    if keys - _RANGE_KEYS or not {"start", "stop"} <= keys:
+        return p.add(key, "must be a range: start and stop, and num or "
+                     "step", spec, _RANGE_EXAMPLE)
+    a = p.number(f"{key}.start", spec["start"], fix=_RANGE_EXAMPLE)
+    b = p.number(f"{key}.stop", spec["stop"], fix=_RANGE_EXAMPLE)
+    if a is None or b is None:
         return None
     a, b = spec["start"], spec["stop"]
-    if not (num(a) and num(b)):
-        bad(key, "start and stop must be numbers", spec,
-            "e.g. { start = 0.01, stop = 0.05, num = 5 }")
-        return None
     if ("num" in keys) == ("step" in keys):
-        bad(key, "give exactly one of num and step", spec,
-            "e.g. num = 5")
-        return None
+        return p.add(key, "must give exactly one of num and step", spec,
+                     "e.g. num = 5")
     if "num" in keys:
-        n = spec["num"]
-        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-            bad(key, "num must be an integer >= 1", n, "e.g. num = 5")
+        n = p.integer(f"{key}.num", spec["num"], 1, "e.g. num = 5")
+        if n is None:
             return None
         if n == 1 and a != b:
-            bad(key, "num = 1 needs start = stop", spec,
-                "give num >= 2, or one value as a list")
-            return None
+            return p.add(key, "must have start = stop with num = 1", spec,
+                         "give num >= 2, or one value as a list")
         if not isinstance(spec.get("log", False), bool):
-            bad(key, "log must be true or false", spec["log"],
-                "e.g. log = true")
-            return None
+            return p.add(f"{key}.log", "must be true or false", spec["log"],
+                         "e.g. log = true")
         if spec.get("log"):
             if a <= 0 or b <= 0:
-                bad(key, "a log range needs start, stop > 0", spec,
-                    "use positive ends or drop log")
-                return None
+                return p.add(key, "must have start, stop > 0 with log = "
+                             "true", spec, "use positive ends or drop log")
             return [float(v) for v in np.geomspace(a, b, n)]
         return [float(v) for v in np.linspace(a, b, n)]
     step = spec["step"]
     if spec.get("log"):
-        bad(key, "log goes with num, not step", spec,
-            "e.g. { start = 0.01, stop = 1.0, num = 5, log = true }")
-        return None
-    if not num(step) or step == 0 or (b - a) / step < 0:
-        bad(key, "step must be a number going from start towards stop",
-            step, "e.g. step = 0.01 for start < stop")
-        return None
+        return p.add(key, "must not have log with step (log goes with num)",
+                     spec, "e.g. { start = 0.01, stop = 1.0, num = 5, "
+                     "log = true }")
+    if not is_number(step) or step == 0 or (b - a) / step < 0:
+        return p.add(f"{key}.step", "must be a finite number going from "
+                     "start towards stop", step,
+                     "e.g. step = 0.01 for start < stop")
     n = int(math.floor((b - a) / step * (1 + 1e-12))) + 1
     if all(isinstance(v, int) for v in (a, b, step)):
         return [a + k * step for k in range(n)]            # integers stay
     return [float(f"{a + k * step:.12g}") for k in range(n)]
 
 
-def _check_distribution(key, dist, bad):
+def _check_distribution(key, dist, p):
+    """True if `dist` is one valid distribution; else the problem added."""
     ok = isinstance(dist, dict) and len(dist) == 1 and \
         set(dist) <= _DISTRIBUTIONS
     if not ok:
-        bad(key, f"must be one distribution of {sorted(_DISTRIBUTIONS)}",
-            dist, "e.g. { uniform = [0.5, 1.5] }")
-        return
+        name = next(iter(dist)) if isinstance(dist, dict) and dist else None
+        p.add(key, f"must be one distribution of {sorted(_DISTRIBUTIONS)}",
+              dist, "e.g. { uniform = [0.5, 1.5] }",
+              suggestions=close_matches(name, _DISTRIBUTIONS))
+        return False
     (kind, arg), = dist.items()
-    num = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
+    before = len(p)
     if kind == "choice":
         if not isinstance(arg, list) or not arg:
-            bad(key, "choice needs a non-empty list", arg,
-                "e.g. { choice = [1, 2] }")
+            p.add(f"{key}.choice", "must be a non-empty list", arg,
+                  "e.g. { choice = [1, 2] }")
     elif kind == "perturb":
-        if not num(arg) or arg < 0:
-            bad(key, "perturb needs a standard deviation >= 0", arg,
-                "e.g. { perturb = 0.05 }")
-    else:
-        if not (isinstance(arg, list) and len(arg) == 2 and
-                all(num(v) for v in arg)):
-            bad(key, f"{kind} needs two numbers", arg,
-                f"e.g. {{ {kind} = [0.5, 1.5] }}")
-        elif kind == "normal" and arg[1] < 0:
-            bad(key, "normal needs [mean, std] with std >= 0", arg,
-                "e.g. { normal = [0.0, 0.1] }")
-        elif kind != "normal" and arg[0] > arg[1]:
-            bad(key, f"{kind} needs [low, high] with low <= high", arg,
-                "swap them")
+        if not is_number(arg) or arg < 0:
+            p.add(f"{key}.perturb", "must be a standard deviation >= 0 (a "
+                  "finite number)", arg, "e.g. { perturb = 0.05 }")
+    elif not (isinstance(arg, list) and len(arg) == 2 and
+              all(is_number(v) for v in arg)):
+        p.add(f"{key}.{kind}", "must be two finite numbers", arg,
+              f"e.g. {{ {kind} = [0.5, 1.5] }}")
+    elif kind == "normal" and arg[1] < 0:
+        p.add(f"{key}.normal", "must be [mean, std] with std >= 0", arg,
+              "e.g. { normal = [0.0, 0.1] }")
+    elif kind != "normal" and arg[0] > arg[1]:
+        p.add(f"{key}.{kind}", "must be [low, high] with low <= high", arg,
+              "swap them")
+    return len(p) == before
 
 
-def _check_paths(sweep, origin):
-    """Refuse, before any run: a path that selects nothing in the base
+def _check_paths(sweep, p):
+    """Add to `p`, before any run: a path that selects nothing in the base
     scenario; a random value drawn over a grid or zip value; scale, shift
-    or perturb where there is no number; and a point whose scenario does
-    not parse (every grid/zip point, up to `CHECK_POINTS`, at draw 0) or
-    that the engine cannot run."""
+    or perturb where there is no number; and each problem of the points'
+    scenarios (every grid/zip point, up to `CHECK_POINTS`, at draw 0, the
+    paths with a problem left out) or that the engine cannot run, once
+    with the runs it is found in."""
     from masndo.io.scenario import parse_scenario, _fusable
-    problems = []
     placed = []                       # (where.path, kind, locations)
+    broken = {"grid": set(), "zip": set(), "random": set()}
     for where, table in (("grid", sweep.grid), ("zip", sweep.zipped),
                          ("random", sweep.random)):
         for path in table:
             try:
                 found = _select(sweep.base, path, create=True, full=True)
-            except KeyError as exc:
-                problems.append(f"`{where}.{path}`: {exc.args[0]}")
+            except SweepError as exc:
+                p.add(f"{where}.{path}", exc.problems[0])
+                broken[where].add(path)
                 continue
             targets = [(parent, k) for parent, k, _ in found]
             locs = {loc for _, _, loc in found}
@@ -439,12 +427,12 @@ def _check_paths(sweep, origin):
                                           for a in locs & olocs or locs)
                 if around:            # varies around a grid/zip value
                     continue
-                problems.append(
-                    f"`{where}.{path}` and `{other}` set the same values "
-                    f"(one path inside or equal to the other), so a row "
-                    f"would show values the run did not use; vary each "
-                    f"value in one place (scale, shift or perturb may vary "
-                    f"around a grid or zip value)")
+                p.add(f"{where}.{path}", f"and `{other}` set the same "
+                      f"values (one path inside or equal to the other), so "
+                      f"a row would show values the run did not use",
+                      fix="vary each value in one place (scale, shift or "
+                      "perturb may vary around a grid or zip value)")
+                broken[where].add(path)
             placed.append((f"{where}.{path}", kind, locs))
             if where != "random":
                 continue
@@ -452,49 +440,58 @@ def _check_paths(sweep, origin):
                 present = isinstance(parent, list) or k in parent
                 cur = parent[k] if present else None
                 if kind == "scale" and not present:
-                    problems.append(
-                        f"`random.{path}`: scale needs a value to scale, "
-                        f"and `{k}` is not set there; set it in the "
-                        f"scenario or draw it with uniform")
+                    p.add(f"random.{path}", f"scale needs a value to "
+                          f"scale, and `{k}` is not set there",
+                          fix="set it in the scenario or draw it with "
+                          "uniform")
+                    broken[where].add(path)
                     break
                 if kind in ("scale", "shift", "perturb") and present and \
-                        not _is_num(cur):
-                    problems.append(
-                        f"`random.{path}`: {kind} needs a number there, "
-                        f"got {cur!r}; select numbers (e.g. end the path "
-                        f"with .* for a list)")
+                        not is_number(cur):
+                    p.add(f"random.{path}", f"{kind} needs a number there",
+                          cur, "select numbers (e.g. end the path with .* "
+                          "for a list)")
+                    broken[where].add(path)
                     break
-    if problems:
-        raise SweepError(problems, header=f"{origin}:")
-    runs = sweep.runs()
+    good = dataclasses.replace(sweep, **{
+        attr: {k: v for k, v in getattr(sweep, attr).items()
+               if k not in broken[where]}
+        for attr, where in (("grid", "grid"), ("zipped", "zip"),
+                            ("random", "random"))})
     seen, checked = set(), []
-    for run in runs:
+    for run in good.runs():
         if run.point not in seen and len(checked) < CHECK_POINTS:
             seen.add(run.point)
             checked.append(run)
+    found = {}                         # (where, rule) -> [problem, labels]
     for run in checked:
         label = json.dumps(run.params, default=str)
         try:
-            doc, _ = run.document(sweep)
-            sc = parse_scenario(doc, origin=f"{origin} (the run with "
-                                f"{label})", base_dir=sweep.base_dir)
-        except (KeyError, TypeError, ValueError, MasndoError) as exc:
-            text = exc.args[0] if isinstance(exc, KeyError) else str(exc)
-            problems.append(f"the run with {label}, draw 0: {text}")
-            continue
-        if sweep.engine == "fused" and (sc.sampling or not
-                                        _fusable(sc.network)):
-            problems.append(
-                f"the run with {label}: engine = \"fused\" runs native "
-                f"plants with linear NDO gains in the continuous loop, and "
-                f"this scenario has "
-                f"{'[sampling]' if sc.sampling else 'swapped plants or nonlinear NDO gains'}; "
-                f"use engine = \"auto\" or \"interconnect\"")
-    if problems:
-        raise SweepError(
-            problems, header=f"{origin}: runs whose scenario is not valid "
-            f"(a parameter path the scenario does not know, or a value of "
-            f"the wrong type or shape):")
+            doc, _ = run.document(good)
+            sc = parse_scenario(doc, origin=sweep.origin,
+                                base_dir=sweep.base_dir)
+            problems = []
+            if good.engine == "fused" and (sc.sampling or not
+                                           _fusable(sc.network)):
+                problems = [
+                    f"engine = \"fused\" runs native plants with linear NDO "
+                    f"gains in the continuous loop, and this scenario has "
+                    f"{'[sampling]' if sc.sampling else 'swapped plants or nonlinear NDO gains'}; "
+                    f"use engine = \"auto\" or \"interconnect\""]
+        except MasndoError as exc:
+            problems = getattr(exc, "problems", None) or [str(exc)]
+        for prob in problems:
+            group = (getattr(prob, "where", None), getattr(prob, "rule",
+                                                             prob))
+            found.setdefault(group, [prob, []])[1].append(label)
+    for prob, labels in found.values():
+        if len(labels) == len(checked) and len(checked) > 1:
+            runs = f"every run ({len(labels)})"
+        elif len(labels) == 1:
+            runs = f"the run with {labels[0]}"
+        else:
+            runs = f"{len(labels)} runs, e.g. the run with {labels[0]}"
+        p.add(None, f"in {runs}, draw 0, the scenario: {prob}")
 
 
 #: grid/zip points whose scenario is parsed before a sweep starts
@@ -522,7 +519,7 @@ def _select(doc, path, create=False, full=False):
     indices)."""
     parts = _split(path)
     if not parts:
-        raise KeyError("an empty path")
+        raise SweepError("is an empty path")
     level = [(None, None, doc, ())]
     for depth, part in enumerate(parts):
         last = depth == len(parts) - 1
@@ -536,9 +533,13 @@ def _select(doc, path, create=False, full=False):
                 elif last and create:
                     nxt.append((node, part, None, loc + (part,)))
                 else:
-                    raise KeyError(
-                        f"no `{part}` in {'.'.join(parts[:depth]) or 'the scenario'} "
-                        f"(it has {sorted(node)}); check the path")
+                    sugg = close_matches(part, node)
+                    raise SweepError(
+                        f"selects nothing: no `{part}` in "
+                        f"{'.'.join(parts[:depth]) or 'the scenario'} (it "
+                        f"has {sorted(node)})"
+                        + (f"; did you mean `{sugg[0]}`?" if sugg else "")
+                        + "; check the path")
             elif isinstance(node, list):
                 if part == "*":
                     nxt += [(node, i, v, loc + (i,))
@@ -552,23 +553,28 @@ def _select(doc, path, create=False, full=False):
                     hits = [(node, i, v, loc + (i,)) for i, v in enumerate(node)
                             if names[i] == part]
                     if not hits:
-                        raise KeyError(f"no agent named `{part}` (agents: "
-                                       f"{names}); check the path")
+                        sugg = close_matches(part, [n for n in names if n])
+                        raise SweepError(
+                            f"selects nothing: no agent named `{part}` "
+                            f"(agents: {names})"
+                            + (f"; did you mean `{sugg[0]}`?" if sugg else "")
+                            + "; check the path")
                     nxt += hits
                 elif part.isdigit() and int(part) < len(node):
                     nxt.append((node, int(part), node[int(part)],
                                 loc + (int(part),)))
                 else:
-                    raise KeyError(
-                        f"`{part}` is not an index of "
+                    raise SweepError(
+                        f"selects nothing: `{part}` is not an index of "
                         f"{'.'.join(parts[:depth])} (a list of "
                         f"{len(node)}); use 0..{len(node) - 1} or *")
             else:
-                raise KeyError(f"`{'.'.join(parts[:depth])}` is a value, "
-                               f"not a table or list; shorten the path")
+                raise SweepError(f"selects nothing: `{'.'.join(parts[:depth])}`"
+                                 f" is a value, not a table or list; shorten "
+                                 f"the path")
         level = nxt
     if not level:
-        raise KeyError("selects nothing; check the path")
+        raise SweepError("selects nothing; check the path")
     if full:
         return [(parent, key, loc) for parent, key, _, loc in level]
     return [(parent, key) for parent, key, _, _ in level]

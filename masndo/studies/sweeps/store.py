@@ -15,13 +15,11 @@ sweep's results is refused.
 """
 
 import csv
-import io
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
+from masndo.io.outdir import atomic_file, check_writable
 from masndo.loop.metrics import METRIC_KEYS
 from masndo.studies.sweeps.spec import SweepError
 
@@ -30,21 +28,6 @@ __all__ = ["ResultStore", "COLUMNS", "read_results"]
 #: the columns before the parameters; metrics follow the parameters
 COLUMNS = ["run_id", "point", "draw", "status", "error", "engine",
            "elapsed_s", "batch"]
-
-
-def _atomic_write(path, data, mode="w"):
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
-                               suffix=".tmp")
-    try:
-        with os.fdopen(fd, mode) as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def _cell(v):
@@ -70,6 +53,7 @@ class ResultStore:
         if self.out.exists() and not self.out.is_dir():
             raise SweepError(f"--out {self.out}: not a folder; give a "
                              f"folder for the results")
+        check_writable(self.out, what="--out")
         if head.exists():
             try:
                 held = json.loads(head.read_text())
@@ -89,14 +73,21 @@ class ResultStore:
                              f"folder; give a new or empty --out")
         self.out.mkdir(parents=True, exist_ok=True)
         if not head.exists():               # first, so the folder is known
-            _atomic_write(head, json.dumps({
-                "key": sweep.key, "origin": sweep.origin,
-                "scenario": sweep.scenario, "runs": len(sweep.runs()),
-                "parameters": self.params}, indent=2))
+            with atomic_file(head) as fh:
+                json.dump({"key": sweep.key, "origin": sweep.origin,
+                           "scenario": sweep.scenario,
+                           "runs": len(sweep.runs()),
+                           "parameters": self.params}, fh, indent=2)
         (self.out / "batches").mkdir(exist_ok=True)
         self.rows = {}
         for f in sorted((self.out / "batches").glob("*.json")):
-            for row in json.loads(f.read_text()):
+            try:
+                held = json.loads(f.read_text())
+            except (OSError, ValueError) as exc:
+                raise SweepError(f"{f}: unreadable ({exc}); delete that "
+                                 f"file (its runs are run again) or give "
+                                 f"another --out") from None
+            for row in held:
                 self.rows.setdefault(row["run_id"], row)
 
     def done(self):
@@ -109,9 +100,8 @@ class ResultStore:
             import numpy as np
             ts = self.out / "timeseries"
             ts.mkdir(exist_ok=True)
-            buf = io.BytesIO()
-            np.savez(buf, **arrays)
-            _atomic_write(ts / f"{run_id}.npz", buf.getvalue(), mode="wb")
+            with atomic_file(ts / f"{run_id}.npz", binary=True) as fh:
+                np.savez(fh, **arrays)
         new = [r for r in rows if r["run_id"] not in self.rows]
         if not new:
             return 0
@@ -120,7 +110,8 @@ class ResultStore:
             import hashlib
             tag = hashlib.sha256("".join(r["run_id"] for r in new).encode())
             name = name.with_name(f"{batch_id}-{tag.hexdigest()[:8]}.json")
-        _atomic_write(name, json.dumps(new))
+        with atomic_file(name) as fh:
+            json.dump(new, fh)
         for r in new:
             self.rows[r["run_id"]] = r
         return len(new)
@@ -133,15 +124,14 @@ class ResultStore:
         order = self._order
         rows = sorted(self.rows.values(),
                       key=lambda r: order.get(r["run_id"], len(order)))
-        buf = io.StringIO()
-        w = csv.writer(buf)
-        w.writerow(self.columns)
-        for r in rows:
-            flat = {**r, **{f"param:{p}": v
-                            for p, v in r.get("params", {}).items()},
-                    **r.get("metrics", {})}
-            w.writerow([_cell(flat.get(c)) for c in self.columns])
-        _atomic_write(self.out / "results.csv", buf.getvalue())
+        with atomic_file(self.out / "results.csv", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(self.columns)
+            for r in rows:
+                flat = {**r, **{f"param:{p}": v
+                                for p, v in r.get("params", {}).items()},
+                        **r.get("metrics", {})}
+                w.writerow([_cell(flat.get(c)) for c in self.columns])
         return self.out / "results.csv"
 
 
