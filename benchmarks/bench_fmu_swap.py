@@ -21,7 +21,7 @@ import types
 import numpy as np
 
 import masndo
-from masndo.loop import control_adapter
+from masndo import control_adapter
 from masndo.loop.onepass import OnePass
 from masndo.blocks import plant_block
 from masndo.fmu import FMUPlant, export_fmu

@@ -277,7 +277,7 @@ def _refusals(folder):
     """Seconds `run_sweep` and `reproduce` take to refuse (printed)."""
     import socket
     from masndo.errors import ClusterError
-    from masndo.io.outdir import OutputDirectoryError
+    from masndo.outputs import OutputDirectoryError
     from masndo.studies.reproduce import reproduce
     from masndo.studies.sweeps import load_sweep, run_sweep
     folder = Path(folder)

@@ -32,7 +32,7 @@ import warnings
 import numpy as np
 import control as ct
 
-from masndo.loop import control_adapter as _ct
+from masndo import control_adapter as _ct
 
 __all__ = ["direct_feedthrough", "evaluation_order"]
 

@@ -40,7 +40,7 @@ import numpy as np
 import control as ct
 
 from masndo.errors import SettingsError
-from masndo.loop import control_adapter as _ct
+from masndo import control_adapter as _ct
 
 __all__ = ["block_jacobian", "mark_complex_step", "set_jacobian",
            "jacobian_method", "central_difference_jacobian", "METHODS"]
@@ -56,14 +56,14 @@ _AGREE = 1e-6          # complex step accepted for an unmarked block
 def mark_complex_step(sys):
     """Mark `sys` as linearisable by complex step (its update and output
     functions accept complex arguments); returns `sys`.  The mark is kept
-    in `masndo.loop.control_adapter.facts`, not on the block."""
+    in `masndo.control_adapter.facts`, not on the block."""
     _ct.facts(sys)["jacobian_method"] = "complex-step"
     return sys
 
 
 def set_jacobian(sys, jacobian):
     """Give `sys` a closed-form Jacobian ``jacobian(t, x, u) -> (A, B, C,
-    D)``; returns `sys`.  Kept in `masndo.loop.control_adapter.facts`."""
+    D)``; returns `sys`.  Kept in `masndo.control_adapter.facts`."""
     known = _ct.facts(sys)
     known["jacobian"] = jacobian
     known["jacobian_method"] = "exact"

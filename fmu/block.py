@@ -21,8 +21,8 @@ and the derivatives and outputs computed there.  A call compares its
 arguments with them exactly (``t`` by value, ``x`` and ``u`` by their bytes),
 sets only what differs and reuses what is still valid.  python-control
 evaluates each block's outputs several times per right-hand side (its
-static-I/O loop), the last time with the arguments of the ``_rhs`` call that
-follows, so most calls cost one comparison.
+static-I/O loop), the last time with the arguments of the right-hand side
+call that follows, so most calls cost one comparison.
 
 Errors: an FMI call that returns ``fmi2Error`` or ``fmi2Fatal`` raises
 `FMICallError` naming the function, the status, the time and the FMU's log
@@ -51,6 +51,7 @@ from fmpy.fmi2 import (
     FMU2Model, fmi2ValueReference, fmi2Real,
     fmi2Error, fmi2Fatal)
 
+from masndo import control_adapter
 from masndo.errors import FMUError, FMICallError
 from masndo.fmu.archive import check_fmu, extract_fmu
 from masndo.fmu._support import (
@@ -63,6 +64,7 @@ _FLOAT = np.dtype(float)
 _EVENT_ITERATIONS = 100    # event iterations allowed at initialization
 
 
+@control_adapter.evaluates_itself("_update", "_output")
 class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
     """An FMI 2.0 Model Exchange FMU as a continuous `NonlinearIOSystem`.
 
@@ -167,7 +169,8 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
 
     # -- python-control interface ------------------------------------------
 
-    def _rhs(self, t, x, u):
+    def _update(self, t, x, u):
+        """dx/dt at ``(t, x, u)`` (float arrays), from the cache if valid."""
         if x.dtype != _FLOAT or u.dtype != _FLOAT:   # keys compare bytes
             x, u = x.astype(float), u.astype(float)
         if self._dx_ok and t == self._t and x.tobytes() == self._xb \
@@ -183,7 +186,8 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
             self._dx_ok = True
         return self._dx.copy()
 
-    def _out(self, t, x, u):
+    def _output(self, t, x, u):
+        """y at ``(t, x, u)`` (float arrays), from the cache if valid."""
         if x.dtype != _FLOAT or u.dtype != _FLOAT:   # keys compare bytes
             x, u = x.astype(float), u.astype(float)
         if self._y_ok and t == self._t and x.tobytes() == self._xb \
@@ -201,11 +205,11 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
 
     def _updfcn(self, t, x, u, params=None):
         """``updfcn(t, x, u, params) -> dx/dt``, shape (nstates,)."""
-        return self._rhs(t, _vector(x), _vector(u))
+        return self._update(t, _vector(x), _vector(u))
 
     def _outfcn(self, t, x, u, params=None):
         """``outfcn(t, x, u, params) -> y``, shape (noutputs,)."""
-        return self._out(t, _vector(x), _vector(u))
+        return self._output(t, _vector(x), _vector(u))
 
     def dynamics(self, t, x, u, params=None):
         """The derivatives dx/dt at ``(t, x, u)``, shape (nstates,)."""

@@ -49,7 +49,7 @@ import numpy as np
 
 from masndo.errors import FMUError, ModelError
 from masndo.fmu import codegen
-from masndo.io.outdir import (OutputDirectoryError, atomic_file,
+from masndo.outputs import (OutputDirectoryError, atomic_file,
                               check_writable)
 
 __all__ = ["export_fmu", "model_description_xml", "fmu_variables",

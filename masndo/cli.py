@@ -434,7 +434,7 @@ def _check_workers(workers):
 
 def _check_out(path, what="--out"):
     """Refuse an output path that cannot be written, before any work."""
-    from masndo.io.outdir import check_writable
+    from masndo.outputs import check_writable
     check_writable(path, what)
 
 
@@ -454,12 +454,12 @@ def _cmd_reproduce(args):
 
 
 def _cmd_simulate(args):
-    from masndo.errors import SettingsError
+    from masndo.loop.simulate import SimulationResult
+    from masndo.outputs import OutputDirectory
     out = os.path.abspath(args.out)
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise SettingsError(f"--out {args.out!r} exists and is not a "
-                            f"directory; give a directory path")
-    _check_out(args.out)
+    # refused before the run: a file, a foreign folder, an unwritable place
+    OutputDirectory(out, SimulationResult.SAVE_GENERATOR, "metrics.json",
+                    what="--out")
     from masndo.io.scenario import load_scenario
     sc = load_scenario(args.scenario)
     sc = sc.with_options(protocol=args.protocol,
@@ -690,7 +690,7 @@ def _cmd_linearize(args):
     import numpy as np
     from masndo.errors import ScenarioError
     from masndo.analysis.linearize import linearize_along
-    from masndo.io.outdir import OutputDirectory
+    from masndo.outputs import OutputDirectory
     from masndo.io.plot import plot_eigenvalues, save_figure
     from masndo.io.scenario import load_scenario
     from masndo.loop.simulate import simulate

@@ -6,7 +6,8 @@
 - The paper scenario is simulated once per configuration, for the whole
   session: each 20 s run at rtol 1e-6 costs 20-40 s, so every test that
   needs a full run shares one of ``run_corrected_ndo``,
-  ``run_corrected_no_ndo`` and ``run_paper_ndo``.
+  ``run_corrected_no_ndo`` and ``run_paper_ndo``; checks of what a run
+  holds and writes use the 4 s ``short_run``.
 - `fmu_variant` copies an FMU with its model description edited (the bad
   and restricted FMUs of the FMU tests); `unzip` is a per-test parent for
   FMU blocks' unzip folders, checked empty at the end (nothing leaks).
@@ -46,6 +47,15 @@ def paper_scenario():
 def _run(scenario, protocol, use_ndo):
     sc = scenario.with_options(protocol=protocol, use_ndo=use_ndo)
     return masndo.simulate(sc.network, **sc.simulation)
+
+
+@pytest.fixture(scope="session")
+def short_run(paper_scenario):
+    """Paper scenario, corrected protocol, NDO on, over 4 s only (the
+    *_after metrics from 3 s): for checks of what a run holds and writes,
+    which need no 20 s run."""
+    return masndo.simulate(paper_scenario.network,
+                           **{**paper_scenario.simulation, "horizon": 4.0})
 
 
 @pytest.fixture(scope="session")

@@ -170,6 +170,19 @@ def test_a_smaller_budget_stops_sooner_and_the_budget_is_a_setting(
         masndo.simulate(blow_up.network, max_steps=0.5)
 
 
+def test_the_budget_is_a_scenario_key():
+    """``[simulation] max_steps`` reaches the watchdog: the healthy paper
+    loop (1,533 steps over 20 s) given a budget of 300 steps is stopped by
+    the pace rule, and the message names the key to raise."""
+    doc = tomllib.loads(shipped_scenario("paper").read_text())
+    doc["simulation"]["max_steps"] = 300
+    sc = parse_scenario(doc)
+    assert sc.simulation["max_steps"] == 300
+    with pytest.raises(SimulationError, match=r"max_steps = 300 allows.*"
+                                              r"simulation\.max_steps"):
+        sc.run(engine="fused")
+
+
 def test_the_cli_refuses_the_blow_up_in_one_line(tmp_path):
     path = tmp_path / "blow_up.toml"
     path.write_text(_blow_up_text())

@@ -95,6 +95,8 @@ CASES = [
      ["--out", "BLOCKED", "file"]),
     ("unwritable-sweep-report", ["sweep-report", "afile"],
      ["afile", "file"]),
+    ("foreign-simulate", ["simulate", "paper", "--out", "FOREIGN"],
+     ["--out", "FOREIGN", "not the output of an earlier"]),
 ]
 
 
@@ -107,6 +109,8 @@ def workdir(tmp_path, monkeypatch):
     (tmp_path / "bad.toml").write_text(_BAD_TOML)
     (tmp_path / "afile").write_text("not a folder\n")
     (tmp_path / "empty").mkdir()
+    (tmp_path / "FOREIGN").mkdir()
+    (tmp_path / "FOREIGN" / "notes.txt").write_text("the user's own\n")
     (tmp_path / "sweep.toml").write_text(
         'scenario = "paper"\n[grid]\n"defaults.tau" = [0.01, 0.02]\n')
     return tmp_path
@@ -126,8 +130,8 @@ def _names(names):
                          ids=[c[0] for c in CASES])
 def test_bad_input_exits_2_with_one_message(workdir, capsys, monkeypatch,
                                             argv, names):
-    if "BLOCKED" in " ".join(argv) or argv[0] == "sweep-report" and \
-            "afile" in argv:
+    if "BLOCKED" in " ".join(argv) or "FOREIGN" in argv or \
+            argv[0] == "sweep-report" and "afile" in argv:
         for target in _WORK[argv[0]]:       # nothing is computed first
             monkeypatch.setattr(target, _must_not_run(target))
     before = sorted(os.listdir(workdir))

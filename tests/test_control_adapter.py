@@ -1,10 +1,10 @@
 """python-control's internals that masndo relies on, on the installed
-python-control (`masndo/loop/control_adapter.py` lists them).
+python-control (`masndo/control_adapter.py` lists them).
 
 Each test checks one internal against an independent oracle (the public
 API: ``dynamics``, ``output``, ``input_output_response`` of a system with a
 known solution) and, when it fails, says which internal changed and that
-``masndo/loop/control_adapter.py`` is the module to update.
+``masndo/control_adapter.py`` is the module to update.
 """
 
 import gc
@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 import control as ct
 
-from masndo.loop import control_adapter as adapter
+from masndo import control_adapter as adapter
 
-ADAPTER = "masndo/loop/control_adapter.py"
+ADAPTER = "masndo/control_adapter.py"
 
 
 def _changed(internal, what):
@@ -205,6 +205,38 @@ def test_evaluated_by_restores_on_error_and_nests():
     assert "_rhs" not in vars(sysm)
 
 
+def test_a_block_that_evaluates_itself_is_called_by_python_control():
+    """`evaluates_itself` puts a subclass's own methods where python-control
+    looks for a block's right-hand side and output: the response of
+    x' = -2 x + u, y = 3 x with u = 1 from x(0) = 0 is the analytic
+    y = 1.5 (1 - exp(-2 t)), and every evaluation went through them."""
+    calls = {"update": 0, "output": 0}
+
+    @adapter.evaluates_itself("own_update", "own_output")
+    class Lag(ct.NonlinearIOSystem):
+        def own_update(self, t, x, u):
+            calls["update"] += 1
+            return -2.0 * x + u
+
+        def own_output(self, t, x, u):
+            calls["output"] += 1
+            return 3.0 * x
+
+    never = lambda t, x, u, params: pytest.fail("updfcn/outfcn called")
+    sys = Lag(never, never, inputs=["u"], outputs=["y"], states=["x"],
+              name="lag")
+    t = np.linspace(0.0, 2.0, 21)
+    resp = ct.input_output_response(
+        sys, t, np.ones_like(t), [0.0],
+        solve_ivp_kwargs=dict(rtol=1e-10, atol=1e-12))
+    if calls["update"] == 0 or calls["output"] == 0:
+        pytest.fail(_changed("NonlinearIOSystem._rhs/_out as the methods "
+                             "input_output_response calls",
+                             "a subclass's own methods were not called"))
+    np.testing.assert_allclose(resp.outputs, 1.5 * (1 - np.exp(-2 * t)),
+                               rtol=0, atol=1e-8)
+
+
 def test_facts_are_kept_off_the_block_and_released_with_it():
     blk = _block()
     adapter.facts(blk)["jacobian_method"] = "complex-step"
@@ -228,21 +260,21 @@ def test_facts_are_kept_off_the_block_and_released_with_it():
 
 def test_only_the_adapter_touches_the_internals():
     """No other module of masndo, blocks or fmu calls ``._rhs``, ``._out``
-    or ``_compute_static_io`` of a python-control system (fmu/block.py's
-    FMU block defines its own ``_rhs`` and ``_out``, python-control's
-    interface, and calls them on itself)."""
+    or ``_compute_static_io`` of a python-control system, nor defines
+    them (a block that evaluates itself says so through
+    `evaluates_itself`)."""
     from pathlib import Path
     root = Path(__file__).parents[1]
-    pattern = re.compile(r"\._rhs\b|\._out\b|_compute_static_io")
+    pattern = re.compile(r"\._rhs\b|\._out\b|_compute_static_io|"
+                         r"def _rhs\b|def _out\b")
     found = []
     for folder in ("masndo", "blocks", "fmu"):
         for path in sorted((root / folder).rglob("*.py")):
             rel = path.relative_to(root).as_posix()
-            if rel == "masndo/loop/control_adapter.py":
+            if rel == "masndo/control_adapter.py":
                 continue
             for k, line in enumerate(path.read_text().splitlines(), 1):
-                if pattern.search(line) and not (
-                        rel == "fmu/block.py" and "self._" in line):
+                if pattern.search(line):
                     found.append(f"{rel}:{k}: {line.strip()}")
     assert not found, ("python-control internals used outside " + ADAPTER +
                        ":\n" + "\n".join(found))

@@ -119,7 +119,7 @@ def test_complex_step_falls_back_when_a_block_casts_to_float(marked):
     np.testing.assert_allclose(J[0], np.diag(np.cos(x)), rtol=1e-8)
     if marked:                  # what was learnt is kept off the block
         from masndo.blocks.jacobian import jacobian_method
-        from masndo.loop.control_adapter import facts
+        from masndo.control_adapter import facts
         assert jacobian_method(sys) == "central-difference"
         assert facts(sys)["complex_step_checked"] is False
         assert not {"jacobian_method", "_complex_step_checked"} & set(

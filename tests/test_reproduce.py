@@ -60,7 +60,7 @@ def test_cli_refusal_exits_2(tmp_path):
 
 
 def test_a_previous_reproduction_is_replaced_atomically(tmp_path):
-    from masndo.io.outdir import OutputDirectory
+    from masndo.outputs import OutputDirectory
     from masndo.studies.reproduce import GENERATOR
     out = tmp_path / "out"
     out.mkdir()

@@ -19,7 +19,7 @@ import pytest
 import masndo
 from masndo.errors import ScenarioError, SettingsError, SimulationError
 from masndo.fmu import export_fmu
-from masndo.io.outdir import OutputDirectoryError
+from masndo.outputs import OutputDirectoryError
 from masndo.studies.sample_study import TRACKING_BAND, sample_study
 from masndo.loop.sampled import CoSimulationPlant
 from masndo.io.scenario import parse_scenario

@@ -81,8 +81,8 @@ def test_with_options_changes_only_protocol_and_ndo(paper_scenario):
 
 def test_unknown_key(paper_data):
     msg = refused(paper_data, lambda d: d["simulation"].update(horizn=5.0))
-    assert "`simulation.horizn` unknown key (known: atol, dt, horizon, " \
-        "method, rtol, t_after); found 5.0; did you mean `horizon`?" in msg
+    assert "`simulation.horizn` unknown key (known: atol, dt, horizon, max_state, " \
+        "max_steps, method, rtol, t_after); found 5.0; did you mean `horizon`?" in msg
 
 
 def test_wrong_type(paper_data):

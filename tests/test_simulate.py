@@ -160,9 +160,8 @@ def read_csv(path):
     return header, data
 
 
-@pytest.mark.slow
-def test_save_writes_timeseries_and_metrics(run_corrected_ndo, tmp_path):
-    r = run_corrected_ndo
+def test_save_writes_timeseries_and_metrics(short_run, tmp_path):
+    r = short_run
     out = r.save(tmp_path / "run")
     assert sorted(os.listdir(out)) == ["metrics.json", "timeseries.csv"]
     header, data = read_csv(os.path.join(out, "timeseries.csv"))
@@ -183,9 +182,8 @@ def test_save_writes_timeseries_and_metrics(run_corrected_ndo, tmp_path):
     assert metrics["t_after"] == 3.0
 
 
-@pytest.mark.slow
-def test_metrics_agree_with_numpy_from_the_csv(run_corrected_ndo, tmp_path):
-    r = run_corrected_ndo
+def test_metrics_agree_with_numpy_from_the_csv(short_run, tmp_path):
+    r = short_run
     out = r.save(tmp_path / "run")
     header, data = read_csv(os.path.join(out, "timeseries.csv"))
     with open(os.path.join(out, "metrics.json")) as f:

@@ -40,7 +40,7 @@ from scipy.integrate import solve_ivp
 from masndo.blocks.jacobian import block_jacobian
 from masndo.errors import (DimensionError, SettingsError, SimulationError,
                            UnknownNameError)
-from masndo.loop import control_adapter as _ct
+from masndo import control_adapter as _ct
 
 __all__ = ["linearize_along", "linearize_at", "Linearization",
            "loop_jacobian"]

@@ -66,6 +66,10 @@ _DEFAULTS = _AGENT - {"name", "x0"}
 _GRAPH = {"adjacency", "pinning", "names"}
 _SIMULATION = {"horizon": 20.0, "dt": 0.01, "method": "RK45", "rtol": 1e-6,
                "atol": 1e-8, "t_after": 3.0}
+#: [simulation] keys kept only where the file sets them (the defaults are
+#: `masndo.loop.simulate.SIMULATION_DEFAULTS`): the blow-up threshold and
+#: the watchdog's step budget.
+_SIMULATION_OPTIONAL = ("max_state", "max_steps")
 _SAMPLING = {"step", "substeps"}
 _FMU = {"path", "interface", "start_values"}
 _TERM = {"amplitude", "frequency", "phase", "basis"}
@@ -345,8 +349,9 @@ def _simulation(p, data):
     sim = dict(_SIMULATION)
     bad = set()
     for k, v in p.table(data, "simulation").items():
-        if k not in _SIMULATION:
-            p.unknown(f"simulation.{k}", k, _SIMULATION, v)
+        if k not in _SIMULATION and k not in _SIMULATION_OPTIONAL:
+            p.unknown(f"simulation.{k}", k,
+                      [*_SIMULATION, *_SIMULATION_OPTIONAL], v)
         elif k == "method":
             if v not in SOLVER_METHODS:
                 p.choice("simulation.method", v, SOLVER_METHODS)

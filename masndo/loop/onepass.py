@@ -23,7 +23,7 @@ import numpy as np
 
 from masndo.blocks.feedthrough import evaluation_order
 from masndo.errors import MasndoError
-from masndo.loop import control_adapter as _ct
+from masndo import control_adapter as _ct
 
 __all__ = ["OnePass", "one_pass_or_none", "AlgebraicLoopError"]
 
@@ -85,7 +85,7 @@ class OnePass:
 
     def signals(self, t, x, u):
         """``(ulist, ylist)`` as python-control's own sweeps
-        (`masndo.loop.control_adapter.static_io`):
+        (`masndo.control_adapter.static_io`):
         every block's inputs, and its outputs followed by its inputs."""
         ninp = self.system.connect_map.shape[0]
         ulist = np.zeros(ninp)

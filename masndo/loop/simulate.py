@@ -58,7 +58,7 @@ from masndo.blocks.discretize import samples_per
 from masndo.blocks.signals import closed_loop_label, dotted, undotted
 from masndo.errors import (DimensionError, SettingsError, SimulationError,
                            UnknownNameError)
-from masndo.loop import control_adapter as _ct
+from masndo import control_adapter as _ct
 from masndo.loop.metrics import compute_metrics
 from masndo.progress import Progress
 
@@ -212,7 +212,8 @@ def pace_error(what, t, mean_step, budget_step, max_steps):
         f"{budget_step:.3g} s a budget of max_steps = {max_steps:g} allows "
         f"(the loop is blowing up, or too stiff for an explicit method); "
         f"check the gains C and the filter constants tau, try a stiff "
-        f"method (method='Radau' or 'LSODA'), or raise max_steps",
+        f"method (method='Radau' or 'LSODA'), or raise max_steps "
+        f"(`simulation.max_steps` in a scenario file)",
         time=float(t))
 
 
@@ -315,7 +316,7 @@ def _evaluated_in_one_pass(loop):
     interpolation, solver call and output times), with the loop's
     right-hand side and outputs evaluated by `masndo.loop.onepass.OnePass`
     (the same values as the interconnect's own sweeps, from one visit per
-    block), through `masndo.loop.control_adapter.evaluated_by`.  The
+    block), through `masndo.control_adapter.evaluated_by`.  The
     system is restored afterwards."""
     fast = _one_pass(loop)
     if fast is None:
@@ -570,18 +571,18 @@ class SimulationResult:
 
         Raises
         ------
-        masndo.io.outdir.OutputDirectoryError
+        masndo.outputs.OutputDirectoryError
             If ``path`` is a file, a non-empty directory that `save` did not
             write, or in a folder that cannot be written; nothing is written.
 
         Notes
         -----
         Everything is written to a temporary directory beside ``path`` and
-        renamed into place at the end (`masndo.io.outdir.OutputDirectory`),
+        renamed into place at the end (`masndo.outputs.OutputDirectory`),
         so a failure leaves nothing half-written and an earlier output as
         it was.
         """
-        from masndo.io.outdir import OutputDirectory
+        from masndo.outputs import OutputDirectory
         target = OutputDirectory(path, self.SAVE_GENERATOR, "metrics.json")
         with target.writing() as tmp:
             header = ["t"] + [dotted(lab) for lab in self.labels]

@@ -53,7 +53,7 @@ def _case_paper(kind, horizon):
         res = fused.simulate(**settings)
         n = res.settings["rhs_evaluations"]
     else:
-        from masndo.loop import control_adapter
+        from masndo import control_adapter
         calls = [0]
         with sc.network.closed_loop() as loop:
             fast = sim_module._one_pass(loop)

@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from masndo.errors import UnknownNameError
-from masndo.io.outdir import OutputDirectory, OutputDirectoryError
+from masndo.outputs import OutputDirectory, OutputDirectoryError
 from masndo.progress import Progress
 from masndo.studies.parallel import Cluster, Job, check_workers
 

@@ -24,7 +24,7 @@ the native plant for every agent whose plant is a Co-Simulation FMU (which
 has no continuous form).  Runs go to the worker processes of an embedded
 Dask cluster (`masndo.studies.parallel.Cluster`), longest (smallest h)
 first; the output directory is written whole at the end or not at all
-(`masndo.io.outdir`).
+(`masndo.outputs`).
 """
 
 import csv
@@ -37,7 +37,7 @@ import time
 from masndo.blocks.discretize import _check_step, samples_per
 from masndo.errors import MasndoError, ScenarioError, SettingsError
 from masndo.loop.metrics import METRIC_KEYS, SETTLING_BAND
-from masndo.io.outdir import OutputDirectory
+from masndo.outputs import OutputDirectory
 from masndo.progress import Progress, say
 from masndo.studies.parallel import Cluster, Job, check_workers
 

@@ -28,7 +28,7 @@ import sympy as sp
 from sympy.printing.pycode import pycode
 
 from masndo.fast.compiled import kernels
-from masndo.io.outdir import atomic_file, check_writable
+from masndo.outputs import atomic_file, check_writable
 
 __all__ = ["level_source", "module_source", "load_module", "cache_dir"]
 
@@ -157,7 +157,9 @@ def _specialise(template, k, param="level", name=None, parallel=False):
 
 def integrator_source(rhs="rhs"):
     """`dopri.dopri5` compiled as ``integrate(args, y0, t_eval, t_end,
-    rtol, atol, max_state)`` for the module's function `rhs`."""
+    rtol, atol, max_state, window, min_span, ulps)`` for the module's
+    function `rhs` (the last three are the watchdog's,
+    `masndo.loop.simulate.watchdog_limits`)."""
     from masndo.fast.compiled import dopri
     src = _specialise(dopri.dopri5, None, param="rhs", name="integrate")
     return src.replace(" rhs(", f" {rhs}(")

@@ -80,7 +80,7 @@ def summarise(rows, metric="tracking_error_max_after"):
 
 def write_report(out, metric="tracking_error_max_after", best=10):
     """Write ``out/report/``; returns its path."""
-    from masndo.io.outdir import OutputDirectory
+    from masndo.outputs import OutputDirectory
     if metric not in METRIC_KEYS:
         raise SweepError(f"--metric {metric!r}: not a metric; use one of "
                          f"{list(METRIC_KEYS)}")

@@ -19,7 +19,7 @@ import json
 import math
 from pathlib import Path
 
-from masndo.io.outdir import atomic_file, check_writable
+from masndo.outputs import atomic_file, check_writable
 from masndo.loop.metrics import METRIC_KEYS
 from masndo.studies.sweeps.spec import SweepError
 

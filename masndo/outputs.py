@@ -253,6 +253,8 @@ class OutputDirectory:
         the ``generator`` key of `marker`.
     marker : str
         The JSON file (in the folder) that carries `generator`.
+    what : str
+        How messages name the folder (``"--out"`` on the command line).
 
     Raises
     ------
@@ -268,9 +270,9 @@ class OutputDirectory:
     ...     write_everything_into(tmp)
     """
 
-    def __init__(self, out_dir, generator, marker):
+    def __init__(self, out_dir, generator, marker, what="`out_dir`"):
         self.path = os.path.abspath(os.fspath(out_dir))
-        self.generator, self.marker = generator, marker
+        self.generator, self.marker, self.what = generator, marker, what
         self.check()
 
     def is_ours(self, path=None):
@@ -289,19 +291,19 @@ class OutputDirectory:
         out = self.path
         if os.path.lexists(out) and not os.path.isdir(out):
             raise OutputDirectoryError(
-                f"`out_dir` {out!r} exists and is not a directory; give a "
+                f"{self.what} {out!r} exists and is not a directory; give a "
                 f"new directory path")
         if os.path.isdir(out) and os.listdir(out) and not self.is_ours():
             raise OutputDirectoryError(
-                f"`out_dir` {out!r} exists, is not empty and is not the "
+                f"{self.what} {out!r} exists, is not empty and is not the "
                 f"output of an earlier `{self.generator}` (no "
                 f"{self.marker} naming it); refusing to replace it.  Give a "
                 f"new directory or remove it first")
         # the temporary folder is created beside it and renamed over it
         if os.path.isdir(out):
-            _try_folder(os.path.dirname(out), out, "`out_dir`")
+            _try_folder(os.path.dirname(out), out, self.what)
         else:
-            check_writable(out, what="`out_dir`")
+            check_writable(out, what=self.what)
 
     def partial(self):
         """A new temporary folder beside the output folder (with the mode

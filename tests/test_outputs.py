@@ -1,4 +1,4 @@
-"""Writing outputs (masndo.io.outdir): one helper for a file, one for a
+"""Writing outputs (masndo.outputs): one helper for a file, one for a
 folder, both whole or not at all, with the umask's modes; the umask read
 without changing it; unwritable outputs refused before any computation;
 and the writers that use them (SimulationResult.save, a sweep's results.csv,
@@ -14,8 +14,8 @@ import pytest
 
 import masndo
 from masndo.errors import MasndoError
-from masndo.io import outdir
-from masndo.io.outdir import (OutputDirectory, OutputDirectoryError,
+from masndo import outputs
+from masndo.outputs import (OutputDirectory, OutputDirectoryError,
                               OutputNotWritableError, atomic_file,
                               check_writable)
 
@@ -51,15 +51,15 @@ def test_umask_is_read_as_os_umask_gives_it_and_left_unchanged(mask,
     with the_umask(mask):
         calls = []
         real = os.umask
-        monkeypatch.setattr(outdir.os, "umask",
+        monkeypatch.setattr(outputs.os, "umask",
                             lambda m: calls.append(m) or real(m))
-        got = outdir.umask()
+        got = outputs.umask()
         monkeypatch.undo()
         assert got == mask
         assert current_umask() == mask              # unchanged
         assert calls == []                          # never set (Linux)
-        assert outdir.file_mode() == 0o666 & ~mask
-        assert outdir.dir_mode() == 0o777 & ~mask
+        assert outputs.file_mode() == 0o666 & ~mask
+        assert outputs.dir_mode() == 0o777 & ~mask
 
 
 def test_umask_falls_back_to_set_and_restore_without_proc(monkeypatch):
@@ -72,7 +72,7 @@ def test_umask_falls_back_to_set_and_restore_without_proc(monkeypatch):
 
     with the_umask(MASK):
         monkeypatch.setattr(builtins, "open", no_proc)
-        got = outdir.umask()
+        got = outputs.umask()
         monkeypatch.undo()
         assert got == MASK
         assert current_umask() == MASK              # put back
@@ -146,7 +146,7 @@ def test_first_writer_wins_falls_back_to_replace_without_hard_links(
         tmp_path, monkeypatch):
     def no_link(src, dst):
         raise PermissionError(1, "Operation not permitted")
-    monkeypatch.setattr(outdir.os, "link", no_link)
+    monkeypatch.setattr(outputs.os, "link", no_link)
     target = tmp_path / "kernel.py"
     with atomic_file(target, keep_existing=True) as fh:
         fh.write("text")
@@ -248,7 +248,7 @@ def test_a_failed_rename_puts_the_earlier_output_back(tmp_path, monkeypatch):
             raise OSError(28, "No space left on device")
         return real(src, dst)
 
-    monkeypatch.setattr(outdir.os, "rename", fail_on_partial)
+    monkeypatch.setattr(outputs.os, "rename", fail_on_partial)
     with pytest.raises(OSError, match="No space left"):
         with OutputDirectory(out, GEN, "marker.json").writing() as tmp:
             _write_output(tmp, "two")
@@ -291,7 +291,7 @@ def test_a_folder_where_nothing_can_be_created_is_refused(tmp_path,
     simulated; the message carries the system's reason."""
     def refuse(*args, **kwargs):
         raise PermissionError(13, "Permission denied")
-    monkeypatch.setattr(outdir.tempfile, "mkstemp", refuse)
+    monkeypatch.setattr(outputs.tempfile, "mkstemp", refuse)
     path = tmp_path / "sub" / "out"
     with pytest.raises(OutputNotWritableError) as info:
         check_writable(path)
@@ -454,7 +454,7 @@ def test_export_fmu_refuses_an_unwritable_path_before_compiling(
     def refuse(*args, **kwargs):
         raise OSError(30, "Read-only file system")
     monkeypatch.setattr(export_module, "_compile", no_compiling)
-    monkeypatch.setattr(outdir.tempfile, "mkstemp", refuse)
+    monkeypatch.setattr(outputs.tempfile, "mkstemp", refuse)
     path = tmp_path / "paper.fmu"
     with pytest.raises(FMUError) as info:
         export_fmu("paper", path)

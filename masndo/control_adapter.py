@@ -12,6 +12,10 @@ changed):
     conversion to float (so a complex step reaches the block's own code)
     and no parameter update, unlike the public ``dynamics`` and ``output``.
     Used by `update` and `output`.
+A subclass of ``NonlinearIOSystem`` that defines ``_rhs`` and ``_out``
+    python-control calls them for every evaluation, so a block that keeps
+    its own cache (the FMU plant) puts its methods there, through
+    `evaluates_itself`, and skips the parameter handling of ``updfcn``.
 ``InterconnectedSystem._compute_static_io(t, x, u)``
     ``(ulist, ylist)``: every block's inputs, and its outputs followed by
     its inputs, from python-control's own Jacobi sweeps.  Used by
@@ -37,6 +41,7 @@ import contextlib
 import weakref
 
 __all__ = ["TESTED", "update", "output", "static_io", "evaluated_by",
+           "evaluates_itself",
            "class_functions", "facts", "fact", "INTERCONNECT_ATTRIBUTES"]
 
 #: The python-control versions masndo is tested with (``pyproject.toml``).
@@ -65,6 +70,18 @@ def static_io(system, t, x, u):
     """``(ulist, ylist)`` of an interconnected `system` at ``(t, x, u)`` by
     python-control's own sweeps (``system._compute_static_io``)."""
     return system._compute_static_io(t, x, u)
+
+
+def evaluates_itself(update, output):
+    """A class decorator for a `control.NonlinearIOSystem` subclass whose
+    methods named `update` and `output` (``f(self, t, x, u) -> array``)
+    are what python-control calls for its right-hand side (or next state)
+    and its output, in place of ``updfcn``/``outfcn`` with parameters."""
+    def decorate(cls):
+        cls._rhs = getattr(cls, update)
+        cls._out = getattr(cls, output)
+        return cls
+    return decorate
 
 
 def class_functions(sys):
