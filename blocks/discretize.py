@@ -165,20 +165,50 @@ def rk4_step(f, t, x, u, params, dt, substeps=1):
     return x
 
 
-def _check_step(h, substeps):
+#: The most samples (``horizon / h + 1``) a sampled run may take: the
+#: loop's outputs and states are kept at each, so more would not fit in
+#: memory.
+MAX_SAMPLES = 10**7
+
+
+def _check_step(h, substeps, horizon=None, names=None):
+    """``(h, substeps)`` checked: h a finite number > 0, substeps an
+    integer >= 1 and, with `horizon`, at most `MAX_SAMPLES` samples over
+    it (`ResourceError` beyond).  `names` maps ``h``, ``substeps`` and
+    ``horizon`` to what the messages call them (a command-line option such
+    as ``--substeps``; the Python names by default)."""
+    from masndo.errors import ResourceError
+    names = {"h": "h", "substeps": "substeps", "horizon": "horizon",
+             **(names or {})}
+
+    def example(name, value):
+        return f"{name} {value}" if name.startswith("-") else \
+            f"{name}={value}"
+
     given = h
     try:
         h = float(h)
     except (TypeError, ValueError):
         h = np.nan
-    if not (np.isfinite(h) and h > 0):
-        raise SettingsError(f"the sample step `h` must be a finite number "
-                            f"> 0 (seconds), got {given!r}; e.g. h=0.001")
+    if isinstance(given, (bool, np.bool_)) or not (np.isfinite(h) and h > 0):
+        raise SettingsError(f"`{names['h']}` must be a finite number > 0 "
+                            f"(the sample step in seconds); found "
+                            f"{given!r}; e.g. {example(names['h'], 0.001)}")
     if isinstance(substeps, bool) or not isinstance(
             substeps, (int, np.integer)) or substeps < 1:
-        raise SettingsError(f"`substeps` must be an integer >= 1 (RK4 "
-                            f"steps per sample step), got {substeps!r}; "
-                            f"e.g. substeps=1")
+        raise SettingsError(f"`{names['substeps']}` must be an integer >= 1 "
+                            f"(RK4 steps per sample step); found "
+                            f"{substeps!r}; e.g. "
+                            f"{example(names['substeps'], 1)}")
+    if horizon is not None and np.isfinite(horizon) and horizon > 0 and \
+            horizon / h + 1 > MAX_SAMPLES:
+        raise ResourceError(
+            f"`{names['h']}` = {h:g} s over `{names['horizon']}` = "
+            f"{horizon:g} s is {horizon / h + 1:.3g} samples, more than "
+            f"MAX_SAMPLES = {MAX_SAMPLES:g} (the loop's outputs and states "
+            f"are kept at each sample, which would not fit in memory); give "
+            f"a step of at least {horizon / (MAX_SAMPLES - 1):.3g} s or a "
+            f"shorter {names['horizon']}")
     return h, int(substeps)
 
 

@@ -309,11 +309,7 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
         its own.  Naming as `InputOutputSystem.copy`.
         """
         self._check_open("copy")
-        if name is None and use_prefix_suffix:
-            name = self._name_or_default(self.name,
-                                         prefix_suffix_name="duplicate")
-        elif name is None:
-            name = self._name_or_default(None)
+        name = control_adapter.copy_name(self, name, use_prefix_suffix)
         new = FMUPlant(self.path, name, **self._options)
         new._x0[:] = self._x0
         return new

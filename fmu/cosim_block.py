@@ -81,6 +81,7 @@ from fmpy.fmi2 import (
     fmi2Fatal, fmi2True, fmi2False)
 from fmpy.model_description import read_model_description
 
+from masndo import control_adapter
 from masndo.errors import FMUError, FMICallError
 from masndo.fmu.archive import check_fmu, extract_fmu
 from masndo.fmu._support import (
@@ -301,11 +302,7 @@ class FMUSlave(FMUBlockLifecycle, ct.NonlinearIOSystem):
         instance and folder), closed on its own.  Naming as
         `InputOutputSystem.copy`."""
         self._check_open("copy")
-        if name is None and use_prefix_suffix:
-            name = self._name_or_default(self.name,
-                                         prefix_suffix_name="duplicate")
-        elif name is None:
-            name = self._name_or_default(None)
+        name = control_adapter.copy_name(self, name, use_prefix_suffix)
         return FMUSlave(self.path, self._h, name, **self._options)
 
     def __repr__(self):

@@ -72,7 +72,7 @@ _FIXED_ZIP_TIME = (2000, 1, 1, 0, 0, 0)      # reproducible archives
 
 
 def export_fmu(model, path, params=None, cs_step=DEFAULT_CS_STEP, *,
-               cc=None):
+               cc=None, options=None):
     """Export `model` as an FMI 2.0 FMU (Model Exchange and Co-Simulation).
 
     Parameters
@@ -90,6 +90,11 @@ def export_fmu(model, path, params=None, cs_step=DEFAULT_CS_STEP, *,
         Default of the Co-Simulation RK4 sub-step parameter ``cs_step`` (s).
     cc : str, optional
         The C compiler (default: ``$CC``, else ``gcc``).
+    options : dict, optional
+        What the messages call ``model``, ``path``, ``params`` and
+        ``cs_step``, and how their examples are written: the command
+        line passes its options (``{"path": "--out", "cs_step":
+        "--cs-step", ...}``); the Python names by default.
 
     Returns
     -------
@@ -102,21 +107,24 @@ def export_fmu(model, path, params=None, cs_step=DEFAULT_CS_STEP, *,
         Unknown model, bad parameters or ``cs_step``, a bad ``path``, no
         compiler, or a compiler that fails (its stderr is in the message).
     """
-    spec = _Spec(model, params, cs_step)
+    names = _names(options)
+    spec = _Spec(model, params, cs_step, names)
     path = os.path.abspath(os.fspath(path))
     if not path.lower().endswith(".fmu"):
-        raise FMUError(f"`path` {path!r} must end in .fmu (FMI requires the"
-                       f" extension); e.g. export_fmu({spec.model.name!r}, "
-                       f"'{spec.model.name}.fmu')")
+        example = f"{names['path']} {spec.model.name}.fmu" if \
+            names["cli"] else (f"export_fmu({spec.model.name!r}, "
+                               f"'{spec.model.name}.fmu')")
+        raise FMUError(f"`{names['path']}` {path!r} must end in .fmu (FMI "
+                       f"requires the extension); e.g. {example}")
     parent = os.path.dirname(path)
     if not os.path.isdir(parent):
-        raise FMUError(f"the directory {parent!r} of `path` does not exist; "
-                       f"create it first")
+        raise FMUError(f"the directory {parent!r} of `{names['path']}` does "
+                       f"not exist; create it first")
     if os.path.isdir(path):
-        raise FMUError(f"`path` {path!r} is a directory; give a file name "
-                       f"ending in .fmu")
+        raise FMUError(f"`{names['path']}` {path!r} is a directory; give a "
+                       f"file name ending in .fmu")
     try:                                 # before compiling anything
-        check_writable(path, what="`path`")
+        check_writable(path, what=f"`{names['path']}`")
     except OutputDirectoryError as exc:
         raise FMUError(str(exc)) from None
     platform, ext = _platform()
@@ -187,18 +195,22 @@ def fmu_variables(model):
 class _Spec:
     """Everything about one export but the binary: sources, GUID, XML."""
 
-    def __init__(self, model, params, cs_step):
-        self.model = model = _resolve_model(model)
+    def __init__(self, model, params, cs_step, names=None):
+        names = names or _names(None)
+        self.model = model = _resolve_model(model, names)
         try:
             self.values = model.parameter_values(params)
         except ModelError as exc:
             raise FMUError(str(exc)) from None
         except (TypeError, ValueError) as exc:
             example = dict(list(model.parameters.items())[:1])
-            raise FMUError(f"model {model.name!r}: every value in `params` "
-                           f"must be a number ({exc}); e.g. params="
-                           f"{example!r}") from None
-        self.cs_step = _check_cs_step(cs_step)
+            example = " ".join(f"{names['params']} {k}={v:g}"
+                               for k, v in example.items()) \
+                if names["cli"] else f"params={example!r}"
+            raise FMUError(f"model {model.name!r}: every value in "
+                           f"`{names['params']}` must be a number ({exc}); "
+                           f"e.g. {example}") from None
+        self.cs_step = _check_cs_step(cs_step, names)
         if "cs_step" in model.parameters:
             raise FMUError(f"model {model.name!r} has a parameter named "
                            f"'cs_step', which the FMU reserves for the "
@@ -216,7 +228,17 @@ class _Spec:
         self.xml = _model_description(self)
 
 
-def _resolve_model(model):
+def _names(options):
+    """What the messages call the arguments of `export_fmu`; ``cli`` is
+    True when they are command-line options (examples as options)."""
+    names = {"model": "model", "path": "path", "params": "params",
+             "cs_step": "cs_step", **(options or {})}
+    names["cli"] = bool(options)
+    return names
+
+
+def _resolve_model(model, names=None):
+    names = names or _names(None)
     from masndo.models import StrictFeedbackModel, get_model
     if isinstance(model, type) and issubclass(model, StrictFeedbackModel):
         model = model()
@@ -227,22 +249,29 @@ def _resolve_model(model):
             return get_model(model)
         except ModelError as exc:
             raise FMUError(str(exc)) from None
-    raise FMUError(f"`model` must be a StrictFeedbackModel or the name of a "
-                   f"shipped model, got {model!r}; e.g. export_fmu('paper', "
-                   f"'paper.fmu')")
+    example = "paper" if names["cli"] else \
+        "export_fmu('paper', 'paper.fmu')"
+    raise FMUError(f"`{names['model']}` must be a StrictFeedbackModel or the "
+                   f"name of a shipped model (masndo models); found "
+                   f"{model!r}; e.g. {example}")
 
 
-def _check_cs_step(cs_step):
+def _check_cs_step(cs_step, names=None):
+    names = names or _names(None)
+    name = names["cs_step"]
+    example = f"{name} {DEFAULT_CS_STEP}" if names["cli"] else \
+        f"{name}={DEFAULT_CS_STEP}"
     try:
         h = float(cs_step)
     except (TypeError, ValueError):
-        raise FMUError(f"`cs_step` must be a number (the Co-Simulation RK4 "
-                       f"sub-step in seconds), got {cs_step!r}; e.g. "
-                       f"cs_step={DEFAULT_CS_STEP}") from None
-    if not (np.isfinite(h) and h > 0):
-        raise FMUError(f"`cs_step` must be finite and > 0 (the Co-Simulation"
-                       f" RK4 sub-step in seconds), got {cs_step!r}; e.g. "
-                       f"cs_step={DEFAULT_CS_STEP}")
+        raise FMUError(f"`{name}` must be a number (the Co-Simulation RK4 "
+                       f"sub-step in seconds); found {cs_step!r}; e.g. "
+                       f"{example}") from None
+    if isinstance(cs_step, (bool, np.bool_)) or not (np.isfinite(h) and
+                                                      h > 0):
+        raise FMUError(f"`{name}` must be finite and > 0 (the Co-Simulation"
+                       f" RK4 sub-step in seconds); found {cs_step!r}; e.g. "
+                       f"{example}")
     return h
 
 

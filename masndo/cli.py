@@ -87,7 +87,8 @@ def build_parser():
                     "PNG figures after the paper's Figs. 2-7, each run's "
                     "timeseries.csv and metrics.json, report.json and "
                     "report.md (the paper's claims, measured, with "
-                    "verdicts).  Takes about 1-2 minutes on 2 cores.")
+                    "verdicts).  The runs go to an embedded Dask cluster "
+                    "of --workers processes.")
     p.add_argument("--out", default="reproduction", metavar="DIR",
                    help="output directory (default: ./reproduction); it "
                         "must not exist, be empty, or hold an earlier "
@@ -425,11 +426,24 @@ def _argument_of(path, args):
 
 
 def _check_workers(workers):
-    """Refuse ``--workers`` below 1 (None: the command's default)."""
+    """Refuse ``--workers`` below 1 (None: the command's default), by the
+    one check of `masndo.studies.parallel.check_workers`."""
+    if workers is not None:
+        from masndo.studies.parallel import check_workers
+        check_workers(workers, "--workers")
+
+
+def _check_number(value, option, what, example, positive=False):
+    """Refuse an option that is not a finite number (> 0 with
+    `positive`), with the one number check (`masndo.problems`) and the
+    option's name."""
     from masndo.errors import SettingsError
-    if workers is not None and workers < 1:
-        raise SettingsError(f"--workers {workers}: give at least 1 worker "
-                            f"process, e.g. --workers 2")
+    from masndo.problems import Problems
+    p = Problems(option, SettingsError)
+    p.number(option, value, positive=positive,
+             fix=f"{what}, e.g. {example}")
+    if len(p):
+        raise SettingsError(p.items)
 
 
 def _check_out(path, what="--out"):
@@ -490,6 +504,7 @@ def _cmd_simulate(args):
 def _cmd_check(args):
     from masndo.analysis.design import check_design
     from masndo.io.scenario import load_scenario
+    _check_number(args.k, "--k", "the k_i of Eq. (11)", "--k 2")
     sc = load_scenario(args.scenario)
     rep = check_design(sc.network, k=args.k)
     if args.json:
@@ -562,7 +577,9 @@ def _cmd_export_fmu(args):
     _check_out(args.out)
     from masndo.fmu.export import export_fmu
     cs_step = DEFAULT_CS_STEP if args.cs_step is None else args.cs_step
-    path = export_fmu(args.model, args.out, params=params, cs_step=cs_step)
+    path = export_fmu(args.model, args.out, params=params, cs_step=cs_step,
+                      options={"model": "MODEL", "path": "--out",
+                               "cs_step": "--cs-step", "params": "--param"})
     print(f"wrote {path} (model {args.model!r}, FMI 2.0 Model Exchange and "
           f"Co-Simulation, cs_step {cs_step:g} s)")
     return 0
@@ -618,6 +635,16 @@ def _cmd_sample_study(args):
     from masndo.io.scenario import load_scenario
     from masndo.studies.sample_study import sample_study
     sc = load_scenario(args.scenario)
+    from masndo.blocks.discretize import _check_step
+    from masndo.problems import is_number
+    horizon = sc.simulation["horizon"] if args.horizon is None else \
+        args.horizon
+    _check_step(min(steps), (sc.sampling or {}).get("substeps", 1)
+                if args.substeps is None else args.substeps,
+                horizon=horizon if is_number(horizon) else None,
+                names={"h": "--steps", "substeps": "--substeps",
+                       "horizon": "--horizon" if args.horizon is not None
+                       else "simulation.horizon"})
     plants = {}
     start = _key_values(args.start, "--start", "cs_step=0.0005")
     if args.fmu is None:
@@ -780,7 +807,8 @@ def _cmd_sweep(args):
                       connect_timeout=args.connect_timeout)
     rows = store.rows.values()
     failed = sum(r["status"] != "done" for r in rows)
-    print(f"{len(store.rows)} runs recorded ({failed} failed) in "
+    n = len(store.rows)
+    print(f"{n} run{'' if n == 1 else 's'} recorded ({failed} failed) in "
           f"{store.out / 'results.csv'}")
     return 0
 

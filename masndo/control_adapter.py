@@ -16,6 +16,10 @@ A subclass of ``NonlinearIOSystem`` that defines ``_rhs`` and ``_out``
     python-control calls them for every evaluation, so a block that keeps
     its own cache (the FMU plant) puts its methods there, through
     `evaluates_itself`, and skips the parameter handling of ``updfcn``.
+``InputOutputSystem._name_or_default(name, prefix_suffix_name=None)``
+    The name python-control gives a copy (``<name>$copy``, or a new
+    ``sys[k]``), used by the FMU blocks' ``copy`` so that their copies are
+    named as python-control's are.  Used by `copy_name`.
 ``InterconnectedSystem._compute_static_io(t, x, u)``
     ``(ulist, ylist)``: every block's inputs, and its outputs followed by
     its inputs, from python-control's own Jacobi sweeps.  Used by
@@ -41,7 +45,7 @@ import contextlib
 import weakref
 
 __all__ = ["TESTED", "update", "output", "static_io", "evaluated_by",
-           "evaluates_itself",
+           "evaluates_itself", "copy_name",
            "class_functions", "facts", "fact", "INTERCONNECT_ATTRIBUTES"]
 
 #: The python-control versions masndo is tested with (``pyproject.toml``).
@@ -82,6 +86,17 @@ def evaluates_itself(update, output):
         cls._out = getattr(cls, output)
         return cls
     return decorate
+
+
+def copy_name(sys, name=None, use_prefix_suffix=True):
+    """The name `control.InputOutputSystem.copy` would give a copy of
+    `sys`: `name` if given, else ``sys.name`` with python-control's copy
+    prefix and suffix (`use_prefix_suffix`), else a new generic name."""
+    if name is not None:
+        return name
+    if use_prefix_suffix:
+        return sys._name_or_default(sys.name, prefix_suffix_name="duplicate")
+    return sys._name_or_default(None)
 
 
 def class_functions(sys):

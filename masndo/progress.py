@@ -1,7 +1,8 @@
 """Progress on stderr: the one reporter every long-running call uses.
 
 `Progress` is a bar drawn by tqdm (on stderr, redrawn at most ten times a
-second, left on screen when it closes); disabled, it draws and prints
+second on a terminal and every `LOG_INTERVAL` seconds in a log, left on
+screen when it closes); disabled, it draws and prints
 nothing and costs a method call per update.  `say` prints one line, above
 any bar that is being drawn.
 
@@ -21,8 +22,11 @@ from tqdm import tqdm
 
 __all__ = ["Progress", "say"]
 
-#: Smallest interval between two redraws of a bar, s.
+#: Smallest interval between two redraws of a bar on a terminal, s.
 MIN_INTERVAL = 0.1
+#: The same where stderr is not a terminal (a log file, CI): each redraw
+#: there is a new line of text, so fewer.
+LOG_INTERVAL = 10.0
 
 
 class Progress:
@@ -50,9 +54,11 @@ class Progress:
             if unit == "s":         # simulated time, not a count
                 fmt = ("{desc}: t = {n:.3f} / {total:g} s |{bar}| "
                        "{percentage:3.0f} % [{elapsed}]{postfix}")
+            tty = getattr(sys.stderr, "isatty", lambda: False)()
             self._bar = tqdm(total=total, desc=desc, unit=unit,
                              initial=initial, file=sys.stderr,
-                             mininterval=MIN_INTERVAL, bar_format=fmt,
+                             mininterval=MIN_INTERVAL if tty
+                             else LOG_INTERVAL, bar_format=fmt,
                              dynamic_ncols=True, leave=True)
 
     def update_to(self, n):

@@ -233,3 +233,32 @@ def test_fused_paper_runs_are_unchanged_by_the_watchdog(
     assert np.array_equal(on.response.outputs, off.response.outputs)
     assert on.settings["rhs_evaluations"] == off.settings["rhs_evaluations"]
     assert on.settings["steps"] == off.settings["steps"] > 0
+
+
+@pytest.mark.parametrize("method", ["RK45", "DOP853", "Radau", "BDF",
+                                    "LSODA"])
+def test_the_advice_fits_the_method_in_use(method):
+    """A run that already uses a stiff method is not told to use one; an
+    explicit one is told how, in Python and in a scenario file."""
+    from masndo.loop.simulate import (STIFF_METHODS, collapse_error,
+                                      pace_error)
+    for err in (pace_error("the loop", 1.0, 1e-9, 1e-4, 1e5, method),
+                collapse_error("the loop", 1.0, 1e-15, method)):
+        text = str(err)
+        if method in STIFF_METHODS:
+            assert f"already a stiff one ({method})" in text
+            assert "method='Radau'" not in text
+        else:
+            assert "method='Radau'" in text and \
+                '`method = "Radau"` under [simulation]' in text
+
+
+def test_a_sampled_grid_too_large_is_refused_before_it_is_allocated():
+    """A sampled loop built in Python at h = 1e-9 s over 20 s (2e10
+    samples) is refused with a ResourceError naming the samples, before
+    any sample grid is allocated (it would need 160 GB per row)."""
+    from masndo.errors import ResourceError
+    sc = masndo.load_scenario("paper")
+    with sc.network.sampled_loop(1e-9) as loop:
+        with pytest.raises(ResourceError, match="samples"):
+            masndo.simulate(loop, horizon=20.0, dt=0.01)

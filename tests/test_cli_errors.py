@@ -64,7 +64,7 @@ CASES = [
      ["--times '0:1e6:1e-3'", "1000000001 times", "at most 100000"]),
     ("times-not-finite", ["linearize", "paper", "--times", "0,inf",
                           "--out", "out"], ["--times '0,inf'", "finite"]),
-    ("k-infinite", ["check", "paper", "--k", "inf"], ["`k`", "finite"]),
+    ("k-infinite", ["check", "paper", "--k", "inf"], ["`--k`", "finite"]),
     ("sizes", ["bench", "--sizes", "2,10"], ["--sizes '2,10'", "3 agents"]),
     ("missing-sweep-file", ["sweep", "nope.toml", "--out", "out"],
      ["nope.toml"]),
@@ -72,12 +72,12 @@ CASES = [
                                "--workers", "2", "--scheduler", "tcp://a:1"],
      ["--workers", "--scheduler"]),
     ("workers-reproduce", ["reproduce", "--workers", "0", "--out", "out"],
-     ["--workers 0", "at least 1"]),
+     ["--workers 0", "must be an integer >= 1", "e.g. --workers 2"]),
     ("workers-sample-study", ["sample-study", "paper", "--steps", "0.01",
                               "--workers", "0", "--out", "out"],
-     ["--workers 0", "at least 1"]),
+     ["--workers 0", "must be an integer >= 1", "e.g. --workers 2"]),
     ("workers-sweep", ["sweep", "sweep.toml", "--workers", "0", "--out",
-                       "out"], ["--workers 0", "at least 1"]),
+                       "out"], ["--workers 0", "must be an integer >= 1", "e.g. --workers 2"]),
     ("not-a-sweep-folder", ["sweep-report", "empty"], ["empty"]),
     ("unwritable-reproduce", ["reproduce", "--out", "BLOCKED"],
      ["--out", "BLOCKED", "file"]),
@@ -98,6 +98,70 @@ CASES = [
     ("foreign-simulate", ["simulate", "paper", "--out", "FOREIGN"],
      ["--out", "FOREIGN", "not the output of an earlier"]),
 ]
+
+
+# (id, argv, strings the message must name, strings it must not: the
+# Python names of the arguments the options stand for)
+OPTION_CASES = [
+    ("export-fmu-out-not-fmu", ["export-fmu", "paper", "--out", "empty"],
+     ["`--out`", "must end in .fmu", "e.g. --out paper.fmu"],
+     ["`path`", "export_fmu("]),
+    ("export-fmu-cs-step", ["export-fmu", "paper", "--out", "x.fmu",
+                            "--cs-step", "-1"],
+     ["`--cs-step` must be finite and > 0", "found -1.0",
+      "e.g. --cs-step 0.001"], ["`cs_step`", "cs_step="]),
+    ("export-fmu-unknown-model", ["export-fmu", "nope", "--out", "x.fmu"],
+     ["'nope'"], ["export_fmu("]),
+    ("sample-study-substeps", ["sample-study", "paper", "--steps", "0.01",
+                               "--substeps", "0", "--out", "out"],
+     ["`--substeps` must be an integer >= 1", "found 0",
+      "e.g. --substeps 1"], ["`substeps`", "substeps="]),
+    ("sample-study-steps-too-small", ["sample-study", "paper", "--steps",
+                                      "1e-9", "--out", "out"],
+     ["`--steps` = 1e-09 s over `simulation.horizon` = 20 s",
+      "2e+10 samples", "MAX_SAMPLES = 1e+07", "at least 2e-06 s"], ["`h`"]),
+    ("check-k-inf", ["check", "paper", "--k", "inf"],
+     ["`--k` must be finite; found inf"], ["`k`"]),
+    ("check-k-nan", ["check", "paper", "--k", "nan"],
+     ["`--k` must be finite; found nan"], ["`k`"]),
+    ("workers-one-message", ["sweep", "sweep.toml", "--workers", "0",
+                             "--out", "out"],
+     ["--workers 0: the number of worker processes must be an integer "
+      ">= 1; found 0; e.g. --workers 2"], ["give at least 1"]),
+]
+
+
+@pytest.mark.parametrize("argv, names, absent", [c[1:] for c in OPTION_CASES],
+                         ids=[c[0] for c in OPTION_CASES])
+def test_cli_messages_name_the_option_not_the_python_name(
+        workdir, capsys, argv, names, absent):
+    before = sorted(os.listdir(workdir))
+    status = main(argv)
+    out, err = capsys.readouterr()
+    assert status == 2, err
+    assert err.startswith("masndo: error: "), err
+    for name in names:
+        assert name in err, (name, err)
+    for name in absent:
+        assert name not in err, (name, err)
+    assert "Traceback" not in err + out
+    assert sorted(os.listdir(workdir)) == before
+
+
+def test_python_callers_keep_the_python_names(tmp_path):
+    """Without the CLI's options the messages name the Python arguments."""
+    from masndo.blocks.discretize import _check_step
+    from masndo.errors import FMUError, SettingsError
+    from masndo.fmu.export import export_fmu
+    with pytest.raises(FMUError, match=r"`cs_step` must be finite and > 0 "
+                                       r".*e\.g\. cs_step=0\.001"):
+        export_fmu("paper", tmp_path / "p.fmu", cs_step=-1.0)
+    with pytest.raises(FMUError, match=r"`path` .* must end in \.fmu.*e\.g\. "
+                                       r"export_fmu\('paper', 'paper\.fmu'\)"):
+        export_fmu("paper", tmp_path / "p.zip")
+    with pytest.raises(SettingsError, match=r"`substeps` must be an integer "
+                                            r">= 1.*e\.g\. substeps=1"):
+        _check_step(0.01, 0)
 
 
 @pytest.fixture
@@ -286,3 +350,39 @@ def test_a_problem_list_without_header_gets_one(capsys, monkeypatch):
     assert capsys.readouterr().err.splitlines() == [
         "masndo: error: 2 problems:", "  - `C` must be > 0",
         "  - `tau` is missing"]
+
+
+@pytest.mark.parametrize("argv", [
+    ["reproduce", "--out", "RO/out"],
+    ["simulate", "paper", "--out", "RO/out"],
+    ["sample-study", "paper", "--steps", "0.01", "--out", "RO/out"],
+    ["export-fmu", "paper", "--out", "RO/paper.fmu"],
+], ids=lambda a: a[0])
+def test_a_read_only_folder_is_refused_before_any_work(workdir, capsys,
+                                                       monkeypatch, argv):
+    """A folder on a read-only file system (permission bits do not show
+    it, and root ignores them): creating anything in it fails with EROFS,
+    simulated here at the one place masndo tries (`masndo.outputs`). The
+    command exits 2 naming --out and the system's reason, before any
+    work."""
+    import errno
+    import tempfile
+    import masndo.outputs as outputs
+    ro = os.path.abspath("RO")
+    os.mkdir(ro)
+    real = tempfile.mkstemp
+
+    def mkstemp(*args, dir=None, **kwargs):
+        if dir is not None and os.path.abspath(dir).startswith(ro):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), dir)
+        return real(*args, dir=dir, **kwargs)
+    monkeypatch.setattr(outputs.tempfile, "mkstemp", mkstemp)
+    for target in _WORK[argv[0]]:
+        monkeypatch.setattr(target, _must_not_run(target))
+    status = main(argv)
+    out, err = capsys.readouterr()
+    assert status == 2, err
+    assert err.startswith("masndo: error: ") and "--out" in err, err
+    assert os.strerror(errno.EROFS) in err, err
+    assert "Traceback" not in err + out
+    assert os.listdir(ro) == []

@@ -237,6 +237,23 @@ def test_a_block_that_evaluates_itself_is_called_by_python_control():
                                rtol=0, atol=1e-8)
 
 
+def test_copy_name_is_python_controls_copy_name():
+    """`copy_name` names a copy as `InputOutputSystem.copy` does (with and
+    without the prefix and suffix), or keeps the name given."""
+    blk = _block()
+    for use in (True, False):
+        want = blk.copy(use_prefix_suffix=use).name
+        got = adapter.copy_name(blk, None, use)
+        if use and got != want:
+            pytest.fail(_changed("InputOutputSystem._name_or_default",
+                                 f"a copy is named {want!r}, the adapter "
+                                 f"names it {got!r}"))
+        if not use:                 # a new generic name each time
+            assert re.fullmatch(r"sys\[\d+\]", got) and \
+                re.fullmatch(r"sys\[\d+\]", want), (got, want)
+    assert adapter.copy_name(blk, "mine") == "mine"
+
+
 def test_facts_are_kept_off_the_block_and_released_with_it():
     blk = _block()
     adapter.facts(blk)["jacobian_method"] = "complex-step"
@@ -266,7 +283,7 @@ def test_only_the_adapter_touches_the_internals():
     from pathlib import Path
     root = Path(__file__).parents[1]
     pattern = re.compile(r"\._rhs\b|\._out\b|_compute_static_io|"
-                         r"def _rhs\b|def _out\b")
+                         r"def _rhs\b|def _out\b|_name_or_default")
     found = []
     for folder in ("masndo", "blocks", "fmu"):
         for path in sorted((root / folder).rglob("*.py")):

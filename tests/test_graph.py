@@ -250,3 +250,44 @@ def test_sparse_stored_zero_is_not_an_edge():
     assert S.nnz == coo.nnz + 2
     with pytest.raises(GraphError, match=r"\['A30'\]"):
         Topology.from_graph(S, h)
+
+
+def test_dense_and_sparse_graphs_get_the_same_problems():
+    """One check of the entries for both: a negative weight, a self-loop
+    and an asymmetric pair give the same problems, in the collector's
+    format, whether A is dense or sparse."""
+    import scipy.sparse as sps
+    A = PATH.copy()
+    A[0, 1] = A[1, 0] = -0.5                 # negative (and symmetric)
+    A[2, 2] = 2.0                            # self-loop
+    A[2, 3] = 3.0                            # a[A3, A4] = 3, a[A4, A3] = 1
+    problems = []
+    for graph in (A, sps.csr_array(A)):
+        with pytest.raises(GraphError) as info:
+            Topology.from_graph(graph, H_PAPER)
+        problems.append(info.value.problems)
+    assert problems[0] == problems[1] == [
+        "`graph` weights must be >= 0; found a[A1, A2] = -0.5",
+        "`graph` must have a zero diagonal (no self-loops); found "
+        "a[A3, A3] = 2",
+        "`graph` must be symmetric (an undirected graph); found "
+        "a[A3, A4] = 3 but a[A4, A3] = 1"]
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_a_non_finite_weight_is_named_by_its_agents(sparse):
+    import scipy.sparse as sps
+    A = PATH.copy()
+    A[1, 2] = np.nan
+    with pytest.raises(GraphError) as info:
+        Topology.from_graph(sps.csr_array(A) if sparse else A, H_PAPER)
+    assert info.value.problems == [
+        "`graph` weights must be finite; found a[A2, A3] = nan"]
+
+
+def test_graph_module_writes_problems_with_the_collector():
+    import inspect
+    import masndo.loop.graph as graph
+    src = inspect.getsource(graph)
+    assert "Problems(" in src and "_sparse_problems" not in src and \
+        "_dense_problems" not in src and '"; found' not in src

@@ -132,7 +132,7 @@ def test_unknown_model(paper_data):
 def test_dt_greater_than_horizon(paper_data):
     msg = refused(paper_data, lambda d: d["simulation"].update(dt=30.0))
     assert "`simulation.dt`" in msg and "must not exceed" in msg \
-        and "horizon = 20.0" in msg and "found 30.0" in msg
+        and "`simulation.horizon` = 20;" in msg and "found 30.0" in msg
 
 
 def test_invalid_toml(tmp_path):

@@ -1,4 +1,4 @@
-"""Problem collection (masndo.io.problems) and the checking of scenario and
+"""Problem collection (masndo.problems) and the checking of scenario and
 sweep files through the command line: every problem of a file in one run,
 each with its key, exit status 2, no traceback and no RuntimeWarning.
 
@@ -17,7 +17,7 @@ import pytest
 
 from masndo.cli import main
 from masndo.errors import MasndoError, ScenarioError
-from masndo.io.problems import (
+from masndo.problems import (
     MISSING, Found, Problem, Problems, is_number, show)
 from masndo.io.scenario import shipped_scenario
 
@@ -438,3 +438,147 @@ def test_too_large_an_interconnect_is_refused_before_the_network_is_built(
     assert err.startswith(f"masndo: error: the interconnect of {N} agents "
                           f"would need about {need / 1e9:.1f} GB")
     assert "--engine fused" in err and not out.exists()
+
+
+# -- after review: one collector below every layer, the same rules ---------
+
+def test_the_collector_is_a_foundation_importing_only_the_errors():
+    """masndo.problems sits below every layer (as masndo.errors does): it
+    imports nothing of masndo but masndo.errors."""
+    import subprocess
+    import sys
+    code = ("import sys, masndo.problems; print(sorted(m for m in "
+            "sys.modules if m == 'masndo' or m.startswith('masndo.')))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True,
+                       text=True, timeout=120, check=True)
+    assert r.stdout.split() == ["['masndo',", "'masndo.errors',",
+                                "'masndo.problems']"]
+
+
+@pytest.mark.parametrize("name, known, expected", [
+    ("xo", ["x0", "C", "tau"], ["x0"]),          # one character changed
+    ("c", ["C", "x0"], ["C"]),                    # case only
+    ("ta", ["tau", "C"], ["tau"]),                # one character missing
+    ("uat", ["tau", "C"], []),                    # two edits: none
+    ("x", ["C", "n"], []),                        # one letter: case only
+    ("tua", ["tau", "C"], ["tau"]),               # two letters swapped
+])
+def test_suggestions_work_for_short_names(name, known, expected):
+    from masndo.problems import close_matches
+    assert close_matches(name, known) == expected
+
+
+def test_a_missing_number_is_required_not_must_be_a_number():
+    p = Problems()
+    assert p.number("a.frequency", MISSING) is None
+    assert p.number("b", MISSING, positive=True) is None
+    assert p.integer("c", MISSING, 1) is None
+    assert list(p) == ["`a.frequency` is required (a number)",
+                       "`b` is required (a number > 0)",
+                       "`c` is required (an integer >= 1)"]
+
+
+def test_dates_are_shown_as_toml_writes_them():
+    import datetime
+    assert show(datetime.date(1979, 5, 27)) == "1979-05-27"
+    assert show([datetime.datetime(1979, 5, 27, 7, 32), 0.02]) == \
+        "[1979-05-27T07:32:00, 0.02]"
+    assert show({"at": datetime.time(7, 32)}) == "{at = 07:32:00}"
+
+
+def test_a_leader_term_without_frequency_says_it_is_required(tmp_path,
+                                                             capsys):
+    path = _scenario(tmp_path, ("{ amplitude = 1.0, frequency = 0.5 }",
+                                "{ amplitude = 1.0 }"))
+    status, err, lines = _run(capsys, "check", path)
+    assert status == 2
+    assert "`leader.components[0][0].frequency` is required (a number)" \
+        in err
+    assert "must be a number" not in err
+
+
+def test_xo_for_x0_gets_did_you_mean(tmp_path, capsys):
+    path = _scenario(tmp_path, ("x0 = [0.4, 0.0, 0.3, 0.0]",
+                                "xo = [0.4, 0.0, 0.3, 0.0]"))
+    status, err, lines = _run(capsys, "check", path)
+    assert status == 2
+    unknown = [ln for ln in lines if ln.startswith("`agents[0] (A1).xo`")]
+    assert len(unknown) == 1 and "did you mean `x0`?" in unknown[0]
+
+
+@pytest.mark.parametrize("edits, says", [
+    # the rules of every simulation entry point, named by the file's key
+    ([("dt = 0.01", "dt = 0.03")],
+     ["`simulation.dt` must divide `simulation.horizon` = 20", "found 0.03"]),
+    ([("t_after = 3.0", "t_after = -1.0")],
+     ["`simulation.t_after` must be a number >= 0; found -1.0"]),
+    ([("method = \"RK45\"", "method = \"rk45\"")],
+     ["`simulation.method` must be one of", "did you mean `RK45`?"]),
+    ([("rtol = 1e-6", "rtol = \"1e-6\"")],
+     ["`simulation.rtol` must be a number > 0, not a string",
+      "write 1e-6 without quotes"]),
+])
+def test_simulation_section_has_the_rules_of_simulate(tmp_path, capsys,
+                                                      edits, says):
+    path = _scenario(tmp_path, *edits)
+    status, err, lines = _run(capsys, "check", path)
+    assert status == 2 and len(lines) == 1, err
+    for s in says:
+        assert s in err, (s, err)
+    assert str(path) in err
+
+
+def test_simulation_rules_are_those_of_check_settings():
+    """The same values give the same rule from check_settings (Python
+    names) and from a scenario (``simulation.`` keys)."""
+    from masndo.errors import SettingsError
+    from masndo.io.scenario import parse_scenario
+    from masndo.loop.simulate import check_settings
+    import tomllib
+    bad = {"dt": 0.03, "t_after": -2.0, "atol": math.inf}
+    with pytest.raises(SettingsError) as py:
+        check_settings(**bad)
+    data = tomllib.loads(PAPER)
+    data["simulation"].update(bad)
+    with pytest.raises(ScenarioError) as sc:
+        parse_scenario(data, origin="f.toml")
+    assert len(py.value.problems) == len(sc.value.problems) == 3
+    assert sorted(p.replace("simulation.", "") for p in sc.value.problems) \
+        == sorted(py.value.problems)
+
+
+def test_an_output_grid_too_large_is_refused_before_allocating(tmp_path,
+                                                               capsys):
+    from masndo.errors import ResourceError
+    from masndo.loop.simulate import MAX_OUTPUT_TIMES, check_settings
+    with pytest.raises(ResourceError) as info:
+        check_settings(horizon=1e9, dt=1e-10)
+    assert isinstance(info.value, MemoryError)
+    msg = str(info.value)
+    assert f"{1e9 / 1e-10 + 1:.3g} output times" in msg
+    assert f"MAX_OUTPUT_TIMES = {MAX_OUTPUT_TIMES:g}" in msg
+    assert "raise `dt` to at least" in msg
+    # just at the limit passes: horizon / dt + 1 == MAX_OUTPUT_TIMES
+    check_settings(horizon=float(MAX_OUTPUT_TIMES - 1), dt=1.0, t_after=0.0)
+    path = _scenario(tmp_path, ("horizon = 20.0", "horizon = 1e9"),
+                     ("dt = 0.01", "dt = 1e-10"))
+    for cmd in (["check", path], ["simulate", path, "--out",
+                                  tmp_path / "out"]):
+        status, err, lines = _run(capsys, *cmd)
+        assert status == 2
+        assert "`simulation.dt` = 1e-10 with `simulation.horizon` = 1e+09"\
+            in err and "MAX_OUTPUT_TIMES" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_sample_step_too_small_is_refused_in_the_scenario(tmp_path,
+                                                            capsys):
+    from masndo.blocks.discretize import MAX_SAMPLES
+    path = _scenario(tmp_path, ("[defaults]", "[sampling]\nstep = 1e-9\n\n"
+                                "[defaults]"))
+    status, err, lines = _run(capsys, "check", path)
+    assert status == 2 and len(lines) == 1, err
+    assert lines[0].startswith("`sampling.step` = 1e-09 s over "
+                               "`simulation.horizon` = 20 s")
+    assert f"{20 / 1e-9 + 1:.3g} samples" in lines[0]
+    assert f"MAX_SAMPLES = {MAX_SAMPLES:g}" in lines[0]

@@ -84,13 +84,19 @@ def test_every_bad_setting_is_listed_at_once():
                         max_state=0.0, max_steps=2.5, progress="yes")
     assert isinstance(info.value, ValueError)
     assert len(info.value.problems) == 9
-    for name, given in [("horizon", "'20'"), ("dt", "True"),
+    # one format (masndo.problems): `<name>` <rule>; found <as written>
+    for name, given in [("horizon", "'20'"), ("dt", "true"),
                         ("method", "'X'"), ("rtol", "-1.0"),
                         ("atol", "inf"), ("t_after", "-1.0"),
                         ("max_state", "0.0"), ("max_steps", "2.5"),
                         ("progress", "'yes'")]:
-        assert any(p.startswith(f"`{name}`") and p.endswith(given)
-                   for p in info.value.problems), name
+        assert sum(p.startswith(f"`{name}` ") and f"; found {given}" in p
+                   for p in info.value.problems) == 1, name
+    text = str(info.value)
+    assert "`horizon` must be a number > 0, not a string; found '20'; " \
+        "write 20 without quotes" in text
+    assert "`t_after` must be a number >= 0; found -1.0" in text
+    assert "got " not in text
 
 
 def test_the_entry_points_take_one_set_of_keywords():

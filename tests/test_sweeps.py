@@ -268,6 +268,75 @@ def test_bad_sweep_files_are_refused(tmp_path, table, match):
         parse_sweep(data, base_dir=tmp_path)
 
 
+@pytest.mark.parametrize("table, problems", [
+    # a TOML date is no value of a scenario: refused, shown as TOML writes it
+    ({"grid": {"defaults.tau": [__import__("datetime").date(1979, 5, 27),
+                                0.02]}},
+     ["`grid.defaults.tau[0]` must be a number, a string, true/false, a "
+      "list or a table (a scenario holds no dates or times); found "
+      "1979-05-27; write the value as a number or a string"]),
+    # the one number check, with its fix
+    ({"sweep": {"scenario": "paper", "draws": 2},
+      "random": {"agents.*.x0.*": {"perturb": "0.05"}}},
+     ["`random.agents.*.x0.*.perturb` must be a number >= 0, not a string; "
+      "found '0.05'; write 0.05 without quotes"]),
+    ({"sweep": {"scenario": "paper", "draws": 2},
+      "random": {"defaults.C.1": {"uniform": [5.0, "15"]}}},
+     ["`random.defaults.C.1.uniform[1]` must be a number, not a string; "
+      "found '15'; write 15 without quotes"]),
+    # one problem for one mistake
+    ({"sweep": {"scenario": "paper", "draws": 0}},
+     ["`sweep.draws` must be an integer >= 1; found 0; e.g. draws = 20"]),
+    ({"sweep": {"scenario": "paper", "name": 3}},
+     ["`sweep.name` must be a string (the sweep's name in its report); "
+      "found 3; e.g. name = \"gains\""]),
+])
+def test_bad_spec_values_one_problem_each(tmp_path, table, problems):
+    data = {"sweep": {"scenario": "paper"}, **table}
+    with pytest.raises(SweepError) as info:
+        parse_sweep(data, base_dir=tmp_path)
+    assert info.value.problems == problems
+    assert "Traceback" not in str(info.value)
+
+
+def test_a_random_path_typo_gets_did_you_mean(tmp_path):
+    data = {"sweep": {"scenario": "paper", "draws": 2}, "random": {
+        "agents.*.disturbance.*.*.*.amplitud": {"scale": [0.8, 1.2]}}}
+    with pytest.raises(SweepError) as info:
+        parse_sweep(data, base_dir=tmp_path)
+    (prob,) = info.value.problems
+    assert prob.startswith("`random.agents.*.disturbance.*.*.*.amplitud` ")
+    assert "did you mean `amplitude`?" in prob
+
+
+def test_a_date_in_a_sweep_file_through_the_cli(tmp_path, capsys):
+    from masndo.cli import main
+    path = _write(tmp_path, '[sweep]\nscenario = "paper"\n[grid]\n'
+                  '"defaults.tau" = [1979-05-27, 0.02]\n')
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "`grid.defaults.tau[0]`" in err and "found 1979-05-27;" in err
+    assert "Traceback" not in err and "datetime" not in err
+
+
+@pytest.mark.parametrize("rows, says", [(1, "1 run recorded (0 failed)"),
+                                        (2, "2 runs recorded (0 failed)")])
+def test_the_sweep_summary_counts_runs(tmp_path, capsys, monkeypatch, rows,
+                                       says):
+    import masndo.studies.sweeps as sweeps
+    from masndo.cli import main
+
+    class Store:
+        out = tmp_path / "out"
+        def __init__(self):
+            self.rows = {k: {"status": "done"} for k in range(rows)}
+    monkeypatch.setattr(sweeps, "load_sweep", lambda path: None)
+    monkeypatch.setattr(sweeps, "run_sweep", lambda *a, **k: Store())
+    assert main(["sweep", "s.toml", "--out", str(tmp_path / "out"),
+                 "--workers", "1", "--quiet"]) == 0
+    assert capsys.readouterr().out.startswith(says + " in ")
+
+
 def test_bad_execution_settings_are_refused_before_any_run(tmp_path):
     sw = load_sweep(_fast(tmp_path))
     with pytest.raises(SettingsError, match="--workers 0: the number of "

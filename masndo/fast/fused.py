@@ -627,7 +627,7 @@ class FusedLoop:
                             t_eval=timepts, rtol=rtol, atol=atol,
                             events=[blown, watch.event])
         except _Stopped as stop:
-            raise stop.error(what) from None
+            raise stop.error(what, method) from None
         finally:
             watch.close()
         elapsed = _time.perf_counter() - t0

@@ -24,7 +24,7 @@ masndo) needs ``[sampling]``.
 
 `load_scenario` checks the whole file, every section on its own (a bad
 section does not hide the next), and raises one `ScenarioError` listing
-every problem (`masndo.io.problems`), each with its key (``defaults.C``
+every problem (`masndo.problems`), each with its key (``defaults.C``
 for a value an agent takes from ``[defaults]``, ``agents[2] (A3).C`` for
 an agent's own), the rule and what was found.  The `Network` is built when
 it is first used; `Scenario.closed_loop` refuses a loop too large for
@@ -41,16 +41,16 @@ from pathlib import Path
 import numpy as np
 
 from masndo.blocks import LinearGain, PROTOCOLS, Sinusoid, SumOfSinusoids
-from masndo.blocks.discretize import samples_per
+from masndo.blocks.discretize import _check_step, samples_per
 from masndo.blocks.gains import as_matrix, as_vector
 from masndo.errors import DimensionError, GraphError, MasndoError, \
-    ScenarioError
-from masndo.io.problems import (
+    ResourceError, ScenarioError
+from masndo.problems import (
     MISSING, Found, Problems, close_matches, is_number)
 from masndo.loop.closed_loop import check_interconnect_memory
 from masndo.loop.graph import NAME_RULE, Topology, is_agent_name
 from masndo.loop.network import Agent, Network
-from masndo.loop.simulate import SOLVER_METHODS
+from masndo.loop.simulate import settings_problems
 
 __all__ = ["Scenario", "load_scenario", "parse_scenario", "shipped_scenario",
            "SHIPPED"]
@@ -344,30 +344,31 @@ def _leader(p, data):
 
 
 def _simulation(p, data):
-    """``([simulation] over its defaults, the keys refused)``: a refused
-    value keeps the default and is left out of the checks between keys."""
+    """``([simulation] over its defaults, the keys refused)``: the rules
+    are those of every simulation entry point
+    (`masndo.loop.simulate.settings_problems`, each key written
+    ``simulation.<key>``); a refused value is left out of the checks
+    between keys (`_sampling`)."""
     sim = dict(_SIMULATION)
-    bad = set()
+    given = {}
     for k, v in p.table(data, "simulation").items():
         if k not in _SIMULATION and k not in _SIMULATION_OPTIONAL:
             p.unknown(f"simulation.{k}", k,
                       [*_SIMULATION, *_SIMULATION_OPTIONAL], v)
-        elif k == "method":
-            if v not in SOLVER_METHODS:
-                p.choice("simulation.method", v, SOLVER_METHODS)
-            sim[k] = v
         else:
-            x = p.number(f"simulation.{k}", v, positive=True)
-            if x is None:
-                bad.add(k)
-            else:
-                sim[k] = x
-    if not bad & {"dt", "horizon"} and sim["dt"] > sim["horizon"]:
-        p.add("simulation.dt", f"must not exceed simulation.horizon = "
-              f"{sim['horizon']}", sim["dt"])
-    if not bad & {"t_after", "horizon"} and sim["t_after"] >= sim["horizon"]:
-        p.add("simulation.t_after", f"must be < simulation.horizon = "
-              f"{sim['horizon']}", sim["t_after"])
+            given[k] = v
+    before = len(p)
+    checked, too_many = settings_problems(p, {**sim, **given},
+                                          prefix="simulation.",
+                                          window=True)
+    bad = {prob.where[len("simulation."):] for prob in p.items[before:]
+           if isinstance(prob.where, str)}
+    if too_many:
+        p.add(None, too_many)
+        bad |= {"dt", "horizon"}
+    for k in [*_SIMULATION, *given]:
+        if k not in bad:             # a refused value keeps the default
+            sim[k] = checked[k]
     return sim, bad
 
 
@@ -394,6 +395,12 @@ def _sampling(table, sim, bad, p):
     if "horizon" not in bad and step > sim["horizon"]:
         p.add("sampling.step", f"must not exceed simulation.horizon = "
               f"{sim['horizon']:g}", step)
+    elif "horizon" not in bad:
+        try:
+            _check_step(step, substeps, horizon=sim["horizon"], names={
+                "h": "sampling.step", "horizon": "simulation.horizon"})
+        except ResourceError as exc:
+            p.add(None, str(exc))
     return {"step": step, "substeps": substeps}
 
 

@@ -15,6 +15,7 @@ import numpy as np
 import scipy.sparse as sps
 
 from masndo.errors import GraphError
+from masndo.problems import Found, Problem, Problems, close_matches
 
 __all__ = ["Topology", "default_names", "is_agent_name", "KEYS"]
 
@@ -44,63 +45,48 @@ KEYS = {"graph": "graph", "pinning": "pinning", "names": "names"}
 
 
 def _problem(key, rule, found, fix=None):
-    """One problem, written as `masndo.io.problems.Problem` writes it."""
-    return f"`{key}` {rule}; found {found}" + (f"; {fix}" if fix else "")
+    """One problem (`masndo.problems.Problem`); `found` is described in
+    words (a `Found`)."""
+    return Problem(key, rule, Found(found), fix)
 
 
-def _entry(A, i, j, label):
-    """``a[A1, A2] = 0.5``: an entry of A with the agents' names."""
-    return f"a[{label(i)}, {label(j)}] = {float(A[i, j]):g}"
+def _nonzeros(M):
+    """``(rows, cols, values)`` of the stored (sparse) or nonzero (dense,
+    nan and inf included) entries of `M`."""
+    if sps.issparse(M):
+        coo = sps.coo_array(M)
+        return coo.row, coo.col, coo.data
+    rows, cols = np.nonzero(M != 0)
+    return rows, cols, M[rows, cols]
 
 
-def _sparse_problems(A, key, label):
-    """The graph checks of `Topology.from_graph` for a sparse A."""
-    problems = []
-    if not np.all(np.isfinite(A.data)):
-        return [_problem(key, "weights must be finite", "inf or nan")]
-    coo = A.tocoo()
-    neg = np.flatnonzero(coo.data < 0)
-    if neg.size:
-        k = neg[0]
-        problems.append(_problem(key, "weights must be >= 0", _entry(
-            A, coo.row[k], coo.col[k], label)))
-    diag = A.diagonal()
-    if np.any(diag != 0):
-        i = int(np.flatnonzero(diag)[0])
-        problems.append(_problem(key, "must have a zero diagonal (no "
-                                 "self-loops)", _entry(A, i, i, label)))
-    asym = (A - A.T).tocoo()
-    scale = max(1.0, float(np.abs(A.data).max()) if A.nnz else 1.0)
-    bad = np.flatnonzero(np.abs(asym.data) > 1e-12 * scale)
-    if bad.size:
-        i, j = asym.row[bad[0]], asym.col[bad[0]]
-        problems.append(_problem(
-            key, "must be symmetric (an undirected graph)",
-            f"{_entry(A, i, j, label)} but {_entry(A, j, i, label)}"))
-    return problems
+def _entry_problems(p, A, key, label):
+    """Add to `p` the checks of `Topology.from_graph` on the entries of A
+    (dense or sparse alike, one pass over its nonzero entries): finite,
+    >= 0, a zero diagonal, symmetric; each problem shows the first entry
+    that breaks the rule, named by the agents (``a[A3, A4] = -0.5``)."""
+    rows, cols, vals = _nonzeros(A)
 
+    def entry(k):
+        return f"a[{label(rows[k])}, {label(cols[k])}] = {float(vals[k]):g}"
 
-def _dense_problems(A, key, label):
-    """The graph checks of `Topology.from_graph` for a dense A."""
-    if not np.all(np.isfinite(A)):
-        i, j = np.argwhere(~np.isfinite(A))[0]
-        return [_problem(key, "weights must be finite",
-                         _entry(A, i, j, label))]
-    problems = []
-    if np.any(A < 0):
-        i, j = np.argwhere(A < 0)[0]
-        problems.append(_problem(key, "weights must be >= 0",
-                                 _entry(A, i, j, label)))
-    if np.any(np.diag(A) != 0):
-        i = int(np.flatnonzero(np.diag(A))[0])
-        problems.append(_problem(key, "must have a zero diagonal (no "
-                                 "self-loops)", _entry(A, i, i, label)))
-    if not np.allclose(A, A.T, rtol=1e-12, atol=0):
-        i, j = np.argwhere(~np.isclose(A, A.T, rtol=1e-12, atol=0))[0]
-        problems.append(_problem(
-            key, "must be symmetric (an undirected graph)",
-            f"{_entry(A, i, j, label)} but {_entry(A, j, i, label)}"))
-    return problems
+    bad = np.flatnonzero(~np.isfinite(vals))
+    if bad.size:                        # the checks below need numbers
+        return p.add(key, "weights must be finite", Found(entry(bad[0])))
+    for rule, hits in (("weights must be >= 0", vals < 0),
+                       ("must have a zero diagonal (no self-loops)",
+                        rows == cols)):
+        k = np.flatnonzero(hits)
+        if k.size:
+            p.add(key, rule, Found(entry(k[0])))
+    scale = max(1.0, float(np.abs(vals).max()) if vals.size else 1.0)
+    drow, dcol, dval = _nonzeros(A - A.T)
+    k = np.flatnonzero(np.abs(dval) > 1e-12 * scale)
+    if k.size:
+        i, j = int(drow[k[0]]), int(dcol[k[0]])
+        p.add(key, "must be symmetric (an undirected graph)", Found(
+            f"a[{label(i)}, {label(j)}] = {float(A[i, j]):g} but "
+            f"a[{label(j)}, {label(i)}] = {float(A[j, i]):g}"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -171,41 +157,36 @@ class Topology:
                     "graph", f"{type(graph).__name__} ({exc})")) from None
         if sps.issparse(A):
             A.eliminate_zeros()         # a stored 0 is no edge
-        problems = []
+        p = Problems("graph", GraphError)
         square = A.ndim == 2 and A.shape[0] == A.shape[1] and A.shape[0] > 0
         if not square:
-            problems.append(_problem(
-                gkey, "must be a square (N, N) array with N >= 1 (one row "
-                "and column per agent)", f"shape {A.shape}"))
+            p.add(gkey, "must be a square (N, N) array with N >= 1 (one row "
+                  "and column per agent)", Found(f"shape {A.shape}"))
         N = A.shape[0] if square else None
         names = list(default_names(N) if names is None else names) \
             if N is not None or names is not None else []
         if N is not None and len(names) != N:
-            problems.append(_problem(
-                nkey, f"must name each of the N = {N} agents of the "
-                f"{N} x {N} adjacency", f"{len(names)} names"))
+            p.add(nkey, f"must name each of the N = {N} agents of the "
+                  f"{N} x {N} adjacency", Found(f"{len(names)} names"))
         bad = [n for n in names if not is_agent_name(n)]
         if bad:
-            problems.append(_problem(
-                nkey, f"must be valid agent names ({NAME_RULE})", bad))
+            p.add(nkey, f"must be valid agent names ({NAME_RULE})", bad)
         if len(set(map(str, names))) != len(names):
             dup = sorted({str(n) for n in names
                           if list(map(str, names)).count(str(n)) > 1})
-            problems.append(_problem(nkey, "must not repeat a name",
-                                     f"{dup} more than once"))
+            p.add(nkey, "must not repeat a name",
+                  Found(f"{dup} more than once"))
         if N is None:
-            raise GraphError(problems, header="invalid graph:")
+            p.raise_if_any(header="invalid graph:")
         named = len(names) == N and not bad
 
         def label(i):
             return names[i] if named else f"A{i + 1}"
 
-        h = cls._pinning(pinning, N, nodes, names, problems, keys["pinning"],
+        h = cls._pinning(pinning, N, nodes, names, p, keys["pinning"],
                          label)
-        problems += _sparse_problems(A, gkey, label) if sps.issparse(A) \
-            else _dense_problems(A, gkey, label)
-        if problems:
-            raise GraphError(problems, header="invalid graph:")
+        _entry_problems(p, A, gkey, label)
+        p.raise_if_any(header="invalid graph:")
         top = cls(A=A, h=h, names=tuple(names))
         unreached = top._unpinned_agents()
         more = " ..." if len(unreached) > 20 else ""
@@ -220,11 +201,11 @@ class Topology:
         return top
 
     @staticmethod
-    def _pinning(pinning, N, nodes, names, problems, key, label):
+    def _pinning(pinning, N, nodes, names, p, key, label):
         if pinning is None:
-            problems.append(_problem(
-                key, "must pin at least one agent to the leader (h_i > 0)",
-                "no pinning weights", "give h with one weight per agent"))
+            p.add(key, "must pin at least one agent to the leader (h_i > 0)",
+                  Found("no pinning weights"),
+                  "give h with one weight per agent")
             return np.zeros(N)
         if isinstance(pinning, dict):
             keys = nodes if nodes is not None else list(range(N))
@@ -235,31 +216,29 @@ class Topology:
                 elif k in names:
                     h[names.index(k)] = v
                 else:
-                    problems.append(_problem(
-                        key, f"must name agents (the agents are "
-                        f"{list(names)[:20]})", f"unknown agent {k!r}"))
+                    p.add(key, f"must name agents (the agents are "
+                          f"{list(names)[:20]})",
+                          Found(f"unknown agent {k!r}"),
+                          suggestions=close_matches(k, names))
         else:
             try:
                 h = np.array(pinning, dtype=float)
             except (TypeError, ValueError):
-                problems.append(_problem(key, f"must be {N} numbers (one "
-                                         f"weight h_i per agent)",
-                                         repr(pinning)))
+                p.add(key, f"must be {N} numbers (one weight h_i per agent)",
+                      Found(repr(pinning)))
                 return np.zeros(N)
             if h.shape != (N,):
-                problems.append(_problem(
-                    key, f"must have one weight per agent (length N = {N})",
-                    f"shape {h.shape}"))
+                p.add(key, f"must have one weight per agent (length N = "
+                      f"{N})", Found(f"shape {h.shape}"))
                 return np.zeros(N)
         if not np.all(np.isfinite(h)) or np.any(h < 0):
             i = int(np.flatnonzero(~np.isfinite(h) | (h < 0))[0])
-            problems.append(_problem(key, "weights must be finite and >= 0",
-                                     f"h[{label(i)}] = {h[i]:g}"))
+            p.add(key, "weights must be finite and >= 0",
+                  Found(f"h[{label(i)}] = {h[i]:g}"))
         elif not np.any(h > 0):
-            problems.append(_problem(
-                key, "must pin at least one agent to the leader (h_i > 0)",
-                f"every h_i = 0 ({h.tolist()[:20]})",
-                "give at least one h_i > 0"))
+            p.add(key, "must pin at least one agent to the leader (h_i > 0)",
+                  Found(f"every h_i = 0 ({h.tolist()[:20]})"),
+                  "give at least one h_i > 0")
         return h
 
     def _unpinned_agents(self):

@@ -46,14 +46,13 @@ import contextlib
 import functools
 import json
 import math
-import numbers
 import os
 import time as _time
 
 import numpy as np
 import control as ct
 
-from masndo.blocks.discretize import samples_per
+from masndo.blocks.discretize import _check_step, samples_per
 
 from masndo.blocks.signals import closed_loop_label, dotted, undotted
 from masndo.errors import (DimensionError, SettingsError, SimulationError,
@@ -166,7 +165,7 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
                 solve_ivp_kwargs=dict(rtol=s["rtol"], atol=s["atol"],
                                       events=watch.event))
     except _Stopped as stop:
-        raise stop.error("the closed loop") from None
+        raise stop.error("the closed loop", s["method"]) from None
     finally:
         watch.close()
     elapsed = _time.perf_counter() - t_start
@@ -204,26 +203,41 @@ def blown_error(what, t, max_state):
         f"protocol", time=float(t))
 
 
-def pace_error(what, t, mean_step, budget_step, max_steps):
-    """The error of the watchdog's pace rule (module docstring)."""
+#: The solve_ivp methods for stiff problems (implicit, or switching).
+STIFF_METHODS = ("Radau", "BDF", "LSODA")
+
+
+def _stiff_advice(method):
+    """What to try about a crawling step, given the method in use."""
+    if method in STIFF_METHODS:
+        return (f"the method is already a stiff one ({method}), so the "
+                f"loop itself is blowing up")
+    return (f"or, if the loop is stiff rather than unstable, use a stiff "
+            f"method: method='Radau' (`method = \"Radau\"` under "
+            f"[simulation] in a scenario file)")
+
+
+def pace_error(what, t, mean_step, budget_step, max_steps, method="RK45"):
+    """The error of the watchdog's pace rule (module docstring) for a run
+    with solver `method`."""
     return SimulationError(
         f"the step size of {what} collapsed at t = {t:.6g} s: its last "
         f"{STEP_WINDOW} steps averaged {mean_step:.3g} s, below the "
-        f"{budget_step:.3g} s a budget of max_steps = {max_steps:g} allows "
-        f"(the loop is blowing up, or too stiff for an explicit method); "
-        f"check the gains C and the filter constants tau, try a stiff "
-        f"method (method='Radau' or 'LSODA'), or raise max_steps "
+        f"{budget_step:.3g} s a budget of max_steps = {max_steps:g} allows; "
+        f"check the gains C and the filter constants tau; "
+        f"{_stiff_advice(method)}; or raise max_steps "
         f"(`simulation.max_steps` in a scenario file)",
         time=float(t))
 
 
-def collapse_error(what, t, step):
-    """The error of the watchdog's collapse rule (module docstring)."""
+def collapse_error(what, t, step, method="RK45"):
+    """The error of the watchdog's collapse rule (module docstring) for a
+    run with solver `method`."""
     return SimulationError(
         f"the step size of {what} collapsed at t = {t:.6g} s (a step of "
         f"{step:.3g} s, under {COLLAPSE_ULPS} units in the last place of "
         f"t): the loop is blowing up; check the gains, the graph and the "
-        f"protocol, or try a stiff method (method='Radau')", time=float(t))
+        f"protocol; {_stiff_advice(method)}", time=float(t))
 
 
 def watchdog_limits(horizon, max_steps):
@@ -246,6 +260,7 @@ def _simulate_sampled(loop, timepts, U, X0, s):
     max_state = s["max_state"]
     h = float(sysm.dt)
     dt, horizon = timepts[1] - timepts[0], timepts[-1]
+    _check_step(h, 1, horizon=horizon)      # refuses a grid too large
     every = samples_per(dt, h)
     if every is None:
         raise SettingsError(
@@ -344,6 +359,11 @@ def _sampled_inputs(U, timepts, tk, ninputs):
     return np.array(np.broadcast_to(U, (ninputs, len(tk))))
 
 
+#: The most output times (``horizon / dt + 1``) a run may ask for: every
+#: signal is kept at each, so more would not fit in memory.
+MAX_OUTPUT_TIMES = 10**7
+
+
 def check_settings(horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
                    atol=1e-8, t_after=3.0, max_state=1e6, max_steps=None,
                    progress=False):
@@ -351,55 +371,126 @@ def check_settings(horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
 
     Returns them as a dict (numbers as float, ``max_steps`` resolved to its
     default); raises `SettingsError` listing every problem, each naming
-    the setting, the rule, what was given and a fix.  `X0` and `U` are
-    checked against the loop by the entry point that takes them.
+    the setting, the rule, what was given and a fix (the rules are
+    `settings_problems`'), or `ResourceError` if the output times would
+    be more than `MAX_OUTPUT_TIMES`.  `X0` and `U` are checked against
+    the loop by the entry point that takes them.
     """
-    problems = []
+    from masndo.errors import ResourceError
+    from masndo.problems import Problems
+    p = Problems("simulation settings", SettingsError)
+    s, too_many = settings_problems(p, dict(
+        horizon=horizon, dt=dt, method=method, rtol=rtol, atol=atol,
+        t_after=t_after, max_state=max_state, max_steps=max_steps,
+        progress=progress))
+    if len(p):
+        raise SettingsError(p.items, header="bad simulation settings:"
+                            if len(p) > 1 else None)
+    if too_many:
+        raise ResourceError(too_many)
+    return s
 
-    def number(name, v, low=0.0, strict=True):
-        ok = isinstance(v, numbers.Real) and not isinstance(v, bool) and \
-            math.isfinite(v) and (v > low if strict else v >= low)
-        if not ok:
-            rule = f"> {low:g}" if strict else f">= {low:g}"
-            problems.append(f"`{name}` must be a finite number {rule}, got "
-                            f"{v!r}")
-        return ok
 
-    good = {k: number(k, v) for k, v in dict(
-        horizon=horizon, dt=dt, rtol=rtol, atol=atol,
-        max_state=max_state).items()}
-    number("t_after", t_after, strict=False)
-    if method not in SOLVER_METHODS:
-        problems.append(f"`method` must be one of {list(SOLVER_METHODS)}, "
-                        f"got {method!r}")
+def settings_problems(p, settings, prefix="", window=False):
+    """Check the simulation `settings` (keywords of `SIMULATION_DEFAULTS`;
+    those absent take their defaults), adding each problem to `p` (a
+    `masndo.problems.Problems`) with its key written ``prefix + name``
+    (``simulation.dt`` in a scenario file).
+
+    The rules: `horizon`, `dt`, `rtol`, `atol` and `max_state` are
+    finite numbers > 0; `t_after` a finite number >= 0 (and, with
+    `window`, < `horizon`: a scenario's run always reports its metrics,
+    whose window starts at t_after; a Python caller meets that rule when
+    it asks for ``SimulationResult.metrics``); `method` is one of
+    `SOLVER_METHODS`; `dt` does not exceed `horizon` and divides it, in
+    at most `MAX_OUTPUT_TIMES` output times; `max_steps` is a whole
+    number >= 1 (or inf); `progress` is true or false.
+
+    Returns
+    -------
+    settings : dict
+        The settings, numbers as float, ``max_steps`` resolved to its
+        default (a refused value is left as given).
+    too_many : str or None
+        The message of a grid of more than `MAX_OUTPUT_TIMES` output
+        times (a `ResourceError` for `check_settings`, a problem of the
+        file for a scenario, which adds it to `p` itself), or None.
+    """
+    from masndo.problems import is_number
+    s = {k: v for k, v in {**SIMULATION_DEFAULTS, **settings}.items()
+         if k not in ("X0", "U")}
+    given = dict(s)
+
+    def key(name):
+        return f"{prefix}{name}"
+
+    good = {}
+    for name in ("horizon", "dt", "rtol", "atol", "max_state", "t_after"):
+        x = p.number(key(name), s[name], positive=name != "t_after",
+                     nonnegative=name == "t_after")
+        good[name] = x is not None
+        if good[name]:
+            s[name] = x
+    if s["method"] not in SOLVER_METHODS:
+        p.choice(key("method"), s["method"], SOLVER_METHODS)
+    too_many = None
+    horizon, dt = s["horizon"], s["dt"]
     if good["horizon"] and good["dt"]:
         steps = horizon / dt
         if dt > horizon:
-            problems.append(f"`dt` = {dt} must not exceed `horizon` = "
-                            f"{horizon}")
+            p.add(key("dt"), f"must not exceed `{key('horizon')}` = "
+                  f"{horizon:g}", given["dt"])
+        elif steps + 1 > MAX_OUTPUT_TIMES:
+            too_many = (
+                f"`{key('dt')}` = {dt:g} with `{key('horizon')}` = "
+                f"{horizon:g} asks for {steps + 1:.3g} output times (0, dt, "
+                f"..., horizon), more than MAX_OUTPUT_TIMES = "
+                f"{MAX_OUTPUT_TIMES:g} (every signal is kept at each, which "
+                f"would not fit in memory); raise `{key('dt')}` to at least "
+                f"{horizon / (MAX_OUTPUT_TIMES - 1):.3g} or shorten "
+                f"`{key('horizon')}`")
         elif abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-            problems.append(
-                f"`dt` = {dt} must divide `horizon` = {horizon} (output "
-                f"times 0, dt, ..., horizon); choose e.g. dt = "
-                f"{horizon / max(1, round(steps)):g}")
+            p.add(key("dt"), f"must divide `{key('horizon')}` = {horizon:g} "
+                  f"(output times 0, dt, ..., horizon)", given["dt"],
+                  f"e.g. {key('dt')} = "
+                  f"{horizon / max(1, round(steps)):g}")
+    if window and good["horizon"] and good["t_after"] and \
+            s["t_after"] >= horizon:
+        p.add(key("t_after"), f"must be < `{key('horizon')}` = "
+              f"{horizon:g} (the metrics are taken after it)", given["t_after"],
+              f"e.g. {key('t_after')} = {horizon / 2:g}")
+    max_steps = s["max_steps"]
     if max_steps is None:
-        max_steps = max(STEP_WINDOW, math.ceil(STEPS_PER_SECOND * horizon)) \
-            if good["horizon"] else None
-    elif not (isinstance(max_steps, numbers.Real) and
-              not isinstance(max_steps, bool) and max_steps >= 1 and
-              (math.isinf(max_steps) or float(max_steps).is_integer())):
-        problems.append(f"`max_steps` must be a whole number >= 1 (or "
-                        f"math.inf for no step budget), got {max_steps!r}")
-    if not isinstance(progress, (bool, np.bool_)):
-        problems.append(f"`progress` must be True or False, got "
-                        f"{progress!r}")
-    if problems:
-        raise SettingsError(problems, header="bad simulation settings:"
-                            if len(problems) > 1 else None)
-    return dict(horizon=float(horizon), dt=float(dt), method=method,
-                rtol=float(rtol), atol=float(atol), t_after=float(t_after),
-                max_state=float(max_state), max_steps=max_steps,
-                progress=bool(progress))
+        if good["horizon"]:
+            s["max_steps"] = max(STEP_WINDOW,
+                                 math.ceil(STEPS_PER_SECOND * horizon))
+    elif not (isinstance(max_steps, (int, float, np.integer, np.floating))
+              and not isinstance(max_steps, (bool, np.bool_)) and
+              max_steps >= 1 and (math.isinf(max_steps) or
+                                  float(max_steps).is_integer())):
+        why = "write the number itself" if isinstance(
+            max_steps, (bool, np.bool_)) or (isinstance(
+                max_steps, str) and _parses(max_steps)) else None
+        p.add(key("max_steps"), "must be a whole number >= 1 (or inf for "
+              "no step budget)", max_steps, why and (
+                  f"write {max_steps.strip()} without quotes"
+                  if isinstance(max_steps, str) else why))
+    elif not is_number(max_steps):
+        s["max_steps"] = math.inf
+    if not isinstance(s["progress"], (bool, np.bool_)):
+        p.add(key("progress"), "must be true or false", s["progress"])
+    else:
+        s["progress"] = bool(s["progress"])
+    return s, too_many
+
+
+def _parses(text):
+    """True if `text` reads as a number."""
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def refuse_settings(entry, given, reason):
@@ -420,11 +511,11 @@ class _Stopped(Exception):
         self.kind, self.t, self.value = kind, t, value
         self.limit, self.max_steps = limit, max_steps
 
-    def error(self, what):
+    def error(self, what, method):
         if self.kind == "pace":
             return pace_error(what, self.t, self.value, self.limit,
-                              self.max_steps)
-        return collapse_error(what, self.t, self.value)
+                              self.max_steps, method)
+        return collapse_error(what, self.t, self.value, method)
 
 
 class _Watch:

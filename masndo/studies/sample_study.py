@@ -107,7 +107,8 @@ def sample_study(scenario, steps, out_dir, plants=None, substeps=None,
                             f"are {sc.network.names}")
     if substeps is None:
         substeps = (sc.sampling or {}).get("substeps", 1)
-    _check_step(steps[0], substeps)
+    _check_step(steps[0], substeps, horizon=sc.simulation["horizon"],
+                names={"h": "steps", "horizon": "simulation.horizon"})
     _check_plants(plants)
     for h in steps:
         dt = _output_step(h, sc.simulation["dt"])

@@ -66,7 +66,7 @@ from pathlib import Path
 import numpy as np
 
 from masndo.errors import MasndoError, ScenarioError
-from masndo.io.problems import MISSING, Problems, close_matches, is_number
+from masndo.problems import MISSING, Problems, close_matches, is_number
 
 __all__ = ["Sweep", "Run", "load_sweep", "parse_sweep", "SweepError"]
 
@@ -229,12 +229,17 @@ def parse_sweep(data, origin="<sweep>", base_dir="."):
     seed = p.integer("sweep.seed", head.get("seed", 0), 0, "e.g. seed = 0")
     draws = p.integer("sweep.draws", head.get("draws", 1), 1,
                       "e.g. draws = 20")
+    if "name" in head and not isinstance(head["name"], str):
+        p.add("sweep.name", "must be a string (the sweep's name in its "
+              "report)", head["name"], "e.g. name = \"gains\"")
     engine = head.get("engine", "auto")
     if engine not in _ENGINES:
         p.choice("sweep.engine", engine, _ENGINES, "e.g. engine = \"fused\"")
     batch = p.integer("sweep.batch", head.get("batch", 10), 1,
                       "e.g. batch = 10")
     sim = p.table(data, "simulation")
+    if not _plain(p, sim, "simulation"):
+        sim = {}
     grid = _ranges(p.table(data, "grid"), "grid", p)
     zipped = _ranges(p.table(data, "zip"), "zip", p, unique=False)
     lengths = {len(v) for v in zipped.values()}
@@ -256,7 +261,7 @@ def parse_sweep(data, origin="<sweep>", base_dir="."):
     random = p.table(data, "random")
     random = {path: dist for path, dist in random.items()
               if _check_distribution(f"random.{path}", dist, p)}
-    if not data.get("random") and head.get("draws", 1) != 1:
+    if not data.get("random") and draws is not None and draws != 1:
         p.add("sweep.draws", "must be 1 without [random] (draws repeat the "
               "random draws)", head.get("draws"),
               "add a [random] table, or remove draws")
@@ -268,12 +273,39 @@ def parse_sweep(data, origin="<sweep>", base_dir="."):
                   random=dict(random), seed=seed or 0, draws=draws or 1,
                   engine=engine if engine in _ENGINES else "auto",
                   batch=batch or 1,
-                  name=str(head.get("name", Path(origin).stem)),
+                  name=head["name"] if isinstance(head.get("name"), str)
+                  else Path(origin).stem,
                   origin=origin)
     if base is not None:
         _check_paths(sweep, p)
     p.raise_if_any()
     return sweep
+
+
+def _not_plain(v, where):
+    """``[(where, value)]`` for each value in `v` (nested in lists and
+    tables) that a scenario cannot hold: anything but a number, string,
+    true/false, list or table (e.g. a TOML date)."""
+    if isinstance(v, list):
+        return [bad for k, e in enumerate(v)
+                for bad in _not_plain(e, f"{where}[{k}]")]
+    if isinstance(v, dict):
+        return [bad for k, e in v.items()
+                for bad in _not_plain(e, f"{where}.{k}")]
+    if isinstance(v, (bool, int, float, str)):
+        return []
+    return [(where, v)]
+
+
+def _plain(p, v, where):
+    """True if `v` is `_not_plain` nowhere; else each value added to
+    `p` as a problem."""
+    bad = _not_plain(v, where)
+    for at, value in bad:
+        p.add(at, "must be a number, a string, true/false, a list or a "
+              "table (a scenario holds no dates or times)", value,
+              "write the value as a number or a string")
+    return not bad
 
 
 def _canonical(v):
@@ -306,6 +338,8 @@ def _ranges(table, where, p, unique=True):
             continue
         if not vals:
             p.add(key, "must not be empty", spec, "give at least one value")
+            continue
+        if not _plain(p, vals, key):
             continue
         canon = [_canonical(v) for v in vals]
         if unique and len(set(canon)) < len(canon):
@@ -380,14 +414,19 @@ def _check_distribution(key, dist, p):
         if not isinstance(arg, list) or not arg:
             p.add(f"{key}.choice", "must be a non-empty list", arg,
                   "e.g. { choice = [1, 2] }")
+        else:
+            _plain(p, arg, f"{key}.choice")
     elif kind == "perturb":
-        if not is_number(arg) or arg < 0:
-            p.add(f"{key}.perturb", "must be a standard deviation >= 0 (a "
-                  "finite number)", arg, "e.g. { perturb = 0.05 }")
-    elif not (isinstance(arg, list) and len(arg) == 2 and
-              all(is_number(v) for v in arg)):
+        # the one number check, with its fixes ("without quotes")
+        p.number(f"{key}.perturb", arg, nonnegative=True,
+                 fix="a standard deviation, e.g. { perturb = 0.05 }")
+    elif not (isinstance(arg, list) and len(arg) == 2):
         p.add(f"{key}.{kind}", "must be two finite numbers", arg,
               f"e.g. {{ {kind} = [0.5, 1.5] }}")
+    elif not all([p.number(f"{key}.{kind}[{i}]", v,
+                           fix=f"e.g. {{ {kind} = [0.5, 1.5] }}") is not None
+                  for i, v in enumerate(arg)]):
+        pass
     elif kind == "normal" and arg[1] < 0:
         p.add(f"{key}.normal", "must be [mean, std] with std >= 0", arg,
               "e.g. { normal = [0.0, 0.1] }")
@@ -443,7 +482,8 @@ def _check_paths(sweep, p):
                     p.add(f"random.{path}", f"scale needs a value to "
                           f"scale, and `{k}` is not set there",
                           fix="set it in the scenario or draw it with "
-                          "uniform")
+                          "uniform", suggestions=close_matches(
+                              k, [str(x) for x in parent]))
                     broken[where].add(path)
                     break
                 if kind in ("scale", "shift", "perturb") and present and \

@@ -1,7 +1,10 @@
 """One collector of the problems found in a user's input file.
 
-A checker (`masndo.io.scenario`, `masndo.studies.sweeps.spec`) adds every
-problem it finds to a `Problems` and raises once, listing all of them.  A
+A checker (`masndo.io.scenario`, `masndo.studies.sweeps.spec`, the
+simulation settings of `masndo.loop.simulate.check_settings`, the graph of
+`masndo.loop.graph.Topology`) adds every problem it finds to a `Problems`
+and raises once, listing all of them.  This module sits below every layer
+(it imports nothing of masndo but `masndo.errors`).  A
 problem names where it is (a file's key path such as
 ``agents[2] (A3).C``, ``defaults.tau`` or ``graph.adjacency``), the rule,
 what was found and, when there is one, the fix or the names the user may
@@ -10,9 +13,11 @@ have meant.  Every problem is written the same way::
     `<where>` <rule>; found <value>[; did you mean <name>?][; <fix>]
 
 `is_number` is the one test of a number: a real int or float that is
-finite (not a bool, not a string).
+finite (not a bool, not a string).  A number that is absent is "required
+(a number)", not "must be a number".
 """
 
+import datetime
 import difflib
 import math
 
@@ -55,6 +60,8 @@ def show(v):
         return str(v)
     if isinstance(v, (bool, np.bool_)):
         text = "true" if v else "false"
+    elif isinstance(v, (datetime.date, datetime.time)):
+        text = v.isoformat()            # as TOML writes a date or time
     elif isinstance(v, list):
         text = "[" + ", ".join(show(e) for e in v) + "]"
     elif isinstance(v, dict):
@@ -69,18 +76,20 @@ def show(v):
     return text
 
 
-def _number_trouble(v, positive=False):
+def _number_trouble(v, positive=False, nonnegative=False):
     """``(rule, fix)`` saying why `v` is not `is_number` (or, with
-    `positive`, not > 0), or None."""
-    gt = " > 0" if positive else ""
+    `positive`, not > 0; with `nonnegative`, not >= 0), or None."""
+    gt = " > 0" if positive else " >= 0" if nonnegative else ""
+    if v is MISSING:
+        return f"is required (a number{gt})", None
     if is_number(v):
-        return ("must be a number > 0", None) if positive and v <= 0 \
-            else None
+        low = (positive and v <= 0) or (nonnegative and v < 0)
+        return (f"must be a number{gt}", None) if low else None
     if isinstance(v, (bool, np.bool_)):
         return f"must be a number{gt}, not true/false", \
             "write the number itself"
     if isinstance(v, (int, float, np.integer, np.floating)):
-        return f"must be finite{' and > 0' if positive else ''}", \
+        return f"must be finite{gt.replace(' ', ' and ', 1)}", \
             "give a finite number"
     if isinstance(v, str):
         try:
@@ -174,10 +183,11 @@ class Problems:
                  suggestions=close_matches(value, options)
                  if isinstance(value, str) else ())
 
-    def number(self, where, v, positive=False, fix=None):
-        """`v` as a float if `is_number` (and > 0 with `positive`), else
-        None with the problem added (the rule says what is wrong)."""
-        trouble = _number_trouble(v, positive)
+    def number(self, where, v, positive=False, fix=None, nonnegative=False):
+        """`v` as a float if `is_number` (and > 0 with `positive`, >= 0
+        with `nonnegative`), else None with the problem added (the rule
+        says what is wrong; `MISSING` is "is required")."""
+        trouble = _number_trouble(v, positive, nonnegative)
         if trouble is None:
             return float(v)
         rule, why = trouble
@@ -189,6 +199,9 @@ class Problems:
         if isinstance(v, (int, np.integer)) and not isinstance(
                 v, (bool, np.bool_)) and v >= minimum:
             return int(v)
+        if v is MISSING:
+            return self.add(where, f"is required (an integer >= {minimum})",
+                            fix=fix)
         return self.add(where, f"must be an integer >= {minimum}", v, fix)
 
     def numbers(self, where, v):
@@ -232,8 +245,34 @@ class Problems:
 
 
 def close_matches(name, known):
-    """Up to three of `known` close to `name` (`difflib`)."""
+    """Up to three of `known` close to `name`: those equal to it but for
+    case, then (for names of two characters or more) those one edit away
+    (a character changed, added, removed or two swapped: ``xo`` ->
+    ``x0``, which `difflib` alone misses in short names), then those
+    `difflib` finds close."""
     if not isinstance(name, str):
         return []
-    return difflib.get_close_matches(name, [str(k) for k in known], n=3,
-                                     cutoff=0.6)
+    known = [str(k) for k in known]
+    out = [k for k in known if k != name and k.lower() == name.lower()]
+    if len(name) >= 2:
+        out += [k for k in known if k not in out and k != name and
+                len(k) >= 2 and _one_edit(name, k)]
+    out += [k for k in difflib.get_close_matches(name, known, n=3,
+                                                 cutoff=0.6)
+            if k not in out and k != name]
+    return out[:3]
+
+
+def _one_edit(a, b):
+    """True if `a` and `b` differ by one character changed, added or
+    removed, or by two neighbouring characters swapped."""
+    if abs(len(a) - len(b)) > 1 or a == b:
+        return False
+    if len(a) == len(b):
+        diff = [i for i, (x, y) in enumerate(zip(a, b)) if x != y]
+        return len(diff) == 1 or (
+            len(diff) == 2 and diff[1] == diff[0] + 1 and
+            a[diff[0]] == b[diff[1]] and a[diff[1]] == b[diff[0]])
+    short, long_ = (a, b) if len(a) < len(b) else (b, a)
+    return any(long_[:i] + long_[i + 1:] == short
+               for i in range(len(long_)))
