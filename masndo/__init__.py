@@ -45,8 +45,8 @@ _SOURCES = {
 #: Subpackages and modules reachable as attributes (``masndo.blocks``, ...),
 #: imported on first use as well.
 _SUBMODULES = frozenset({
-    "analysis", "blocks", "cli", "errors", "fast", "fmu", "io", "loop",
-    "models", "progress", "studies"})
+    "analysis", "blocks", "cli", "control_adapter", "errors", "fast", "fmu",
+    "io", "loop", "models", "outputs", "problems", "progress", "studies"})
 
 if TYPE_CHECKING:                                   # pragma: no cover
     from masndo.errors import (
