@@ -13,7 +13,6 @@ functions against the native plant block's.
 import argparse
 import importlib
 import os
-import sys
 import tempfile
 import time
 import types

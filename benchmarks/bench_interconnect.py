@@ -10,7 +10,6 @@ to RK45's measured in the same run (this machine is shared: compare ratios).
 
 import argparse
 import importlib
-import sys
 import time
 import types
 
