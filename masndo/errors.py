@@ -10,7 +10,7 @@ __all__ = [
     "DimensionError", "SimulationError", "FMUError", "FMICallError",
     "SettingsError", "SettingsTypeError", "UnknownNameError",
     "ResourceError", "InputFileError", "ClusterError", "BlockError",
-    "EventsIgnoredWarning",
+    "EventsIgnoredWarning", "ProtocolError",
 ]
 
 
@@ -33,6 +33,10 @@ class _ProblemsError(MasndoError):
 
 class ModelError(_ProblemsError, ValueError):
     """An agent model that is not a strict-feedback MIMO model."""
+
+
+class ProtocolError(_ProblemsError, ValueError):
+    """A protocol definition that cannot be used (`masndo.protocols`)."""
 
 
 class GraphError(_ProblemsError, ValueError):

@@ -1,0 +1,581 @@
+"""A control protocol, defined once in SymPy, as models are.
+
+A protocol is what every follower runs beside its plant: the observers,
+the DSC filters, the virtual and final laws, the consensus error, the
+tracking monitor and the message its neighbours read.  It is written once,
+as a list of `Block` objects whose outputs and state derivatives are SymPy
+expressions of one agent's symbols (`AgentSymbols`), with the paper's
+equation numbers beside each block.  Everything numerical is generated
+from that one definition:
+
+* the python-control blocks of the interconnect (one `NonlinearIOSystem`
+  per block, named as the block: ``A1_ndo1``, ``A1_law2``, ...), their
+  exact Jacobians and their python-control parameters (`masndo.blocks.generated`);
+* the fused loop's compiled kernels (`masndo.fast.compiled`);
+* the C code of the exported controller and network FMUs (`masndo.fmu`).
+
+What an agent may read (the symbols of `AgentSymbols`):
+
+``a.x(q)``, ``a.u``
+    its plant's states x^q (the model's own symbols) and input u;
+``a.signal(name)``
+    a signal of its own bus, published by one of its blocks (or the plant:
+    ``x1 .. xn``, ``D1 .. Dn``);
+``a.state(name)``
+    the state of the block being written (``eta1``, ``abar1``);
+``a.neighbours(name)``
+    ``sum_j a_ij name_j``, the weighted sum of a message over its
+    neighbours (``name`` in `Protocol.messages`); the graph coupling itself
+    (which j, which a_ij) stays outside the definition: a sparse operator
+    in the fused kernels, one input per neighbour in the interconnect;
+``a.leader(name)``
+    ``yr``, ``dyr`` or ``ddyr``, the leader's output and its derivatives;
+``a.deg``, ``a.h``, ``a.b``
+    its weighted degree ``d_i = sum_j a_ij``, its pinning ``h_i``, and
+    ``b_i = d_i + h_i``; numbers in the interconnect (a leader input whose
+    term vanishes at ``h_i = 0`` is not read), arrays in the kernels;
+``a.gain(name, shape)``
+    a designed gain (``C1``, ``tau1``, ``L1``, ``p1``): parameter symbols
+    whose values come from the agent's `masndo.Agent` and can be changed
+    through python-control's ``params`` without rebuilding;
+``a.F(q)``, ``a.G(q)``, ``a.solve_G(q, r)``
+    the model's nominal functions (with its parameter symbols) and
+    ``(G^q)^{-1} r`` (``(G^n)^+ r`` at q = n).
+
+A protocol is registered by name (`register`, `get_protocol`); the
+shipped ones are ``corrected`` and ``paper`` (``../shared/design/protocols.md``).
+"""
+
+import dataclasses
+import functools
+import re
+
+import sympy as sp
+
+from masndo.errors import ProtocolError
+
+__all__ = ["AgentSymbols", "Block", "Protocol", "AgentDefinition",
+           "LEADER_SIGNALS", "PLANT_SIGNALS", "register", "get_protocol",
+           "PROTOCOLS", "parameter_entries"]
+
+#: Signals published by the leader.
+LEADER_SIGNALS = ("yr", "dyr", "ddyr")
+
+#: The plant's published signals, as functions of (n): every level's
+#: state ``x{q}`` and compound disturbance ``D{q}``.
+PLANT_SIGNALS = ("x", "D")
+
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9]*$")
+
+
+def _vector(prefix, size):
+    return sp.Matrix([sp.Symbol(f"{prefix}_{l}", real=True)
+                      for l in range(size)])
+
+
+@dataclasses.dataclass(frozen=True)
+class SymbolInfo:
+    """What one symbol of an agent's definition stands for.
+
+    ``kind`` is one of ``"plant"`` (x^q, an own signal published by the
+    plant), ``"own"`` (a signal of the agent's bus), ``"state"`` (a block's
+    state), ``"neighbours"`` (the aggregate ``sum_j a_ij sig_j``),
+    ``"leader"``, ``"graph"`` (``deg``, ``h``), ``"gain"`` (an entry of a
+    designed gain) or ``"model"`` (a model parameter).  ``signal`` is the
+    signal's or gain's name, ``index`` the entry (an int, or a (row, col)
+    pair for a matrix gain; None for scalars).
+    """
+
+    kind: str
+    signal: str
+    index: object = None
+
+
+class AgentSymbols:
+    """The symbols one agent's protocol is written in.
+
+    Parameters
+    ----------
+    model : StrictFeedbackModel
+        The agent's model (its ``n, m, s``, ``F``, ``G`` and parameters).
+    messages : sequence of str
+        The signals the protocol lets neighbours read.
+    """
+
+    def __init__(self, model, messages=()):
+        self.model = model
+        self.n, self.m, self.s = model.n, model.m, model.s
+        self.messages = tuple(messages)
+        self.info = {}                      # Symbol -> SymbolInfo
+        self._signals = {}
+        self._gains = {}
+        x, u, _, p = model.symbols
+        self._x = list(x)
+        self.u = sp.Matrix(u)
+        for q, xq in enumerate(self._x, start=1):
+            for l, sym in enumerate(xq):
+                self.info[sym] = SymbolInfo("plant", f"x{q}", l)
+            self._signals[f"x{q}"] = xq
+        for k, sym in enumerate(self.u):
+            self.info[sym] = SymbolInfo("own", "u", k)
+        self._signals["u"] = self.u
+        for name, sym in p.items():
+            self.info[sym] = SymbolInfo("model", name)
+        self.deg = sp.Symbol("graph_deg", real=True, nonnegative=True)
+        self.h = sp.Symbol("graph_h", real=True, nonnegative=True)
+        self.info[self.deg] = SymbolInfo("graph", "deg")
+        self.info[self.h] = SymbolInfo("graph", "h")
+        self.b = self.deg + self.h
+
+    # -- signals -----------------------------------------------------------
+
+    def x(self, q):
+        """The plant's level-q states x^q, an (m, 1) Matrix."""
+        return self._x[q - 1]
+
+    def xbar(self, q):
+        """x^1 .. x^q stacked, a (q m, 1) Matrix."""
+        return sp.Matrix.vstack(*self._x[:q])
+
+    def signal(self, name, size=None):
+        """The symbols of the agent's own bus signal `name` (size m by
+        default; ``u`` has s)."""
+        return self._vec("own", name, name, size)
+
+    def state(self, name, size=None):
+        """The symbols of a block state `name` (size m by default)."""
+        return self._vec("state", name, f"state_{name}", size)
+
+    def neighbours(self, name, size=None):
+        """``sum_j a_ij name_j``: the weighted sum of the neighbours'
+        message `name` (one of the protocol's `messages`)."""
+        if name not in self.messages:
+            raise ProtocolError(
+                f"`a.neighbours({name!r})`: {name!r} is not one of the "
+                f"protocol's messages {list(self.messages)}; add it to "
+                f"`messages`")
+        return self._vec("neighbours", name, f"nbr_{name}", size)
+
+    def leader(self, name):
+        """The leader's ``yr``, ``dyr`` or ``ddyr``, an (m, 1) Matrix."""
+        if name not in LEADER_SIGNALS:
+            raise ProtocolError(f"`a.leader({name!r})`: the leader publishes "
+                                f"{list(LEADER_SIGNALS)}")
+        return self._vec("leader", name, f"leader_{name}", self.m)
+
+    def _vec(self, kind, name, prefix, size):
+        if not _NAME.match(name):
+            raise ProtocolError(f"signal name {name!r} must be letters and "
+                                f"digits, starting with a letter")
+        key = (kind, name)
+        if key in self._signals:
+            vec = self._signals[key]
+            if size is not None and vec.rows != size:
+                raise ProtocolError(f"{kind} signal {name!r} used with sizes "
+                                    f"{vec.rows} and {size}")
+            return vec
+        if kind == "own" and name in self._signals:      # x1.., u
+            return self._signals[name]
+        size = self.m if size is None else int(size)
+        vec = _vector(prefix, size)
+        for l, sym in enumerate(vec):
+            self.info[sym] = SymbolInfo(kind, name, l)
+        self._signals[key] = vec
+        return vec
+
+    # -- gains and the model ---------------------------------------------
+
+    def gain(self, name, shape):
+        """A designed gain's symbols: ``shape`` ``(m, m)`` gives a Matrix
+        of ``name_r_c``, ``(m,)`` a column of ``name_r``.  Its value per
+        agent is the `Protocol.gain_values` entry of that name."""
+        if not _NAME.match(name):
+            raise ProtocolError(f"gain name {name!r} must be letters and "
+                                f"digits, starting with a letter")
+        shape = tuple(shape)
+        if name in self._gains:
+            G = self._gains[name]
+            if G.shape != (shape if len(shape) == 2 else (shape[0], 1)):
+                raise ProtocolError(f"gain {name!r} used with two shapes")
+            return G
+        if len(shape) == 2:
+            G = sp.Matrix(shape[0], shape[1], lambda r, c: sp.Symbol(
+                f"gain_{name}_{r}_{c}", real=True))
+            for r in range(shape[0]):
+                for c in range(shape[1]):
+                    self.info[G[r, c]] = SymbolInfo("gain", name, (r, c))
+        else:
+            G = sp.Matrix([sp.Symbol(f"gain_{name}_{r}", real=True)
+                           for r in range(shape[0])])
+            for r in range(shape[0]):
+                self.info[G[r]] = SymbolInfo("gain", name, r)
+        self._gains[name] = G
+        return G
+
+    @property
+    def gains(self):
+        """``{name: Matrix of symbols}`` of every gain used so far."""
+        return dict(self._gains)
+
+    def F(self, q):
+        """The model's nominal ``F^q(xbar^q)``, (m, 1)."""
+        return self.model.symbolic["F"][q - 1]
+
+    def G(self, q):
+        """The model's ``G^q(xbar^q)``, (m, m), or (m, s) at q = n."""
+        return self.model.symbolic["G"][q - 1]
+
+    def solve_G(self, q, rhs):
+        """``(G^q)^{-1} rhs`` (q < n) or ``(G^n)^+ rhs`` with ``G^+ = G^T
+        (G G^T)^{-1}`` (q = n), symbolically (LU, for the small m of
+        these models); a constant G gives exact numbers."""
+        G = self.G(q)
+        rhs = sp.Matrix(rhs)
+        if G.rows == G.cols:
+            if G == sp.eye(G.rows):
+                return rhs
+            return _simplify(G.LUsolve(rhs))
+        GGt = G * G.T
+        return _simplify(G.T * GGt.LUsolve(rhs))
+
+    def D(self, q):
+        """The plant's compound disturbance ``D^q`` (signal ``D{q}``)."""
+        return self._vec("own", f"D{q}", f"D{q}", self.m)
+
+
+def _simplify(expr):
+    """Cheap simplification of a solve's result: constant entries
+    evaluated, nothing expensive."""
+    return expr.applyfunc(lambda e: sp.nsimplify(e) if e.is_number else e)
+
+
+@dataclasses.dataclass
+class Block:
+    """One block of an agent's controller: a python-control system.
+
+    Parameters
+    ----------
+    name : str
+        The block's name (``ndo1``, ``filter1``, ``law1``, ``consensus``,
+        ``message``, ``monitor``); the interconnect names the system
+        ``<agent>_<name>``.
+    inputs : sequence of Matrix
+        What the block reads, in order: vectors of `AgentSymbols` (own
+        signals, plant states, neighbours' aggregates, leader signals).
+    outputs : dict
+        ``{signal name: (k, 1) Matrix}``, the signals it publishes.
+    states : dict, optional
+        ``{state name: (symbols, derivative)}``: the state vector (from
+        ``a.state(name)``) and its time derivative.
+    initial : dict, optional
+        ``{state name: expression}``: the state's value at t = 0, an
+        expression of the agent's signals at t = 0 (evaluated in block
+        order, so a filter can start at its own input, ``abar(0) =
+        alpha(0)``); zeros for a state not given.
+    equations : str
+        The paper's equation numbers (``"Eqs. (9)-(10)"``), for reports.
+    """
+
+    name: str
+    inputs: list
+    outputs: dict
+    states: dict = dataclasses.field(default_factory=dict)
+    initial: dict = dataclasses.field(default_factory=dict)
+    equations: str = ""
+
+    @property
+    def state_names(self):
+        return list(self.states)
+
+    def state_symbols(self):
+        """Every state symbol of the block, in state order."""
+        return [s for syms, _ in self.states.values() for s in syms]
+
+    def input_symbols(self):
+        """Every input symbol, in input order."""
+        return [s for vec in self.inputs for s in vec]
+
+
+class Protocol:
+    """Abstract base of a protocol: subclass it, set `name`, `messages`,
+    `description` and implement `blocks`.
+
+    Attributes
+    ----------
+    name : str
+        The registry key (``corrected``).
+    messages : tuple of str
+        The own signals a neighbour reads (``("x1", "v")``).
+    description : str
+    """
+
+    name = None
+    messages = ()
+    description = ""
+
+    def blocks(self, a, use_ndo=True):
+        """The agent's blocks, a list of `Block`, written in the symbols of
+        ``a`` (an `AgentSymbols`).  With ``use_ndo=False`` the observers
+        estimate zero (blocks ``ndo{q}`` publishing ``Dhat{q} = 0``)."""
+        raise NotImplementedError
+
+    def outputs(self, n, m, s):
+        """The closed loop's outputs of one agent, in order: a list of
+        ``(label, signal, size)`` (the closed-loop label ``A1_label[k]``
+        reads the agent's bus signal ``signal``).  Every path (interconnect,
+        fused, FMU) uses this one layout."""
+        return ([("y", "x1", m)] + [(f"x{q}", f"x{q}", m)
+                                    for q in range(1, n + 1)] +
+                [("u", "u", s)] +
+                [(f"Dhat{q}", f"Dhat{q}", m) for q in range(1, n + 1)] +
+                [(f"D{q}", f"D{q}", m) for q in range(1, n + 1)] +
+                [("z1", "z1", m), ("e", "e", m)] +
+                [(f"alpha{q}", f"alpha{q}", m) for q in range(1, n)] +
+                [(f"z{q}", f"z{q}", m) for q in range(2, n + 1)])
+
+    def gain_values(self, agent):
+        """``{gain name: array}`` for a resolved `masndo.Agent` (its
+        ``C``, ``tau`` and linear NDO gains), the values of the gains the
+        definition uses: ``C{q}`` (m, m), ``tau{q}`` (m,), ``L{q}`` (m, m),
+        ``p{q}`` (m,).  A protocol with other gains overrides it."""
+        import numpy as np
+        out = {}
+        n = agent.model.n
+        for q in range(1, n + 1):
+            out[f"C{q}"] = np.asarray(agent.C[q - 1], dtype=float)
+        for q in range(1, n):
+            out[f"tau{q}"] = np.asarray(agent.tau[q - 1], dtype=float)
+        for q, g in enumerate(agent.ndo or [], start=1):
+            if hasattr(g, "L_matrix"):
+                out[f"L{q}"] = np.asarray(g.L_matrix, dtype=float)
+                out[f"p{q}"] = np.asarray(g.p, dtype=float)
+        return out
+
+    def definition(self, model, use_ndo=True):
+        """The validated `AgentDefinition` of an agent of `model` (cached
+        per protocol, model and `use_ndo`)."""
+        return _definition(self, model, bool(use_ndo))
+
+    def __repr__(self):
+        return f"<{type(self).__name__} {self.name!r}>"
+
+
+@functools.lru_cache(maxsize=64)
+def _definition(protocol, model, use_ndo):
+    return AgentDefinition(protocol, model, use_ndo)
+
+
+class AgentDefinition:
+    """One agent's controller: the `Block` list of a protocol for a model,
+    validated, with its signals resolved.
+
+    Attributes
+    ----------
+    protocol, model, use_ndo
+    symbols : AgentSymbols
+    blocks : list of Block
+    publisher : dict
+        ``{signal: block name}`` for every own signal (``"plant"`` for
+        x^q and D^q).
+    order : list of (block name, signal)
+        The block outputs in an order in which each is computed after what
+        it reads (the static part of the controller, for generated
+        straight-line code).
+    """
+
+    def __init__(self, protocol, model, use_ndo=True):
+        self.protocol, self.model, self.use_ndo = protocol, model, use_ndo
+        a = AgentSymbols(model, protocol.messages)
+        self.symbols = a
+        blocks = list(protocol.blocks(a, use_ndo=use_ndo))
+        self.blocks = blocks
+        self._validate()
+
+    @property
+    def n(self):
+        return self.model.n
+
+    @property
+    def m(self):
+        return self.model.m
+
+    @property
+    def s(self):
+        return self.model.s
+
+    def block(self, name):
+        for b in self.blocks:
+            if b.name == name:
+                return b
+        raise KeyError(name)
+
+    def gains(self):
+        """``{gain name: Matrix of symbols}`` the blocks use."""
+        return self.symbols.gains
+
+    def _validate(self):
+        a, problems = self.symbols, []
+        pub = {f"x{q}": "plant" for q in range(1, a.n + 1)}
+        pub.update({f"D{q}": "plant" for q in range(1, a.n + 1)})
+        names = set()
+        for b in self.blocks:
+            if b.name in names or b.name == "plant":
+                problems.append(f"block name {b.name!r} is used twice (or "
+                                f"is the plant's)")
+            names.add(b.name)
+            for sig in b.outputs:
+                if sig in pub:
+                    problems.append(f"signal {sig!r} is published by both "
+                                    f"{pub[sig]!r} and {b.name!r}")
+                pub[sig] = b.name
+        self.publisher = pub
+        for b in self.blocks:
+            allowed = set(b.input_symbols()) | set(b.state_symbols())
+            exprs = list(b.outputs.items()) + [
+                (f"d{k}/dt", d) for k, (_, d) in b.states.items()]
+            for sig, expr in exprs:
+                for sym in sp.Matrix(expr).free_symbols:
+                    info = a.info.get(sym)
+                    if info is None:
+                        problems.append(f"block {b.name!r}, {sig}: symbol "
+                                        f"{sym} is not an agent symbol")
+                    elif info.kind in ("gain", "model", "graph"):
+                        continue
+                    elif sym not in allowed:
+                        problems.append(
+                            f"block {b.name!r}, {sig}: reads {info.kind} "
+                            f"signal {info.signal!r}, which is not among its "
+                            f"inputs or states; add it to `inputs`")
+            for vec in b.inputs:
+                for sym in vec:
+                    info = a.info.get(sym)
+                    if info is None or info.kind in ("gain", "model",
+                                                     "graph", "state"):
+                        problems.append(f"block {b.name!r}: input {sym} is "
+                                        f"not a signal")
+                    elif info.kind in ("own", "plant") and \
+                            info.signal not in pub:
+                        problems.append(f"block {b.name!r} reads "
+                                        f"{info.signal!r}, which no block "
+                                        f"publishes")
+        for name in self.protocol.messages:
+            if name not in pub:
+                problems.append(f"message {name!r} is published by no block")
+        if problems:
+            raise ProtocolError(problems, header=f"protocol "
+                                f"{self.protocol.name!r} for model "
+                                f"{self.model.name!r}:")
+        self.order = self._order()
+        # the messages may not depend on the neighbours (no algebraic loop
+        # across the graph)
+        bad = [msg for msg in self.protocol.messages
+               if "neighbours" in self.depends_on(msg)]
+        if bad:
+            raise ProtocolError(
+                f"protocol {self.protocol.name!r}: message(s) {bad} depend on "
+                f"the neighbours' messages (an algebraic loop over the "
+                f"graph); a message may read only the agent's own states "
+                f"and the leader")
+
+    def expression(self, signal):
+        """The expression a block publishes as `signal`."""
+        return self.block(self.publisher[signal]).outputs[signal]
+
+    def _reads(self, block, signal):
+        """The own signals `block`'s output `signal` reads."""
+        a = self.symbols
+        out = set()
+        for sym in sp.Matrix(block.outputs[signal]).free_symbols:
+            info = a.info.get(sym)
+            if info is not None and info.kind == "own":
+                out.add(info.signal)
+        return out
+
+    def _order(self):
+        done = {s for s, p in self.publisher.items() if p == "plant"}
+        todo = [(b.name, sig) for b in self.blocks for sig in b.outputs]
+        order = []
+        while todo:
+            ready = [(b, s) for b, s in todo
+                     if self._reads(self.block(b), s) <= done]
+            if not ready:
+                raise ProtocolError(
+                    [f"{b}.{s} reads "
+                     f"{sorted(self._reads(self.block(b), s) - done)}"
+                     for b, s in todo],
+                    header=f"protocol {self.protocol.name!r}: an algebraic "
+                    f"loop among the agent's blocks:")
+            order += ready
+            done |= {s for _, s in ready}
+            todo = [t for t in todo if t not in ready]
+        return order
+
+    def depends_on(self, signal, seen=None):
+        """The kinds of symbols (``plant``, ``state``, ``neighbours``,
+        ``leader``, ...) that own signal `signal` depends on, through every
+        block it reads."""
+        a = self.symbols
+        seen = set() if seen is None else seen
+        if signal in seen:
+            return set()
+        seen.add(signal)
+        if self.publisher.get(signal) == "plant":
+            return {"plant"}
+        kinds = set()
+        for sym in sp.Matrix(self.expression(signal)).free_symbols:
+            info = a.info[sym]
+            if info.kind == "own":
+                kinds |= self.depends_on(info.signal, seen)
+            else:
+                kinds.add(info.kind)
+        return kinds
+
+
+def parameter_entries(definition):
+    """``[(gain name, index, symbol)]`` of every gain entry, then
+    ``[("model", name, symbol)]`` of the model's parameters: the flat
+    parameter vector of the generated code, in a fixed order (gains sorted
+    by name, entries row-major; model parameters in sorted-name order)."""
+    out = []
+    for name in sorted(definition.gains()):
+        G = definition.gains()[name]
+        for k, sym in enumerate(G):
+            idx = (k // G.cols, k % G.cols) if G.cols > 1 else k
+            out.append((name, idx, sym))
+    _, _, _, p = definition.model.symbols
+    for name in sorted(p):
+        out.append(("model", name, p[name]))
+    return out
+
+
+# -- the registry ---------------------------------------------------------
+
+PROTOCOLS = {}
+
+
+def register(protocol):
+    """Register a `Protocol` instance (or class) under its `name`; returns
+    it.  A name already registered is refused."""
+    if isinstance(protocol, type):
+        protocol = protocol()
+    if not isinstance(protocol, Protocol) or not protocol.name:
+        raise ProtocolError("register(): give a Protocol with a `name`")
+    if protocol.name in PROTOCOLS and \
+            type(PROTOCOLS[protocol.name]) is not type(protocol):
+        raise ProtocolError(f"a protocol {protocol.name!r} is already "
+                            f"registered ({PROTOCOLS[protocol.name]!r})")
+    PROTOCOLS[protocol.name] = protocol
+    return protocol
+
+
+def get_protocol(protocol):
+    """A `Protocol` from a registered name or an instance (or class)."""
+    if isinstance(protocol, Protocol):
+        return protocol
+    if isinstance(protocol, type) and issubclass(protocol, Protocol):
+        return protocol()
+    if protocol in PROTOCOLS:
+        return PROTOCOLS[protocol]
+    raise ProtocolError(f"unknown protocol {protocol!r}; the protocols are "
+                        f"{sorted(PROTOCOLS)} (or give a "
+                        f"masndo.protocols.Protocol)")

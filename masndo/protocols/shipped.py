@@ -1,0 +1,68 @@
+"""The two shipped protocols (``../shared/design/protocols.md``).
+
+``corrected`` (the default): distributed DSC with neighbour feed-forward;
+each agent reads its neighbours' ``x1`` and estimated output velocity
+``v``.  ``paper``: the first-level law as printed (Eq. 11), which drives
+every output to 0 instead of y_r; kept to show that defect.
+"""
+
+from masndo.protocols.base import Block, register
+from masndo.protocols.dsc import DSCProtocol
+
+__all__ = ["Corrected", "Paper"]
+
+
+class Corrected(DSCProtocol):
+    """Distributed DSC with neighbour feed-forward (protocols.md)."""
+
+    name = "corrected"
+    messages = ("x1", "v")
+    description = ("distributed DSC with neighbour feed-forward "
+                   "(the default; protocols.md)")
+
+    def message(self, a):
+        """``v = F^1 + G^1 x^2 + Dhat^1``, the agent's estimated output
+        velocity."""
+        Dhat = a.signal("Dhat1")
+        return Block("message", [a.x(1), a.x(2), Dhat],
+                     {"v": a.F(1) + a.G(1) * a.x(2) + Dhat})
+
+    def first_level(self, a):
+        """With ``b = d_i + h_i``::
+
+            alpha^1 = (G^1)^{-1} [-F^1 - Dhat^1
+                                  + (sum_j a_ij v_j + h dy_r - C^1 z^1) / b]
+            c^1     = b (G^1)^T z^1"""
+        Dhat, z1 = a.signal("Dhat1"), a.signal("z1")
+        nbr, dyr = a.neighbours("v"), a.leader("dyr")
+        C = a.gain("C1", (a.m, a.m))
+        alpha = a.solve_G(1, -a.F(1) - Dhat + (nbr + a.h * dyr - C * z1)
+                          / a.b)
+        return Block("law1", [a.x(1), Dhat, z1, nbr, dyr],
+                     {"alpha1": alpha, "c1": a.b * a.G(1).T * z1},
+                     equations="protocols.md (corrects Eq. (11))")
+
+
+class Paper(DSCProtocol):
+    """The first-level law as printed, Eq. (11) (does not track)."""
+
+    name = "paper"
+    messages = ("x1",)
+    description = "the paper's law as printed (Eq. 11; does not track)"
+
+    def first_level(self, a):
+        """With ``varpi = h y_r``::
+
+            alpha^1 = -(G^1)^{-1} [C^1 (z^1 + varpi) + F^1 + Dhat^1]
+            c^1     = (G^1)^T (z^1 + varpi)                   (Eq. 16)"""
+        Dhat, z1, yr = a.signal("Dhat1"), a.signal("z1"), a.leader("yr")
+        C = a.gain("C1", (a.m, a.m))
+        w = z1 + a.h * yr
+        alpha = -a.solve_G(1, C * w + a.F(1) + Dhat)
+        return Block("law1", [a.x(1), Dhat, z1, yr],
+                     {"alpha1": alpha, "c1": a.G(1).T * w},
+                     equations="Eq. (11)")
+
+
+register(Corrected)
+register(Paper)
