@@ -179,9 +179,13 @@ class Network:
 
     def __init__(self, graph, agents, leader, pinning=None, names=None,
                  protocol="corrected", use_ndo=True, plants=None):
-        if protocol not in PROTOCOLS:
-            raise SettingsError(f"`protocol` must be one of {PROTOCOLS}, "
-                                f"got {protocol!r}")
+        from masndo.protocols import PROTOCOLS as _REGISTERED, Protocol
+        if not isinstance(protocol, Protocol) and \
+                protocol not in _REGISTERED:
+            raise SettingsError(f"`protocol` must be one of "
+                                f"{sorted(_REGISTERED)} or a "
+                                f"masndo.protocols.Protocol, got "
+                                f"{protocol!r}")
         self.topology = graph if isinstance(graph, Topology) else \
             Topology.from_graph(graph, pinning, names)
         top = self.topology
@@ -205,8 +209,26 @@ class Network:
                 f"(`leader.components` in a scenario file) has "
                 f"{len(self.leader)} components")
         self.m = len(self.leader)
-        self.protocol = protocol
+        from masndo.protocols import get_protocol
+        #: the `masndo.protocols.Protocol` (`protocol` is its name)
+        self.protocol_spec = get_protocol(protocol)
+        self.protocol = self.protocol_spec.name
         self.use_ndo = use_ndo
+
+    def definition(self, i):
+        """The `masndo.protocols.AgentDefinition` of agent ``i`` (index):
+        the protocol's blocks for its model, symbolically."""
+        return self.protocol_spec.definition(self.agents[i].model,
+                                             self.use_ndo)
+
+    def parameter_values(self, i, params=None):
+        """Agent ``i``'s gains and model parameters after `params`
+        (python-control's names, `masndo.protocols.params`): ``{name:
+        value}`` for every name its definition uses."""
+        from masndo.protocols import params as _params
+        defaults = _params.default_values(self.protocol_spec, self.agents[i])
+        return _params.agent_values(self.definition(i), self.names[i],
+                                    defaults, params)
 
     @property
     def names(self):
@@ -216,14 +238,14 @@ class Network:
         """The same network with some agents' plants swapped:
         ``{agent name: FMU path or python-control system}``."""
         return Network(self.topology, self.agents, self.leader,
-                       protocol=self.protocol, use_ndo=self.use_ndo,
+                       protocol=self.protocol_spec, use_ndo=self.use_ndo,
                        plants=plants)
 
     def with_agents(self, agents):
         """The same graph, leader and protocol with other `agents` (one per
         node, in order)."""
         return Network(self.topology, agents, self.leader,
-                       protocol=self.protocol, use_ndo=self.use_ndo)
+                       protocol=self.protocol_spec, use_ndo=self.use_ndo)
 
     # -- blocks ------------------------------------------------------------
 
