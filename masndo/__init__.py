@@ -8,7 +8,8 @@ The public API::
 `Network` builds the closed loop with `control.interconnect` from a graph
 and one `Agent` per node; `simulate` runs it through
 `control.input_output_response`; `load_scenario` reads a TOML scenario.
-Blocks live in `masndo.blocks`, agent models in `masndo.models`.
+Blocks live in `masndo.blocks`, agent models in `masndo.models`, control
+protocols (each defined once, symbolically) in `masndo.protocols`.
 
 ``import masndo`` itself is light: each public name is imported from its
 module on first use (PEP 562), so the command line starts without loading
@@ -25,6 +26,7 @@ __all__ = [
     "parse_scenario", "Scenario",
     "compute_metrics", "METRIC_KEYS", "MasndoError", "ModelError",
     "GraphError", "DimensionError", "ScenarioError", "SimulationError",
+    "Protocol", "DSCProtocol", "get_protocol", "register_protocol",
 ]
 
 #: The module each public name is imported from on first use.
@@ -42,13 +44,17 @@ _SOURCES = {
     "SimulationResult": "masndo.loop.simulate",
     "simulate": "masndo.loop.simulate",
     "hybrid_response": "masndo.loop.hybrid",
+    "Protocol": "masndo.protocols", "DSCProtocol": "masndo.protocols",
+    "get_protocol": "masndo.protocols",
+    "register_protocol": "masndo.protocols",
 }
 
 #: Subpackages and modules reachable as attributes (``masndo.blocks``, ...),
 #: imported on first use as well.
 _SUBMODULES = frozenset({
     "analysis", "blocks", "cli", "control_adapter", "errors", "fast", "fmu",
-    "io", "loop", "models", "outputs", "problems", "progress", "studies"})
+    "io", "loop", "models", "outputs", "problems", "progress", "protocols",
+    "studies"})
 
 if TYPE_CHECKING:                                   # pragma: no cover
     from masndo.errors import (
@@ -60,6 +66,8 @@ if TYPE_CHECKING:                                   # pragma: no cover
     from masndo.loop.network import Agent, ClosedLoop, Network
     from masndo.loop.hybrid import hybrid_response
     from masndo.loop.simulate import SimulationResult, simulate
+    from masndo.protocols import (
+        DSCProtocol, Protocol, get_protocol, register_protocol)
 
 
 def __getattr__(name):

@@ -9,7 +9,10 @@ from masndo.protocols.base import (
 from masndo.protocols.dsc import DSCProtocol
 from masndo.protocols.shipped import Corrected, Paper
 
+#: `register` under the name the top-level package exports it by
+register_protocol = register
+
 __all__ = ["Protocol", "DSCProtocol", "Block", "AgentSymbols",
            "AgentDefinition", "Corrected", "Paper", "PROTOCOLS",
-           "LEADER_SIGNALS", "get_protocol", "register",
+           "LEADER_SIGNALS", "get_protocol", "register", "register_protocol",
            "parameter_entries"]

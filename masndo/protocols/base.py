@@ -461,6 +461,7 @@ class AgentDefinition:
         for name in self.protocol.messages:
             if name not in pub:
                 problems.append(f"message {name!r} is published by no block")
+        problems = list(dict.fromkeys(problems))       # each once
         if problems:
             raise ProtocolError(problems, header=f"protocol "
                                 f"{self.protocol.name!r} for model "
@@ -504,7 +505,9 @@ class AgentDefinition:
                      f"{sorted(self._reads(self.block(b), s) - done)}"
                      for b, s in todo],
                     header=f"protocol {self.protocol.name!r}: an algebraic "
-                    f"loop among the agent's blocks:")
+                    f"loop among the agent's blocks (each output below "
+                    f"waits for another; break the loop with a state, as "
+                    f"the DSC filter does, or read an earlier signal):")
             order += ready
             done |= {s for _, s in ready}
             todo = [t for t in todo if t not in ready]

@@ -1,0 +1,203 @@
+"""The symbolic protocol definition (masndo/protocols): what a definition
+holds and what it refuses, checked against the equations of
+../shared/design/protocols.md written out again here."""
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from masndo.errors import ProtocolError
+from masndo.models import get_model
+from masndo.protocols import (
+    Block, Corrected, DSCProtocol, Paper, Protocol, get_protocol,
+    parameter_entries, register)
+from masndo.protocols.base import PROTOCOLS
+
+
+def _numbers(expr, values):
+    return np.array(sp.Matrix(expr).xreplace(values), dtype=float).ravel()
+
+
+@pytest.mark.parametrize("model", ["paper", "arm", "overactuated",
+                                   "flexible_joint"])
+def test_the_corrected_first_law_is_the_page_s(model):
+    """alpha^1 of the definition, at random numbers for every symbol,
+    against protocols.md's formula evaluated with numpy."""
+    mdl = get_model(model)
+    d = get_protocol("corrected").definition(mdl)
+    a, m = d.symbols, mdl.m
+    rng = np.random.default_rng(1)
+    law = d.block("law1")
+    values = {s: rng.uniform(0.5, 1.5) for s in
+              set().union(*[sp.Matrix(e).free_symbols
+                            for e in law.outputs.values()])}
+    cm = mdl.compile({k: float(values[p]) for k, p in mdl.symbols[3].items()
+                      if p in values})
+    x1 = np.array([values.get(s, 0.0) for s in a.x(1)], dtype=float)
+    get = lambda vec: np.array([values[s] for s in vec], dtype=float)  # noqa
+    C = np.array([[values[a.gain("C1", (m, m))[r, c]] for c in range(m)]
+                  for r in range(m)])
+    b = values[a.deg] + values[a.h]
+    rhs = (-cm.F(1, x1) - get(a.signal("Dhat1")) +
+           (get(a.neighbours("v")) + values[a.h] * get(a.leader("dyr")) -
+            C @ get(a.signal("z1"))) / b)
+    want = np.linalg.solve(cm.G(1, x1), rhs)
+    got = _numbers(law.outputs["alpha1"], values)
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(
+        _numbers(law.outputs["c1"], values),
+        b * cm.G(1, x1).T @ get(a.signal("z1")), rtol=1e-13)
+
+
+def test_final_law_uses_the_right_inverse_of_a_wide_G():
+    """Overactuated (s = 3 > m = 2): u = G^T (G G^T)^-1 r, numerically."""
+    mdl = get_model("overactuated")
+    d = get_protocol("paper").definition(mdl)
+    a = d.symbols
+    u = d.block("law2").outputs["u"]
+    assert u.shape == (3, 1)
+    rng = np.random.default_rng(2)
+    values = {s: rng.normal() for s in u.free_symbols}
+    G = np.array(a.G(2).xreplace(values), dtype=float)
+    Cz = sp.Matrix(a.gain("C2", (2, 2))) * (a.x(2) - a.signal("abar1"))
+    r = -Cz - a.signal("c1") - a.F(2) - a.signal("Dhat2") + a.signal("dabar1")
+    r = _numbers(r, values)
+    np.testing.assert_allclose(_numbers(u, values),
+                               G.T @ np.linalg.solve(G @ G.T, r), rtol=1e-12)
+
+
+def test_paper_first_law_and_blocks_of_both_protocols():
+    mdl = get_model("paper")
+    c = get_protocol("corrected").definition(mdl)
+    p = get_protocol("paper").definition(mdl)
+    assert [b.name for b in c.blocks] == [
+        "consensus", "monitor", "ndo1", "ndo2", "message", "law1",
+        "filter1", "law2"]
+    assert [b.name for b in p.blocks] == [
+        "consensus", "monitor", "ndo1", "ndo2", "law1", "filter1", "law2"]
+    a = p.symbols
+    w = a.signal("z1") + a.h * a.leader("yr")
+    C = a.gain("C1", (2, 2))
+    want = -(C * w + a.F(1) + a.signal("Dhat1"))          # G^1 = I
+    assert sp.simplify(p.block("law1").outputs["alpha1"] - want) == \
+        sp.zeros(2, 1)
+    # the printed law reads the leader's y_r, not its derivative
+    kinds = p.depends_on("alpha1")
+    assert "leader" in kinds and "neighbours" in kinds
+    # the corrected message reads only the agent's own states
+    assert c.depends_on("v") <= {"plant", "state", "gain", "model"}
+
+
+def test_order_puts_every_output_after_what_it_reads():
+    d = get_protocol("corrected").definition(get_model("flexible_joint"))
+    seen = {f"x{q}" for q in range(1, 5)} | {f"D{q}" for q in range(1, 5)}
+    for block, sig in d.order:
+        expr = d.block(block).outputs[sig]
+        reads = {d.symbols.info[s].signal for s in sp.Matrix(expr).free_symbols
+                 if d.symbols.info[s].kind == "own"}
+        assert reads <= seen, (block, sig, reads - seen)
+        seen.add(sig)
+    assert {s for _, s in d.order} >= {"u", "alpha1", "alpha3", "z4", "v"}
+
+
+def test_without_the_observer_the_estimates_are_zero_and_stateless():
+    d = get_protocol("corrected").definition(get_model("arm"), use_ndo=False)
+    for q in (1, 2, 3):
+        b = d.block(f"ndo{q}")
+        assert b.states == {} and b.inputs == []
+        assert b.outputs[f"Dhat{q}"] == sp.zeros(2, 1)
+    assert not any(name.startswith(("L", "p")) for name in d.gains())
+
+
+def test_parameter_entries_are_gains_then_model_parameters():
+    d = get_protocol("paper").definition(get_model("paper"))
+    entries = parameter_entries(d)
+    names = [e[0] for e in entries]
+    assert names[-1] == "model" and entries[-1][1] == "c"
+    gains = [n for n in names if n != "model"]
+    assert gains == sorted(gains)
+    assert gains.count("C1") == 4 and gains.count("tau1") == 2
+
+
+class _Loop(DSCProtocol):
+    name = "test-loop"
+    messages = ("x1",)
+
+    def first_level(self, a):
+        # alpha1 reads the filter's dabar1, which reads alpha1: a loop
+        z1, dabar = a.signal("z1"), a.signal("dabar1")
+        return Block("law1", [z1, dabar], {"alpha1": -z1 + dabar, "c1": z1})
+
+
+class _Bad(Protocol):
+    name = "test-bad"
+    messages = ("w",)
+
+    def blocks(self, a, use_ndo=True):
+        x1 = a.x(1)
+        other = a.signal("q")
+        return [
+            Block("b1", [x1], {"w": x1 + a.neighbours("w")}),    # not input
+            Block("b2", [x1, other], {"w": x1}),                 # twice
+            Block("b3", [sp.Matrix([a.deg])], {"r": x1}),        # not signal
+        ]
+
+
+def test_a_definition_that_cannot_be_used_is_refused_with_every_problem():
+    with pytest.raises(ProtocolError) as err:
+        _Bad().definition(get_model("paper"))
+    text = str(err.value)
+    assert "test-bad" in text and "'paper'" in text
+    assert "reads neighbours signal 'w', which is not among its inputs" in text
+    assert "published by both 'b1' and 'b2'" in text
+    assert "reads 'q', which no block publishes" in text
+    assert "input graph_deg is not a signal" in text
+    assert "block 'b3', r: reads plant signal 'x1'" in text
+
+
+def test_an_algebraic_loop_among_blocks_is_refused():
+    with pytest.raises(ProtocolError, match="algebraic loop among the "
+                       "agent's blocks"):
+        _Loop().definition(get_model("paper"))
+
+
+def test_a_message_that_reads_the_neighbours_is_refused():
+    class Echo(Corrected):
+        name = "test-echo"
+
+        def message(self, a):
+            return Block("message", [a.x(1), a.neighbours("v")],
+                         {"v": a.x(1) + a.neighbours("v")})
+
+    with pytest.raises(ProtocolError, match=r"message\(s\) \['v'\] depend on "
+                       "the neighbours"):
+        Echo().definition(get_model("paper"))
+
+
+def test_neighbours_only_of_declared_messages_and_leader_names():
+    class Stray(Paper):
+        name = "test-stray"
+
+        def first_level(self, a):
+            a.neighbours("v")
+
+    with pytest.raises(ProtocolError, match=r"'v' is not one of the "
+                       r"protocol's messages \['x1'\]"):
+        Stray().definition(get_model("paper"))
+    a = get_protocol("paper").definition(get_model("paper")).symbols
+    with pytest.raises(ProtocolError, match="the leader publishes"):
+        a.leader("dddyr")
+
+
+def test_registry():
+    assert {"corrected", "paper"} <= set(PROTOCOLS)
+    assert get_protocol("corrected") is PROTOCOLS["corrected"]
+    assert isinstance(get_protocol(Paper), Paper)
+    with pytest.raises(ProtocolError, match="unknown protocol 'nope'"):
+        get_protocol("nope")
+
+    class Other(Paper):
+        name = "paper"
+    with pytest.raises(ProtocolError, match="already registered"):
+        register(Other)
+    assert type(PROTOCOLS["paper"]) is Paper
