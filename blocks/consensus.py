@@ -1,4 +1,6 @@
-"""The consensus error of an agent, Eq. (2), and its tracking-error monitor.
+"""The consensus error of an agent, Eq. (2), and its tracking-error monitor,
+generated on their own from the protocols' definition
+(`masndo.protocols.DSCProtocol.consensus`, `monitor`).
 
 ``z1_i = sum_j a_ij (x1_i - x1_j) + h_i (x1_i - y_r)``: a static linear
 block (`control.StateSpace` with no states) reading the agent's own ``x1``,
@@ -7,8 +9,6 @@ each neighbour's ``<j>__x1`` and, if pinned, the leader's ``yr``.
 
 import numpy as np
 import control as ct
-
-from masndo.blocks.signals import neighbour_signal, vec
 
 __all__ = ["consensus_block", "tracking_monitor", "static_block"]
 
@@ -24,20 +24,15 @@ def static_block(D, inputs, outputs, name):
 def consensus_block(m, neighbours, h, name="consensus"):
     """``neighbours`` maps a neighbour's agent name to the weight a_ij > 0;
     ``h`` is the pinning weight (the ``yr`` input exists only if h > 0)."""
-    I = np.eye(m)
-    b = sum(neighbours.values()) + h
-    blocks, inputs = [b * I], vec("x1", m)
-    for j, a in neighbours.items():
-        blocks.append(-a * I)
-        inputs += vec(neighbour_signal(j, "x1"), m)
-    if h > 0:
-        blocks.append(-h * I)
-        inputs += vec("yr", m)
-    return static_block(np.hstack(blocks), inputs, vec("z1", m), name)
+    from masndo.blocks.filter import _model_for
+    from masndo.blocks.generated import standalone_block
+    return standalone_block("corrected", _model_for(m, 1), "consensus", {},
+                            neighbours=neighbours, h=h, name=name)
 
 
 def tracking_monitor(m, name="monitor"):
     """``e = y - y_r`` (a measurement tap, not used by any law)."""
-    I = np.eye(m)
-    return static_block(np.hstack([I, -I]), vec("x1", m) + vec("yr", m),
-                   vec("e", m), name)
+    from masndo.blocks.filter import _model_for
+    from masndo.blocks.generated import standalone_block
+    return standalone_block("corrected", _model_for(m, 1), "monitor", {},
+                            name=name)

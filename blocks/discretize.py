@@ -8,8 +8,10 @@ held over each step (zero-order hold):
 block                       discrete-time block              local order
 ==========================  ==============================  ===============
 linear `StateSpace` with    exact zero-order hold,           exact under ZOH
-states (filters)            ``control.sample_system(sys,
-                            h, method='zoh')``
+states; a generated linear  ``control.sample_system(sys,
+block with parameters (the  h, method='zoh')`` (a
+DSC filters)                `SampledLinear`: at the run's
+                            parameters)
 no states (consensus,       the same output function (the    exact
 monitor, laws, sources)     same D), ``dt = h``; a source's
                             output is sampled at t_k
@@ -41,7 +43,8 @@ from masndo.errors import SettingsError, SimulationError
 from masndo.events import (ChatterGuard, Event, begin_run, end_run,
                            event_iteration)
 
-__all__ = ["discretize", "SampledBlock", "EventSampledBlock", "rk4_step",
+__all__ = ["discretize", "SampledBlock", "SampledLinear",
+           "EventSampledBlock", "rk4_step",
            "DISCRETIZE_METHODS", "samples_per", "LOCATE_STEP"]
 
 #: Methods for blocks that are neither linear nor static.
@@ -138,9 +141,10 @@ def discretize(sys, h, method="rk4", substeps=1):
 
     Returns
     -------
-    control.StateSpace or SampledBlock
+    control.StateSpace, SampledLinear or SampledBlock
         With ``dt = h``, the name and signal names of `sys`: a linear block
-        with states sampled exactly (``sample_system(sys, h, 'zoh')``), a
+        with states sampled exactly (``sample_system(sys, h, 'zoh')``; a
+        generated one with parameters as a `SampledLinear`), a
         static linear block with the same ``D``, any other block as a
         `SampledBlock` (an event source as an `EventSampledBlock`).
     """
@@ -156,6 +160,9 @@ def discretize(sys, h, method="rk4", substeps=1):
         return sys
     names = dict(inputs=list(sys.input_labels),
                  outputs=list(sys.output_labels), name=sys.name)
+    from masndo.blocks.generated import linear_matrices
+    if linear_matrices(sys) is not None:
+        return SampledLinear(sys, h)
     if isinstance(sys, ct.StateSpace):
         if sys.nstates == 0:
             return ct.ss(sys.A, sys.B, sys.C, sys.D, dt=h, **names)
@@ -164,6 +171,52 @@ def discretize(sys, h, method="rk4", substeps=1):
     if is_event_source(sys):
         return EventSampledBlock(sys, h, substeps)
     return SampledBlock(sys, h, substeps)
+
+
+class SampledLinear(ct.NonlinearIOSystem):
+    """A generated linear block with parameters (the DSC filter) sampled
+    exactly: ``x_{k+1} = Ad x_k + Bd u_k``, ``y_k = C x_k + D u_k`` with
+    ``(Ad, Bd)`` the zero-order hold of its ``(A, B)``
+    (``control.sample_system(..., method='zoh')``) at the run's
+    python-control parameters (computed once per params dict).
+
+    Attributes
+    ----------
+    continuous : control.NonlinearIOSystem
+    h : float
+    A, B, C, D : ndarray
+        The sampled matrices at the block's default parameters.
+    """
+
+    def __init__(self, sys, h):
+        from masndo.blocks.generated import linear_matrices
+        self.continuous, self.h = sys, float(h)
+        self._lin = lambda params: linear_matrices(sys, params)
+        self._dict, self._mats = None, None
+        self.A, self.B, self.C, self.D = self._matrices(None)
+
+        def updfcn(t, x, u, params):
+            Ad, Bd, _, _ = self._matrices(params)
+            return Ad @ x + Bd @ u
+
+        def outfcn(t, x, u, params):
+            _, _, C, D = self._matrices(params)
+            return C @ x + D @ u
+
+        super().__init__(updfcn, outfcn, inputs=list(sys.input_labels),
+                         outputs=list(sys.output_labels),
+                         states=list(sys.state_labels),
+                         params=dict(sys.params), dt=self.h, name=sys.name)
+
+    def _matrices(self, params):
+        if params is not None and params is self._dict:
+            return self._mats
+        A, B, C, D = self._lin(params)
+        d = ct.sample_system(ct.ss(A, B, C, D), self.h, method="zoh")
+        mats = (np.asarray(d.A), np.asarray(d.B), np.asarray(d.C),
+                np.asarray(d.D))
+        self._dict, self._mats = params, mats
+        return mats
 
 
 def rk4_step(f, t, x, u, params, dt, substeps=1):

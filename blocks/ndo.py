@@ -9,19 +9,18 @@ For level q, with a designed function ``P^q(xbar^q)`` and
 (``x^{n+1} := u``), so that ``Dtilde = D - Dhat`` obeys
 ``dDtilde/dt = dD/dt - L Dtilde`` (Eq. 28).  The block's inputs are
 ``x1[l] .. xq[l]`` and ``x{q+1}[l]`` (or ``u[k]`` at q = n), its state is
-``eta{q}[l]``, its output ``Dhat{q}[l]``.
+``eta{q}[l]``, its output ``Dhat{q}[l]``.  The equations are the
+protocols' definition (`masndo.protocols.dsc`); this module holds the
+design functions ``P`` (`LinearGain`, `NonlinearGain`) and `ndo_block`,
+the observer generated on its own.
 """
 
 import numpy as np
-import control as ct
 
 from masndo.blocks.gains import as_matrix, as_vector
-from masndo.blocks.jacobian import mark_complex_step
-from masndo.blocks.signals import vec
 from masndo.errors import DimensionError
 
-__all__ = ["LinearGain", "NonlinearGain", "ndo_block", "ndo_initial_state",
-           "null_observer"]
+__all__ = ["LinearGain", "NonlinearGain", "ndo_block"]
 
 
 class LinearGain:
@@ -80,40 +79,17 @@ def _real_unless_complex(value):
 
 
 def ndo_block(compiled_model, q, gain, name=None):
-    """The level-q NDO of an agent whose model is `compiled_model`
-    (a `CompiledModel`), with design function `gain` (`LinearGain` or
-    `NonlinearGain`)."""
-    cm = compiled_model
-    n, m, s = cm.n, cm.m, cm.s
-    nbar = q * m
-
-    def updfcn(t, eta, u, params):
-        xbar, nxt = u[:nbar], u[nbar:]
-        L = gain.L(xbar)
-        return -L @ eta - L @ (gain.P(xbar) + cm.F(q, xbar)
-                               + cm.G(q, xbar) @ nxt)
-
-    def outfcn(t, eta, u, params):
-        return eta + gain.P(u[:nbar])
-
-    inputs = [v for k in range(1, q + 1) for v in vec(f"x{k}", m)]
-    inputs += vec(f"x{q + 1}", m) if q < n else vec("u", s)
-    return mark_complex_step(ct.nlsys(
-        updfcn, outfcn, inputs=inputs, outputs=vec(f"Dhat{q}", m),
-        states=vec(f"eta{q}", m), name=name or f"ndo{q}"))
-
-
-def ndo_initial_state(gain, xbar0, Dhat0=None):
-    """``eta(0) = Dhat(0) - P(xbar(0))``; ``Dhat(0) = 0`` by default."""
-    Dhat0 = np.zeros(gain.m) if Dhat0 is None else np.asarray(Dhat0, float)
-    return Dhat0 - gain.P(np.asarray(xbar0, dtype=float))
-
-
-def null_observer(q, m, name=None):
-    """A stand-in for the level-q NDO that estimates nothing
-    (``Dhat{q} = 0``), used for runs "without the NDO"."""
-    zero = np.zeros(m)
-    return ct.nlsys(None, lambda t, x, u, params: zero, inputs=0,
-                    outputs=vec(f"Dhat{q}", m),
-                    name=name or f"ndo{q}")
-
+    """The level-q NDO of an agent whose model is `compiled_model` (a
+    `CompiledModel`), with design function `gain` (`LinearGain` or
+    `NonlinearGain`): generated from the protocols' observer definition
+    (`masndo.protocols.DSCProtocol.observer`, `masndo.blocks.generated`)."""
+    from masndo.blocks.generated import standalone_block
+    m = compiled_model.m
+    if hasattr(gain, "L_matrix"):
+        return standalone_block("corrected", compiled_model, f"ndo{q}",
+                                {f"L{q}": gain.L_matrix, f"p{q}": gain.p,
+                                 f"Dhat0{q}": np.zeros(m)},
+                                name=name or f"ndo{q}")
+    return standalone_block("corrected", compiled_model, f"ndo{q}",
+                            {f"Dhat0{q}": np.zeros(m)},
+                            name=name or f"ndo{q}", ndo_gain=(q, gain))

@@ -27,7 +27,7 @@ from masndo.models.events import reported_indicators, switched_modes
 __all__ = ["plant_block", "EventPlant"]
 
 
-def plant_block(model, name="plant", params=None, x0=None):
+def plant_block(model, name="plant", params=None, x0=None, agent=None):
     """The plant of `model` (a `StrictFeedbackModel`) at parameter values
     ``params`` (defaults otherwise).
 
@@ -39,6 +39,11 @@ def plant_block(model, name="plant", params=None, x0=None):
     x0 : array_like, optional
         The plant's initial state, (n*m,), from which a model with events
         sets its modes (zeros if None); not used by a model without events.
+    agent : str, optional
+        The agent's name: the block then takes python-control ``params``,
+        its defaults ``<agent>_<name>`` for every model parameter; a run's
+        value is the bare name (``c``) if given, else the prefixed one
+        (``A1_c``).
 
     Returns
     -------
@@ -46,25 +51,60 @@ def plant_block(model, name="plant", params=None, x0=None):
         An `EventPlant` if ``model.has_events``.
     """
     if model.has_events:
-        return EventPlant(model, name, params, x0)
+        return EventPlant(model, name, params, x0, agent=agent)
     cm = model.compile(params)
     s = model.s
+    resolve = _ParamsResolver(model, agent, cm)
 
     def updfcn(t, x, u, params):
-        return cm.rhs(x, u[:s], u[s:])
+        return resolve(params).rhs(x, u[:s], u[s:])
 
     def outfcn(t, x, u, params):
-        return _plant_outputs(cm, x, u)
+        return _plant_outputs(resolve(params), x, u)
 
     def jacobian(t, x, u):
         """Exact, from the model's SymPy definition."""
         return _plant_jacobian(cm, x, u)
 
     states, inputs, outputs = _plant_signals(model.n, model.m, s)
+    defaults = {} if agent is None else {
+        f"{agent}_{k}": v for k, v in cm.params.items()}
     sys = ct.nlsys(updfcn, outfcn, inputs=inputs, outputs=outputs,
-                   states=states, name=name)
+                   states=states, name=name, params=defaults)
     sys.direct_feedthrough = _feedthrough(inputs)
     return set_jacobian(sys, jacobian)
+
+
+class _ParamsResolver:
+    """The `CompiledModel` for a python-control params dict (the bare
+    name, else ``<agent>_<name>``, else the block's value), cached per
+    dict object."""
+
+    def __init__(self, model, agent, cm):
+        self.model, self.agent, self.cm = model, agent, cm
+        self._dict, self._cm = None, cm
+
+    def __call__(self, params):
+        if params is self._dict:
+            return self._cm
+        cm = self.cm
+        if params and self.agent is not None:
+            values, changed = dict(cm.params), False
+            for k in cm.params:
+                key = f"{self.agent}_{k}"
+                v = params.get(k, params.get(key, values[k]))
+                try:
+                    v = float(v)
+                except (TypeError, ValueError):
+                    raise SettingsTypeError(
+                        f"params[{k!r}] (or {key!r}): a model parameter "
+                        f"must be a number, got {v!r}") from None
+                if v != values[k]:
+                    values[k], changed = v, True
+            if changed:
+                cm = self.model.compile(values)
+        self._dict, self._cm = params, cm
+        return cm
 
 
 def _plant_signals(n, m, s):
@@ -163,7 +203,8 @@ class EventPlant(ct.NonlinearIOSystem):
     discrete_inputs = ()
     jacobian_method = "exact"
 
-    def __init__(self, model, name="plant", params=None, x0=None):
+    def __init__(self, model, name="plant", params=None, x0=None,
+                 agent=None):
         cm = model.compile(params)
         if not cm.has_events:
             raise SettingsTypeError(
@@ -173,11 +214,15 @@ class EventPlant(ct.NonlinearIOSystem):
                 f"masndo.blocks.plant_block, which gives an EventPlant only "
                 f"for a model with events")
         self._model, self._cm = model, cm
+        self._resolve = _ParamsResolver(model, agent, cm)
         n, m, s = model.n, model.m, model.s
         self._s, self._nx = s, n * m
         states, inputs, outputs = _plant_signals(n, m, s)
+        defaults = {} if agent is None else {
+            f"{agent}_{k}": v for k, v in cm.params.items()}
         super().__init__(self._updfcn, self._outfcn, inputs=inputs,
-                         outputs=outputs, states=states, name=name)
+                         outputs=outputs, states=states, name=name,
+                         params=defaults)
         self.direct_feedthrough = _feedthrough(inputs)
         self._driven, self._warned = False, False
         self.set_modes_from(np.zeros(self._nx) if x0 is None else
@@ -190,7 +235,7 @@ class EventPlant(ct.NonlinearIOSystem):
         new = object.__new__(type(self))
         memo[id(self)] = new
         for k, v in self.__dict__.items():
-            new.__dict__[k] = v if k in ("_cm", "_model") else \
+            new.__dict__[k] = v if k in ("_cm", "_model", "_resolve") else \
                 _copy.deepcopy(v, memo)
         new._driven, new._warned = False, False
         return new
@@ -199,6 +244,13 @@ class EventPlant(ct.NonlinearIOSystem):
     def model(self):
         """The `StrictFeedbackModel` of the plant."""
         return self._model
+
+    def _update_params(self, params):
+        # python-control's hook at the start of every run: the compiled
+        # model at the run's model parameters (``A1_q_max`` ...), used by
+        # every function of the block, indicators included
+        super()._update_params(params)
+        self._cm = self._resolve(self._current_params)
 
     # -- evaluation (smooth given the modes) -------------------------------
 

@@ -521,9 +521,11 @@ def _find_compiler(cc):
     return found
 
 
-def _compile(compiler, srcdir, binary):
+def _compile(compiler, srcdir, binary, sources=SOURCE_FILES):
+    """Compile `sources` (file names in `srcdir`) into the shared library
+    `binary`; FMUError with the compiler's stderr if it fails."""
     cmd = [compiler, *_CFLAGS, "-I", srcdir, "-o", binary,
-           *[os.path.join(srcdir, f) for f in SOURCE_FILES], "-lm"]
+           *[os.path.join(srcdir, f) for f in sources], "-lm"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True,
                               timeout=600)

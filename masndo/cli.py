@@ -8,6 +8,8 @@
     masndo check SCENARIO                      the design check (Eq. 11, Thm 1)
     masndo models                              the shipped agent models
     masndo export-fmu MODEL --out FILE.fmu [--param k=v ...] [--cs-step H]
+    masndo export-fmu --network SCENARIO --out FILE.fmu [--cs-step H]
+    masndo export-fmu --controller SCENARIO --agent A2 --out FILE.fmu
     masndo verify-fmu MODEL FILE.fmu [--scenario S] [--agents A1,A2] [--tol]
     masndo sample-study SCENARIO --steps H1,H2,... --out DIR [--fmu FILE.fmu]
     masndo linearize SCENARIO --times T1,T2,... | START:STOP:STEP --out DIR
@@ -156,8 +158,22 @@ def build_parser():
                     "are named like the native plant block's signals: "
                     "inputs u[k] and dq[l], outputs xq[l] (the states) and "
                     "Dq[l] (compound disturbances).")
-    p.add_argument("model", metavar="MODEL",
-                   help="a shipped model (see `masndo models`)")
+    p.add_argument("model", metavar="MODEL", nargs="?", default=None,
+                   help="a shipped model (see `masndo models`): its plant; "
+                        "or give --network or --controller instead")
+    p.add_argument("--network", metavar="SCENARIO", default=None,
+                   help="export the whole closed loop of a scenario (file or "
+                        "shipped name): plants, controllers, graph, leader "
+                        "and disturbances (as parameters), additive "
+                        "disturbance inputs; outputs as the closed loop's")
+    p.add_argument("--controller", metavar="SCENARIO", default=None,
+                   help="export one agent's controller (--agent) of a "
+                        "scenario: inputs its plant's states, its "
+                        "neighbours' messages and the leader's signals; "
+                        "outputs u, its messages and diagnostics")
+    p.add_argument("--agent", metavar="NAME", default=None,
+                   help="the agent whose controller --controller exports "
+                        "(e.g. A2)")
     p.add_argument("--out", required=True, metavar="FILE.fmu",
                    help="the FMU to write (replaced if it exists)")
     p.add_argument("--param", action="append", default=[], metavar="K=V",
@@ -586,10 +602,53 @@ def _select_agents(net, agents, scenario, model=None):
 
 
 def _cmd_export_fmu(args):
-    params = _key_values(args.param, "--param", "c=0.2")
+    chosen = [opt for opt, v in (("MODEL", args.model),
+                                 ("--network", args.network),
+                                 ("--controller", args.controller))
+              if v is not None]
+    problems = []
+    if len(chosen) != 1:
+        problems.append(f"give exactly one of MODEL, --network SCENARIO and "
+                        f"--controller SCENARIO (given: "
+                        f"{', '.join(chosen) or 'none'}); e.g. `masndo "
+                        f"export-fmu --network paper --out loop.fmu`")
+    if args.controller is not None and args.agent is None:
+        problems.append("--controller needs --agent NAME (the agent whose "
+                        "controller to export, e.g. --agent A2)")
+    if args.agent is not None and args.controller is None:
+        problems.append("--agent is used only with --controller SCENARIO")
+    if (args.network or args.controller) and args.param:
+        problems.append("--param sets a plant export's model parameters; "
+                        "the scenario's values are the network and "
+                        "controller FMUs' parameter start values (set "
+                        "them in the scenario file, or with fmi2SetReal)")
+    if problems:
+        from masndo.errors import SettingsError
+        raise SettingsError(problems, header="masndo export-fmu:")
     _check_out(args.out)
-    from masndo.fmu.export import export_fmu
     cs_step = DEFAULT_CS_STEP if args.cs_step is None else args.cs_step
+    if args.network is not None or args.controller is not None:
+        from masndo.fmu.network_export import (export_controller_fmu,
+                                               export_network_fmu)
+        from masndo.io.scenario import load_scenario
+        if args.network is not None:
+            path = export_network_fmu(load_scenario(args.network), args.out,
+                                      cs_step=cs_step,
+                                      options={"cs_step": "--cs-step"})
+            print(f"wrote {path} (the closed loop of scenario "
+                  f"{args.network!r}, FMI 2.0 Model Exchange and "
+                  f"Co-Simulation, cs_step {cs_step:g} s)")
+        else:
+            path = export_controller_fmu(load_scenario(args.controller),
+                                         args.agent, args.out,
+                                         cs_step=cs_step,
+                                         options={"cs_step": "--cs-step"})
+            print(f"wrote {path} (the controller of agent {args.agent} of "
+                  f"scenario {args.controller!r}, FMI 2.0 Model Exchange "
+                  f"and Co-Simulation, cs_step {cs_step:g} s)")
+        return 0
+    params = _key_values(args.param, "--param", "c=0.2")
+    from masndo.fmu.export import export_fmu
     path = export_fmu(args.model, args.out, params=params, cs_step=cs_step,
                       options={"model": "MODEL", "path": "--out",
                                "cs_step": "--cs-step", "params": "--param"})

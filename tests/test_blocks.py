@@ -21,7 +21,7 @@ from scipy.linalg import expm
 from masndo.blocks import (
     LinearGain, NonlinearGain, backstepping_law, consensus_block,
     corrected_first_law, disturbance_block, dsc_filter, leader_block,
-    ndo_block, ndo_initial_state, paper_first_law, plant_block,
+    ndo_block, paper_first_law, plant_block,
     velocity_message)
 from masndo.blocks.sources import Sinusoid, SumOfSinusoids
 from masndo.models import StrictFeedbackModel
@@ -177,7 +177,7 @@ def _ndo_initial(sysm, model, gains, x0):
     X0[:model.n * M] = x0
     for q in range(1, model.n + 1):
         k = model.n * M + (q - 1) * M
-        X0[k:k + M] = ndo_initial_state(gains[q - 1], x0[:q * M])
+        X0[k:k + M] = -gains[q - 1].P(x0[:q * M])   # eta(0) = 0 - P
     return X0
 
 

@@ -205,12 +205,14 @@ def test_other_methods_use_the_compiled_rhs_through_solve_ivp(
                                rtol=1e-9, atol=1e-10)
 
 
-def test_generated_modules_are_named_by_their_source(tmp_path, monkeypatch):
+def test_generated_modules_are_named_by_their_source(tmp_path, monkeypatch,
+                                                    paper_scenario):
     import sys
+    from masndo.fast import compiled as _compiled
     monkeypatch.setenv("MASNDO_CACHE_DIR", str(tmp_path))
-    from masndo.models import get_model
-    m = get_model("paper")
-    src = codegen.module_source([m]) + f"\n# {tmp_path}\n"   # not loaded yet
+    fused = FusedLoop(paper_scenario.network, backend="numpy")
+    src = codegen.module_source([g.program for g in fused.groups]) + \
+        f"\n# {tmp_path}\n"                                # not loaded yet
     mod = codegen.load_module(src)
     path = mod.__file__
     assert path.startswith(str(tmp_path))
@@ -233,20 +235,31 @@ def test_generated_modules_are_named_by_their_source(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()
                   if not p.name.startswith("__pycache__")) == sorted(
         os.path.basename(f) for f in (path, other.__file__))  # no temporary
-    # the level function is the model's F, G, DeltaF
-    F = np.empty((2, 2))
-    G = np.empty((2, 2, 2))
-    dF = np.empty((2, 2))
-    xb = np.array([0.3, -0.2, 0.5, 0.1])
-    P = np.array([[m.parameter_values()[k] for k in sorted(m.parameters)]])
-    for q in (1, 2):
-        mod.level_0(q, q - 1, xb, P, 0, F, G, dF)
-    cm = m.compile()
-    for q in (1, 2):
-        np.testing.assert_allclose(F[q - 1], cm.F(q, xb[:2 * q]), rtol=1e-15)
-        np.testing.assert_allclose(G[q - 1], cm.G(q, xb[:2 * q]), rtol=1e-15)
-        np.testing.assert_allclose(dF[q - 1], cm.DeltaF(q, xb[:2 * q]),
-                                   rtol=1e-15)
+    # the first pass writes every agent's messages (x1 and v = F^1 + G^1
+    # x^2 + Dhat^1), as the numpy printing of the same program does, and
+    # as the model's F^1, G^1 and the observer's Dhat^1 = eta^1 + L x^1 + p
+    # give them (independent of the program)
+    rng = np.random.default_rng(5)
+    X = rng.normal(scale=0.3, size=fused.nstates)
+    args = _compiled._pack(fused)
+    lead = fused.leader_signals(0.7)
+    fixed.phase1_0(X, args[0], args[4], args[5], lead, args[10])
+    want, _ = fused._messages(X, lead)
+    np.testing.assert_allclose(args[0], want, rtol=1e-14, atol=1e-15)
+    net = paper_scenario.network
+    pos = {lab: k for k, lab in enumerate(fused.state_labels)}
+    for i, name in enumerate(net.names):
+        ag = net.agents[i]
+        cm = ag.model.compile(ag.params)
+        x = np.array([X[pos[f"{name}_plant_x{q}[{l}]"]] for q in (1, 2)
+                      for l in (0, 1)])
+        eta = np.array([X[pos[f"{name}_ndo1_eta1[{l}]"]] for l in (0, 1)])
+        g = ag.ndo[0]
+        Dhat = eta + g.L_matrix @ x[:2] + g.p
+        v = cm.F(1, x[:2]) + cm.G(1, x[:2]) @ x[2:] + Dhat
+        np.testing.assert_allclose(args[0][:2, i], x[:2], rtol=0, atol=0)
+        np.testing.assert_allclose(args[0][2:, i], v, rtol=1e-13,
+                                   atol=1e-14)
 
 
 def test_cache_dir_falls_back_when_not_writable(tmp_path, monkeypatch):

@@ -73,10 +73,9 @@ def test_every_masndo_block_has_its_own_way(loops):
                                      0.1 * np.ones(sys.ninputs))
             methods.setdefault(sys.name.split("_", 1)[-1], set()).add(how)
     assert methods["plant"] == {"exact"}          # SymPy
-    for blk in ("filter1", "consensus", "monitor"):
-        assert methods[blk] == {"exact"}, blk     # StateSpace
-    for blk in ("ndo1", "ndo2", "law1", "law2"):
-        assert methods[blk] == {"complex-step"}, blk
+    for blk in ("filter1", "consensus", "monitor", "ndo1", "ndo2", "law1",
+                "law2"):
+        assert methods[blk] == {"exact"}, blk     # generated from SymPy
 
 
 def test_linear_block_gives_its_own_matrices():
@@ -256,7 +255,7 @@ def test_closed_loop_jacobian_is_the_interconnects(paper_run):
     assert ss.state_labels == loop.system.state_labels
     assert "A1_y[0]" in ss.output_labels and "A1_d1[0]" in ss.input_labels
     np.testing.assert_array_equal(lin.B[2], ss.B)
-    assert set(lin.methods.values()) == {"exact", "complex-step"}
+    assert set(lin.methods.values()) == {"exact"}   # every block generated
 
 
 def test_a_block_along_the_loops_trajectory(paper_run):
@@ -279,7 +278,7 @@ def test_a_block_along_the_loops_trajectory(paper_run):
                                rtol=1e-13, atol=1e-15)
     ref = linearize_at(blk, 2.0, lin.states[1], lin.inputs[1])
     np.testing.assert_allclose(lin[1].A, ref.A, rtol=1e-14)
-    assert lin.methods == {"A2_ndo1": "complex-step"}
+    assert lin.methods == {"A2_ndo1": "exact"}       # generated Jacobian
 
 
 def test_one_agents_subsystem(paper_run):

@@ -57,12 +57,33 @@ def _max_diff(a, b, skip_D=False):
 # ----------------------------------------------------------- discretize
 
 def test_linear_block_is_sampled_exactly(network):
+    """The generated filter (a NonlinearIOSystem with parameters) is
+    sampled exactly: the zero-order hold of the closed-form filter
+    ``tau dabar/dt = alpha - abar`` at the agent's tau."""
     flt = network.agent_blocks(0)["filter1"]
     d = discretize(flt, 0.004)
-    ref = ct.sample_system(flt, 0.004, method="zoh")
-    assert isinstance(d, ct.StateSpace) and d.dt == 0.004
+    inv = np.diag(1.0 / network.agents[0].tau[0])
+    m = inv.shape[0]
+    ref = ct.sample_system(ct.ss(-inv, inv, np.vstack([np.eye(m), -inv]),
+                                 np.vstack([np.zeros((m, m)), inv])),
+                           0.004, method="zoh")
+    assert d.dt == 0.004
     for a, b in zip((d.A, d.B, d.C, d.D), (ref.A, ref.B, ref.C, ref.D)):
         np.testing.assert_array_equal(a, b)
+    rng = np.random.default_rng(1)
+    x, u = rng.normal(size=m), rng.normal(size=m)
+    np.testing.assert_allclose(d.dynamics(0.0, x, u),
+                               ref.A @ x + ref.B @ u, rtol=1e-14)
+    # at other parameters: the hold of the filter with that tau
+    ref2 = ct.sample_system(ct.ss(-4 * np.eye(m), 4 * np.eye(m),
+                                  np.vstack([np.eye(m), -4 * np.eye(m)]),
+                                  np.vstack([np.zeros((m, m)),
+                                             4 * np.eye(m)])),
+                            0.004, method="zoh")
+    np.testing.assert_allclose(d.dynamics(0.0, x, u, params={"tau1": 0.25}),
+                               ref2.A @ x + ref2.B @ u, rtol=1e-14)
+    np.testing.assert_allclose(d.output(0.0, x, u, params={"tau1": 0.25}),
+                               ref2.C @ x + ref2.D @ u, rtol=1e-14)
     assert (d.name, d.input_labels, d.output_labels, d.state_labels) == (
         flt.name, flt.input_labels, flt.output_labels, flt.state_labels)
 

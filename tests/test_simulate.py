@@ -113,10 +113,12 @@ def test_the_entry_points_take_one_set_of_keywords():
                 inspect.signature(fn).parameters.items()
                 if p.default is not inspect.Parameter.empty
                 and k not in skip}
-    assert defaults(masndo.simulate) == SIMULATION_DEFAULTS
+    # `params` sets the loop's gains (FusedLoop takes it when built)
+    assert defaults(masndo.simulate, skip=("params",)) == SIMULATION_DEFAULTS
+    assert defaults(masndo.simulate)["params"] is None
     assert defaults(FusedLoop.simulate) == SIMULATION_DEFAULTS
-    assert defaults(simulate_batch, skip=("draws", "per_run_tolerance")) \
-        == SIMULATION_DEFAULTS
+    assert defaults(simulate_batch, skip=("draws", "per_run_tolerance",
+                                          "params")) == SIMULATION_DEFAULTS
     checked = defaults(check_settings)
     assert checked == {k: v for k, v in SIMULATION_DEFAULTS.items()
                        if k not in ("X0", "U")}

@@ -14,7 +14,5 @@ from masndo.blocks.laws.backstepping import backstepping_law
 from masndo.blocks.laws.first_level import (
     corrected_first_law, paper_first_law, velocity_message)
 
-PROTOCOLS = ("corrected", "paper")
-
 __all__ = ["backstepping_law", "corrected_first_law", "paper_first_law",
-           "velocity_message", "PROTOCOLS"]
+           "velocity_message"]

@@ -1,9 +1,10 @@
 """The fast path: the closed loop as one vectorised system.
 
-- `fused`: `FusedLoop`, the same equations as the interconnect over agents
-  grouped by model, with a numpy and a compiled backend;
-- `compiled`: numba kernels generated from the models' SymPy definitions
-  and scipy's RK45 compiled;
+- `fused`: `FusedLoop`, the interconnect's closed loop over agents grouped
+  by model, generated from the protocol's definition, with a numpy and a
+  compiled backend;
+- `compiled`: the straight-line program of a group (`compiled.program`),
+  the numba kernels printed from it and scipy's RK45 compiled;
 - `batch`: Monte Carlo batches as one fused system with per-run metrics;
 - `generators`: large networks (rings, grids, random geometric graphs).
 """

@@ -86,16 +86,16 @@ def union_network(networks):
         names += [f"R{r}A{i + 1}" for i in range(top.N)]
     A = sps.csr_array(sps.block_diag(blocks, format="csr"))
     return Network(A, agents, first.leader, pinning=np.concatenate(h),
-                   names=names, protocol=first.protocol,
+                   names=names, protocol=first.protocol_spec,
                    use_ndo=first.use_ndo)
 
 
 def _output_rows(g, pos):
     """The output indices (rows, N_g) of a group's e, z1, u, D (all
-    levels) and Dhat (all levels), from `masndo.fast.fused.agent_outputs`."""
-    from masndo.fast.fused import agent_outputs
+    levels) and Dhat (all levels), from the protocol's output layout
+    (`masndo.protocols.Protocol.outputs`, as the group's program has it)."""
     rows, k = {}, 0
-    for base, size in agent_outputs(g.n, g.m, g.s):
+    for base, size in g.program.outputs:
         key = base.rstrip("0123456789") if base[:1] == "D" else base
         rows.setdefault(key, []).extend(range(k, k + size))
         k += size
@@ -105,7 +105,7 @@ def _output_rows(g, pos):
 def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
                    rtol=1e-6, atol=1e-8, t_after=3.0, X0=None, U=None,
                    max_state=1e6, max_steps=None, progress=False,
-                   draws=None, per_run_tolerance=True):
+                   draws=None, per_run_tolerance=True, params=None):
     """Simulate independent runs together; returns a `BatchResult`.
 
     The simulation keywords are `masndo.loop.simulate.simulate`'s
@@ -113,7 +113,10 @@ def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
     initial state and has no inputs, so `X0` and a non-zero `U` are
     refused.  With `per_run_tolerance` the solver's `rtol` and `atol` are
     divided by sqrt(runs), so that each run's RMS error is held to the
-    tolerance it would have alone (module docstring)."""
+    tolerance it would have alone (module docstring).  `params` sets
+    gains and model parameters by python-control's names
+    (`masndo.protocols.params`): ``C1`` for every agent of every run,
+    ``R<r>A<i>_C1`` for one agent of run r."""
     from masndo.fast.fused import FusedLoop
     from masndo.loop.simulate import check_settings, refuse_settings
     refuse_settings("simulate_batch", {"X0": X0, "U": U},
@@ -127,7 +130,7 @@ def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
     if s["t_after"] > s["horizon"]:
         raise SettingsError(f"`t_after` = {t_after} is beyond the horizon "
                             f"{horizon}; choose t_after < horizon")
-    fused = FusedLoop(union)
+    fused = FusedLoop(union, params=params)
     sizes = [net.topology.N for net in networks]
     run_of = np.repeat(np.arange(len(networks)), sizes)
     scale = np.sqrt(len(networks)) if per_run_tolerance else 1.0

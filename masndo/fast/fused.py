@@ -1,28 +1,25 @@
-"""The fused fast path: the whole closed loop as one vectorised function.
+"""The fused fast path: the whole closed loop as one right-hand side.
 
 `FusedLoop(network)` builds, from the same `Network` that
-`Network.closed_loop` interconnects, one right-hand side that evaluates all
-agents at once: agents grouped by model (each group's parameters stacked,
-so agents may differ in parameters), every level vectorised over the
-group's agents, and the graph coupling as sparse matrix products.  It
-integrates with scipy's `solve_ivp` and returns a `SimulationResult` with
-the interconnect's signal names (``A1_y[0]`` ...), so metrics, plots,
-reports and saving work on either path.
+`Network.closed_loop` interconnects, one right-hand side that evaluates
+all agents at once.  Agents are grouped by model; each group's code is
+generated from the protocol's definition (`Network.definition`, a
+`masndo.protocols.AgentDefinition`) as straight-line code per agent
+(`masndo.fast.compiled.program`): the controller's blocks in
+`AgentDefinition.order`, the plant's right-hand side (the model's
+definition), the derivatives and the outputs in the `Protocol.outputs`
+layout.  One evaluation has two passes: every agent's messages
+(`Protocol.messages`, which may not read the neighbours), then each
+agent's aggregates ``sum_j a_ij msg_j`` (the graph coupling, a sparse
+operator outside the generated code) and its straight-line code.  It
+integrates with scipy's `solve_ivp` (or the compiled RK45) and returns a
+`SimulationResult` with the interconnect's signal names (``A1_y[0]``
+...), so metrics, plots, reports and saving work on either path.
 
-Equations (the blocks', `masndo.blocks`), for agent i with neighbours j:
-
-    z1 = sum_j a_ij (x1_i - x1_j) + h_i (x1_i - y_r)         consensus
-    Dhat^q = eta^q + L^q x^q + p^q                            NDO output
-    eta^q' = -L^q (eta^q + P^q + F^q + G^q x^{q+1} (or u))    NDO
-    corrected: v_i = F^1 + G^1 x^2 + Dhat^1,  b_i = d_i + h_i
-               alpha^1 = (G^1)^-1 (-F^1 - Dhat^1 + (sum_j a_ij v_j
-                          + h_i dy_r - C^1 z1) / b_i),  c^1 = b_i G^1' z1
-    paper:     w = z1 + h_i y_r,  alpha^1 = -(G^1)^-1 (C^1 w + F^1 + Dhat^1),
-               c^1 = G^1' w
-    abar^q' = (alpha^q - abar^q) / tau^q,  dabar^q = abar^q'  filters
-    z^q = x^q - abar^{q-1},  v = (G^q)^-1 (-C^q z^q - c^{q-1} - F^q - Dhat^q
-          + dabar^{q-1}): alpha^q (q < n, c^q = G^q' z^q) or u (q = n)
-    x' = F + G x^{next} + DeltaF + d                           plant
+Gains and model parameters are numbers per agent, a flat array in
+`masndo.protocols.parameter_entries` order, set by python-control's
+names (`params`: ``A1_C1``, or ``C1`` for every agent;
+`masndo.protocols.params`): a new value needs no new code.
 
 Only native plants with `LinearGain` observers are fused; a network with
 FMU or other swapped plants, nonlinear observer gains, or a model with
@@ -30,15 +27,16 @@ events (``model.has_events``: ``sign``/``Piecewise`` terms, which need the
 event-aware drivers) is refused with a message pointing to the
 interconnect path.
 
-Two backends evaluate these equations.  ``"numba"`` (the default when
-numba imports) is `masndo.fast.compiled`: kernels generated from the models'
-SymPy definitions and scipy's RK45 compiled (`masndo bench` measures both
-backends).  ``"numpy"`` is this module's vectorised code with scipy's
-`solve_ivp`; it is the compiled path's second implementation in the
-tests.  Both run the watchdog of `masndo.loop.simulate` (a blow-up or a
-collapsing step size stops the run with a `SimulationError`).  The
-compiled kernels run on numba's threads from
-`masndo.fast.compiled.PARALLEL_FROM_AGENTS` agents on.
+Two backends print the same generated program.  ``"numba"`` (the default
+when numba imports) is `masndo.fast.compiled`: numba kernels, one
+straight-line pass per agent, and scipy's RK45 compiled (`masndo bench`
+measures both backends).  ``"numpy"`` prints the same statements as numpy
+code vectorised over a group's agents, with scipy's `solve_ivp`; it runs
+where numba does not import and computes the initial state.  Both run
+the watchdog of `masndo.loop.simulate` (a blow-up or a collapsing step
+size stops the run with a `SimulationError`).  The compiled kernels run
+on numba's threads from `masndo.fast.compiled.PARALLEL_FROM_AGENTS`
+agents on.
 """
 
 import time as _time
@@ -56,109 +54,125 @@ from masndo.blocks.signals import closed_loop_label, vec
 from masndo.errors import DimensionError, SettingsError, SimulationError
 from masndo.progress import Progress
 
-__all__ = ["FusedLoop", "BACKENDS"]
+__all__ = ["FusedLoop", "BACKENDS", "agent_outputs"]
 
 BACKENDS = ("auto", "numba", "numpy")
 STATUS_OK = "The solver successfully reached the end of the integration " \
     "interval."
 
 
-# -- the model, vectorised over agents ------------------------------------------
+# -- the generated program printed as numpy, vectorised over agents -------------
 
-class _VectorModel:
-    """A model's ``F^q, G^q, DeltaF^q`` as numpy functions broadcasting
-    over agents: ``xbar`` (q*m, N), parameters (k, N)."""
-
-    def __init__(self, model):
-        x, u, d, p = model.symbols
-        self.n, self.m, self.s = model.n, model.m, model.s
-        self.param_names = sorted(p)
-        psyms = [p[k] for k in self.param_names]
-        xflat = [xi for xq in x for xi in xq]
-        sym = model.symbolic
-        self._F, self._G, self._dF = [], [], []
-        self.G_constant = []
-        for q in range(self.n):
-            xbar = xflat[:(q + 1) * self.m]
-            self._F.append(_vector_fn(xbar, psyms, sym["F"][q]))
-            self._G.append(_vector_fn(xbar, psyms, sym["G"][q]))
-            self._dF.append(_vector_fn(xbar, psyms, sym["DeltaF"][q]))
-            self.G_constant.append(not (sym["G"][q].free_symbols - set(psyms)))
-
-    def params(self, agents):
-        """The group's parameter values, shape (k, N)."""
-        rows = []
-        for a in agents:
-            vals = a.model.parameter_values(a.params)
-            rows.append([vals[k] for k in self.param_names])
-        return np.array(rows, dtype=float).T.reshape(len(self.param_names),
-                                                     len(agents))
-
-    def F(self, q, xbar, P):
-        return self._F[q - 1](xbar, P)[:, 0]             # (m, N)
-
-    def G(self, q, xbar, P):
-        return self._G[q - 1](xbar, P)                    # (m, m|s, N)
-
-    def DeltaF(self, q, xbar, P):
-        return self._dF[q - 1](xbar, P)[:, 0]
+def _np_code(expr):
+    from sympy.printing.numpy import NumPyPrinter
+    expr = sp.sympify(expr)
+    if expr.is_number:
+        return repr(float(expr.evalf(17)))
+    return NumPyPrinter().doprint(expr)
 
 
-def _vector_fn(xbar, psyms, expr):
-    """``f(xbar (k, N), P (np, N)) -> (rows, cols, N)`` of a sympy Matrix,
-    constants broadcast."""
-    rows, cols = expr.shape
-    fn = sp.lambdify([list(xbar), list(psyms)], list(expr), modules="numpy",
-                     cse=True)
+def _np_loads(prog, used):
+    out = []
+    for sym in sorted(used, key=str):
+        name = str(sym)
+        kind, _, rest = name.partition("_")
+        if kind in ("x", "q"):
+            r = int(rest) + (prog.nplant if kind == "q" else 0)
+            out.append(f"    {name} = X[off + {r} * N:off + {r + 1} * N]")
+        elif kind == "p":
+            out.append(f"    {name} = P[{rest}]")
+        elif kind == "nb":
+            out.append(f"    {name} = agg[{rest}]")
+        elif kind == "ld":
+            k, l = rest.split("_")
+            out.append(f"    {name} = lead[{k}, {l}]")
+        elif name == "deg_i":
+            out.append("    deg_i = deg")
+        elif name == "h_i":
+            out.append("    h_i = h")
+        elif kind == "d":
+            out.append(f"    {name} = dist[{rest}]")
+        else:
+            raise AssertionError(f"unknown input {name}")
+    return out
 
-    def wrapped(X, P):
-        N = X.shape[1] if X.ndim == 2 else P.shape[1]
-        vals = fn(X, P)
-        out = np.empty((rows * cols, N))
-        for k, v in enumerate(vals):
-            out[k] = v
-        return out.reshape(rows, cols, N)
 
-    return wrapped
+def numpy_source(prog):
+    """The numpy printing of a `GroupProgram`: ``phase1(X, off, N, msg,
+    index, deg, h, lead, P)``, ``phase2(t, X, off, N, out, Y, pos, agg,
+    dist, deg, h, lead, P)`` (``Y`` None: no outputs) and ``initial(X,
+    off, N, X0, agg, dist, deg, h, lead, P)``, every array a group's
+    agents along its last axis (``P`` (k, N), ``agg`` (rows, N))."""
+    src = ["import numpy", "", "",
+           "def phase1(X, off, N, msg, index, deg, h, lead, P):"]
+    l1 = prog.lines(prog.message_sinks)
+    src += _np_loads(prog, prog.reads(l1, [prog.nodes[s_] for s_ in
+                                           prog.message_sinks]))
+    src += [f"    {n_} = {_np_code(e)}" for n_, e in l1]
+    for r, s_ in enumerate(prog.message_sinks):
+        src.append(f"    msg[{r}, index] = {_np_code(prog.nodes[s_])}")
+    src += ["", "", "def phase2(t, X, off, N, out, Y, pos, agg, dist, deg, "
+            "h, lead, P):"]
+    done = set()
+    l2 = prog.lines(prog.derivative, done)
+    l3 = prog.lines(prog.output_sinks, done)
+    used2 = prog.reads(l2, [prog.nodes[s_] for s_ in prog.derivative])
+    used3 = prog.reads(l3, [prog.nodes[s_] for s_ in prog.output_sinks]) \
+        - used2 - {n_ for n_, _ in l2}
+    src += _np_loads(prog, used2)
+    src += [f"    {n_} = {_np_code(e)}" for n_, e in l2]
+    for r, s_ in enumerate(prog.derivative):
+        src.append(f"    out[off + {r} * N:off + {r + 1} * N] = "
+                   f"{_np_code(prog.nodes[s_])}")
+    src += ["    if Y is None:", "        return"]
+    src += _np_loads(prog, used3)
+    src += [f"    {n_} = {_np_code(e)}" for n_, e in l3]
+    for r, s_ in enumerate(prog.output_sinks):
+        src.append(f"    Y[pos[{r}]] = {_np_code(prog.nodes[s_])}")
+    src += ["", "", "def initial(X, off, N, X0, agg, dist, deg, h, lead, P):"]
+    sinks = [s_ for _, s_ in prog.initial_sinks]
+    l4 = prog.lines(sinks)
+    src += _np_loads(prog, prog.reads(l4, [prog.nodes[s_] for s_ in sinks]))
+    src += [f"    {n_} = {_np_code(e)}" for n_, e in l4]
+    for r, s_ in prog.initial_sinks:
+        src.append(f"    X0[off + {r} * N:off + {r + 1} * N] = "
+                   f"{_np_code(prog.nodes[s_])}")
+    src.append("    return")
+    return "\n".join(src) + "\n"
+
+
+def _numpy_module(prog):
+    src = numpy_source(prog)
+    ns = {}
+    exec(compile(src, "<masndo.fast.fused generated>", "exec"), ns)
+    return types.SimpleNamespace(source=src, **{k: ns[k] for k in (
+        "phase1", "phase2", "initial")})
 
 
 # -- one group of agents of the same model --------------------------------------
 
 class _Group:
-    def __init__(self, model, index, agents, use_ndo):
-        self.model = model
-        self.vm = _VectorModel(model)
+    """Agents of one model: their generated program, flat parameters (N,
+    k), disturbances and the rows of their state block."""
+
+    def __init__(self, network, index, messages, params):
+        from masndo.fast.compiled.program import GroupProgram
+        from masndo.protocols.params import flat_values
         self.index = np.asarray(index)            # agent indices in network
         self.N = len(index)
-        n, m, s = model.n, model.m, model.s
+        agents = [network.agents[i] for i in index]
+        self.model = agents[0].model
+        definition = network.definition(index[0])
+        self.program = GroupProgram(definition, messages)
+        n, m, s = self.model.n, self.model.m, self.model.s
         self.n, self.m, self.s = n, m, s
-        self.P = self.vm.params(agents)
-        # a G^q that depends on the parameters only is inverted once here
-        self.Ginv, self.Gc = [], []
-        for q in range(1, n + 1):
-            if not self.vm.G_constant[q - 1]:
-                self.Ginv.append(None)
-                self.Gc.append(None)
-                continue
-            Gc = self.vm.G(q, np.zeros((q * m, self.N)), self.P)
-            self.Gc.append(Gc)                                # (m, k, N)
-            G = np.moveaxis(Gc, -1, 0)                        # (N, m, k)
-            if G.shape[1] == G.shape[2]:
-                inv = np.linalg.inv(G)                        # (N, k, m)
-            else:
-                Gt = np.swapaxes(G, 1, 2)
-                inv = Gt @ np.linalg.inv(G @ Gt)
-            self.Ginv.append(np.moveaxis(inv, 0, -1))         # (k, m, N)
-        self.C = [np.stack([a.C[q] for a in agents], axis=-1)
-                  for q in range(n)]                          # (m, m, N)
-        self.tau = [np.stack([a.tau[q] for a in agents]).T
-                    for q in range(n - 1)]                    # (m, N)
-        self.use_ndo = use_ndo
-        if use_ndo:
-            self.L = [np.stack([a.ndo[q].L_matrix for a in agents],
-                               axis=-1) for q in range(n)]    # (m, m, N)
-            self.p = [np.stack([a.ndo[q].p for a in agents]).T
-                      for q in range(n)]                      # (m, N)
+        self.use_ndo = network.use_ndo
+        self.P = np.array([flat_values(definition,
+                                       network.parameter_values(i, params))
+                           for i in index], dtype=float).reshape(
+                                           self.N, self.program.nparams)
+        self.PT = np.ascontiguousarray(self.P.T)
+        self._numpy = None
         # the disturbances: sums of sinusoids, padded to one term count
         terms = [[sig for lv in a.disturbance for sig in lv] for a in agents]
         K = max([len(sig.terms) for ts in terms for sig in ts] + [1])
@@ -174,59 +188,23 @@ class _Group:
                     self.d_freq[r, k, i] = t.frequency
                     self.d_phase[r, k, i] = t.phase
                 self.d_offset[r, i] = sig.offset
-        # state layout within the group: plant, eta, abar (each (rows, N))
-        self.n_plant = nm
-        self.n_eta = nm if use_ndo else 0
-        self.n_abar = (n - 1) * m
-        self.nstates = (self.n_plant + self.n_eta + self.n_abar) * self.N
+        self.rows = ([f"plant_x{q}[{l}]" for q in range(1, n + 1)
+                      for l in range(m)] +
+                     [f"{b}_{st}[{l}]" for b, st, l, _ in
+                      self.program.states])
+        self.nstates = self.program.nstates * self.N
 
-    def G(self, q, xbar):
-        """``G^q`` of every agent, (m, k, N); computed once if constant."""
-        Gc = self.Gc[q - 1]
-        return Gc if Gc is not None else self.vm.G(q, xbar, self.P)
-
-    def solve(self, q, G, rhs):
-        """``(G^q)^-1 rhs`` (``(G^n)^+ rhs`` for s > m): the inverse
-        computed once for a constant G^q."""
-        inv = self.Ginv[q - 1]
-        if inv is not None:
-            return _matvec(inv, rhs)
-        return _solve(G, rhs)
+    @property
+    def numpy(self):
+        """The program printed as numpy (`numpy_source`), built on first
+        use."""
+        if self._numpy is None:
+            self._numpy = _numpy_module(self.program)
+        return self._numpy
 
     def disturbance(self, t):
         return (self.d_amp * np.sin(self.d_freq * t + self.d_phase)).sum(
             axis=1) + self.d_offset
-
-    def split(self, X):
-        """The group's state block as (plant, eta, abar), each (rows, N)."""
-        N = self.N
-        a, b = self.n_plant * N, (self.n_plant + self.n_eta) * N
-        plant = X[:a].reshape(self.n_plant, N)
-        eta = X[a:b].reshape(self.n_eta, N)
-        abar = X[b:].reshape(self.n_abar, N)
-        return plant, eta, abar
-
-
-def _solve(G, rhs):
-    """``G^-1 rhs`` (square) or ``G^+ rhs`` (q = n with s > m), batched:
-    G (m, k, N), rhs (m, N) -> (k, N)."""
-    Gt = np.moveaxis(G, -1, 0)                          # (N, m, k)
-    r = rhs.T[:, :, None]                               # (N, m, 1)
-    if Gt.shape[1] == Gt.shape[2]:
-        return np.linalg.solve(Gt, r)[:, :, 0].T
-    GGt = Gt @ np.swapaxes(Gt, 1, 2)
-    y = np.linalg.solve(GGt, r)
-    return (np.swapaxes(Gt, 1, 2) @ y)[:, :, 0].T
-
-
-def _matvec(M, v):
-    """Batched ``M @ v``: M (a, b, N), v (b, N) -> (a, N)."""
-    return (M * v[None, :, :]).sum(axis=1)
-
-
-def _tmatvec(G, v):
-    """Batched ``G^T @ v``: G (m, k, N), v (m, N) -> (k, N)."""
-    return (G * v[:, None, :]).sum(axis=0)
 
 
 def _failed(what, t, message):
@@ -234,23 +212,33 @@ def _failed(what, t, message):
                            f"{message}", time=t)
 
 
-def agent_outputs(n, m, s):
-    """One agent's outputs in the interconnect's order: ``[(base, size)]``
-    (``y``, ``x1``..``xn``, ``u``, ``Dhat1``.., ``D1``.., ``z1``, ``e``,
-    ``alpha1``..``alpha{n-1}``, ``z2``..``zn``).  `FusedLoop.output_labels`,
-    its output positions and the batch metrics all follow it; the compiled
-    kernel writes in this order (tested against the interconnect)."""
-    return ([("y", m)] + [(f"x{q}", m) for q in range(1, n + 1)] +
-            [("u", s)] + [(f"Dhat{q}", m) for q in range(1, n + 1)] +
-            [(f"D{q}", m) for q in range(1, n + 1)] + [("z1", m), ("e", m)] +
-            [(f"alpha{q}", m) for q in range(1, n)] +
-            [(f"z{q}", m) for q in range(2, n + 1)])
+def agent_outputs(n, m, s, protocol="corrected"):
+    """One agent's outputs, ``[(label, size)]``: the protocol's one layout
+    (`masndo.protocols.Protocol.outputs`; ``y``, ``x1``..``xn``, ``u``,
+    ``Dhat1``.., ``D1``.., ``z1``, ``e``, ``alpha1``..``alpha{n-1}``,
+    ``z2``..``zn`` for the shipped ones).  `FusedLoop.output_labels`, its
+    output positions and the batch metrics all follow it."""
+    from masndo.protocols import get_protocol
+    return [(label, size) for label, _, size in
+            get_protocol(protocol).outputs(n, m, s)]
 
 
 # -- the fused loop ------------------------------------------------------------
 
 class FusedLoop:
-    """The closed loop of `network` as one vectorised right-hand side.
+    """The closed loop of `network` as one generated right-hand side.
+
+    Parameters
+    ----------
+    network : Network
+    backend : str
+        ``"numba"`` or ``"numpy"`` (module docstring); ``"auto"`` (the
+        default) is numba when it imports.  The compiled code is built on
+        first use (`compiled`).
+    params : dict, optional
+        Gains and model parameters by python-control's names (``A1_C1``
+        for one agent, ``C1`` for all; `masndo.protocols.params`),
+        replacing the agents' values.
 
     Attributes
     ----------
@@ -259,19 +247,18 @@ class FusedLoop:
     state_labels : list of str
         The fused layout's state names (``A1_plant_x1[0]`` ...), those of
         the interconnect in another order.
-
-    backend : str
-        ``"numba"`` or ``"numpy"`` (module docstring); ``"auto"`` (the
-        default) is numba when it imports.  The compiled code is built on
-        first use (`compiled`).
+    params : dict
+        Every parameter of the loop, ``{A1_C1: value, ...}`` (the values
+        in use).
 
     ``output_labels()`` gives the interconnect's output names in its order
     (``A1_y[0]`` ...).
     """
 
-    def __init__(self, network, backend="auto"):
+    def __init__(self, network, backend="auto", params=None):
         from masndo.loop.sampled import is_sampled_plant
         from masndo.fast import compiled as _compiled
+        from masndo.protocols.params import check_params
         if backend not in BACKENDS:
             raise SettingsError(f"`backend` must be one of {list(BACKENDS)},"
                                 f" got {backend!r}")
@@ -283,6 +270,8 @@ class FusedLoop:
                                 "numba) or use backend='numpy'")
         self.backend = backend
         self._compiled = None
+        check_params(network.names, [network.definition(i) for i in
+                                     range(len(network.agents))], params)
         problems = []
         for nm, ag in zip(network.names, network.agents):
             if ag.plant is not None or is_sampled_plant(ag.plant):
@@ -307,9 +296,11 @@ class FusedLoop:
                 "gains only: " + "; ".join(problems) + ".  Use the "
                 "interconnect (engine='interconnect', network.closed_loop())")
         self.network = network
+        self._params = dict(params or {})
         top = network.topology
         self.N, self.m = top.N, network.m
         self.protocol, self.use_ndo = network.protocol, network.use_ndo
+        self.protocol_spec = network.protocol_spec
         A = top.A if sps.issparse(top.A) else sps.csr_matrix(top.A)
         self.A = sps.csr_matrix(A, dtype=float)
         self.deg = np.asarray(self.A.sum(axis=1)).ravel()
@@ -327,15 +318,30 @@ class FusedLoop:
         self.groups = []
         offset = 0
         self._offsets = []
+        messages = None
         for name, idx in groups.items():
-            g = _Group(network.agents[idx[0]].model, idx,
-                       [network.agents[i] for i in idx], self.use_ndo)
+            g = _Group(network, idx, messages, self._params)
+            messages = g.program.messages
             self.groups.append(g)
             self._offsets.append(offset)
             offset += g.nstates
+        self.messages = messages
+        self.nmsg = self.groups[0].program.nmsg
         self.nstates = offset
         self.leader = network.leader
         self._leader_arrays()
+
+    @property
+    def params(self):
+        """``{<agent>_<name>: value}`` of every gain and model parameter
+        (python-control's names, `masndo.protocols.params`), the values in
+        use."""
+        net = self.network
+        out = {}
+        for i, name in enumerate(net.names):
+            for key, v in net.parameter_values(i, self._params).items():
+                out[f"{name}_{key}"] = v
+        return out
 
     # -- signals -----------------------------------------------------------
 
@@ -354,112 +360,34 @@ class FusedLoop:
                 self._lw[l, k] = t.frequency
 
     def leader_signals(self, t):
-        """``(yr, dyr, ddyr)``, each (m,)."""
+        """``(yr, dyr, ddyr)``, (3, m)."""
         out = np.sum(self._lr * np.sin(self._lw * t + self._lp), axis=-1)
         out[0] += self._lo
         return out
 
-    def signals(self, t, X):
-        """Every signal of the loop at ``(t, X)``: a dict of arrays
-        (components, N) in agent order (plus ``xdot``, the derivative)."""
-        m, N = self.m, self.N
-        yr, dyr, _ = self.leader_signals(t)
-        parts = [g.split(X[o:o + g.nstates])
-                 for g, o in zip(self.groups, self._offsets)]
-        x1 = np.empty((m, N))
-        for g, (plant, _, _) in zip(self.groups, parts):
-            x1[:, g.index] = plant[:m]
-        z1 = (x1 * self.deg - (self.A @ x1.T).T) + self.h * (x1 - yr[:, None])
-        Dhat1 = np.empty((m, N))
-        v = np.empty((m, N))
-        work = []
-        for g, (plant, eta, abar) in zip(self.groups, parts):
-            n = g.n
-            xs = [plant[q * m:(q + 1) * m] for q in range(n)]
-            if self.use_ndo:
-                Dhat = [eta[q * m:(q + 1) * m] + _matvec(g.L[q], xs[q]) +
-                        g.p[q] for q in range(n)]
-            else:
-                Dhat = [np.zeros((m, g.N)) for _ in range(n)]
-            F1 = g.vm.F(1, plant[:m], g.P)
-            G1 = g.G(1, plant[:m])
-            Dhat1[:, g.index] = Dhat[0]
-            if self.protocol == "corrected":
-                v[:, g.index] = F1 + _matvec(G1, xs[1]) + Dhat[0]
-            work.append((g, plant, eta, abar, xs, Dhat, F1, G1))
-        feed = (self.A @ v.T).T + self.h * dyr[:, None] \
-            if self.protocol == "corrected" else None
-        out = {"yr": yr, "x1": x1, "z1": z1, "e": x1 - yr[:, None]}
-        xdot = np.empty(self.nstates)
-        per = {k: [] for k in ("u", "alpha", "z", "Dhat", "D", "x")}
-        for (g, plant, eta, abar, xs, Dhat, F1, G1), o in zip(work,
-                                                             self._offsets):
-            n, idx = g.n, g.index
-            zi = z1[:, idx]
-            Cz = _matvec(g.C[0], zi)
-            if self.protocol == "corrected":
-                b = self.b[idx]
-                alpha1 = g.solve(1, G1, -F1 - Dhat[0] +
-                                 (feed[:, idx] - Cz) / b)
-                c = b * _tmatvec(G1, zi)
-            else:
-                w = zi + self.h[idx] * yr[:, None]
-                alpha1 = -g.solve(1, G1, _matvec(g.C[0], w) + F1 + Dhat[0])
-                c = _tmatvec(G1, w)
-            alphas = [alpha1]
-            zs = []
-            abars = [abar[q * m:(q + 1) * m] for q in range(n - 1)]
-            dabars = []
-            u = None
-            Fs, Gs = [F1], [G1]                 # F^q, G^q, used twice
-            for q in range(2, n + 1):
-                dab = (alphas[q - 2] - abars[q - 2]) / g.tau[q - 2]
-                dabars.append(dab)
-                xbar = plant[:q * m]
-                zq = xs[q - 1] - abars[q - 2]
-                zs.append(zq)
-                Fq = g.vm.F(q, xbar, g.P)
-                Gq = g.G(q, xbar)
-                Fs.append(Fq)
-                Gs.append(Gq)
-                rhs = -_matvec(g.C[q - 1], zq) - c - Fq - Dhat[q - 1] + dab
-                vq = g.solve(q, Gq, rhs)
-                if q < n:
-                    alphas.append(vq)
-                    c = _tmatvec(Gq, zq)
-                else:
-                    u = vq
-            d = g.disturbance(t)
-            nxt = xs[1:] + [u]
-            dx, D, deta = [], [], []
-            for q in range(1, n + 1):
-                xbar = plant[:q * m]
-                Fq, Gq = Fs[q - 1], Gs[q - 1]
-                dF = g.vm.DeltaF(q, xbar, g.P)
-                dq = d[(q - 1) * m:q * m]
-                Gn = _matvec(Gq, nxt[q - 1])
-                dx.append(Fq + Gn + dF + dq)
-                D.append(dF + dq)
-                if self.use_ndo:
-                    P = _matvec(g.L[q - 1], xs[q - 1]) + g.p[q - 1]
-                    deta.append(-_matvec(g.L[q - 1],
-                                         eta[(q - 1) * m:q * m] + P + Fq + Gn))
-            blocks = [np.concatenate(dx)]
-            if self.use_ndo:
-                blocks.append(np.concatenate(deta))
-            if n > 1:
-                blocks.append(np.concatenate(dabars))
-            xdot[o:o + g.nstates] = np.concatenate(
-                [b_.reshape(-1) for b_ in blocks])
-            per["u"].append((idx, u))
-            per["alpha"].append((idx, alphas[:n - 1]))
-            per["z"].append((idx, zs))
-            per["Dhat"].append((idx, Dhat))
-            per["D"].append((idx, D))
-            per["x"].append((idx, xs))
-        out["xdot"] = xdot
-        out["per"] = per
-        return out
+    def _messages(self, X, lead):
+        """Every agent's messages (rows, N) and their aggregates ``sum_j
+        a_ij msg_j`` (the numpy program's first pass)."""
+        msg = np.empty((self.nmsg, self.N))
+        for g, o in zip(self.groups, self._offsets):
+            idx = g.index
+            g.numpy.phase1(X, o, g.N, msg, idx, self.deg[idx], self.h[idx],
+                           lead, g.PT)
+        return msg, np.asarray((self.A @ msg.T).T)
+
+    def _numpy_eval(self, t, X, Y=None):
+        X = np.asarray(X, dtype=float)
+        lead = self.leader_signals(t)
+        _, agg = self._messages(X, lead)
+        out = np.empty(self.nstates)
+        pos = self._output_positions() if Y is not None else [None] * len(
+            self.groups)
+        for g, o, p in zip(self.groups, self._offsets, pos):
+            idx = g.index
+            g.numpy.phase2(t, X, o, g.N, out, Y, p, agg[:, idx],
+                           g.disturbance(t), self.deg[idx], self.h[idx],
+                           lead, g.PT)
+        return out, lead
 
     @property
     def compiled(self):
@@ -476,7 +404,7 @@ class FusedLoop:
         """``dX/dt`` at ``(t, X)`` (on the backend)."""
         if self.backend == "numba":
             return self.compiled.rhs(t, X)
-        return self.signals(t, X)["xdot"]
+        return self._numpy_eval(t, X)[0]
 
     # -- states and outputs in the interconnect's names ---------------------
 
@@ -485,47 +413,41 @@ class FusedLoop:
         labels = [None] * self.nstates
         for g, o in zip(self.groups, self._offsets):
             names = [self.network.names[i] for i in g.index]
-            n, m, N = g.n, g.m, g.N
-            rows = ([f"plant_x{q}[{l}]" for q in range(1, n + 1)
-                     for l in range(m)] +
-                    ([f"ndo{q}_eta{q}[{l}]" for q in range(1, n + 1)
-                      for l in range(m)] if self.use_ndo else []) +
-                    [f"filter{q}_abar{q}[{l}]" for q in range(1, n)
-                     for l in range(m)])
-            for r, row in enumerate(rows):
+            N = g.N
+            for r, row in enumerate(g.rows):
                 for j in range(N):
                     labels[o + r * N + j] = f"{names[j]}_{row}"
         return labels
 
     def initial_state(self):
         """The interconnect's consistent initial state, in this layout:
-        plants at x0, ``eta(0) = Dhat0 - P(x0)``, filters at
-        ``abar^q(0) = alpha^q(0)`` level by level."""
+        plants at x0, every block state at its `Block.initial` value
+        (``eta(0) = Dhat0 - P(x0)``, filters at ``abar^q(0) =
+        alpha^q(0)``), evaluated in block order: the definition's initial
+        values are evaluated again until no state changes (one pass per
+        state that starts at a value depending on another)."""
         X = np.zeros(self.nstates)
         for g, o in zip(self.groups, self._offsets):
-            N, m, n = g.N, g.m, g.n
             ags = [self.network.agents[i] for i in g.index]
             plant = np.stack([a.x0 for a in ags]).T            # (nm, N)
-            X[o:o + g.n_plant * N] = plant.reshape(-1)
-            if self.use_ndo:
-                eta = np.zeros((n * m, N))
-                for j, a in enumerate(ags):
-                    for q in range(n):
-                        D0 = np.zeros(m) if a.Dhat0 is None else a.Dhat0[q]
-                        eta[q * m:(q + 1) * m, j] = D0 - a.ndo[q].P(
-                            a.x0[:(q + 1) * m])
-                a0 = o + g.n_plant * N
-                X[a0:a0 + g.n_eta * N] = eta.reshape(-1)
-        nmax = max(g.n for g in self.groups)
-        for q in range(1, nmax):
-            sig = self.signals(0.0, X)["per"]["alpha"]
-            for g, o, (idx, alphas) in zip(self.groups, self._offsets, sig):
-                if q >= g.n:
-                    continue
-                N, m = g.N, g.m
-                a0 = o + (g.n_plant + g.n_eta) * N + (q - 1) * m * N
-                X[a0:a0 + m * N] = alphas[q - 1].reshape(-1)
-        return X
+            X[o:o + g.program.nplant * g.N] = plant.reshape(-1)
+        lead = self.leader_signals(0.0)
+        passes = 2 + max(len(g.program.initial_sinks) for g in self.groups)
+        for _ in range(passes):
+            _, agg = self._messages(X, lead)
+            new = X.copy()
+            for g, o in zip(self.groups, self._offsets):
+                idx = g.index
+                g.numpy.initial(X, o, g.N, new, agg[:, idx],
+                                g.disturbance(0.0), self.deg[idx],
+                                self.h[idx], lead, g.PT)
+            if np.array_equal(new, X):
+                return X
+            X = new
+        raise SimulationError(
+            f"protocol {self.protocol!r}: the initial values of the block "
+            f"states (`Block.initial`) did not settle in {passes} passes; an "
+            f"initial value may not depend on itself through other states")
 
     def output_labels(self):
         """The interconnect's output labels (`ClosedLoop` order)."""
@@ -533,7 +455,8 @@ class FusedLoop:
         labels = []
         for i, name in enumerate(net.names):
             model = net.agents[i].model
-            base = [v for b, k in agent_outputs(model.n, model.m, model.s)
+            base = [v for b, k in agent_outputs(model.n, model.m, model.s,
+                                                self.protocol_spec)
                     for v in vec(b, k)]
             labels += [closed_loop_label(name, v) for v in base]
         return labels + vec("yr", net.m)
@@ -545,14 +468,17 @@ class FusedLoop:
             return self._positions
         net = self.network
 
-        def size(n, m, s):
-            return sum(k for _, k in agent_outputs(n, m, s))
+        def size(ag):
+            return sum(k for _, k in agent_outputs(
+                ag.model.n, ag.model.m, ag.model.s, self.protocol_spec))
         start, k = {}, 0
         for i, ag in enumerate(net.agents):
             start[i] = k
-            k += size(ag.model.n, ag.model.m, ag.model.s)
+            k += size(ag)
         self._positions = [np.array([[start[i] + r for i in g.index]
-                                     for r in range(size(g.n, g.m, g.s))])
+                                     for r in range(size(
+                                         net.agents[g.index[0]]))],
+                                    dtype=np.int64)
                            for g in self.groups]
         self._yr_position = k
         return self._positions
@@ -562,17 +488,10 @@ class FusedLoop:
         order (on the backend)."""
         if self.backend == "numba":
             return self.compiled.outputs(t, X)
-        sig = self.signals(t, X)
-        pos = self._output_positions()
+        self._output_positions()
         Y = np.empty(self._yr_position + self.m)
-        per = sig["per"]
-        for gi, g in enumerate(self.groups):
-            idx = g.index
-            rows = [sig["x1"][:, idx], *per["x"][gi][1], per["u"][gi][1],
-                    *per["Dhat"][gi][1], *per["D"][gi][1], sig["z1"][:, idx],
-                    sig["e"][:, idx], *per["alpha"][gi][1], *per["z"][gi][1]]
-            Y[pos[gi]] = np.concatenate(rows)
-        Y[self._yr_position:] = sig["yr"]
+        _, lead = self._numpy_eval(t, X, Y)
+        Y[self._yr_position:] = lead[0]
         return Y
 
     # -- simulation --------------------------------------------------------

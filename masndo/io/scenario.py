@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from masndo.blocks import LinearGain, PROTOCOLS, Sinusoid, SumOfSinusoids
+from masndo.blocks import LinearGain, Sinusoid, SumOfSinusoids
 from masndo.blocks.discretize import _check_step, samples_per
 from masndo.blocks.gains import as_matrix, as_vector
 from masndo.errors import DimensionError, GraphError, MasndoError, \
@@ -278,8 +278,9 @@ def parse_scenario(data, origin="<scenario>", base_dir="."):
         if k in data and not isinstance(data[k], str):
             p.add(k, "must be a string", data[k])
     protocol = data.get("protocol", "corrected")
-    if protocol not in PROTOCOLS:
-        p.choice("protocol", protocol, PROTOCOLS)
+    from masndo.protocols import PROTOCOLS as registered
+    if not isinstance(protocol, str) or protocol not in registered:
+        p.choice("protocol", protocol, sorted(registered))
     use_ndo = data.get("ndo", True)
     if not isinstance(use_ndo, bool):
         p.add("ndo", "must be true or false", use_ndo)

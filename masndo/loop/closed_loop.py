@@ -13,13 +13,14 @@ import re
 import numpy as np
 import control as ct
 
-from masndo.blocks import ndo_initial_state
+from masndo import control_adapter as _ct
 from masndo.blocks.external_plant import plant_initial_state
 from masndo.errors import BlockError, UnknownNameError
 from masndo.blocks.signals import (
-    LEADER_SIGNALS, block_name, closed_loop_label, vec)
+    LEADER_SIGNALS, block_name, closed_loop_label)
 
 __all__ = ["ClosedLoop", "check_interconnect_memory", "close_blocks",
+           "set_params",
            "interconnect_bytes", "network_sizes"]
 
 _SIG = re.compile(r"^(?P<base>.+)\[(?P<idx>\d+)\]$")
@@ -147,6 +148,14 @@ def close_blocks(blocks):
                     sys.close()
 
 
+def set_params(system, params):
+    """Give every block of an interconnected `system` the python-control
+    parameters `params` (None: their defaults), as
+    `control.input_output_response` does at the start of a run; for the
+    drivers that evaluate the blocks themselves (hybrid, sampled)."""
+    system._update_params(params)
+
+
 class ClosedLoop:
     """The interconnected closed loop of a `Network`.
 
@@ -257,23 +266,11 @@ class ClosedLoop:
                 outlist.append(self._source(agent, f"{sig}[{k}]", "outputs"))
                 outputs.append(closed_loop_label(agent, f"{label}[{k}]"))
 
+        spec = net.protocol_spec
         for i, name in enumerate(net.names):
             model = net.agents[i].model
-            n, m, s = model.n, model.m, model.s
-            add(name, "x1", "y", m)
-            for q in range(1, n + 1):
-                add(name, f"x{q}", f"x{q}", m)
-            add(name, "u", "u", s)
-            for q in range(1, n + 1):
-                add(name, f"Dhat{q}", f"Dhat{q}", m)
-            for q in range(1, n + 1):
-                add(name, f"D{q}", f"D{q}", m)
-            add(name, "z1", "z1", m)
-            add(name, "e", "e", m)
-            for q in range(1, n):
-                add(name, f"alpha{q}", f"alpha{q}", m)
-            for q in range(2, n + 1):
-                add(name, f"z{q}", f"z{q}", m)
+            for label, sig, size in spec.outputs(model.n, model.m, model.s):
+                add(name, sig, label, size)
         for k in range(net.m):
             outlist.append(("leader", f"yr[{k}]"))
             outputs.append(f"yr[{k}]")
@@ -323,43 +320,98 @@ class ClosedLoop:
         """The slice of the closed-loop state vector held by a block."""
         return self._slices[block_name(agent, block)]
 
-    def initial_state(self, t0=0.0):
+    @property
+    def params(self):
+        """``{name: default value}`` of the loop's python-control
+        parameters (what ``loop.system.params`` holds): every agent's gains
+        and model parameters, ``<agent>_<name>`` (``A1_C1``, ``A2_tau1``,
+        ``A1_c``).  A bare name (``C1``) in a ``params`` dict sets every
+        agent (`masndo.protocols.params`)."""
+        return dict(self.system.params)
+
+    def check_params(self, params):
+        """Refuse (`SettingsError`, every problem at once) a ``params``
+        dict with names this loop does not have."""
+        from masndo.protocols.params import check_params
+        net = self.network
+        check_params(net.names, [net.definition(i)
+                                 for i in range(len(net.names))], params,
+                     available=set(self.system.params))
+
+    def initial_state(self, t0=0.0, params=None):
         """The consistent initial state of the whole loop.
 
-        Plants at each agent's ``x0``; NDO states at ``eta(0) = Dhat(0) -
-        P(xbar(0))``; filters at ``abar^q(0) = alpha^q(0)``, set in the
-        order q = 1, ..., n-1 since alpha^q depends on abar^{q-1}.
+        Plants at each agent's ``x0``; every generated block with states at
+        its definition's ``Block.initial`` (NDO states at ``eta(0) =
+        Dhat(0) - P(xbar(0))``; filters at ``abar^q(0) = alpha^q(0)``),
+        evaluated with the loop's signals at `t0`, level by level (a value
+        that reads the bus is evaluated again once what it reads is set).
         Replaced blocks start at the state given with them (zeros
         otherwise; a replaced plant given without one starts at ``x0``).
+        `params` (python-control's names, `masndo.protocols.params`)
+        changes the gains and model parameters the values are computed
+        with.
         """
+        from masndo.blocks.generated import initial_function
+        from masndo.protocols.params import (agent_values, default_values,
+                                             entry_value)
+        self.check_params(params)
         net, X = self.network, np.zeros(self.system.nstates)
         for sysname, x0 in self._init.items():
             if x0 is not None:
                 X[self._slices[sysname]] = x0
-        nmax = 0
+        top = net.topology
+        work = []          # (agent, block key, initial, values)
         for i, name in enumerate(net.names):
             ag = net.agents[i]
-            n, m = ag.model.n, ag.model.m
-            nmax = max(nmax, n)
             if self._init.get(block_name(name, "plant")) is None:
                 X[self.state_slice(name, "plant")] = plant_initial_state(
                     self.blocks[name]["plant"], ag.model, ag.x0)
-            if net.use_ndo:
-                for q in range(1, n + 1):
-                    if block_name(name, f"ndo{q}") in self._init:
-                        continue
-                    D0 = None if ag.Dhat0 is None else ag.Dhat0[q - 1]
-                    X[self.state_slice(name, f"ndo{q}")] = ndo_initial_state(
-                        ag.ndo[q - 1], ag.x0[:q * m], D0)
-        u0 = np.zeros(self.system.ninputs)
-        labels = self.system.output_labels
-        for q in range(1, nmax):
-            y = self.system.output(t0, X, u0)
-            for i, name in enumerate(net.names):
-                if q >= net.agents[i].model.n or \
-                        block_name(name, f"filter{q}") in self._init:
+            d = net.definition(i)
+            nb, h = top.neighbours(i), float(top.h[i])
+            vals = None
+            for blk in d.blocks:
+                if not blk.states or \
+                        block_name(name, blk.name) in self._init:
                     continue
-                idx = [labels.index(closed_loop_label(name, v))
-                       for v in vec(f"alpha{q}", self.network.m)]
-                X[self.state_slice(name, f"filter{q}")] = y[idx]
+                ng = None
+                if blk.name.startswith("ndo"):
+                    q = int(blk.name[3:])
+                    if not hasattr(ag.ndo[q - 1], "L_matrix"):
+                        ng = (q, ag.ndo[q - 1])
+                init = initial_function(d, blk.name, nb, h, ndo_gain=ng)
+                if vals is None:
+                    vals = agent_values(d, name, default_values(
+                        net.protocol_spec, ag), params)
+                p = np.array([entry_value(vals, "model" if kind == "model"
+                                          else nm, nm if kind == "model"
+                                          else idx)
+                              for kind, nm, idx in init.entries], dtype=float)
+                work.append((name, blk.name, init, p))
+        if not work:
+            return X
+        sys = self.system
+        offsets, k = {}, 0
+        for sub in sys.syslist:
+            offsets[sub.name] = (k, {lab: j for j, lab in
+                                     enumerate(sub.output_labels)})
+            k += sub.noutputs
+        u0 = np.zeros(sys.ninputs)
+        rounds = 1 + max(sum(1 for w in work if w[0] == a and w[2].reads_bus)
+                         for a in net.names)
+        set_params(sys, params)
+        for _ in range(rounds):
+            _, ylist = _ct.static_io(sys, t0, X, u0)
+            for agent, blk, init, p in work:
+                sig = []
+                for kind, signal, idx in init.signals:
+                    if kind == "state":
+                        raise BlockError(f"agent {agent}, block {blk}: an "
+                                         f"initial value may not read a "
+                                         f"state")
+                    owner = "leader" if kind == "leader" else \
+                        self._source(agent, f"{signal}[{idx}]", blk)[0]
+                    off, labs = offsets[owner]
+                    sig.append(ylist[off + labs[f"{signal}[{idx}]"]])
+                X[self.state_slice(agent, blk)] = init(sig, p)
         return X

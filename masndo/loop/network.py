@@ -13,6 +13,14 @@ Closed-loop outputs, per agent (python-control labels, ``A1_y[0]``):
 Closed-loop inputs: ``<agent>_d{q}[l]``, additive external disturbance
 channels (zero in a plain simulation; the scenario's disturbances are
 generated inside the loop by each agent's disturbance block).
+
+The controller's blocks are generated from the protocol's definition
+(`Network.definition`, `masndo.blocks.generated`); the output layout is
+`Protocol.outputs`.  Gains and model parameters are python-control
+parameters (``A1_C1``, ``A2_tau1``, ``A1_c``; a bare ``C1`` sets every
+agent), listed by `ClosedLoop.params` and changed per run without
+rebuilding (``params=`` of `masndo.simulate`,
+``control.input_output_response``, ``control.linearize``).
 """
 
 from dataclasses import dataclass, field
@@ -20,10 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from masndo.blocks import (
-    PROTOCOLS, LinearGain, backstepping_law, consensus_block,
-    corrected_first_law, disturbance_block, dsc_filter, leader_block,
-    ndo_block, null_observer, paper_first_law,
-    plant_block, tracking_monitor, velocity_message)
+    LinearGain, disturbance_block, leader_block, plant_block)
 from masndo.blocks.external_plant import (
     disturbance_passthrough, external_plant)
 from masndo.blocks.gains import as_matrix, as_vector
@@ -255,39 +260,25 @@ class Network:
         ``sampled=True`` builds them for the sampled loop, which accepts an
         FMU plant with discrete inputs (it sets them at every sample)."""
         top, ag, name = self.topology, self.agents[i], self.topology.names[i]
-        model, m = ag.model, self.m
-        cm = model.compile(ag.params)
-        n = model.n
+        model = ag.model
         nb, h = top.neighbours(i), float(top.h[i])
         pre = lambda b: block_name(name, b)          # noqa: E731
         if ag.plant is None:
             out = {"plant": plant_block(model, pre("plant"), ag.params,
-                                        ag.x0)}
+                                        ag.x0, agent=name)}
         else:
             out = {"plant": external_plant(ag.plant, model, name,
                                            pre("plant"), sampled=sampled)}
             if not any(v.startswith("D") for v in out["plant"].output_labels):
                 out["compound"] = disturbance_passthrough(model,
                                                           pre("compound"))
-        out.update({"disturbance": disturbance_block(ag.disturbance,
-                                                     pre("disturbance")),
-                    "consensus": consensus_block(m, nb, h, pre("consensus")),
-                    "monitor": tracking_monitor(m, pre("monitor"))})
-        for q in range(1, n + 1):
-            out[f"ndo{q}"] = (ndo_block(cm, q, ag.ndo[q - 1], pre(f"ndo{q}"))
-                              if self.use_ndo else
-                              null_observer(q, m, pre(f"ndo{q}")))
-        if self.protocol == "corrected":
-            out["message"] = velocity_message(cm, pre("message"))
-            out["law1"] = corrected_first_law(cm, ag.C[0], nb, h, pre("law1"))
-        else:
-            out["law1"] = paper_first_law(cm, ag.C[0], h, pre("law1"))
-        for q in range(1, n):
-            out[f"filter{q}"] = dsc_filter(q, m, ag.tau[q - 1],
-                                           pre(f"filter{q}"))
-        for q in range(2, n + 1):
-            out[f"law{q}"] = backstepping_law(cm, q, ag.C[q - 1],
-                                              pre(f"law{q}"))
+        out["disturbance"] = disturbance_block(ag.disturbance,
+                                               pre("disturbance"))
+        from masndo.blocks.generated import agent_controller
+        from masndo.protocols import params as _params
+        defaults = _params.default_values(self.protocol_spec, ag)
+        out.update(agent_controller(self.definition(i), name, nb, h,
+                                    defaults, ndo_gains=ag.ndo))
         return out
 
     def blocks(self, sampled=False):

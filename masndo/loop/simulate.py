@@ -76,6 +76,7 @@ from masndo import control_adapter as _ct
 from masndo.events import end_run, event_sources
 from masndo.loop.metrics import compute_metrics
 from masndo.progress import Progress
+from masndo.loop.closed_loop import set_params
 
 __all__ = ["simulate", "SimulationResult", "SOLVER_METHODS",
            "SIMULATION_DEFAULTS", "check_settings", "STEP_WINDOW",
@@ -101,7 +102,7 @@ SIMULATION_DEFAULTS = {
 
 def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
              atol=1e-8, t_after=3.0, X0=None, U=None, max_state=1e6,
-             max_steps=None, progress=False):
+             max_steps=None, progress=False, params=None):
     """Simulate the closed loop.
 
     Parameters
@@ -136,6 +137,11 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
         for none.
     progress : bool
         Draw a progress bar on stderr (`masndo.progress.Progress`).
+    params : dict, optional
+        python-control parameters: gains and model parameters by name,
+        ``<agent>_<name>`` (``A1_C1``) for one agent or the bare name
+        (``C1``) for every agent (`ClosedLoop.params` lists them); the
+        loop is not rebuilt.  Unknown names are refused before the run.
 
     Returns
     -------
@@ -155,12 +161,14 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
     s = check_settings(horizon=horizon, dt=dt, method=method, rtol=rtol,
                        atol=atol, t_after=t_after, max_state=max_state,
                        max_steps=max_steps, progress=progress)
+    _check_params(loop, params)
     if not hasattr(loop, "system"):
         with loop.closed_loop() as closed:     # releases FMU plants after
-            return simulate(closed, X0=X0, U=U, **s)
+            return simulate(closed, X0=X0, U=U, params=params, **s)
     sysm = loop.system
     if X0 is None:
-        X0 = loop.initial_state()
+        X0 = loop.initial_state(params=params) if params else \
+            loop.initial_state()
     else:
         X0 = np.asarray(X0, dtype=float)
         # python-control would silently pad a short X0 with zeros
@@ -176,8 +184,10 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
     U = 0.0 if U is None else U
     timepts = output_times(s["horizon"], s["dt"])
     if ct.isdtime(sysm, strict=True):
-        return _simulate_sampled(loop, timepts, U, X0, s)
+        set_params(sysm, params)
+        return _simulate_sampled(loop, timepts, U, X0, s, params)
     if event_sources(sysm):
+        set_params(sysm, params)
         return _simulate_hybrid(loop, timepts, U, X0, s)
     watch = _Watch(s["horizon"], s["max_state"], s["max_steps"],
                    s["progress"])
@@ -185,7 +195,7 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
     try:
         with _evaluated_in_one_pass(loop):
             resp = ct.input_output_response(
-                sysm, timepts, U, X0, ignore_errors=True,
+                sysm, timepts, U, X0, params=params, ignore_errors=True,
                 solve_ivp_method=s["method"],
                 solve_ivp_kwargs=dict(rtol=s["rtol"], atol=s["atol"],
                                       events=watch.event))
@@ -212,6 +222,33 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
                                           engine="interconnect",
                                           elapsed_s=elapsed,
                                           steps=watch.steps))
+
+
+def _check_params(loop, params):
+    """Refuse (`SettingsError`, every problem) `params` names the loop
+    does not have, before anything is built or run."""
+    if not params:
+        return
+    if not isinstance(params, dict):
+        raise SettingsError(f"`params` must be a dict {{name: value}} (the "
+                            f"names of `loop.params`), got {params!r}")
+    net = getattr(loop, "network", loop)
+    if not hasattr(net, "definition"):
+        return                  # a system that is not a masndo loop
+    from masndo.protocols.params import check_params
+    system = getattr(loop, "system", None)
+    check_params(net.names, [net.definition(i)
+                             for i in range(len(net.names))], params,
+                 available=None if system is None else set(system.params))
+    problems = []               # the values, every agent's, before a step
+    for i in range(len(net.names)):
+        try:
+            net.parameter_values(i, params)
+        except SettingsError as err:
+            problems.append(str(err))
+    if problems:
+        raise SettingsError(problems, header="`params`: values refused "
+                            "(the gains as `masndo.Agent` takes them):")
 
 
 def agent_lookup(loop):
@@ -321,7 +358,7 @@ def watchdog_limits(horizon, max_steps):
     return STEP_WINDOW, STEP_WINDOW * horizon / max_steps, COLLAPSE_ULPS
 
 
-def _simulate_sampled(loop, timepts, U, X0, s):
+def _simulate_sampled(loop, timepts, U, X0, s, params=None):
     """`simulate` for a discrete loop, sample by sample as
     `control.input_output_response` does for a discrete system (outputs at
     ``(t_k, x_k, u_k)``, then ``x_{k+1}`` from the update), but the state is
@@ -356,7 +393,8 @@ def _simulate_sampled(loop, timepts, U, X0, s):
             if hasattr(blk, "agent"):
                 blk.agent = agent_of(blk.name)
             blk.begin_events(tk[0], x0(x))
-        last = _run_samples(sysm, fast, sources, tk, u, y, xs, x, s, h)
+        last = _run_samples(sysm, fast, sources, tk, u, y, xs, x, s, h,
+                            params)
         failed = False
     finally:
         error = end_run(sources)
@@ -401,7 +439,7 @@ def _simulate_sampled(loop, timepts, U, X0, s):
                             terminated=terminated)
 
 
-def _run_samples(sysm, fast, sources, tk, u, y, xs, x, s, h):
+def _run_samples(sysm, fast, sources, tk, u, y, xs, x, s, h, params=None):
     """The samples of `_simulate_sampled` from state `x`, filling `y` and
     `xs`; returns the last sample kept (``len(tk) - 1`` unless a block
     terminated the run)."""
@@ -423,9 +461,10 @@ def _run_samples(sysm, fast, sources, tk, u, y, xs, x, s, h):
                     f"the gains, the graph and the protocol", time=float(t))
             xs[:, k] = x
             if fast is None:
-                y[:, k] = sysm.output(t, x, u[:, k])
+                y[:, k] = sysm.output(t, x, u[:, k], params=params)
                 if k < K:
-                    x = np.asarray(sysm.dynamics(t, x, u[:, k]), dtype=float)
+                    x = np.asarray(sysm.dynamics(t, x, u[:, k],
+                                                 params=params), dtype=float)
             elif k < K:
                 y[:, k], x = fast.output_and_update(t, x, u[:, k])
             else:                       # no step past the horizon

@@ -19,7 +19,8 @@ import numpy as np
 from masndo.blocks.gains import as_matrix, as_vector
 from masndo.errors import SettingsError
 
-__all__ = ["default_values", "agent_values", "flat_values", "check_params",
+__all__ = ["default_values", "agent_values", "flat_values", "entry_value",
+           "check_params",
            "parameter_names", "coerce_gain"]
 
 
@@ -36,19 +37,25 @@ def coerce_gain(definition, name, value, where):
     symbols; ``C*`` symmetric positive definite, ``tau*`` positive)."""
     G = definition.gains()[name]
     m = G.rows
-    if G.cols > 1:
+    if isinstance(definition.symbols.info[G[0]].index, tuple):   # (m, m)
         return as_matrix(value, m, where, positive_definite=name.startswith("C"))
     return as_vector(value, m, where, positive=name.startswith("tau"))
 
 
-def agent_values(definition, agent_name, defaults, params=None):
+def agent_values(definition, agent_name, defaults, params=None,
+                 names=None):
     """One agent's values after `params` (python-control's dict): the bare
     name, else ``<agent>_<name>``, else the default.  Returns ``{gain
     name: array, model parameter: float}`` for every name the definition
-    uses."""
+    uses (or only `names`); a gain without a default that `params` does
+    not give (the linear observer gains of an agent whose observer is a
+    `NonlinearGain`) is left out.  Every value refused is listed in one
+    `SettingsError`."""
     params = params or {}
-    out = {}
-    names = list(definition.gains()) + sorted(definition.model.parameters)
+    out, problems = {}, []
+    if names is None:
+        names = list(definition.gains()) + sorted(
+            definition.model.parameters)
     for name in names:
         key = f"{agent_name}_{name}"
         if name in params:
@@ -56,20 +63,40 @@ def agent_values(definition, agent_name, defaults, params=None):
         elif key in params:
             v, where = params[key], f"params[{key!r}]"
         else:
-            out[name] = defaults[name]
+            if name in defaults:
+                out[name] = defaults[name]
             continue
         if name in definition.gains():
-            out[name] = coerce_gain(definition, name, v, where)
-        else:
             try:
-                v = float(v)
-            except (TypeError, ValueError):
-                raise SettingsError(f"{where} must be a number, got "
-                                    f"{v!r}") from None
-            if not np.isfinite(v):
-                raise SettingsError(f"{where} must be finite, got {v}")
-            out[name] = v
+                out[name] = coerce_gain(definition, name, v, where)
+            except ValueError as err:
+                problems.append(str(err))
+            continue
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            problems.append(f"{where} must be a number, got {v!r}")
+            continue
+        if not np.isfinite(v):
+            problems.append(f"{where} must be finite, got {v}")
+            continue
+        out[name] = v
+    if problems:
+        raise SettingsError(problems, header=f"`params` for agent "
+                            f"{agent_name}:")
     return out
+
+
+def entry_value(values, name, idx):
+    """The value of one `parameter_entries` entry: a model parameter
+    (``name == "model"``, `idx` its name) or entry `idx` of gain `name`
+    (a (row, col) pair, or an int: the row-major entry)."""
+    if name == "model":
+        return float(values[idx])
+    v = np.asarray(values[name], dtype=float)
+    if not v.ndim:
+        return float(v)
+    return float(v[idx] if isinstance(idx, tuple) else v.reshape(-1)[idx])
 
 
 def flat_values(definition, values):
@@ -78,11 +105,7 @@ def flat_values(definition, values):
     from masndo.protocols.base import parameter_entries
     out = []
     for name, idx, _ in parameter_entries(definition):
-        if name == "model":
-            out.append(float(values[idx]))
-        else:
-            v = np.asarray(values[name], dtype=float)
-            out.append(float(v[idx] if v.ndim else v))
+        out.append(entry_value(values, name, idx))
     return np.array(out, dtype=float)
 
 
@@ -98,18 +121,23 @@ def parameter_names(names, definitions):
     return out
 
 
-def check_params(names, definitions, params):
+def check_params(names, definitions, params, available=None):
     """Refuse, with every problem in one `SettingsError`, a `params` dict
     with names no agent has, or a bare and a per-agent name for the same
-    gain."""
+    gain.  `available`, the per-agent names a built loop's blocks take
+    (``loop.params``), narrows the known names to those (an agent whose
+    observer is a `NonlinearGain` has no ``L1``, ``p1``)."""
     if not params:
         return
     known_bare = set()
     known = set()
     for agent, d in zip(names, definitions):
         for name in list(d.gains()) + sorted(d.model.parameters):
+            key = f"{agent}_{name}"
+            if available is not None and key not in available:
+                continue
             known_bare.add(name)
-            known.add(f"{agent}_{name}")
+            known.add(key)
     problems = []
     for key in params:
         if key not in known and key not in known_bare:

@@ -1,13 +1,13 @@
 """The fused loop compiled: generated numba kernels and integrator.
 
-`CompiledLoop(fused)` takes a `masndo.fast.fused.FusedLoop` (the vectorised
-numpy definition) and builds the same right-hand side and outputs as
-compiled code: a per-model level function generated from SymPy
-(`codegen`), hand-written kernels over agents (`kernels`) and scipy's
-RK45 compiled (`dopri`).  The numbers (gains, parameters, disturbances,
-graph) are arguments, so one structure (the models, n, m, s, protocol,
-observer on or off) compiles once per machine and serves every network
-and gain of that structure (numba's on-disk cache).
+`CompiledLoop(fused)` takes a `masndo.fast.fused.FusedLoop` and builds its
+right-hand side and outputs as compiled code: numba kernels printed from
+the groups' programs (`program`, generated from the protocol's
+definition; `codegen`) and scipy's RK45 compiled (`dopri`).  The numbers
+(gains, parameters, disturbances, graph) are arguments, so one structure
+(the models, n, m, s, protocol, observer on or off) compiles once per
+machine and serves every network and gain of that structure (numba's
+on-disk cache).
 
 `available()` says whether numba imports; `FusedLoop` falls back to its
 numpy right-hand side and scipy's `solve_ivp` when it does not, or when
@@ -36,50 +36,29 @@ def available():
 
 
 def _pack(fused):
-    """The arguments tuple of the generated ``rhs``: shared arrays, the
-    leader's, then one tuple per group (`kernels` docstring)."""
+    """The arguments tuple of the generated ``rhs``: the message array,
+    the CSR adjacency, deg and h per agent, the leader's arrays, then one
+    tuple per group (index, offset, flat parameters (N, k), disturbance
+    terms (N, nm, K) and offsets (N, nm), output indices (N, rows))."""
     A = fused.A
-    m = fused.m
-    com = (np.zeros((m, fused.N)), np.zeros((m, fused.N)),
-           A.indptr.astype(np.int64), A.indices.astype(np.int64),
-           A.data.astype(float), fused.deg.astype(float),
-           fused.h.astype(float), fused.b.astype(float))
+    com = (np.zeros((fused.nmsg, fused.N)), A.indptr.astype(np.int64),
+           A.indices.astype(np.int64), A.data.astype(float),
+           fused.deg.astype(float), fused.h.astype(float))
     positions = fused._output_positions()
     groups = []
     for g, off, pos in zip(fused.groups, fused._offsets, positions):
-        n, m, s, N = g.n, g.m, g.s, g.N
-        w = max(m, s)
-        dims = np.array([n, m, s, int(g.use_ndo),
-                         int(fused.protocol == "corrected"),
-                         g.d_amp.shape[1]], dtype=np.int64)
-        C = np.ascontiguousarray(np.stack(g.C).transpose(3, 0, 1, 2))
-        tau = (np.stack(g.tau).transpose(2, 0, 1) if n > 1 else
-               np.ones((N, 1, m)))
-        if g.use_ndo:
-            L = np.stack(g.L).transpose(3, 0, 1, 2)
-            pp = np.stack(g.p).transpose(2, 0, 1)
-        else:
-            L, pp = np.zeros((N, n, m, m)), np.zeros((N, n, m))
-        Ginv = np.zeros((N, n, w, m))
-        gconst = np.zeros(n, dtype=np.bool_)
-        for q in range(n):
-            if g.Ginv[q] is not None:
-                inv = g.Ginv[q]                          # (k, m, N)
-                Ginv[:, q, :inv.shape[0], :] = inv.transpose(2, 0, 1)
-                gconst[q] = True
         groups.append((
-            np.asarray(g.index, dtype=np.int64), np.int64(off), dims,
-            np.ascontiguousarray(g.P.T), C, np.ascontiguousarray(tau),
-            np.ascontiguousarray(L), np.ascontiguousarray(pp),
+            np.asarray(g.index, dtype=np.int64), np.int64(off),
+            np.ascontiguousarray(g.P),
             np.ascontiguousarray(g.d_amp.transpose(2, 0, 1)),
             np.ascontiguousarray(g.d_freq.transpose(2, 0, 1)),
             np.ascontiguousarray(g.d_phase.transpose(2, 0, 1)),
-            np.ascontiguousarray(g.d_offset.T), Ginv, gconst,
+            np.ascontiguousarray(g.d_offset.T),
             np.ascontiguousarray(pos.T.astype(np.int64))))
     lead = (np.ascontiguousarray(fused._lr), np.ascontiguousarray(fused._lw),
             np.ascontiguousarray(fused._lp),
             np.asarray(fused._lo, dtype=float))
-    return (com, *lead, *groups)
+    return (*com, *lead, *groups)
 
 
 class CompiledLoop:
@@ -99,8 +78,9 @@ class CompiledLoop:
         if parallel is None:
             parallel = fused.N >= PARALLEL_FROM_AGENTS
         self.parallel = bool(parallel)
-        self.module = codegen.load_module(codegen.module_source(
-            [g.model for g in fused.groups], parallel=self.parallel))
+        self.source = codegen.module_source(
+            [g.program for g in fused.groups], parallel=self.parallel)
+        self.module = codegen.load_module(self.source)
         self.args = _pack(fused)
         self.ny = fused._yr_position + fused.m
         # compile (or load) now, so timings below are the kernels' own

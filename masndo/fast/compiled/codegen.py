@@ -1,19 +1,23 @@
-"""Generated code: a model's levels as one compiled scalar function, and
-the module that joins the groups of a fused loop.
+"""Generated code: the fused loop's kernels, printed from the protocol's
+definition, and the module that joins the groups of a loop.
 
-`level_source` prints, from the model's SymPy definition (the one the
-plant, its Jacobians and the FMU's C code also come from), a function
-``level(q, row, xbar, P, j, F, G, dF)`` that writes ``F^q``, ``G^q``
-and ``DeltaF^q`` of agent j into row `row` of ``F``, ``G``, ``dF``, common subexpressions eliminated per level.
-`module_source` adds, for a loop's groups (in `FusedLoop.groups` order),
-``evaluate(t, X, out, Y, args)``, ``rhs(t, X, out, args)`` and
-``outputs(t, X, Y, args)`` calling the hand-written kernels of
-`masndo.fast.compiled.kernels` with each group's level function.
+`module_source` prints, for a loop's groups (one
+`masndo.fast.compiled.program.GroupProgram` each, in `FusedLoop.groups`
+order), two numba kernels per group: ``phase1_k`` (every agent's
+messages, `Protocol.messages`) and ``phase2_k`` (the neighbours'
+aggregates ``sum_j a_ij msg_j`` from the CSR adjacency, the disturbances,
+then the agent's straight-line code: controller, plant, derivatives and,
+when asked, outputs), and ``evaluate(t, X, out, Y, args)``, ``rhs(t, X,
+out, args)``, ``outputs(t, X, Y, yr_at, args)``, ``outputs_at`` and the
+compiled integrator (`integrator_source`).  Only the loops over agents,
+over a row's neighbours and over the disturbance terms are written here,
+as a template; n, m and s are known when the module is printed, so
+everything per agent is straight-line code.
 
 Generated modules are written to a cache folder (`cache_dir`) under a
-name that hashes their text and the kernels' and integrator's sources, so
-numba's on-disk cache (``cache=True``) compiles each structure once per
-machine, and a change of masndo or numba never reuses a stale module.
+name that hashes their text and the runtime's and integrator's sources,
+so numba's on-disk cache (``cache=True``) compiles each structure once
+per machine, and a change of masndo or numba never reuses a stale module.
 """
 
 import hashlib
@@ -27,65 +31,11 @@ from pathlib import Path
 import sympy as sp
 from sympy.printing.pycode import pycode
 
-from masndo.fast.compiled import kernels
 from masndo.outputs import atomic_file, check_writable
 
-__all__ = ["level_source", "module_source", "load_module", "cache_dir"]
+__all__ = ["module_source", "load_module", "cache_dir", "kernel_source"]
 
 _HERE = Path(__file__).parent
-
-
-def level_source(model, name):
-    """Source of ``name(q, row, xb, P, j, F, G, dF)`` for `model`: ``xb``
-    the agent's stacked states (at least ``q*m``), ``P[j]`` its parameters
-    in sorted-name order."""
-    x, _, _, psym = model.symbols
-    sym = model.symbolic
-    m = model.m
-    xflat = [xi for xq in x for xi in xq]
-    names = sorted(psym)
-    lines = ["@nb.njit(cache=True)",
-             f"def {name}(q, row, xb, P, j, F, G, dF):",
-             f'    """F^q, G^q, DeltaF^q of the model {model.name!r}."""']
-    for q in range(model.n):
-        xs = {s_: sp.Symbol(f"xb_{k}", real=True)
-              for k, s_ in enumerate(xflat[:(q + 1) * m])}
-        ps = {psym[k]: sp.Symbol(f"p_{j}", real=True)
-              for j, k in enumerate(names)}
-        rename = {**xs, **ps}
-        Fq = [e.xreplace(rename) for e in sym["F"][q]]
-        Gq = sym["G"][q]
-        Gl = [e.xreplace(rename) for e in Gq]
-        dFq = [e.xreplace(rename) for e in sym["DeltaF"][q]]
-        reps, exprs = sp.cse(Fq + Gl + dFq,
-                             symbols=sp.numbered_symbols("c_"))
-        used = set().union(*[e.free_symbols for e in exprs],
-                           *[e.free_symbols for _, e in reps])
-        body = []
-        for k in range((q + 1) * m):
-            if sp.Symbol(f"xb_{k}", real=True) in used:
-                body.append(f"xb_{k} = xb[{k}]")
-        for j in range(len(names)):
-            if sp.Symbol(f"p_{j}", real=True) in used:
-                body.append(f"p_{j} = P[j, {j}]")
-        for s_, e in reps:
-            body.append(f"{s_} = {_code(e)}")
-        k = 0
-        for r in range(m):
-            body.append(f"F[row, {r}] = {_code(exprs[k])}")
-            k += 1
-        rows, cols = Gq.shape
-        for r in range(rows):
-            for c in range(cols):
-                body.append(f"G[row, {r}, {c}] = {_code(exprs[k])}")
-                k += 1
-        for r in range(m):
-            body.append(f"dF[row, {r}] = {_code(exprs[k])}")
-            k += 1
-        body.append("return")
-        lines.append(f"    if q == {q + 1}:")
-        lines += ["        " + b for b in body]
-    return "\n".join(lines) + "\n"
 
 
 def _code(expr):
@@ -98,28 +48,138 @@ def _code(expr):
 PARALLEL_CHUNKS = 64
 
 
-def module_source(models, parallel=False):
-    """The module for a loop whose groups have `models` (in order); with
-    `parallel`, the kernels run over chunks of agents on numba's threads
-    (`kernels.NCHUNK`)."""
+def _loads(prog, used, indent):
+    """Lines loading the input symbols `used` of one agent ``j`` (global
+    index ``i``) of a group."""
+    pad = " " * indent
+    out = []
+    for sym in sorted(used, key=lambda s_: (str(s_).split("_")[0],
+                                            [int(v) for v in str(s_).split(
+                                                "_")[1:] if v.isdigit()])):
+        name = str(sym)
+        kind, _, rest = name.partition("_")
+        if kind in ("x", "q"):
+            r = int(rest) + (prog.nplant if kind == "q" else 0)
+            out.append(f"{pad}{name} = X[off + {r} * N + j]")
+        elif kind == "p":
+            out.append(f"{pad}{name} = P[j, {rest}]")
+        elif kind == "nb":
+            out.append(f"{pad}{name} = agg[{rest}]")
+        elif kind == "ld":
+            k, l = rest.split("_")
+            out.append(f"{pad}{name} = lead[{k}, {l}]")
+        elif name == "deg_i":
+            out.append(f"{pad}deg_i = deg[i]")
+        elif name == "h_i":
+            out.append(f"{pad}h_i = h[i]")
+        elif kind == "d":
+            out.append(f"{pad}{name} = dist[{rest}]")
+        else:
+            raise AssertionError(f"unknown input {name}")
+    return out
+
+
+def _body(lines, indent):
+    pad = " " * indent
+    return [f"{pad}{name} = {_code(e)}" for name, e in lines]
+
+
+def kernel_source(prog, k, parallel=False):
+    """The two numba kernels of group `k` (`module_source`)."""
+    deco = "@nb.njit(cache=True, parallel=True)" if parallel else \
+        "@nb.njit(cache=True)"
+    nm = prog.nplant
+    # phase 1: messages
+    l1 = prog.lines(prog.message_sinks)
+    used1 = prog.reads(l1, [prog.nodes[s_] for s_ in prog.message_sinks])
+    src = [deco,
+           f"def phase1_{k}(X, msg, deg, h, lead, g):",
+           f'    """Group {k}: every agent\'s messages into msg[:, i]."""',
+           "    index, off, P = g[0], g[1], g[2]",
+           "    N = index.size",
+           "    nch = min(NCHUNK, N) if N > 0 else 1",
+           "    for ch in nb.prange(nch):          # agents in chunks",
+           "        j0 = ch * N // nch",
+           "        j1 = (ch + 1) * N // nch",
+           "        for j in range(j0, j1):",
+           "            i = index[j]"]
+    src += _loads(prog, used1, 12) + _body(l1, 12)
+    for r, s_ in enumerate(prog.message_sinks):
+        src.append(f"            msg[{r}, i] = {_code(prog.nodes[s_])}")
+    src += ["", ""]
+    # phase 2: aggregates, straight-line code, derivatives, outputs
+    done = set()
+    l2 = prog.lines(prog.derivative, done)
+    l3 = prog.lines(prog.output_sinks, done)
+    used2 = prog.reads(l2, [prog.nodes[s_] for s_ in prog.derivative])
+    used3 = prog.reads(l3, [prog.nodes[s_] for s_ in prog.output_sinks]) \
+        - used2 - {n_ for n_, _ in l2}
+    src += [deco,
+            f"def phase2_{k}(t, X, out, Y, msg, indptr, indices, data, deg, "
+            f"h, lead, g):",
+            f'    """Group {k}: the derivatives into out and, if Y is not '
+            f'empty, the outputs into Y[pos[j]]."""',
+            "    index, off, P, damp, dfreq, dphase, doff, pos = (",
+            "        g[0], g[1], g[2], g[3], g[4], g[5], g[6], g[7])",
+            "    N = index.size",
+            "    K = damp.shape[2]",
+            "    R = msg.shape[0]",
+            "    want_y = Y.size > 0",
+            "    nch = min(NCHUNK, N) if N > 0 else 1",
+            "    for ch in nb.prange(nch):          # agents in chunks",
+            "        j0 = ch * N // nch",
+            "        j1 = (ch + 1) * N // nch",
+            "        agg = np.empty(max(R, 1))",
+            f"        dist = np.empty({max(nm, 1)})",
+            "        for j in range(j0, j1):",
+            "            i = index[j]",
+            "            # sum_j a_ij msg_j over the row's neighbours",
+            "            for r in range(R):",
+            "                agg[r] = 0.0",
+            "            for kk in range(indptr[i], indptr[i + 1]):",
+            "                wt = data[kk]",
+            "                nbr = indices[kk]",
+            "                for r in range(R):",
+            "                    agg[r] += wt * msg[r, nbr]",
+            "            # the disturbances: sums of sinusoids",
+            f"            for r in range({nm}):",
+            "                acc = doff[j, r]",
+            "                for kk in range(K):",
+            "                    acc += damp[j, r, kk] * np.sin(",
+            "                        dfreq[j, r, kk] * t + dphase[j, r, kk])",
+            "                dist[r] = acc"]
+    src += _loads(prog, used2, 12) + _body(l2, 12)
+    for r, s_ in enumerate(prog.derivative):
+        src.append(f"            out[off + {r} * N + j] = "
+                   f"{_code(prog.nodes[s_])}")
+    src += ["            if not want_y:", "                continue"]
+    src += _loads(prog, used3, 12) + _body(l3, 12)
+    for r, s_ in enumerate(prog.output_sinks):
+        src.append(f"            Y[pos[j, {r}]] = {_code(prog.nodes[s_])}")
+    return "\n".join(src) + "\n"
+
+
+def module_source(programs, parallel=False):
+    """The module for a loop whose groups have `programs` (`GroupProgram`,
+    in order); with `parallel`, the kernels run over chunks of agents on
+    numba's threads."""
     parts = ['"""Generated by masndo.fast.compiled.codegen: do not edit."""',
              "import math", "", "import numpy as np", "import numba as nb",
-             "", "from masndo.fast.compiled.kernels import _apply_inverse, "
-             "leader", INTEGRATOR_IMPORTS, "",
+             "", "from masndo.fast.compiled.runtime import leader",
+             INTEGRATOR_IMPORTS, "",
              f"NCHUNK = {PARALLEL_CHUNKS if parallel else 1}", "", ""]
-    for k, model in enumerate(models):
-        parts.append(level_source(model, f"level_{k}"))
-        parts += ["", _specialise(kernels.phase1, k, parallel=parallel), "",
-                  _specialise(kernels.phase2, k, parallel=parallel), ""]
-    G = len(models)
+    for k, prog in enumerate(programs):
+        parts += [kernel_source(prog, k, parallel=parallel), ""]
+    G = len(programs)
     groups = ", ".join(f"g{k}" for k in range(G))
     body = ["@nb.njit(cache=True)",
             "def evaluate(t, X, out, Y, args):",
-            f"    com, lr, lw, lp, lo, {groups}{',' if G == 1 else ''} = args",
+            f"    msg, indptr, indices, data, deg, h, lr, lw, lp, lo, "
+            f"{groups}{',' if G == 1 else ''} = args",
             "    lead = leader(t, lr, lw, lp, lo)"]
-    body += [f"    phase1_{k}(X, com, g{k})" for k in range(G)]
-    body += [f"    phase2_{k}(t, X, out, Y, com, g{k}, lead)"
-             for k in range(G)]
+    body += [f"    phase1_{k}(X, msg, deg, h, lead, g{k})" for k in range(G)]
+    body += [f"    phase2_{k}(t, X, out, Y, msg, indptr, indices, data, deg, "
+             f"h, lead, g{k})" for k in range(G)]
     body += ["    return lead", "", "",
              "@nb.njit(cache=True)",
              "def rhs(t, X, out, args):",
@@ -141,7 +201,7 @@ def module_source(models, parallel=False):
 
 
 def _specialise(template, k, param="level", name=None, parallel=False):
-    """The text of a template (`kernels.phase1` ...) with its first
+    """The text of a template (`dopri.dopri5`) with its first
     parameter `param` bound to the function ``{param}_{k}``, compiled as
     `name` (``<template>_{k}``), with numba threads if `parallel`."""
     src = inspect.getsource(template)
@@ -207,7 +267,7 @@ def load_module(source):
     import numba
     key = hashlib.sha256()
     key.update(source.encode())
-    for f in ("kernels.py", "dopri.py", "codegen.py"):
+    for f in ("runtime.py", "dopri.py", "codegen.py", "program.py"):
         key.update((_HERE / f).read_bytes())
     key.update(numba.__version__.encode())
     name = f"masndo_kernel_{key.hexdigest()[:20]}"

@@ -1,0 +1,446 @@
+"""python-control blocks generated from a protocol's definition.
+
+Every controller block of the interconnect (``A1_ndo1``, ``A1_filter1``,
+``A1_law1``, ``A1_consensus``, ...) is generated here from one `Block` of
+the agent's `masndo.protocols.AgentDefinition`, with the agent's
+structural constants substituted (its neighbours' weights ``a_ij`` in
+`Topology.neighbours` order, its pinning ``h`` and degree ``deg``):
+
+* inputs in the order of ``Block.inputs``; a neighbours' aggregate
+  ``sum_j a_ij v_j`` becomes one input vector per neighbour
+  (``A2__v[0]``, `masndo.blocks.signals.neighbour_signal`) summed inside
+  the block; a leader input is dropped when, after substituting ``h``, no
+  output or derivative reads it (an unpinned agent reads no ``yr``);
+* outputs in ``Block.outputs`` order, states in ``Block.states`` order,
+  named ``sig[l]``;
+* numeric functions from ``sympy.lambdify`` (``cse=True``) of the outputs
+  and derivatives, the designed gains and model parameters as arguments;
+* exact Jacobians ``(A, B, C, D)`` lambdified from the SymPy Jacobians and
+  attached with `masndo.blocks.jacobian.set_jacobian` (evaluated at the
+  block's default parameter values);
+* python-control ``params``: the block's defaults are its own agent-
+  prefixed names (``A1_C1``); a value is resolved as the bare name
+  (``C1``) if given, else the prefixed one (`masndo.protocols.params`),
+  once per params dict (python-control hands one dict to every call of a
+  run).
+
+A linear block without parameters and with inputs (the consensus error,
+the monitor) is a `control.StateSpace`; a linear block with parameters
+(the DSC filter) is a `NonlinearIOSystem` marked ``linear``, which
+`masndo.blocks.discretize` samples exactly (zero-order hold at its
+parameter values).  An observer with a `NonlinearGain` (user callables)
+has ``P`` and ``L`` as sympy ``implemented_function`` s and is linearised
+by complex step (`mark_complex_step`).
+"""
+
+import functools
+
+import numpy as np
+import sympy as sp
+import control as ct
+from sympy.utilities.lambdify import implemented_function
+
+from masndo import control_adapter as _ct
+from masndo.blocks.jacobian import mark_complex_step, set_jacobian
+from masndo.blocks.signals import neighbour_signal
+
+__all__ = ["generate_block", "agent_controller", "initial_function",
+           "standalone_block",
+           "GeneratedBlock", "linear_matrices"]
+
+
+class _Resolver:
+    """The flat parameter vector of one block for a python-control params
+    dict, cached per dict object."""
+
+    def __init__(self, definition, agent, defaults, entries):
+        self.definition, self.agent = definition, agent
+        self.defaults, self.entries = defaults, entries
+        self.default = self._flat(defaults)
+        self._dict, self._vec = None, self.default
+
+    def _flat(self, values):
+        from masndo.protocols.params import entry_value
+        return np.array([entry_value(values, "model", name)
+                         if kind == "model" else
+                         entry_value(values, name, idx)
+                         for kind, name, idx in self.entries], dtype=float)
+
+    def __call__(self, params):
+        if params is self._dict:
+            return self._vec
+        if not params:
+            vec = self.default
+        else:
+            from masndo.protocols.params import agent_values
+            vec = self._flat(agent_values(self.definition, self.agent,
+                                          self.defaults, params,
+                                          names=self.names))
+        self._dict, self._vec = params, vec     # keeps the dict alive
+        return vec
+
+    @property
+    def names(self):
+        return sorted({name for _, name, _ in self.entries})
+
+
+def _nonlinear_subs(a, q, gain):
+    """``{symbol: expression}`` replacing the linear design ``L{q} x^q +
+    p{q}`` by a `NonlinearGain`'s callables (sympy implemented functions
+    of xbar^q)."""
+    m = a.m
+    xbar = list(a.xbar(q))
+    G = a.gains
+    if f"L{q}" not in G or f"p{q}" not in G:
+        return {}
+    L, p = G[f"L{q}"], G[f"p{q}"]
+
+    def entry(kind, r, c=None):
+        def f(*xs):
+            xs = np.array(xs)
+            if kind == "P":
+                return gain.P(xs)[r]
+            return gain.L(xs)[r, c]
+        name = f"P{q}_{r}" if kind == "P" else f"L{q}_{r}_{c}"
+        return implemented_function(sp.Function(name), f)(*xbar)
+
+    Lf = sp.Matrix(m, m, lambda r, c: entry("L", r, c))
+    Pf = sp.Matrix([entry("P", r) for r in range(m)])
+    xq = a.x(q)
+    subs = {L[r, c]: Lf[r, c] for r in range(m) for c in range(m)}
+    LX = Lf * xq
+    subs.update({p[r]: Pf[r] - LX[r] for r in range(m)})
+    return subs
+
+
+def _flatten(mats):
+    return [e for M in mats for e in sp.Matrix(M)]
+
+
+class GeneratedBlock:
+    """The numeric functions of one generated block (shared by every agent
+    with the same definition, block and structural constants).
+
+    Attributes
+    ----------
+    inputs, outputs, states : list of str
+        Signal names (the neighbours' inputs by position ``#k`` until
+        `labels` names them).
+    entries : list of (kind, name, index)
+        The parameter arguments, in `parameter_entries` order.
+    linear : bool
+        The Jacobians do not depend on states or inputs.
+    constant : bool
+        ... nor on parameters (a StateSpace).
+    """
+
+    def __init__(self, definition, block, weights, h, nonlinear=None):
+        a = definition.symbols
+        blk = definition.block(block)
+        self.definition, self.block = definition, blk
+        subs = {a.deg: sp.Float(float(sum(weights))) if weights else
+                sp.Integer(0), a.h: sp.Float(float(h)) if h else
+                sp.Integer(0)}
+        if nonlinear is not None:
+            q, gain = nonlinear
+            subs.update(_nonlinear_subs(a, q, gain))
+        outs = [sp.sympify(e).xreplace(subs) for e in
+                _flatten(blk.outputs.values())]
+        ders = [sp.sympify(e).xreplace(subs) for e in
+                _flatten(d for _, d in blk.states.values())]
+        states = blk.state_symbols()
+        # inputs, the neighbours' aggregates expanded
+        groups, nbr_subs = [], {}
+        for vec in blk.inputs:
+            info = a.info[vec[0]]
+            if info.kind == "neighbours":
+                agg = [sp.Integer(0)] * len(vec)
+                for k, w in enumerate(weights):
+                    syms = [sp.Symbol(f"nbr{k}_{info.signal}_{l}", real=True)
+                            for l in range(len(vec))]
+                    groups.append(("neighbour", (k, info.signal), syms))
+                    agg = [agg[l] + sp.Float(float(w)) * syms[l]
+                           for l in range(len(vec))]
+                nbr_subs.update({vec[l]: agg[l] for l in range(len(vec))})
+            else:
+                groups.append((info.kind, info.signal, list(vec)))
+        outs = [e.xreplace(nbr_subs) for e in outs]
+        ders = [e.xreplace(nbr_subs) for e in ders]
+        used = set().union(*[e.free_symbols for e in outs + ders]) \
+            if outs or ders else set()
+        ins, self._inputs = [], []
+        for kind, sig, syms in groups:
+            if kind == "leader" and not (set(syms) & used):
+                continue
+            ins += syms
+            for l, sym in enumerate(syms):
+                if kind == "neighbour":
+                    self._inputs.append((kind, sig, l))
+                else:
+                    info = a.info[sym]
+                    self._inputs.append((info.kind, info.signal,
+                                         info.index))
+        self.input_symbols, self.state_symbols = ins, states
+        self.outputs = [f"{sig}[{l}]" for sig, M in blk.outputs.items()
+                        for l in range(len(sp.Matrix(M)))]
+        self.states = [f"{name}[{l}]" for name, (syms, _) in
+                       blk.states.items() for l in range(len(syms))]
+        # parameters: those of the expressions and of the initial values
+        init = [sp.sympify(e).xreplace(subs)
+                for e in _flatten(blk.initial.values())]
+        pused = set(used)
+        for e in init:
+            pused |= e.free_symbols
+        from masndo.protocols.base import parameter_entries
+        self.entries, psyms = [], []
+        for name, idx, sym in parameter_entries(definition):
+            if sym in pused:
+                kind = "model" if name == "model" else "gain"
+                self.entries.append((kind, idx if kind == "model" else name,
+                                     None if kind == "model" else idx))
+                psyms.append(sym)
+        self.param_symbols = psyms
+        args = [states, ins, psyms]
+        self.nonlinear = nonlinear is not None
+        self._outputs_fn = sp.lambdify(args, outs, modules="numpy", cse=True)
+        self._derivs_fn = sp.lambdify(args, ders, modules="numpy", cse=True) \
+            if ders else None
+        nx, nu, ny = len(states), len(ins), len(outs)
+        self.shape = (nx, nu, ny)
+        self.linear = self.constant = False
+        self._jac = None
+        if not self.nonlinear:
+            J = []
+            if nx:
+                J += _flatten([sp.Matrix(ders).jacobian(states)])
+            if nx and nu:
+                J += _flatten([sp.Matrix(ders).jacobian(ins)])
+            if ny and nx:
+                J += _flatten([sp.Matrix(outs).jacobian(states)])
+            if ny and nu:
+                J += _flatten([sp.Matrix(outs).jacobian(ins)])
+            free = set().union(*[e.free_symbols for e in J]) if J else set()
+            self.linear = not (free & (set(states) | set(ins)))
+            self.constant = self.linear and not (free & set(psyms))
+            self._jac = sp.lambdify(args, J, modules="numpy", cse=True)
+
+    def output(self, x, u, p):
+        return _array(self._outputs_fn(x, u, p), self.shape[2])
+
+    def derivative(self, x, u, p):
+        return _array(self._derivs_fn(x, u, p), self.shape[0])
+
+    def jacobian(self, x, u, p):
+        """``(A, B, C, D)`` at ``(x, u)`` and parameters `p`."""
+        nx, nu, ny = self.shape
+        flat = np.asarray(self._jac(x, u, p), dtype=float).reshape(-1) \
+            if self._jac is not None else np.zeros(0)
+        out, k = [], 0
+        for r, c in ((nx, nx), (nx, nu), (ny, nx), (ny, nu)):
+            if r and c:
+                out.append(flat[k:k + r * c].reshape(r, c))
+                k += r * c
+            else:
+                out.append(np.zeros((r, c)))
+        return tuple(out)
+
+    def input_labels(self, neighbour_names):
+        """The input names, the neighbours' named."""
+        out = []
+        for kind, sig, l in self._inputs:
+            if kind == "neighbour":
+                k, name = sig
+                out.append(f"{neighbour_signal(neighbour_names[k], name)}"
+                           f"[{l}]")
+            else:
+                out.append(f"{sig}[{l}]")
+        return out
+
+
+def _array(vals, size):
+    out = np.array(vals)
+    if out.dtype.kind != "c":
+        out = out.astype(float, copy=False)
+    return out.reshape(size)
+
+
+@functools.lru_cache(maxsize=4096)
+def _generated(definition, block, weights, h, nonlinear):
+    return GeneratedBlock(definition, block, weights, h, nonlinear)
+
+
+def generate_block(definition, block, agent, neighbours, h, defaults,
+                   name=None, ndo_gain=None):
+    """The python-control system of block `block` of one agent.
+
+    Parameters
+    ----------
+    definition : AgentDefinition
+    block : str
+        The block key (``ndo1``, ``law1``, ...).
+    agent : str
+        The agent's name (prefix of its parameter names).
+    neighbours : dict
+        ``{neighbour name: a_ij}`` in `Topology.neighbours` order.
+    h : float
+        The agent's pinning weight.
+    defaults : dict
+        ``{name: value}`` of the agent's gains and model parameters
+        (`masndo.protocols.params.default_values`).
+    name : str, optional
+        The system's name (``<agent>_<block>`` by default).
+    ndo_gain : (q, NonlinearGain), optional
+        A nonlinear observer design for block ``ndo{q}``.
+
+    Returns
+    -------
+    control.StateSpace or control.NonlinearIOSystem
+    """
+    weights = tuple(float(w) for w in neighbours.values())
+    g = _generated(definition, block, weights, float(h),
+                   None if ndo_gain is None else tuple(ndo_gain))
+    name = name or f"{agent}_{block}"
+    inputs = g.input_labels(list(neighbours))
+    res = _Resolver(definition, agent, defaults, g.entries)
+    if g.constant and g.shape[1]:
+        A, B, C, D = g.jacobian(np.zeros(g.shape[0]), np.zeros(g.shape[1]),
+                                res.default)
+        return ct.ss(A, B, C, D, inputs=inputs, outputs=g.outputs,
+                     states=g.states or None, name=name)
+    params = {f"{agent}_{nm}": defaults[nm] for nm in res.names}
+
+    def outfcn(t, x, u, params):
+        return g.output(x, u, res(params))
+
+    def derivative(t, x, u, params):
+        return g.derivative(x, u, res(params))
+
+    updfcn = derivative if g.shape[0] else None
+
+    sys = ct.nlsys(updfcn, outfcn, inputs=inputs, outputs=g.outputs,
+                   states=g.states or None, name=name, params=params)
+    if g.nonlinear:
+        return mark_complex_step(sys)
+
+    def jacobian(t, x, u):
+        """Exact, from the protocol's SymPy definition (at the block's
+        default parameter values)."""
+        return g.jacobian(x, u, res.default)
+
+    set_jacobian(sys, jacobian)
+    if g.linear:
+        zx, zu = np.zeros(g.shape[0]), np.zeros(g.shape[1])
+        _ct.facts(sys)["linear"] = lambda params: g.jacobian(zx, zu,
+                                                              res(params))
+    return sys
+
+
+def standalone_block(protocol, compiled_model, block, values,
+                     neighbours=None, h=0.0, name=None, ndo_gain=None):
+    """One block generated on its own (outside a `Network`): block
+    `block` of `protocol`'s definition for the model of `compiled_model`
+    (a `CompiledModel`, whose parameter values are the defaults), with the
+    gains `values` (``{name: array}``), neighbours ``{name: a_ij}`` and
+    pinning `h`; the agent prefix is empty (parameters ``_C1``)."""
+    from masndo.protocols import get_protocol
+    model = compiled_model.model
+    d = get_protocol(protocol).definition(model, True)
+    defaults = dict(compiled_model.params)
+    m = model.m
+    for gname, G in d.gains().items():      # unused gains: any value
+        defaults[gname] = np.zeros(G.shape if G.cols > 1 else (m,))
+    defaults.update(values)
+    return generate_block(d, block, "", dict(neighbours or {}), h, defaults,
+                          name=name or block, ndo_gain=ndo_gain)
+
+
+def linear_matrices(sys, params=None):
+    """``(A, B, C, D)`` of a generated linear block (one with parameters:
+    the DSC filter) at python-control parameters `params` (its defaults
+    if None), or None for any other block."""
+    fn = _ct.fact(sys, "linear")
+    if not callable(fn):
+        return None
+    return fn(params)
+
+
+def agent_controller(definition, agent, neighbours, h, defaults,
+                     ndo_gains=None):
+    """Every controller block of one agent: ``{block key: system}`` in the
+    definition's block order.  `ndo_gains` lists the agent's observer
+    designs (level 1..n); a `NonlinearGain` among them is generated through
+    implemented functions."""
+    out = {}
+    for blk in definition.blocks:
+        ng = None
+        if ndo_gains is not None and blk.name.startswith("ndo") and \
+                blk.states:
+            q = int(blk.name[3:])
+            gain = ndo_gains[q - 1]
+            if not hasattr(gain, "L_matrix"):
+                ng = (q, gain)
+        out[blk.name] = generate_block(definition, blk.name, agent,
+                                       neighbours, h, defaults,
+                                       ndo_gain=ng)
+    return out
+
+
+class _Initial:
+    """A block's initial state as a function of the agent's signals."""
+
+    def __init__(self, definition, block, h, weights, nonlinear=None):
+        a = definition.symbols
+        blk = definition.block(block)
+        subs = {a.deg: float(sum(weights)), a.h: float(h)}
+        if nonlinear is not None:
+            subs.update(_nonlinear_subs(a, *nonlinear))
+        exprs = []
+        for sname, (syms, _) in blk.states.items():
+            e = blk.initial.get(sname)
+            e = sp.zeros(len(syms), 1) if e is None else sp.Matrix(e)
+            exprs += [sp.sympify(v).xreplace(subs) for v in e]
+        free = set().union(*[e.free_symbols for e in exprs]) if exprs \
+            else set()
+        from masndo.protocols.base import parameter_entries
+        self.entries, psyms = [], []
+        for name, idx, sym in parameter_entries(definition):
+            if sym in free:
+                kind = "model" if name == "model" else "gain"
+                self.entries.append((kind, idx if kind == "model" else name,
+                                     None if kind == "model" else idx))
+                psyms.append(sym)
+        sig = sorted((s for s in free if s not in set(psyms)), key=str)
+        self.signals = []
+        for s in sig:
+            info = a.info[s]
+            if info.kind in ("neighbours",):
+                from masndo.errors import ProtocolError
+                raise ProtocolError(f"block {block!r}: an initial value may "
+                                    f"not read the neighbours")
+            self.signals.append((info.kind, info.signal, info.index))
+        #: whether the value reads bus signals other than the plant's
+        self.reads_bus = any(k in ("own", "state") for k, _, _ in
+                             self.signals)
+        self._fn = sp.lambdify([sig, psyms], exprs, modules="numpy",
+                               cse=True)
+        self.size = len(exprs)
+
+    def __call__(self, signals, p):
+        return _array(self._fn(signals, p), self.size)
+
+
+@functools.lru_cache(maxsize=4096)
+def _initial(definition, block, h, weights, nonlinear):
+    return _Initial(definition, block, h, weights, nonlinear)
+
+
+def initial_function(definition, block, neighbours, h, ndo_gain=None):
+    """The initial state of `block` of an agent (None if it has no
+    states): an object with ``signals`` (the ``(kind, signal, index)`` it
+    reads: ``plant``/``own`` bus signals, ``leader``, ``state``),
+    ``entries`` (its parameters) and ``__call__(signal values, p)``."""
+    if not definition.block(block).states:
+        return None
+    weights = tuple(float(w) for w in neighbours.values())
+    return _initial(definition, block, float(h), weights,
+                    None if ndo_gain is None else tuple(ndo_gain))
