@@ -201,3 +201,20 @@ def test_registry():
     with pytest.raises(ProtocolError, match="already registered"):
         register(Other)
     assert type(PROTOCOLS["paper"]) is Paper
+
+
+def test_a_law_that_switches_is_refused():
+    class Switching(Corrected):
+        name = "test-switching"
+
+        def first_level(self, a):
+            blk = super().first_level(a)
+            z1 = a.signal("z1")
+            blk.outputs["alpha1"] = blk.outputs["alpha1"] - sp.Matrix(
+                [sp.Min(z1[0], 1), sp.Abs(z1[1])])
+            return blk
+
+    with pytest.raises(ProtocolError) as err:
+        Switching().definition(get_model("paper"))
+    assert "block 'law1', alpha1: uses ['Abs', 'Min'], which switch" in \
+        str(err.value)

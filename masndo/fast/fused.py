@@ -602,15 +602,23 @@ class FusedLoop:
 
     def simulate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
                  atol=1e-8, t_after=3.0, X0=None, U=None, max_state=1e6,
-                 max_steps=None, progress=False):
+                 max_steps=None, progress=False, params=None):
         """Integrate (`integrate`) and return a
         `masndo.loop.simulate.SimulationResult` named as the interconnect's.
 
         The keywords are `masndo.loop.simulate.simulate`'s, `X0` in the
         fused layout (`state_labels`); the fused loop has no inputs, so a
-        non-zero `U` is refused (the disturbances are the agents')."""
+        non-zero `U` is refused (the disturbances are the agents').
+        `params` (python-control's names, as the constructor's) runs this
+        loop with those gains and model parameters instead of its own; the
+        compiled code is the same, only its arguments change."""
         from masndo.loop.simulate import (SimulationResult, check_settings,
                                           refuse_settings)
+        if params:
+            merged = {**self._params, **params}
+            return FusedLoop(self.network, self.backend, merged).simulate(
+                horizon, dt, method, rtol, atol, t_after, X0, U, max_state,
+                max_steps, progress)
         refuse_settings("FusedLoop.simulate", {"U": U},
                         "the fused loop has no inputs (its disturbances are "
                         "the agents' own); give the disturbances in the "

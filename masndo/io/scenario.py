@@ -143,7 +143,7 @@ class Scenario:
                                              self.sampling["substeps"])
         return self.network.closed_loop()
 
-    def run(self, progress=False, engine="auto", **settings):
+    def run(self, progress=False, engine="auto", params=None, **settings):
         """Simulate the scenario's loop with its settings and release its
         FMU plants; returns the `SimulationResult`.
 
@@ -160,7 +160,9 @@ class Scenario:
         ``"auto"``: fused for networks of `FUSED_FROM_AGENTS` agents or
         more when it applies, the interconnect otherwise.  `X0` is in the
         layout of the engine's states (their ``state_labels``), so it
-        needs an engine named explicitly."""
+        needs an engine named explicitly.  `params` sets gains and model
+        parameters by python-control's names (``A1_C1``, or ``C1`` for
+        every agent; `masndo.protocols.params`) on either engine."""
         from masndo.errors import SettingsError
         from masndo.loop.simulate import SIMULATION_DEFAULTS, simulate
         known = set(SIMULATION_DEFAULTS) - {"progress"}
@@ -189,12 +191,12 @@ class Scenario:
                                     "engine='interconnect'")
             from masndo.fast.fused import FusedLoop
             try:
-                fused = FusedLoop(self.network)
+                fused = FusedLoop(self.network, params=params)
             except SettingsError as exc:
                 raise ScenarioError(str(exc)) from None
             return fused.simulate(**sim)
         with self.closed_loop() as loop:
-            return simulate(loop, **sim)
+            return simulate(loop, params=params, **sim)
 
 
 #: The simulation engines of `Scenario.run`.

@@ -67,6 +67,12 @@ PLANT_SIGNALS = ("x", "D")
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9]*$")
 
+#: Functions a protocol may not use: they switch, and the generated
+#: controllers have no event handling (the plant models' are handled as
+#: events, `masndo.models.events`).
+_NONSMOOTH = (sp.Abs, sp.Min, sp.Max, sp.sign, sp.Piecewise, sp.Heaviside,
+              sp.floor, sp.ceiling, sp.frac)
+
 
 def _vector(prefix, size):
     return sp.Matrix([sp.Symbol(f"{prefix}_{l}", real=True)
@@ -458,6 +464,18 @@ class AgentDefinition:
                         problems.append(f"block {b.name!r} reads "
                                         f"{info.signal!r}, which no block "
                                         f"publishes")
+        for b in self.blocks:
+            exprs = list(b.outputs.items()) + [
+                (f"d{k}/dt", d) for k, (_, d) in b.states.items()]
+            for sig, expr in exprs:
+                found = sorted({type(f).__name__ for f in
+                                sp.Matrix(expr).atoms(*_NONSMOOTH)})
+                if found:
+                    problems.append(
+                        f"block {b.name!r}, {sig}: uses {found}, which switch; "
+                        f"a protocol must be smooth (no path locates events "
+                        f"of the controller): write a smooth law (tanh, a "
+                        f"smooth saturation) instead")
         for name in self.protocol.messages:
             if name not in pub:
                 problems.append(f"message {name!r} is published by no block")
