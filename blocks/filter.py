@@ -6,23 +6,47 @@ protocols' definition (`masndo.protocols.DSCProtocol.dsc_filter`) through
 ``abar{q}[l]``; second output ``dabar{q}[l] = (alpha - abar) / tau``.
 """
 
+import functools
+
+import numpy as np
+import sympy as sp
+
 from masndo.blocks.gains import as_vector
 
-__all__ = ["dsc_filter"]
+__all__ = ["dsc_filter", "generic_model"]
+
+
+@functools.lru_cache(maxsize=64)
+def generic_model(n, m):
+    """A generic symbolic strict-feedback model with `n` levels and `m`
+    outputs (``dx^q/dt = x^{q+1}``, ``dx^n/dt = u``, s = m, no
+    parameters), compiled: the blocks that do not read the model (the
+    filter, the consensus error, the monitor) are generated for it, at any
+    size."""
+    from masndo.models.base import StrictFeedbackModel
+
+    class _Generic(StrictFeedbackModel):
+        name = f"generic_n{n}_m{m}"
+        description = (f"generic chain of integrators, n={n}, m={m} (the "
+                       f"model-free standalone blocks)")
+        parameters = {}
+
+        def equations(self, x, p):
+            return ([sp.zeros(m, 1) for _ in range(n)],
+                    [sp.eye(m) for _ in range(n)], None)
+
+    _Generic.n, _Generic.m, _Generic.s = n, m, m
+    return _Generic().compile()
 
 
 def _model_for(m, n_min):
-    """A shipped model with m outputs and n >= n_min (the filter, the
-    consensus error and the monitor do not read the model)."""
+    """The generic model (`generic_model`) with `m` outputs and ``max(2,
+    n_min)`` levels."""
     from masndo.errors import DimensionError
-    from masndo.models import MODELS, get_model
-    for key in sorted(MODELS):
-        mdl = get_model(key)
-        if mdl.m == m and mdl.n >= n_min and not mdl.has_events:
-            return mdl.compile()
-    raise DimensionError(f"no shipped model has m = {m} outputs and n >= "
-                         f"{n_min} levels; build the network's blocks with "
-                         f"`Network.agent_blocks`")
+    if not isinstance(m, (int, np.integer)) or isinstance(m, bool) or m < 1:
+        raise DimensionError(f"`m` (the number of outputs) must be a "
+                             f"positive int, got {m!r}")
+    return generic_model(max(2, int(n_min)), int(m))
 
 
 def dsc_filter(q, m, tau, name=None):

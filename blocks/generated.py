@@ -3,8 +3,9 @@
 Every controller block of the interconnect (``A1_ndo1``, ``A1_filter1``,
 ``A1_law1``, ``A1_consensus``, ...) is generated here from one `Block` of
 the agent's `masndo.protocols.AgentDefinition`, with the agent's
-structural constants substituted (its neighbours' weights ``a_ij`` in
-`Topology.neighbours` order, its pinning ``h`` and degree ``deg``):
+structural constants (its neighbours' weights ``a_ij`` in
+`Topology.neighbours` order, its pinning ``h`` and degree ``deg``) as
+runtime arguments:
 
 * inputs in the order of ``Block.inputs``; a neighbours' aggregate
   ``sum_j a_ij v_j`` becomes one input vector per neighbour
@@ -14,10 +15,15 @@ structural constants substituted (its neighbours' weights ``a_ij`` in
 * outputs in ``Block.outputs`` order, states in ``Block.states`` order,
   named ``sig[l]``;
 * numeric functions from ``sympy.lambdify`` (``cse=True``) of the outputs
-  and derivatives, the designed gains and model parameters as arguments;
+  and derivatives, the designed gains and model parameters as arguments,
+  and the structural constants ``[deg, h, a_i1, ..]`` as a runtime
+  argument (`structure_values`), so that one function serves every agent
+  with the same definition, block, number of neighbours and pinning
+  (pinned or not);
 * exact Jacobians ``(A, B, C, D)`` lambdified from the SymPy Jacobians and
   attached with `masndo.blocks.jacobian.set_jacobian` (evaluated at the
-  block's default parameter values);
+  block's current parameter values, `masndo.control_adapter.
+  current_params`);
 * python-control ``params``: the block's defaults are its own agent-
   prefixed names (``A1_C1``); a value is resolved as the bare name
   (``C1``) if given, else the prefixed one (`masndo.protocols.params`),
@@ -29,8 +35,11 @@ the monitor) is a `control.StateSpace`; a linear block with parameters
 (the DSC filter) is a `NonlinearIOSystem` marked ``linear``, which
 `masndo.blocks.discretize` samples exactly (zero-order hold at its
 parameter values).  An observer with a `NonlinearGain` (user callables)
-has ``P`` and ``L`` as sympy ``implemented_function`` s and is linearised
-by complex step (`mark_complex_step`).
+has ``P`` and ``L`` as sympy ``implemented_function`` s (the user's
+callables evaluated once per argument, not once per entry) and is
+linearised by complex step (`mark_complex_step`).  The Jacobians of a
+block that is not polynomial in its states and inputs (a law, an observer)
+are derived on first use.
 """
 
 import functools
@@ -45,7 +54,7 @@ from masndo.blocks.jacobian import mark_complex_step, set_jacobian
 from masndo.blocks.signals import neighbour_signal
 
 __all__ = ["generate_block", "agent_controller", "initial_function",
-           "standalone_block",
+           "standalone_block", "ndo_design", "structure_values",
            "GeneratedBlock", "linear_matrices"]
 
 
@@ -94,13 +103,13 @@ def _nonlinear_subs(a, q, gain):
     if f"L{q}" not in G or f"p{q}" not in G:
         return {}
     L, p = G[f"L{q}"], G[f"p{q}"]
+    P_of, L_of = _LastValue(gain.P), _LastValue(gain.L)
 
     def entry(kind, r, c=None):
         def f(*xs):
-            xs = np.array(xs)
             if kind == "P":
-                return gain.P(xs)[r]
-            return gain.L(xs)[r, c]
+                return P_of(xs)[r]
+            return L_of(xs)[r, c]
         name = f"P{q}_{r}" if kind == "P" else f"L{q}_{r}_{c}"
         return implemented_function(sp.Function(name), f)(*xbar)
 
@@ -113,13 +122,66 @@ def _nonlinear_subs(a, q, gain):
     return subs
 
 
+class _LastValue:
+    """A user callable of ``xbar`` evaluated once per argument: the m (P)
+    or m^2 (L) entry functions of one evaluation share its last value."""
+
+    def __init__(self, fn):
+        self.fn, self._key, self._value = fn, None, None
+
+    def __call__(self, xs):
+        key = tuple(xs)
+        if self._key is None or key != self._key:
+            self._value = self.fn(np.array(xs))
+            self._key = key
+        return self._value
+
+
+def ndo_design(block, ndo_gains):
+    """``(q, gain)`` if block `block` (a key such as ``ndo1``) is an
+    observer whose design in `ndo_gains` (the agent's, level 1..n) is
+    nonlinear, else None (`masndo.blocks.ndo.is_linear_gain`)."""
+    from masndo.blocks.ndo import is_linear_gain
+    if ndo_gains is None or not block.startswith("ndo"):
+        return None
+    q = int(block[3:])
+    gain = ndo_gains[q - 1]
+    return None if is_linear_gain(gain) else (q, gain)
+
+
+def _structure(a, n_neighbours, pinned):
+    """The structural constants of a generated block as runtime arguments:
+    ``(subs, symbols, weights)``; `symbols` are ``[deg, h, w_0 ..]`` (the
+    degree, the pinning weight, the neighbours' weights in
+    `Topology.neighbours` order); ``h`` (and ``deg`` without neighbours)
+    is substituted by 0 where it is 0, so an unpinned block reads no
+    leader."""
+    subs = {}
+    if not pinned:
+        subs[a.h] = sp.Integer(0)
+    if not n_neighbours:
+        subs[a.deg] = sp.Integer(0)
+    w = [sp.Symbol(f"_w{k}", real=True) for k in range(n_neighbours)]
+    return subs, [a.deg, a.h] + w, w
+
+
+def structure_values(neighbours, h):
+    """The runtime structural arguments ``[deg, h, a_i1 ..]`` of an agent
+    with neighbour weights `neighbours` (``{name: a_ij}``) and pinning
+    `h`."""
+    w = [float(v) for v in neighbours.values()]
+    return np.array([sum(w), float(h)] + w, dtype=float)
+
+
 def _flatten(mats):
     return [e for M in mats for e in sp.Matrix(M)]
 
 
 class GeneratedBlock:
-    """The numeric functions of one generated block (shared by every agent
-    with the same definition, block and structural constants).
+    """The numeric functions of one generated block, shared by every agent
+    with the same definition, block, number of neighbours and pinning
+    (pinned or not); the structural constants (`structure_values`) are an
+    argument of every function.
 
     Attributes
     ----------
@@ -134,13 +196,12 @@ class GeneratedBlock:
         ... nor on parameters (a StateSpace).
     """
 
-    def __init__(self, definition, block, weights, h, nonlinear=None):
+    def __init__(self, definition, block, n_neighbours, pinned,
+                 nonlinear=None):
         a = definition.symbols
         blk = definition.block(block)
         self.definition, self.block = definition, blk
-        subs = {a.deg: sp.Float(float(sum(weights))) if weights else
-                sp.Integer(0), a.h: sp.Float(float(h)) if h else
-                sp.Integer(0)}
+        subs, struct, wsyms = _structure(a, n_neighbours, pinned)
         if nonlinear is not None:
             q, gain = nonlinear
             subs.update(_nonlinear_subs(a, q, gain))
@@ -155,12 +216,11 @@ class GeneratedBlock:
             info = a.info[vec[0]]
             if info.kind == "neighbours":
                 agg = [sp.Integer(0)] * len(vec)
-                for k, w in enumerate(weights):
+                for k, w in enumerate(wsyms):
                     syms = [sp.Symbol(f"nbr{k}_{info.signal}_{l}", real=True)
                             for l in range(len(vec))]
                     groups.append(("neighbour", (k, info.signal), syms))
-                    agg = [agg[l] + sp.Float(float(w)) * syms[l]
-                           for l in range(len(vec))]
+                    agg = [agg[l] + w * syms[l] for l in range(len(vec))]
                 nbr_subs.update({vec[l]: agg[l] for l in range(len(vec))})
             else:
                 groups.append((info.kind, info.signal, list(vec)))
@@ -200,7 +260,7 @@ class GeneratedBlock:
                                      None if kind == "model" else idx))
                 psyms.append(sym)
         self.param_symbols = psyms
-        args = [states, ins, psyms]
+        args = [states, ins, psyms, struct]
         self.nonlinear = nonlinear is not None
         self._outputs_fn = sp.lambdify(args, outs, modules="numpy", cse=True)
         self._derivs_fn = sp.lambdify(args, ders, modules="numpy", cse=True) \
@@ -209,7 +269,25 @@ class GeneratedBlock:
         self.shape = (nx, nu, ny)
         self.linear = self.constant = False
         self._jac = None
+        self._jac_args = (outs, ders, args)
         if not self.nonlinear:
+            v = list(states) + list(ins)
+            # affine in (x, u) implies polynomial: a block that is not
+            # (the laws, the observers: the model's F, G) is nonlinear,
+            # and its Jacobians are derived on first use only
+            if all(e.is_polynomial(*v) for e in outs + ders):
+                free = set().union(*[e.free_symbols for e in
+                                     self._jacobian_exprs()]) \
+                    if nx + ny else set()
+                # the structural constants are fixed per agent
+                self.linear = not (free & set(v))
+                self.constant = self.linear and not (free & set(psyms))
+
+    def _jacobian_exprs(self):
+        if getattr(self, "_J", None) is None:
+            outs, ders, args = self._jac_args
+            states, ins = args[0], args[1]
+            nx, nu, ny = len(states), len(ins), len(outs)
             J = []
             if nx:
                 J += _flatten([sp.Matrix(ders).jacobian(states)])
@@ -219,22 +297,36 @@ class GeneratedBlock:
                 J += _flatten([sp.Matrix(outs).jacobian(states)])
             if ny and nu:
                 J += _flatten([sp.Matrix(outs).jacobian(ins)])
-            free = set().union(*[e.free_symbols for e in J]) if J else set()
-            self.linear = not (free & (set(states) | set(ins)))
-            self.constant = self.linear and not (free & set(psyms))
-            self._jac = sp.lambdify(args, J, modules="numpy", cse=True)
+            self._J = J
+        return self._J
 
-    def output(self, x, u, p):
-        return _array(self._outputs_fn(x, u, p), self.shape[2])
+    def _jacobian_function(self):
+        """The lambdified Jacobians (derived on first use)."""
+        if self._jac is None:
+            self._jac = sp.lambdify(self._jac_args[2],
+                                    self._jacobian_exprs(),
+                                    modules="numpy", cse=True)
+        return self._jac
 
-    def derivative(self, x, u, p):
-        return _array(self._derivs_fn(x, u, p), self.shape[0])
+    def output(self, x, u, p, s):
+        """The outputs at ``(x, u)``, parameters `p` and structural
+        constants `s` (`structure_values`)."""
+        return _array(self._outputs_fn(x, u, p, s), self.shape[2])
 
-    def jacobian(self, x, u, p):
-        """``(A, B, C, D)`` at ``(x, u)`` and parameters `p`."""
+    def derivative(self, x, u, p, s):
+        """The state derivative (as `output`)."""
+        return _array(self._derivs_fn(x, u, p, s), self.shape[0])
+
+    def jacobian(self, x, u, p, s):
+        """``(A, B, C, D)`` at ``(x, u)``, parameters `p` and structural
+        constants `s`."""
         nx, nu, ny = self.shape
-        flat = np.asarray(self._jac(x, u, p), dtype=float).reshape(-1) \
-            if self._jac is not None else np.zeros(0)
+        if self.nonlinear:
+            raise TypeError("a block with a NonlinearGain observer has no "
+                            "exact Jacobian (it is linearised by complex "
+                            "step)")
+        flat = np.asarray(self._jacobian_function()(x, u, p, s),
+                          dtype=float).reshape(-1)
         out, k = [], 0
         for r, c in ((nx, nx), (nx, nu), (ny, nx), (ny, nu)):
             if r and c:
@@ -265,8 +357,8 @@ def _array(vals, size):
 
 
 @functools.lru_cache(maxsize=4096)
-def _generated(definition, block, weights, h, nonlinear):
-    return GeneratedBlock(definition, block, weights, h, nonlinear)
+def _generated(definition, block, n_neighbours, pinned, nonlinear):
+    return GeneratedBlock(definition, block, n_neighbours, pinned, nonlinear)
 
 
 def generate_block(definition, block, agent, neighbours, h, defaults,
@@ -296,24 +388,24 @@ def generate_block(definition, block, agent, neighbours, h, defaults,
     -------
     control.StateSpace or control.NonlinearIOSystem
     """
-    weights = tuple(float(w) for w in neighbours.values())
-    g = _generated(definition, block, weights, float(h),
+    g = _generated(definition, block, len(neighbours), float(h) != 0.0,
                    None if ndo_gain is None else tuple(ndo_gain))
+    st = structure_values(neighbours, h)
     name = name or f"{agent}_{block}"
     inputs = g.input_labels(list(neighbours))
     res = _Resolver(definition, agent, defaults, g.entries)
     if g.constant and g.shape[1]:
         A, B, C, D = g.jacobian(np.zeros(g.shape[0]), np.zeros(g.shape[1]),
-                                res.default)
+                                res.default, st)
         return ct.ss(A, B, C, D, inputs=inputs, outputs=g.outputs,
                      states=g.states or None, name=name)
     params = {f"{agent}_{nm}": defaults[nm] for nm in res.names}
 
     def outfcn(t, x, u, params):
-        return g.output(x, u, res(params))
+        return g.output(x, u, res(params), st)
 
     def derivative(t, x, u, params):
-        return g.derivative(x, u, res(params))
+        return g.derivative(x, u, res(params), st)
 
     updfcn = derivative if g.shape[0] else None
 
@@ -323,15 +415,16 @@ def generate_block(definition, block, agent, neighbours, h, defaults,
         return mark_complex_step(sys)
 
     def jacobian(t, x, u):
-        """Exact, from the protocol's SymPy definition (at the block's
-        default parameter values)."""
-        return g.jacobian(x, u, res.default)
+        """Exact, from the protocol's SymPy definition, at the block's
+        current parameter values (python-control's, set by a run or
+        `masndo.control_adapter.update_params`)."""
+        return g.jacobian(x, u, res(_ct.current_params(sys)), st)
 
     set_jacobian(sys, jacobian)
     if g.linear:
         zx, zu = np.zeros(g.shape[0]), np.zeros(g.shape[1])
-        _ct.facts(sys)["linear"] = lambda params: g.jacobian(zx, zu,
-                                                              res(params))
+        _ct.facts(sys)["linear"] = lambda params: g.jacobian(
+            zx, zu, res(params), st)
     return sys
 
 
@@ -372,13 +465,7 @@ def agent_controller(definition, agent, neighbours, h, defaults,
     implemented functions."""
     out = {}
     for blk in definition.blocks:
-        ng = None
-        if ndo_gains is not None and blk.name.startswith("ndo") and \
-                blk.states:
-            q = int(blk.name[3:])
-            gain = ndo_gains[q - 1]
-            if not hasattr(gain, "L_matrix"):
-                ng = (q, gain)
+        ng = ndo_design(blk.name, ndo_gains) if blk.states else None
         out[blk.name] = generate_block(definition, blk.name, agent,
                                        neighbours, h, defaults,
                                        ndo_gain=ng)
@@ -388,10 +475,12 @@ def agent_controller(definition, agent, neighbours, h, defaults,
 class _Initial:
     """A block's initial state as a function of the agent's signals."""
 
-    def __init__(self, definition, block, h, weights, nonlinear=None):
+    def __init__(self, definition, block, n_neighbours, pinned,
+                 nonlinear=None):
         a = definition.symbols
         blk = definition.block(block)
-        subs = {a.deg: float(sum(weights)), a.h: float(h)}
+        subs, struct, _ = _structure(a, n_neighbours, pinned)
+        struct = struct[:2]                 # deg, h (no neighbour reads)
         if nonlinear is not None:
             subs.update(_nonlinear_subs(a, *nonlinear))
         exprs = []
@@ -409,7 +498,8 @@ class _Initial:
                 self.entries.append((kind, idx if kind == "model" else name,
                                      None if kind == "model" else idx))
                 psyms.append(sym)
-        sig = sorted((s for s in free if s not in set(psyms)), key=str)
+        sig = sorted((s for s in free if s not in set(psyms) | set(struct)),
+                     key=str)
         self.signals = []
         for s in sig:
             info = a.info[s]
@@ -421,17 +511,29 @@ class _Initial:
         #: whether the value reads bus signals other than the plant's
         self.reads_bus = any(k in ("own", "state") for k, _, _ in
                              self.signals)
-        self._fn = sp.lambdify([sig, psyms], exprs, modules="numpy",
-                               cse=True)
+        self._fn = sp.lambdify([sig, psyms, struct], exprs,
+                               modules="numpy", cse=True)
         self.size = len(exprs)
 
+    def __call__(self, signals, p, s):
+        return _array(self._fn(signals, p, s), self.size)
+
+
+class _AgentInitial:
+    """`_Initial` with one agent's structural constants bound."""
+
+    def __init__(self, init, s):
+        self._init, self._s = init, s[:2]
+        self.entries, self.signals = init.entries, init.signals
+        self.reads_bus, self.size = init.reads_bus, init.size
+
     def __call__(self, signals, p):
-        return _array(self._fn(signals, p), self.size)
+        return self._init(signals, p, self._s)
 
 
 @functools.lru_cache(maxsize=4096)
-def _initial(definition, block, h, weights, nonlinear):
-    return _Initial(definition, block, h, weights, nonlinear)
+def _initial(definition, block, n_neighbours, pinned, nonlinear):
+    return _Initial(definition, block, n_neighbours, pinned, nonlinear)
 
 
 def initial_function(definition, block, neighbours, h, ndo_gain=None):
@@ -441,6 +543,6 @@ def initial_function(definition, block, neighbours, h, ndo_gain=None):
     ``entries`` (its parameters) and ``__call__(signal values, p)``."""
     if not definition.block(block).states:
         return None
-    weights = tuple(float(w) for w in neighbours.values())
-    return _initial(definition, block, float(h), weights,
+    init = _initial(definition, block, len(neighbours), float(h) != 0.0,
                     None if ndo_gain is None else tuple(ndo_gain))
+    return _AgentInitial(init, structure_values(neighbours, h))

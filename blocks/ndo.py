@@ -20,7 +20,7 @@ import numpy as np
 from masndo.blocks.gains import as_matrix, as_vector
 from masndo.errors import DimensionError
 
-__all__ = ["LinearGain", "NonlinearGain", "ndo_block"]
+__all__ = ["LinearGain", "NonlinearGain", "ndo_block", "is_linear_gain"]
 
 
 class LinearGain:
@@ -71,6 +71,14 @@ class NonlinearGain:
         return _real_unless_complex(self._L(xbar)).reshape(self.m, self.m)
 
 
+def is_linear_gain(gain):
+    """Whether observer design `gain` is linear (``P = L x^q + p``, a
+    `LinearGain` or any design with an ``L_matrix``): its ``L`` and ``p``
+    are then gains of the protocol's definition; a `NonlinearGain` (user
+    callables) is not."""
+    return hasattr(gain, "L_matrix")
+
+
 def _real_unless_complex(value):
     """A float array, or a complex one for complex arguments (the
     complex-step Jacobians of `masndo.analysis.linearize`)."""
@@ -85,7 +93,7 @@ def ndo_block(compiled_model, q, gain, name=None):
     (`masndo.protocols.DSCProtocol.observer`, `masndo.blocks.generated`)."""
     from masndo.blocks.generated import standalone_block
     m = compiled_model.m
-    if hasattr(gain, "L_matrix"):
+    if is_linear_gain(gain):
         return standalone_block("corrected", compiled_model, f"ndo{q}",
                                 {f"L{q}": gain.L_matrix, f"p{q}": gain.p,
                                  f"Dhat0{q}": np.zeros(m)},

@@ -63,8 +63,10 @@ def plant_block(model, name="plant", params=None, x0=None, agent=None):
         return _plant_outputs(resolve(params), x, u)
 
     def jacobian(t, x, u):
-        """Exact, from the model's SymPy definition."""
-        return _plant_jacobian(cm, x, u)
+        """Exact, from the model's SymPy definition, at the block's
+        current parameter values (`masndo.control_adapter.
+        current_params`)."""
+        return _plant_jacobian(resolve(_ct.current_params(sys)), x, u)
 
     states, inputs, outputs = _plant_signals(model.n, model.m, s)
     defaults = {} if agent is None else {
@@ -75,33 +77,40 @@ def plant_block(model, name="plant", params=None, x0=None, agent=None):
     return set_jacobian(sys, jacobian)
 
 
+class _ModelOnly:
+    """The part of an `AgentDefinition` that
+    `masndo.protocols.params.agent_values` reads for a plant: the model,
+    and no gains."""
+
+    def __init__(self, model):
+        self.model = model
+
+    @staticmethod
+    def gains():
+        return {}
+
+
 class _ParamsResolver:
-    """The `CompiledModel` for a python-control params dict (the bare
-    name, else ``<agent>_<name>``, else the block's value), cached per
-    dict object."""
+    """The `CompiledModel` for a python-control params dict, its values by
+    the one rule of `masndo.protocols.params.agent_values` (the bare name,
+    else ``<agent>_<name>``, else the block's value), cached per dict
+    object."""
 
     def __init__(self, model, agent, cm):
         self.model, self.agent, self.cm = model, agent, cm
         self._dict, self._cm = None, cm
+        self._definition = _ModelOnly(model)
 
     def __call__(self, params):
         if params is self._dict:
             return self._cm
         cm = self.cm
         if params and self.agent is not None:
-            values, changed = dict(cm.params), False
-            for k in cm.params:
-                key = f"{self.agent}_{k}"
-                v = params.get(k, params.get(key, values[k]))
-                try:
-                    v = float(v)
-                except (TypeError, ValueError):
-                    raise SettingsTypeError(
-                        f"params[{k!r}] (or {key!r}): a model parameter "
-                        f"must be a number, got {v!r}") from None
-                if v != values[k]:
-                    values[k], changed = v, True
-            if changed:
+            from masndo.protocols.params import agent_values
+            values = agent_values(self._definition, self.agent,
+                                  dict(cm.params), params,
+                                  names=list(cm.params))
+            if any(values[k] != cm.params[k] for k in cm.params):
                 cm = self.model.compile(values)
         self._dict, self._cm = params, cm
         return cm

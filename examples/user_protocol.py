@@ -15,12 +15,12 @@ from masndo.protocols import Block, Corrected, register
 
 class Saturated(Corrected):
     name = "saturated"
-    description = "corrected, with alpha^1's C^1 z^1 -> C^1 k tanh(z^1 / k)"
 
     def first_level(self, a):
         Dhat, z1 = a.signal("Dhat1"), a.signal("z1")
         nbr, dyr = a.neighbours("v"), a.leader("dyr")
-        C, k = a.gain("C1", (a.m, a.m)), a.gain("k", (a.m,))
+        C = a.gain("C1", (a.m, a.m), rule="spd")
+        k = a.gain("k", (a.m,), rule="positive")
         sat = sp.Matrix([k[r] * sp.tanh(z1[r] / k[r]) for r in range(a.m)])
         alpha = a.solve_G(1, -a.F(1) - Dhat + (nbr + a.h*dyr - C*sat) / a.b)
         return Block("law1", [a.x(1), Dhat, z1, nbr, dyr],

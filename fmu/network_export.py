@@ -10,25 +10,37 @@ hand.  Compiling, zipping, the GUID and `fmpy.validate_fmu` are those of
 `export_network_fmu` -- the whole closed loop of a `Network` (or
 scenario): every plant and controller, the graph as constant CSR arrays
 (weights a_ij, pinning h_i), the leader and the disturbances as
-parameters.  It is the continuous loop: a scenario's ``[sampling]`` is not
-represented (sample the FMU in the importing tool instead).  Variables
-(flat naming convention), in value-reference order:
+parameters.  It is the continuous loop: a scenario with ``[sampling]``
+(which masndo runs sampled) is refused unless ``continuous=True`` says
+the continuous loop is wanted (sample the FMU in the importing tool).
+Variables (flat naming convention), in value-reference order:
 
 inputs ``A1_d1[0]`` ...
     The closed loop's additive disturbance channels d^q_l (start 0), as
     the interconnect names them.
 states ``A1_plant_x1[0]``, ``A1_ndo1_eta1[0]``, ``A1_filter1_abar1[0]`` ...
-    Causality local, initial exact, named as the interconnect's states;
-    their start values are the consistent initial state (plants at x0,
-    every `Block.initial` evaluated in rounds: a filter starts at its
-    input).  ``der(...)`` are their derivatives.
+    Causality local, named as the interconnect's states
+    (`masndo.blocks.signals`).  The plants' are initial exact (start x0).
+    The controllers' are initial approx: at fmi2ExitInitializationMode
+    the FMU computes them (``ode_initial``, printed from every
+    `Block.initial`: eta(0) = Dhat0 - P(x(0)), a filter at its input
+    alpha^q(0), evaluated in rounds as `ClosedLoop.initial_state` does)
+    from the parameters, the plant states and the inputs as they are then,
+    so gains, ``Dhat0`` and model parameters set before initialization
+    give the loop of ``masndo.simulate(..., params=...)``; a controller
+    state the importer set with fmi2SetReal keeps that value.  The
+    modelDescription's start values are those at the export's
+    parameters.  ``der(...)`` are their derivatives.
 outputs ``A1_y[0]`` ... then ``yr[0]`` ...
     Per agent the layout of `Protocol.outputs` with the interconnect's
     labels, then the leader's y_r.
 parameters ``A1_C1[0,0]``, ``A1_tau1[0]``, ``A1_L1[0,0]``, ``A1_p1[0]``, ``A1_Dhat01[0]``, ``A1_c``
     The gains (entry ``[r,c]`` of a matrix, ``[k]`` of a vector) and
     model parameters under the names of `masndo.protocols.params`
-    (``<agent>_<name>``), in `parameter_entries` order per agent.
+    (``<agent>_<name>``), in `parameter_entries` order per agent.  Every
+    entry of a matrix gain is its own parameter, set individually: the
+    FMU does not check that a gain masndo requires symmetric positive
+    definite (C^q) is so -- set ``C1[0,1]`` and ``C1[1,0]`` together.
 parameters ``A1_disturbance.d1[0].offset``, ``....amplitude[k]``, ``....frequency[k]``, ``....phase[k]``
     ``d^q_l(t) = offset + sum_k amplitude_k sin(frequency_k t + phase_k)``
     (k = 1, 2, ...; a cosine has phase pi/2).
@@ -47,8 +59,13 @@ its messages that are not plant states (``v[0]``), ``Dhat{q}``, ``z1``,
 under their bare names (``C1[0,0]``, ``c``), the weights ``a_A1`` (a_ij of
 each neighbour; the degree is their sum) and the pinning ``h``.  The start
 values (states and inputs) are the agent's consistent initial point in its
-network.  The leader inputs are kept even for an unpinned agent (h is a
-parameter here), unlike the interconnect's blocks.
+network at the export's parameters; the states are initial approx and,
+unless set, computed at fmi2ExitInitializationMode from the parameters
+and the inputs (``ode_initial``, as for the network FMU).  Matrix gains
+are set entry by entry, unchecked, as for the network FMU.  A scenario
+with ``[sampling]`` is refused unless ``continuous=True``.  The leader
+inputs are kept even for an unpinned agent (h is a parameter here),
+unlike the interconnect's blocks.
 
 Refused (one `FMUError` listing every problem): FMU or python-control
 plants, nonlinear NDO gains (user callables), models with events.
@@ -68,6 +85,8 @@ from masndo.fmu.codegen import _c_comment, _c_string
 from masndo.fmu.protocol_codegen import (
     agent_expressions, c_kernel, numeric_function)
 from masndo.outputs import OutputDirectoryError, atomic_file, check_writable
+from masndo.blocks.signals import (block_name, closed_loop_label,
+                                   neighbour_signal, vec)
 from masndo.protocols.base import LEADER_SIGNALS, parameter_entries
 
 __all__ = ["export_network_fmu", "export_controller_fmu",
@@ -81,9 +100,22 @@ SOURCE_FILES = ("ode.c", "masndo_ode_fmu.c")
 
 # -- what can be exported ----------------------------------------------------
 
-def _network(obj):
+def _network(obj, continuous=False, option="continuous=True"):
     """A `Network` from a Network or a `Scenario` (its ``network``); this
-    package reads no scenario file itself (the command line does)."""
+    package reads no scenario file itself (the command line does).  A
+    scenario with ``[sampling]`` is refused unless `continuous` (the FMU
+    is the continuous loop, which masndo does not run for that scenario);
+    `option` is what the message calls that choice."""
+    sampling = getattr(obj, "sampling", None)
+    if sampling and not continuous:
+        remove = ("from the scenario file" if option.startswith("--") else
+                  "from the scenario (Scenario.with_options(step=False))")
+        raise FMUError(
+            f"the scenario has [sampling] step h = {sampling['step']:g} s "
+            f"(substeps {sampling.get('substeps', 1)}): masndo runs it as "
+            f"a sampled loop, but the FMU is the continuous loop; remove "
+            f"[sampling] {remove}, or pass {option} to export the "
+            f"continuous loop anyway (sample it in the importing tool)")
     net = getattr(obj, "network", obj)
     if all(hasattr(net, a) for a in ("topology", "agents", "definition",
                                      "protocol_spec")):
@@ -188,7 +220,7 @@ def initial_point(network, t0=0.0, params=None):
     dist = [_dist_values(network.agents[i], t0) for i in range(N)]
     xp = [np.asarray(network.agents[i].x0, dtype=float) for i in range(N)]
     xc = [np.zeros(ex.nxc) for ex in exs]
-    rounds = max(len(ex.states) for ex in exs) + 1
+    rounds = _init_rounds(exs)
     index = {nm: i for i, nm in enumerate(network.names)}
     for _ in range(rounds):
         msgs = [nums[id(exs[i])].msg(xp[i], xc[i], np.zeros(exs[i].nmsg),
@@ -260,16 +292,16 @@ def _network_spec(network, cs_step, params=None):
     for i, nm in enumerate(names):
         ex, model = exs[i], network.agents[i].model
         x_off.append(V.n("x"))
-        for k, sym in enumerate(ex.arrays["xp"]):
+        for k, label in enumerate(_plant_state_labels(nm, model.n, m)):
             q, l = divmod(k, m)
-            V.add("x", f"{nm}_plant_x{q + 1}[{l}]", float(xp0[i][k]),
+            V.add("x", label, float(xp0[i][k]),
                   f"agent {nm}: plant state x^{q + 1}_{l}")
-        k = 0
-        for blk, st, syms, _ in ex.states:
-            for l in range(syms.rows):
-                V.add("x", f"{nm}_{blk}_{st}[{l}]", float(xc0[i][k]),
-                      f"agent {nm}: state {st}[{l}] of block {blk}")
-                k += 1
+        for k, (label, blk, st) in enumerate(_controller_state_labels(nm,
+                                                                      ex)):
+            V.add("x", label, float(xc0[i][k]),
+                  f"agent {nm}: state {st} of block {blk} (computed at "
+                  f"fmi2ExitInitializationMode from the parameters and the "
+                  f"plant states, unless set)", computed=True)
     # outputs
     y_off = []
     for i, nm in enumerate(names):
@@ -277,11 +309,11 @@ def _network_spec(network, cs_step, params=None):
         y_off.append(V.n("y"))
         for label, sig, size in network.protocol_spec.outputs(
                 model.n, model.m, model.s):
-            for k in range(size):
-                V.add("y", f"{nm}_{label}[{k}]", 0.0,
+            for k, lab in enumerate(vec(label, size)):
+                V.add("y", closed_loop_label(nm, lab), 0.0,
                       f"agent {nm}: signal {sig}[{k}]")
-    for k in range(m):
-        V.add("y", f"yr[{k}]", 0.0, f"the leader's output y_r[{k}]")
+    for k, lab in enumerate(vec("yr", m)):
+        V.add("y", lab, 0.0, f"the leader's output y_r[{k}]")
     # parameters: gains and model parameters per agent
     p_off = []
     for i, nm in enumerate(names):
@@ -358,6 +390,11 @@ def _network_spec(network, cs_step, params=None):
                             doc="the messages (Protocol.messages)"))
         outs = network.protocol_spec.outputs(model.n, model.m, model.s)
         ymat = sp.Matrix.vstack(*[ex.signals[sig] for _, sig, _ in outs])
+        if ex.nxc:
+            out.append(c_kernel(ex, f"kind{k}_initial",
+                                [("xn", sp.Matrix.vstack(*ex.initial))],
+                                doc="the controller states' start values "
+                                    "(Block.initial)"))
         out.append(c_kernel(ex, f"kind{k}_eval",
                             [("dxp", ex.plant_rhs),
                              ("dxc", ex.state_derivatives()),
@@ -385,6 +422,8 @@ def _network_spec(network, cs_step, params=None):
         _c_array("int", "kind", kind_of), _c_array("int", "x_off", x_off),
         _c_array("int", "xc_off", [x_off[i] + len(exs[i].arrays["xp"])
                                    for i in range(N)]),
+        _c_array("int", "nxc", [exs[i].nxc for i in range(N)]),
+        f"#define INIT_ROUNDS {_init_rounds(exs)}",
         _c_array("int", "u_off", u_off), _c_array("int", "y_off", y_off),
         _c_array("int", "p_off", p_off),
         _c_array("int", "dist_off", ch_first),
@@ -400,11 +439,51 @@ def _network_spec(network, cs_step, params=None):
         f"        case {k}: kind{k}_eval({_args('i', nbr='nbr')}, "
         f"dx + x_off[i], dx + xc_off[i], y + y_off[i]); break;"
         for k in range(len(kinds)))
+    calls_init = "\n".join(
+        f"            case {k}: kind{k}_initial({_args('i', nbr='nbr')}, "
+        f"xn + xc_off[i]); break;" if ex.nxc else
+        f"            case {k}: break;" for k, ex in enumerate(kinds))
     out.append(_NETWORK_EVAL.format(calls_msg=calls_msg,
                                     calls_eval=calls_eval,
+                                    calls_init=calls_init,
                                     ny=V.n("y")))
     out.append(V.tables())
     return V, "".join(out)
+
+
+def _state_label(agent, block, signal):
+    """The interconnect's name of a block state: ``A1_ndo1_eta1[0]``
+    (python-control prefixes a subsystem's state with its name)."""
+    return closed_loop_label(block_name(agent, block), signal)
+
+
+def _plant_state_labels(agent, n, m):
+    """``A1_plant_x1[0]`` ...: the plant's states, level by level."""
+    return [_state_label(agent, "plant", lab) for q in range(1, n + 1)
+            for lab in vec(f"x{q}", m)]
+
+
+def _controller_state_labels(agent, ex):
+    """``[(label, block, state entry)]`` of the controller's states, in
+    block order: ``A1_ndo1_eta1[0]`` ..."""
+    return [(_state_label(agent, blk, lab), blk, lab)
+            for blk, st, syms, _ in ex.states for lab in vec(st, syms.rows)]
+
+
+#: What the modelDescription says of the gains and the computed starts.
+_GAIN_NOTE = ("The controller states' start values are computed at "
+              "fmi2ExitInitializationMode from the parameters, the plant "
+              "states and the inputs (unless set).  Every entry of a matrix "
+              "gain is a separate parameter, set individually; the FMU does "
+              "not check that C^q is symmetric positive definite: set "
+              "C[r,c] and C[c,r] together.")
+
+
+def _init_rounds(exs):
+    """How often the start values are evaluated: once per controller state
+    vector plus one (a filter's start reads the level below), as in
+    `initial_point`."""
+    return max(len(ex.states) for ex in exs) + 1
 
 
 def _args(i, nbr="zero_nbr"):
@@ -427,12 +506,12 @@ static double sinusoids(const double *p, int nterms, int k, double t)
     return k == 0 ? acc + p[0] : acc;
 }}
 
-void ode_eval(double t, const double *x, const double *u, const double *p,
-              double *dx, double *y)
+/* the leader's yr, dyr, ddyr and every agent's external disturbances
+   d^q (parameters plus the inputs) at t */
+static void signals(double t, const double *u, const double *p,
+                    double *lead, double *dist)
 {{
-    double lead[3 * M], dist[NDIST], msg[NAGENTS * NMSG], nbr[NMSG];
-    double zero_nbr[NMSG], g[2];
-    int i, j, k, l;
+    int i, k, l;
     for (k = 0; k < 3; k++)
         for (l = 0; l < M; l++)
             lead[k * M + l] = sinusoids(p + lead_p[l], lead_terms[l], k, t);
@@ -442,9 +521,15 @@ void ode_eval(double t, const double *x, const double *u, const double *p,
             dist[c] = sinusoids(p + ch_p[c], ch_terms[c], 0, t)
                       + u[u_off[i] + l];
         }}
-    for (k = 0; k < NMSG; k++)
-        zero_nbr[k] = 0.0;
-    /* pass 1: every agent's messages (they do not read the neighbours) */
+}}
+
+/* pass 1: every agent's messages (they do not read the neighbours) */
+static void messages(const double *x, const double *p, const double *lead,
+                     const double *dist, const double *zero_nbr,
+                     double *msg)
+{{
+    double g[2];
+    int i;
     for (i = 0; i < NAGENTS; i++) {{
         g[0] = deg[i];
         g[1] = pin[i];
@@ -452,13 +537,64 @@ void ode_eval(double t, const double *x, const double *u, const double *p,
 {calls_msg}
         }}
     }}
-    /* pass 2: the aggregates sum_j a_ij msg_j (CSR), then everything */
-    for (i = 0; i < NAGENTS; i++) {{
+}}
+
+/* the aggregates sum_j a_ij msg_j of agent i (CSR) */
+static void aggregate(int i, const double *msg, double *nbr)
+{{
+    int j, k;
+    for (k = 0; k < NMSG; k++)
+        nbr[k] = 0.0;
+    for (j = rowptr[i]; j < rowptr[i + 1]; j++)
         for (k = 0; k < NMSG; k++)
-            nbr[k] = 0.0;
-        for (j = rowptr[i]; j < rowptr[i + 1]; j++)
-            for (k = 0; k < NMSG; k++)
-                nbr[k] += weight[j] * msg[col[j] * NMSG + k];
+            nbr[k] += weight[j] * msg[col[j] * NMSG + k];
+}}
+
+/* The controller states' start values (Block.initial: eta(0) = Dhat0 -
+   P(x(0)), a filter at its input alpha^q(0), ...) from the parameters, the
+   plant states and the inputs, evaluated in rounds (every agent's messages,
+   then every agent's initial values, INIT_ROUNDS times) as masndo's
+   ClosedLoop.initial_state does; a state with given[k] (set through
+   fmi2SetReal) keeps its value. */
+void ode_initial(double t, double *x, const double *u, const double *p,
+                 const unsigned char *given)
+{{
+    double lead[3 * M], dist[NDIST], msg[NAGENTS * NMSG], nbr[NMSG];
+    double zero_nbr[NMSG], g[2], xn[ODE_NX];
+    int r, i, k;
+    signals(t, u, p, lead, dist);
+    for (k = 0; k < NMSG; k++)
+        zero_nbr[k] = 0.0;
+    for (r = 0; r < INIT_ROUNDS; r++) {{
+        messages(x, p, lead, dist, zero_nbr, msg);
+        for (i = 0; i < NAGENTS; i++) {{
+            aggregate(i, msg, nbr);
+            g[0] = deg[i];
+            g[1] = pin[i];
+            switch (kind[i]) {{
+{calls_init}
+            }}
+        }}
+        for (i = 0; i < NAGENTS; i++)
+            for (k = xc_off[i]; k < xc_off[i] + nxc[i]; k++)
+                if (!given[k])
+                    x[k] = xn[k];
+    }}
+}}
+
+void ode_eval(double t, const double *x, const double *u, const double *p,
+              double *dx, double *y)
+{{
+    double lead[3 * M], dist[NDIST], msg[NAGENTS * NMSG], nbr[NMSG];
+    double zero_nbr[NMSG], g[2];
+    int i, k, l;
+    signals(t, u, p, lead, dist);
+    for (k = 0; k < NMSG; k++)
+        zero_nbr[k] = 0.0;
+    messages(x, p, lead, dist, zero_nbr, msg);
+    /* pass 2: the aggregates, then everything */
+    for (i = 0; i < NAGENTS; i++) {{
+        aggregate(i, msg, nbr);
         g[0] = deg[i];
         g[1] = pin[i];
         switch (kind[i]) {{
@@ -508,9 +644,14 @@ class _Vars:
         #: per output and per state derivative, the knowns it depends on:
         #: sets of ("u", input index) and ("x", state index)
         self.deps = {"y": [], "dx": []}
+        #: names of the states whose start the FMU computes (initial
+        #: approx; `ode_initial`)
+        self.computed = set()
 
-    def add(self, kind, name, start, desc):
+    def add(self, kind, name, start, desc, computed=False):
         self.items[kind].append((name, float(start), desc))
+        if computed:
+            self.computed.add(name)
 
     def n(self, kind):
         return len(self.items[kind])
@@ -591,7 +732,7 @@ def _xml(V, identifier, name, guid, cs_step, description):
     rows = V.ordered()
     nx = V.n("x")
     x_index = {}
-    idx = {"y": [], "dx": []}
+    idx = {"y": [], "dx": [], "x0": []}
     for k, (vr, vname, kind, start, desc) in enumerate(rows, start=1):
         attrs = {"name": vname, "valueReference": str(vr),
                  "description": desc}
@@ -600,10 +741,15 @@ def _xml(V, identifier, name, guid, cs_step, description):
             attrs.update(causality="input", variability="continuous")
             real["start"] = repr(start)
         elif kind == "x":
+            # a computed start (ode_initial) is an FMI 2.0 "approx" start:
+            # settable before initialization, changed by the FMU
             attrs.update(causality="local", variability="continuous",
-                         initial="exact")
+                         initial="approx" if vname in V.computed
+                         else "exact")
             real["start"] = repr(start)
             x_index[len(x_index)] = k
+            if vname in V.computed:
+                idx["x0"].append(k)
         elif kind == "dx":
             attrs.update(causality="local", variability="continuous",
                          initial="calculated")
@@ -646,7 +792,7 @@ def _xml(V, identifier, name, guid, cs_step, description):
         ET.SubElement(ders, "Unknown", {"index": str(k),
                                         "dependencies": dependencies(dep)})
     init = ET.SubElement(ms, "InitialUnknowns")
-    for k in sorted(idx["y"] + idx["dx"]):
+    for k in sorted(idx["y"] + idx["dx"] + idx["x0"]):
         ET.SubElement(init, "Unknown", {"index": str(k)})
     ET.indent(root, space="  ")
     return ('<?xml version="1.0" encoding="UTF-8"?>\n'
@@ -741,7 +887,8 @@ def _build(V, ode_c, path, identifier, name, cs_step, description, cc):
 
 
 def export_network_fmu(network, path, cs_step=_ex.DEFAULT_CS_STEP,
-                       params=None, *, cc=None, name=None, options=None):
+                       params=None, *, cc=None, name=None, options=None,
+                       continuous=False):
     """Export the whole closed loop of `network` as one FMI 2.0 FMU.
 
     Parameters
@@ -761,8 +908,13 @@ def export_network_fmu(network, path, cs_step=_ex.DEFAULT_CS_STEP,
     name : str, optional
         The FMU's model name (``masndo.network`` by default).
     options : dict, optional
-        What the messages call ``cs_step`` (the command line passes
-        ``{"cs_step": "--cs-step"}``).
+        What the messages call ``cs_step`` and `continuous` (the command
+        line passes ``{"cs_step": "--cs-step", "continuous":
+        "--continuous"}``).
+    continuous : bool
+        Accept a scenario with ``[sampling]`` and export its continuous
+        loop (masndo runs that scenario sampled; the FMU does not sample).
+        False (the default) refuses such a scenario.
 
     Returns
     -------
@@ -772,10 +924,12 @@ def export_network_fmu(network, path, cs_step=_ex.DEFAULT_CS_STEP,
     Raises
     ------
     FMUError
-        A network the FMU cannot represent (every problem listed), a bad
-        path or ``cs_step``, no compiler.
+        A network the FMU cannot represent (every problem listed), a
+        scenario with ``[sampling]`` (unless `continuous`), a bad path or
+        ``cs_step``, no compiler.
     """
-    network = _network(network)
+    network = _network(network, continuous,
+                       (options or {}).get("continuous", "continuous=True"))
     cs_step = _ex._check_cs_step(cs_step, _ex._names(options))
     if params:
         from masndo.protocols.params import check_params
@@ -790,7 +944,7 @@ def export_network_fmu(network, path, cs_step=_ex.DEFAULT_CS_STEP,
             f"{' ...' if top.N > 6 else ''}, protocol "
             f"{network.protocol_spec.name!r}"
             f"{'' if network.use_ndo else ' without NDO'}: plants, "
-            f"controllers, graph, leader and disturbances")
+            f"controllers, graph, leader and disturbances.  {_GAIN_NOTE}")
     return _build(V, ode_c, path, ident, name, cs_step, desc, cc)
 
 
@@ -822,31 +976,32 @@ def _controller_spec(network, agent, params=None):
     V = _Vars()
     nbs = list(top.neighbours(i).items())
     index = {nm: j for j, nm in enumerate(network.names)}
-    for k, sym in enumerate(ex.arrays["xp"]):
+    labels = [lab for q in range(1, n + 1) for lab in vec(f"x{q}", m)]
+    for k, lab in enumerate(labels):
         q, l = divmod(k, m)
-        V.add("u", f"x{q + 1}[{l}]", float(xp0[i][k]),
+        V.add("u", lab, float(xp0[i][k]),
               f"the plant's state x^{q + 1}_{l}")
     for nb, _ in nbs:
         for msg, off, size in ex.msg_layout:
-            for l in range(size):
-                V.add("u", f"{nb}__{msg}[{l}]",
+            for l, lab in enumerate(vec(msg, size)):
+                V.add("u", neighbour_signal(nb, lab),
                       float(msgs0[index[nb]][off + l]),
                       f"neighbour {nb}'s message {msg}[{l}]")
     lead0 = _leader_values(network, 0.0)
     for sig in leaders:
         k = LEADER_SIGNALS.index(sig)
-        for l in range(m):
-            V.add("u", f"{sig}[{l}]", float(lead0[k * m + l]),
+        for l, lab in enumerate(vec(sig, m)):
+            V.add("u", lab, float(lead0[k * m + l]),
                   f"the leader's {sig}[{l}]")
-    k = 0
-    for blk, st, syms, _ in ex.states:
-        for l in range(syms.rows):
-            V.add("x", f"{agent}_{blk}_{st}[{l}]", float(xc0[i][k]),
-                  f"state {st}[{l}] of block {blk}")
-            k += 1
+    for k, (label, blk, st) in enumerate(_controller_state_labels(agent,
+                                                                  ex)):
+        V.add("x", label, float(xc0[i][k]),
+              f"state {st} of block {blk} (computed at "
+              f"fmi2ExitInitializationMode from the parameters and the "
+              f"inputs, unless set)", computed=True)
     for label, sig, size in outs:
-        for l in range(size):
-            V.add("y", f"{label}[{l}]", 0.0, f"signal {sig}[{l}]")
+        for l, lab in enumerate(vec(label, size)):
+            V.add("y", lab, 0.0, f"signal {sig}[{l}]")
     vals = _flat(network, i, params)
     for (name, idx, _), v in zip(parameter_entries(d), vals):
         V.add("p", _entry_name(name, idx), float(v),
@@ -894,13 +1049,38 @@ def _controller_spec(network, agent, params=None):
                          f"= u[{off} + l];")
         off += m
     nnb = len(nbs)
-    text.append(f"""\
-void ode_eval(double t, const double *x, const double *u, const double *p,
-              double *dx, double *y)
-{{
+    nxc = ex.nxc
+    if nxc:
+        text.append(c_kernel(ex, "controller_initial",
+                             [("xn", sp.Matrix.vstack(*ex.initial))],
+                             doc="the controller states' start values "
+                                 "(Block.initial)"))
+        init_body = f"""\
     double nbr[{max(nmsg, 1)}], lead[{3 * m}], g[2], dist[{nxp}];
-    int j, k, l;
+    double xn[{nxc}];
+    int r, k;
     (void)t;
+    gather(u, p, nbr, lead, g, dist);
+    for (r = 0; r < {_init_rounds([ex])}; r++) {{
+        controller_initial(u, x, nbr, lead, g, p, dist, xn);
+        for (k = 0; k < {nxc}; k++)
+            if (!given[k])
+                x[k] = xn[k];
+    }}"""
+    else:
+        init_body = """\
+    (void)t;
+    (void)x;
+    (void)u;
+    (void)p;
+    (void)given;"""
+    text.append(f"""\
+/* the inputs as the kernels' arrays: the aggregates sum_j a_ij msg_j of
+   the neighbours' message inputs, the leader's signals, deg and h */
+static void gather(const double *u, const double *p, double *nbr,
+                   double *lead, double *g, double *dist)
+{{
+    int j, k, l;
     (void)j;
     (void)k;
     for (l = 0; l < {3 * m}; l++) lead[l] = 0.0;
@@ -915,6 +1095,24 @@ void ode_eval(double t, const double *x, const double *u, const double *p,
             nbr[k] += w * u[{nxp} + j * {nmsg} + k];
     }}
     g[1] = p[{np_gain + nnb}];
+}}
+
+/* The controller states' start values (Block.initial: eta(0) = Dhat0 -
+   P(x(0)), a filter at its input alpha^q(0), ...) from the parameters and
+   the inputs, in rounds (a filter's start may read the level below); a
+   state with given[k] (set through fmi2SetReal) keeps its value. */
+void ode_initial(double t, double *x, const double *u, const double *p,
+                 const unsigned char *given)
+{{
+{init_body}
+}}
+
+void ode_eval(double t, const double *x, const double *u, const double *p,
+              double *dx, double *y)
+{{
+    double nbr[{max(nmsg, 1)}], lead[{3 * m}], g[2], dist[{nxp}];
+    (void)t;
+    gather(u, p, nbr, lead, g, dist);
     controller(u, x, nbr, lead, g, p, dist, dx, y);
 }}
 
@@ -924,7 +1122,8 @@ void ode_eval(double t, const double *x, const double *u, const double *p,
 
 
 def export_controller_fmu(network, agent, path, cs_step=_ex.DEFAULT_CS_STEP,
-                          params=None, *, cc=None, options=None):
+                          params=None, *, cc=None, options=None,
+                          continuous=False):
     """Export agent `agent`'s controller as an FMI 2.0 FMU (ME + CS).
 
     Parameters
@@ -941,7 +1140,11 @@ def export_controller_fmu(network, agent, path, cs_step=_ex.DEFAULT_CS_STEP,
     cc : str, optional
         The C compiler.
     options : dict, optional
-        What the messages call ``cs_step``, as for `export_network_fmu`.
+        What the messages call ``cs_step`` and `continuous`, as for
+        `export_network_fmu`.
+    continuous : bool
+        Accept a scenario with ``[sampling]`` and export the continuous
+        controller, as for `export_network_fmu`.
 
     Returns
     -------
@@ -951,10 +1154,11 @@ def export_controller_fmu(network, agent, path, cs_step=_ex.DEFAULT_CS_STEP,
     Raises
     ------
     FMUError
-        Unknown agent, an agent the FMU cannot represent, bad path, no
-        compiler.
+        Unknown agent, an agent the FMU cannot represent, a scenario with
+        ``[sampling]`` (unless `continuous`), bad path, no compiler.
     """
-    network = _network(network)
+    network = _network(network, continuous,
+                       (options or {}).get("continuous", "continuous=True"))
     cs_step = _ex._check_cs_step(cs_step, _ex._names(options))
     path = _check_path(path, "export_controller_fmu(scenario, 'A2', "
                              "'A2.fmu')")
@@ -968,6 +1172,7 @@ def export_controller_fmu(network, agent, path, cs_step=_ex.DEFAULT_CS_STEP,
     desc = (f"masndo controller of agent {agent} (protocol {proto!r}"
             f"{'' if network.use_ndo else ', no NDO'}): inputs its plant's "
             f"states, its neighbours' messages and the leader's signals; "
-            f"outputs u, its messages and its diagnostic signals")
+            f"outputs u, its messages and its diagnostic signals.  "
+            f"{_GAIN_NOTE}")
     return _build(V, ode_c, path, _ex._identifier(f"controller_{agent}"),
                   name, cs_step, desc, cc)

@@ -182,6 +182,11 @@ def build_parser():
     p.add_argument("--cs-step", type=float, default=None, metavar="H",
                    help=f"the Co-Simulation RK4 sub-step in seconds "
                         f"(default: {DEFAULT_CS_STEP:g})")
+    p.add_argument("--continuous", action="store_true",
+                   help="with --network or --controller: accept a scenario "
+                        "with [sampling] and export its continuous loop "
+                        "(masndo runs that scenario sampled; the FMU does "
+                        "not sample); refused without this option")
     p.set_defaults(func=_cmd_export_fmu)
 
     p = sub.add_parser(
@@ -617,6 +622,9 @@ def _cmd_export_fmu(args):
                         "controller to export, e.g. --agent A2)")
     if args.agent is not None and args.controller is None:
         problems.append("--agent is used only with --controller SCENARIO")
+    if args.continuous and args.network is None and args.controller is None:
+        problems.append("--continuous is used only with --network or "
+                        "--controller SCENARIO (a scenario with [sampling])")
     if (args.network or args.controller) and args.param:
         problems.append("--param sets a plant export's model parameters; "
                         "the scenario's values are the network and "
@@ -631,10 +639,12 @@ def _cmd_export_fmu(args):
         from masndo.fmu.network_export import (export_controller_fmu,
                                                export_network_fmu)
         from masndo.io.scenario import load_scenario
+        options = {"cs_step": "--cs-step", "continuous": "--continuous"}
         if args.network is not None:
             path = export_network_fmu(load_scenario(args.network), args.out,
                                       cs_step=cs_step,
-                                      options={"cs_step": "--cs-step"})
+                                      continuous=args.continuous,
+                                      options=options)
             print(f"wrote {path} (the closed loop of scenario "
                   f"{args.network!r}, FMI 2.0 Model Exchange and "
                   f"Co-Simulation, cs_step {cs_step:g} s)")
@@ -642,7 +652,8 @@ def _cmd_export_fmu(args):
             path = export_controller_fmu(load_scenario(args.controller),
                                          args.agent, args.out,
                                          cs_step=cs_step,
-                                         options={"cs_step": "--cs-step"})
+                                         continuous=args.continuous,
+                                         options=options)
             print(f"wrote {path} (the controller of agent {args.agent} of "
                   f"scenario {args.controller!r}, FMI 2.0 Model Exchange "
                   f"and Co-Simulation, cs_step {cs_step:g} s)")

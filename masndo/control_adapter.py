@@ -45,7 +45,7 @@ import contextlib
 import weakref
 
 __all__ = ["TESTED", "update", "output", "static_io", "evaluated_by",
-           "evaluates_itself", "copy_name",
+           "evaluates_itself", "copy_name", "current_params", "update_params",
            "class_functions", "facts", "fact", "INTERCONNECT_ATTRIBUTES"]
 
 #: The python-control versions masndo is tested with (``pyproject.toml``).
@@ -68,6 +68,21 @@ def output(sys, t, x, u):
     """The output of block `sys` at ``(t, x, u)``, `x` and `u` passed
     through unchanged (``sys._out``)."""
     return sys._out(t, x, u)
+
+
+def current_params(sys):
+    """The parameter values block `sys` evaluates with now: python-control's
+    ``sys._current_params`` (its ``params`` defaults updated with a run's
+    dict by ``_update_params``), or its defaults before any run."""
+    cur = getattr(sys, "_current_params", None)
+    return sys.params if cur is None else cur
+
+
+def update_params(system, params):
+    """Set the parameter values `system` (a block or an interconnect, whose
+    blocks get the merged dict) evaluates with: its defaults updated with
+    `params` (``system._update_params``)."""
+    system._update_params(params)
 
 
 def static_io(system, t, x, u):

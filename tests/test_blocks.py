@@ -21,7 +21,7 @@ from scipy.linalg import expm
 from masndo.blocks import (
     LinearGain, NonlinearGain, backstepping_law, consensus_block,
     corrected_first_law, disturbance_block, dsc_filter, leader_block,
-    ndo_block, paper_first_law, plant_block,
+    ndo_block, paper_first_law, plant_block, tracking_monitor,
     velocity_message)
 from masndo.blocks.sources import Sinusoid, SumOfSinusoids
 from masndo.models import StrictFeedbackModel
@@ -280,6 +280,70 @@ def test_ndo_error_equation_at_random_points(key):
                 D = num.dF(q, xbar) + d[(q - 1) * M:q * M]
                 np.testing.assert_allclose(dDhat, gain.L(xbar) @ (D - Dhat),
                                            rtol=1e-11, atol=1e-11)
+
+
+def test_nonlinear_gain_is_called_once_per_evaluation():
+    """An observer with a NonlinearGain evaluates the user's P and L once
+    each per output or derivative call (not once per entry), and still
+    gives Dhat = eta + P(xbar) (the closed form)."""
+    model, _ = MODELS[(2, 3, True)]
+    cm = model.compile()
+    calls = {"P": 0, "L": 0}
+
+    def P(xb):
+        calls["P"] += 1
+        return xb[-M:] + 0.3 * np.sin(xb[-M:])
+
+    def L(xb):
+        calls["L"] += 1
+        return np.diag(1 + 0.3 * np.cos(xb[-M:]))
+
+    ndo = ndo_block(cm, 2, NonlinearGain(P, L, M), "ndo2")
+    rng = np.random.default_rng(8)
+    for _ in range(3):
+        eta, inp = rng.normal(size=M), rng.normal(size=ndo.ninputs)
+        calls.update(P=0, L=0)
+        y = out(ndo, inp, x=eta)
+        assert calls["P"] == 1 and calls["L"] <= 1, calls
+        xbar = inp[:2 * M]
+        np.testing.assert_allclose(y, eta + P(xbar), rtol=1e-14, atol=1e-14)
+        calls.update(P=0, L=0)
+        ndo.dynamics(0.0, eta, inp + 0.1)
+        assert calls["P"] <= 1 and calls["L"] <= 1, calls
+
+
+@pytest.mark.parametrize("m", [1, 3])
+def test_model_free_blocks_build_for_any_m(m):
+    """The filter (at a level no shipped model has), the consensus error
+    and the monitor are generated for any m, against their closed forms:
+    dabar/dt = (alpha - abar)/tau, z1 = sum_j a_ij (x1 - x1_j) + h (x1 -
+    yr), e = y - yr."""
+    rng = np.random.default_rng(m)
+    tau = rng.uniform(0.01, 0.1, size=m)
+    filt = dsc_filter(6, m, tau, "filter6")
+    assert filt.input_labels == vec("alpha6", m)
+    assert filt.state_labels == vec("abar6", m)
+    abar, alpha = rng.normal(size=m), rng.normal(size=m)
+    np.testing.assert_allclose(filt.dynamics(0.0, abar, alpha),
+                               (alpha - abar) / tau, rtol=1e-14)
+    np.testing.assert_allclose(filt.output(0.0, abar, alpha),
+                               np.concatenate([abar, (alpha - abar) / tau]),
+                               rtol=1e-14)
+    nb = {"A2": 1.5, "A7": 0.25}
+    cons = consensus_block(m, nb, 0.6, "consensus")
+    assert cons.input_labels == vec("x1", m) + vec("A2__x1", m) + \
+        vec("A7__x1", m) + vec("yr", m)
+    x1, xa, xb, yr = (rng.normal(size=m) for _ in range(4))
+    np.testing.assert_allclose(
+        cons.output(0.0, [], np.concatenate([x1, xa, xb, yr])),
+        1.5 * (x1 - xa) + 0.25 * (x1 - xb) + 0.6 * (x1 - yr), rtol=1e-13,
+        atol=1e-14)
+    assert consensus_block(m, nb, 0.0).input_labels == vec("x1", m) + \
+        vec("A2__x1", m) + vec("A7__x1", m)
+    mon = tracking_monitor(m)
+    y, r = rng.normal(size=m), rng.normal(size=m)
+    np.testing.assert_allclose(mon.output(0.0, [], np.concatenate([y, r])),
+                               y - r, rtol=1e-14, atol=1e-14)
 
 
 # -- DSC filter ---------------------------------------------------------------

@@ -323,3 +323,59 @@ def test_cli_refuses_bad_combinations(tmp_path, capsys, argv, names):
     for n in names:
         assert n in err
     assert not (tmp_path / "x.fmu").exists()
+
+
+def _whole(start, name, changes):
+    """The gain `name` as a nested list: the FMU's start values of its
+    entries (``name[r,c]`` / ``name[k]``) with `changes` applied."""
+    entries = {}
+    for key, val in {**start, **changes}.items():
+        if key.startswith(name + "["):
+            entries[tuple(int(v) for v in
+                          key[len(name) + 1:-1].split(","))] = float(val)
+    shape = tuple(max(ix[d] for ix in entries) + 1
+                  for d in range(len(next(iter(entries)))))
+    a = np.zeros(shape)
+    for ix, val in entries.items():
+        a[ix] = val
+    return a.tolist()
+
+
+def test_initial_states_follow_the_parameters(paper, fmus):
+    """A2's controller states after fmi2ExitInitializationMode, with its
+    gains, an L entry, a Dhat0 entry and a model parameter set before,
+    equal `ClosedLoop.initial_state(params=...)` with the same values
+    (A2's own parameters only: its neighbours' message inputs keep their
+    start values); a state set through fmi2SetReal keeps its value."""
+    changes = {"C1[0,0]": 5.0, "C1[1,1]": 5.0, "L1[0,0]": 3.0,
+               "Dhat01[0]": 0.5, "tau1[0]": 0.02, "tau1[1]": 0.02,
+               "p1[1]": 0.2, "c": 0.3}
+    start = {v.name: v.start for v in
+             read_model_description(fmus["A2"]).modelVariables
+             if v.start is not None}
+    params = {f"A2_{g}": _whole(start, g, changes)
+              for g in ("C1", "L1", "Dhat01", "tau1", "p1")}
+    params["A2_c"] = 0.3
+    loop = paper.network.closed_loop()
+    try:
+        X0 = dict(zip(loop.system.state_labels,
+                      loop.initial_state(params=params)))
+        X0_default = dict(zip(loop.system.state_labels,
+                              loop.initial_state()))
+    finally:
+        loop.close()
+    for extra, kept in (({}, None), ({"A2_filter1_abar1[0]": -0.25},
+                                     "A2_filter1_abar1[0]")):
+        me = _ME(fmus["A2"], start={**changes, **extra})
+        try:
+            got = dict(zip(me.states, me.fmu.getReal(
+                [me.vr[s] for s in me.states])))
+        finally:
+            me.close()
+        for s, val in got.items():
+            if s == kept:
+                assert val == -0.25
+            else:
+                assert abs(val - X0[s]) <= 1e-12 * (1 + abs(X0[s])), s
+    assert abs(X0["A2_ndo1_eta1[0]"] - X0_default["A2_ndo1_eta1[0]"]) > 0.05
+    assert {me.var[s].initial for s in me.states} == {"approx"}

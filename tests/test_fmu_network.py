@@ -474,3 +474,157 @@ def test_a_user_defined_protocol_exports_with_no_other_code(paper,
         fmu.terminate()
         fmu.freeInstance()
         loop.close()
+
+
+# -- start values computed from the parameters (Block.initial) -----------------
+
+#: Start values through FMI (entries) and the same as masndo params: a gain
+#: for every agent (C^1), an L entry, a Dhat0 entry, tau, p and a model
+#: parameter.
+_FMI_START = {**{f"A{i}_C1[{k},{k}]": 5.0 for i in (1, 2, 3)
+                 for k in (0, 1)},
+              "A2_L1[0,0]": 3.0, "A1_Dhat01[0]": 0.5, "A3_c": 0.3,
+              "A2_tau1[0]": 0.02, "A2_tau1[1]": 0.02, "A2_p1[1]": 0.2}
+
+
+def _masndo_params(start):
+    """`_FMI_START` as python-control params: whole gains, the entries not
+    set at the FMU's start values."""
+    out = {"C1": 5.0, "A3_c": 0.3, "A2_tau1": 0.02}
+    for name, k in (("A2_L1", (0, 0)), ("A1_Dhat01", (0,)),
+                    ("A2_p1", (1,))):
+        entries = {tuple(int(v) for v in key[len(name) + 1:-1].split(",")):
+                   val for key, val in start.items()
+                   if key.startswith(name + "[")}
+        shape = tuple(max(ix[d] for ix in entries) + 1
+                      for d in range(len(k)))
+        a = np.zeros(shape)
+        for ix, val in entries.items():
+            a[ix] = val
+        a[k] = _FMI_START[f"{name}[{','.join(map(str, k))}]"]
+        out[name] = a.tolist()
+    return out
+
+
+@pytest.fixture(scope="module")
+def ring3(tmp_path_factory):
+    from helpers import ring_network
+    net = ring_network("paper", N=3, disturbance=True)
+    fmu = export_network_fmu(net, tmp_path_factory.mktemp("ring3") /
+                             "ring3.fmu")
+    loop = net.closed_loop()
+    yield loop, fmu, _masndo_params(_start(read_model_description(fmu)))
+    loop.close()
+
+
+def _initialized_states(path, start):
+    md, fmu = _me_instance(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    states = [v.name for v in md.modelVariables if v.causality == "local"
+              and not v.name.startswith("der(")]
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    if start:
+        fmu.setReal([vr[k] for k in start], list(start.values()))
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    try:
+        return dict(zip(states, fmu.getReal([vr[s] for s in states])))
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
+
+
+def test_controller_starts_are_computed_from_the_parameters(ring3):
+    """After fmi2ExitInitializationMode the controller states equal
+    `ClosedLoop.initial_state(params=...)` for the parameters set before
+    (a gain of every agent, an L entry, a Dhat0 entry, tau, p, a model
+    parameter); a controller state set through fmi2SetReal keeps its
+    value; the modelDescription declares the computed starts approx."""
+    loop, fmu, params = ring3
+    X0 = dict(zip(loop.system.state_labels,
+                  loop.initial_state(params=params)))
+    X0_default = dict(zip(loop.system.state_labels, loop.initial_state()))
+    got = _initialized_states(fmu, _FMI_START)
+    assert got.keys() == X0.keys()
+    assert max(abs(got[k] - X0[k]) / (1 + abs(X0[k])) for k in X0) < 1e-12
+    # the parameters matter: A1's eta1 moves by Dhat01 = 0.5
+    assert abs(X0["A1_ndo1_eta1[0]"] - X0_default["A1_ndo1_eta1[0]"]
+               - 0.5) < 1e-12
+    assert max(abs(_initialized_states(fmu, {})[k] - X0_default[k])
+               for k in X0) < 1e-12
+    kept = _initialized_states(fmu, {**_FMI_START,
+                                     "A2_ndo1_eta1[1]": 0.123})
+    assert kept["A2_ndo1_eta1[1]"] == 0.123
+    assert kept["A3_ndo1_eta1[0]"] == pytest.approx(X0["A3_ndo1_eta1[0]"],
+                                                    rel=1e-12, abs=1e-12)
+    md = read_model_description(fmu)
+    initial = {v.name: v.initial for v in md.modelVariables
+               if v.causality == "local" and not v.name.startswith("der(")}
+    assert {k for k, v in initial.items() if v == "exact"} == \
+        {k for k in X0 if "_plant_" in k}
+    assert {k for k, v in initial.items() if v == "approx"} == \
+        {k for k in X0 if "_plant_" not in k}
+    unknowns = {u.variable.name for u in md.initialUnknowns}
+    assert {k for k in X0 if "_plant_" not in k} <= unknowns
+
+
+@pytest.mark.slow
+def test_model_exchange_with_start_values_matches_simulate_with_params(
+        ring3):
+    """0.5 s of Model Exchange (CVode, rtol 1e-12) with the parameters set
+    as start values against ``masndo.simulate(..., params=...)`` (DOP853,
+    1e-12): every output within 1e-6; at the export's defaults the two
+    differ (the parameters matter)."""
+    loop, fmu, params = ring3
+    ref = masndo.simulate(loop, horizon=0.5, dt=0.01, method="DOP853",
+                          rtol=1e-12, atol=1e-12, params=params)
+    labels = ref.labels
+
+    def run(start):
+        r = simulate_fmu(fmu, fmi_type="ModelExchange", solver="CVode",
+                         relative_tolerance=1e-12, stop_time=0.5,
+                         output_interval=0.01, output=labels,
+                         start_values=start)
+        return np.array([r[lab] for lab in labels])
+
+    assert np.max(np.abs(run(_FMI_START) - ref.response.outputs)) < 1e-6
+    assert np.max(np.abs(run({}) - ref.response.outputs)) > 1e-2
+
+
+# -- [sampling] ----------------------------------------------------------------
+
+def test_a_sampled_scenario_is_refused_unless_continuous(paper, tmp_path):
+    from masndo.fmu.network_export import _network
+    sampled = paper.with_options(step=0.01)
+    for export in (lambda: export_network_fmu(sampled, tmp_path / "s.fmu"),
+                   lambda: masndo.fmu.export_controller_fmu(
+                       sampled, "A2", tmp_path / "s.fmu")):
+        with pytest.raises(FMUError) as err:
+            export()
+        msg = str(err.value)
+        assert "the scenario has [sampling] step h = 0.01 s" in msg
+        assert "the FMU is the continuous loop" in msg
+        assert "remove [sampling]" in msg and "continuous=True" in msg
+    assert not (tmp_path / "s.fmu").exists()
+    assert _network(sampled, continuous=True) is sampled.network
+    assert _network(paper) is paper.network
+
+
+def test_cli_refuses_a_sampled_scenario_without_continuous(tmp_path,
+                                                           capsys):
+    from masndo.cli import main
+    src = tmp_path / "sampled.toml"
+    text = open(shipped_scenario("paper")).read()
+    src.write_text(text + "\n[sampling]\nstep = 0.01\n")
+    assert load_scenario(src).sampling["step"] == 0.01
+    out = tmp_path / "s.fmu"
+    assert main(["export-fmu", "--network", str(src), "--out",
+                 str(out)]) != 0
+    err = capsys.readouterr().err
+    assert "[sampling] step h = 0.01 s" in err and "--continuous" in err
+    assert not out.exists()
+    assert main(["export-fmu", "paper", "--continuous", "--out",
+                 str(out)]) != 0
+    assert "--continuous is used only with --network or --controller" in \
+        capsys.readouterr().err

@@ -130,3 +130,84 @@ def test_block_params_bare_over_prefixed_and_cached(case):
     np.testing.assert_allclose(d, a1 / 0.5, rtol=1e-15)
     d = flt.dynamics(0, abar, a1, params={"tau1": 0.25})
     np.testing.assert_allclose(d, a1 / 0.25, rtol=1e-15)
+
+
+# -------------------------------- weights, pinning and parameters at runtime
+
+@pytest.fixture(scope="module")
+def weighted():
+    """A 3-agent network with unequal weights and fractional pinning."""
+    import masndo
+    base = ring_network("paper", protocol="corrected", C=4.0)
+    A = np.array([[0.0, 0.7, 1.9], [0.7, 0.0, 2.3], [1.9, 2.3, 0.0]])
+    net = masndo.Network(A, base.agents, base.leader,
+                         pinning=[0.8, 0.0, 1.3], protocol="corrected")
+    return net, A, [0.8, 0.0, 1.3]
+
+
+def test_weights_and_pinning_are_runtime_arguments(weighted):
+    """The consensus error of each agent is sum_j a_ij (x1 - x1_j) + h (x1
+    - yr) with its own weights, while agents with the same number of
+    neighbours and pinning share one generated function; the first law's
+    exact Jacobian (it reads the neighbours' messages) equals central
+    differences at these weights."""
+    from masndo.blocks import generated as gen
+    net, A, h = weighted
+    m = net.m
+    rng = np.random.default_rng(11)
+    before = gen._generated.cache_info()
+    blocks = [net.agent_blocks(i) for i in range(3)]
+    after = gen._generated.cache_info()
+    # 3 agents x blocks, 2 pinnings: at most 2 new functions per block
+    nblk = len(net.definition(0).blocks)
+    assert after.misses - before.misses <= 2 * nblk
+    assert after.hits - before.hits >= nblk - 1
+    for i in range(3):
+        cons = blocks[i]["consensus"]
+        nb = net.topology.neighbours(i)
+        u = rng.normal(size=cons.ninputs)
+        x1 = u[:m]
+        want = h[i] * x1
+        for k, (j, a) in enumerate(nb.items()):
+            xj = u[(k + 1) * m:(k + 2) * m]
+            assert a == A[i, net.names.index(j)]
+            want = want + a * (x1 - xj)
+        if h[i]:
+            want = want - h[i] * u[-m:]
+        else:
+            assert cons.ninputs == 3 * m
+        np.testing.assert_allclose(cons.output(0, [], u), want,
+                                   rtol=1e-13, atol=1e-14)
+        law = blocks[i]["law1"]
+        x = rng.normal(scale=0.4, size=law.nstates)
+        uu = rng.normal(scale=0.4, size=law.ninputs)
+        *J, method = block_jacobian(law, 0.2, x, uu)
+        assert method == "exact"
+        K = central_difference_jacobian(law, 0.2, x, uu)
+        for name, a, b in zip("ABCD", J, K):
+            assert _rel(a, b) <= 1e-6, (i, name, _rel(a, b))
+
+
+def test_block_jacobian_at_its_current_params(weighted):
+    """After python-control's _update_params (a run's params), a block's
+    exact Jacobian is taken at those values: the law's equals central
+    differences at C1 = 7, and the plant's at c = 0.45."""
+    from masndo import control_adapter as _ct
+    net, _, _ = weighted
+    blocks = net.agent_blocks(2)
+    rng = np.random.default_rng(3)
+    for key, P in (("law1", {"C1": 7.0}), ("ndo1", {"A3_L1": [3.0, 0.5]}),
+                   ("plant", {"c": 0.45})):
+        sys = blocks[key]
+        x = rng.normal(scale=0.5, size=sys.nstates)
+        u = rng.normal(scale=0.5, size=sys.ninputs)
+        J0 = block_jacobian(sys, 0.1, x, u)[:4]
+        _ct.update_params(sys, P)
+        *J, method = block_jacobian(sys, 0.1, x, u)
+        assert method == "exact"
+        K = central_difference_jacobian(sys, 0.1, x, u)
+        for name, a, b in zip("ABCD", J, K):
+            assert _rel(a, b) <= 1e-6, (key, name, _rel(a, b))
+        assert max(np.abs(a - b).max(initial=0.0)
+                   for a, b in zip(J, J0)) > 1e-3, key
+        _ct.update_params(sys, None)

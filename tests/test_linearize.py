@@ -532,3 +532,57 @@ def test_loop_with_an_fmu_plant_is_linearised_by_its_derivatives(
     assert lin_fmu.state_labels == lin.state_labels
     for k in range(len(times)):
         assert _rel(lin_fmu.A[k], lin.A[k]) <= 1e-8
+
+
+# ------------------------------------------- at non-default parameters
+
+_P = {"C1": 5.0, "L1": 2.0, "c": 0.3, "A2_tau1": 0.03, "A3_p1": [0.2, -0.1]}
+
+
+@pytest.fixture(scope="module")
+def params_loop():
+    loop = _ring("paper").closed_loop()
+    yield loop
+    loop.close()
+
+
+def test_exact_jacobians_at_non_default_params(params_loop):
+    """loop_jacobian(params=P) equals central differences of the whole
+    interconnect at P (python-control's own evaluation), and differs from
+    the Jacobian at the defaults."""
+    from masndo.analysis.linearize import loop_jacobian
+    from masndo.loop.closed_loop import set_params
+    sysm = params_loop.system
+    x = params_loop.initial_state(params=_P) + 0.05 * np.cos(
+        np.arange(sysm.nstates))
+    u = 0.1 * np.sin(np.arange(sysm.ninputs))
+    A0 = loop_jacobian(sysm, 0.4, x, u, params={})[0]
+    A, B, C, D, methods = loop_jacobian(sysm, 0.4, x, u, params=_P)
+    assert set(methods.values()) == {"exact"}
+    want = _whole_loop_cd(sysm, 0.4, x, u)
+    assert _rel(A, want) <= 1e-6, _rel(A, want)
+    Bw, Cw, Dw = _whole_loop_cd_bcd(sysm, 0.4, x, u)
+    for got, w in ((B, Bw), (C, Cw), (D, Dw)):
+        assert _rel(got, w) <= 1e-6
+    assert np.max(np.abs(A - A0)) > 1.0       # the params matter
+    set_params(sysm, None)
+
+
+def test_linearize_along_a_run_with_params(params_loop):
+    """A response simulated with params is linearised at those params
+    (not at the loop's defaults), checked against central differences."""
+    from masndo.loop.closed_loop import set_params
+    sysm = params_loop.system
+    res = masndo.simulate(params_loop, horizon=0.3, dt=0.05, params=_P)
+    assert res.params == _P
+    set_params(sysm, None)            # the loop is back at its defaults
+    lin = linearize_along(params_loop, res, timepts=[0.1, 0.25])
+    for k in range(2):
+        A = _whole_loop_cd(sysm, lin.times[k], lin.states[k], lin.inputs[k])
+        assert _rel(lin.A[k], A) <= 1e-6, (k, _rel(lin.A[k], A))
+    block = linearize_along("A2_filter1", res, timepts=[0.1])
+    tau = 0.03
+    np.testing.assert_allclose(block.A[0], -np.eye(2) / tau, rtol=1e-12)
+    set_params(sysm, None)
+    lin0 = linearize_along(params_loop, res, timepts=[0.1], params={})
+    assert np.max(np.abs(lin0.A[0] - lin.A[0])) > 1.0

@@ -113,12 +113,21 @@ def test_the_entry_points_take_one_set_of_keywords():
                 inspect.signature(fn).parameters.items()
                 if p.default is not inspect.Parameter.empty
                 and k not in skip}
-    # `params` sets the loop's gains (FusedLoop takes it when built)
-    assert defaults(masndo.simulate, skip=("params",)) == SIMULATION_DEFAULTS
-    assert defaults(masndo.simulate)["params"] is None
-    assert defaults(FusedLoop.simulate) == SIMULATION_DEFAULTS
-    assert defaults(simulate_batch, skip=("draws", "per_run_tolerance",
-                                          "params")) == SIMULATION_DEFAULTS
+    # every entry point also takes `params` (the loop's gains and model
+    # parameters by python-control's names), default None
+    entry_points = {"simulate": (masndo.simulate, ()),
+                    "FusedLoop.simulate": (FusedLoop.simulate, ()),
+                    "simulate_batch": (simulate_batch,
+                                       ("draws", "per_run_tolerance")),
+                    "Scenario.run": (masndo.Scenario.run, ())}
+    for name, (fn, extra) in entry_points.items():
+        assert inspect.signature(fn).parameters["params"].default is None, \
+            name
+    for name in ("simulate", "FusedLoop.simulate", "simulate_batch"):
+        fn, extra = entry_points[name]
+        assert defaults(fn, skip=extra + ("params",)) == \
+            SIMULATION_DEFAULTS, name
+    assert set(inspect.signature(FusedLoop).parameters) >= {"params"}
     checked = defaults(check_settings)
     assert checked == {k: v for k, v in SIMULATION_DEFAULTS.items()
                        if k not in ("X0", "U")}

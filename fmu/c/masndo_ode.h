@@ -42,6 +42,12 @@
 ODE_INTERNAL extern const char *const ode_names[ODE_NR];
 ODE_INTERNAL extern const double ode_start[ODE_NR];
 
+/* at fmi2ExitInitializationMode: the computed start values (states of
+   initial approx) from t, the other states, u and p, written to x[k] for
+   every such state k with given[k] == 0 (given: set by the importer) */
+ODE_INTERNAL void ode_initial(double t, double *x, const double *u,
+                              const double *p, const unsigned char *given);
+
 /* dx = f(t, x, u; p) (ODE_NX entries) and y = g(t, x, u; p) (ODE_NY) */
 ODE_INTERNAL void ode_eval(double t, const double *x, const double *u,
                            const double *p, double *dx, double *y);

@@ -7,8 +7,10 @@
    generated ode.c / ode_config.h.  Needs only libc and libm.
 
    Real variables live in one array r[] indexed by value reference: inputs
-   u (continuous, set by the importer), states x (local, initial exact:
-   their start values are the initial state), der(x) and the outputs y
+   u (continuous, set by the importer), states x (local; initial exact,
+   or approx for those ode_initial computes at fmi2ExitInitializationMode
+   from the parameters and the other states and inputs unless the importer
+   set them), der(x) and the outputs y
    (calculated lazily after a change of time, input, state or parameter),
    parameters (fixed: set before fmi2ExitInitializationMode) and cs_step.
 
@@ -75,6 +77,9 @@ typedef struct {
     int state;
     double time;
     double r[NR];
+    /* the states set through fmi2SetReal before initialization: their
+       start is kept, the others' are computed by ode_initial */
+    unsigned char given[NX_ALLOC];
 } Snapshot;
 
 typedef struct {
@@ -209,6 +214,7 @@ static void set_start_values(Instance *c)
     c->s.guid_hash = guid_hash();
     c->s.time = 0.0;
     memcpy(c->s.r, ode_start, sizeof c->s.r);
+    memset(c->s.given, 0, sizeof c->s.given);
     c->s.r[ODE_VR_CS_STEP] = ODE_CS_STEP_DEFAULT;
     c->dirty = 1;
 }
@@ -406,7 +412,15 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
 {
     Instance *c = (Instance *)comp;
     fmi2Status st;
+    int i;
     ENTER("fmi2ExitInitializationMode", ST_INIT);
+    ode_initial(c->s.time, X(c), U(c), P(c), c->s.given);
+    for (i = 0; i < NX; i++)
+        if (!isfinite(X(c)[i]))
+            return fail(c, "fmi2ExitInitializationMode: the start value of "
+                        "%s = %g is not finite; check the parameters and "
+                        "the inputs it is computed from", ode_names[ODE_VR_X
+                        + i], X(c)[i]);
     c->dirty = 1;
     st = update(c, "fmi2ExitInitializationMode");
     if (st != fmi2OK)
@@ -488,8 +502,11 @@ fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[],
                         "sub-step in seconds, default %g)", value[i],
                         ODE_CS_STEP_DEFAULT);
     }
-    for (i = 0; i < nvr; i++)
+    for (i = 0; i < nvr; i++) {
         c->s.r[vr[i]] = value[i];
+        if (kind_of(vr[i]) == K_X)
+            c->s.given[vr[i] - ODE_VR_X] = 1;
+    }
     if (nvr > 0)
         c->dirty = 1;
     return fmi2OK;

@@ -46,10 +46,17 @@ __all__ = ["linearize_along", "linearize_at", "Linearization",
            "loop_jacobian"]
 
 
-def loop_jacobian(system, t, x, w, method="auto"):
+def loop_jacobian(system, t, x, w, method="auto", params=None):
     """``(A, B, C, D, methods)`` of an interconnected system at ``(t, x,
     w)``, assembled from its blocks (module docstring); ``methods`` maps
-    each block's name to how it was linearised."""
+    each block's name to how it was linearised.
+
+    The blocks are evaluated at their current python-control parameters
+    (those of the last run); `params` (python-control's names, ``C1``,
+    ``A1_C1``) sets them first, as a run with `params` does (the blocks
+    keep them)."""
+    if params is not None:
+        _ct.update_params(system, params)
     fast = _one_pass(system)
     ulist, _ = fast.signals(t, x, w) if fast else \
         _ct.static_io(system, t, x, w)
@@ -89,10 +96,13 @@ def _assemble(system, t, x, ulist, method="auto"):
     return A, B, C, D, methods
 
 
-def linearize_at(sys, t, x, u, method="auto"):
+def linearize_at(sys, t, x, u, method="auto", params=None):
     """The linearisation of `sys` at ``(t, x, u)`` as a named
     `control.StateSpace` (a block's own Jacobians, or the assembled ones of
-    an interconnected system)."""
+    an interconnected system), at its current python-control parameters,
+    or at `params` (set first, as `loop_jacobian`)."""
+    if params is not None:
+        _ct.update_params(sys, params)
     A, B, C, D, _ = _jacobian(sys, t, np.asarray(x, float),
                               np.asarray(u, float), method)
     return _named(sys, A, B, C, D)
@@ -253,7 +263,8 @@ class Linearization(Sequence):
             title=f"Linear time-varying response of {self.system.name}")
 
 
-def linearize_along(sys, response, timepts=None, method="auto"):
+def linearize_along(sys, response, timepts=None, method="auto",
+                    params=None):
     """Linearise `sys` at the times `timepts` of a simulated `response`.
 
     Parameters
@@ -271,12 +282,19 @@ def linearize_along(sys, response, timepts=None, method="auto"):
         output times.
     method : {'auto', 'central-difference'}
         As `masndo.blocks.jacobian.block_jacobian`.
+    params : dict, optional
+        python-control parameters (``C1``, ``A1_C1``, `ClosedLoop.params`)
+        to linearise at; by default those the `response` was run with
+        (`SimulationResult.params`; the loop's defaults for a run without
+        them).  The loop's blocks keep them afterwards, as after a run.
 
     Returns
     -------
     Linearization
     """
     loop, data = _loop_and_data(response)
+    if params is None and loop is not None:
+        params = getattr(response, "params", None) or {}
     top = loop.system if loop is not None else None
     if hasattr(sys, "system") and hasattr(sys, "blocks"):     # ClosedLoop
         sys = sys.system
@@ -332,6 +350,10 @@ def linearize_along(sys, response, timepts=None, method="auto"):
                              f"{sys.nstates} and {sys.ninputs}; give the "
                              f"response of this system "
                              f"(control.input_output_response)")
+    if params is not None:
+        _ct.update_params(top if top is not None else sys, params)
+        if top is not None and not whole and sys is not top:
+            _ct.update_params(sys, params)
     fast = _one_pass(top) if top is not None else None
     sub_fast = _one_pass(sys) if part is not None else None
     mats, ops, methods = [], [], {}

@@ -27,7 +27,7 @@ from masndo.blocks import Sinusoid, SumOfSinusoids
 from masndo.errors import SettingsError
 from masndo.loop.metrics import METRIC_KEYS, SETTLING_BAND
 
-__all__ = ["simulate_batch", "monte_carlo", "BatchResult"]
+__all__ = ["simulate_batch", "monte_carlo", "batch_params", "BatchResult"]
 
 
 class BatchResult:
@@ -88,6 +88,37 @@ def union_network(networks):
     return Network(A, agents, first.leader, pinning=np.concatenate(h),
                    names=names, protocol=first.protocol_spec,
                    use_ndo=first.use_ndo)
+
+
+def batch_params(networks, params):
+    """One `params` dict for `simulate_batch(networks, params=...)` from
+    one dict per run (`params[r]`, python-control's names for network r
+    alone, `masndo.protocols.params`; None for none): each name of run r
+    under its per-run names, ``R<r>A<i>_<name>`` (a bare name for every
+    agent of run r that has it).  Every name no agent has is listed in
+    one `SettingsError`."""
+    out, problems = {}, []
+    for r, (net, given) in enumerate(zip(networks, params)):
+        names = [list(d.gains()) + sorted(d.model.parameters) for d in
+                 (net.definition(i) for i in range(len(net.agents)))]
+        for key, v in (given or {}).items():
+            hits = []
+            for i, (agent, have) in enumerate(zip(net.names, names)):
+                if key in have:
+                    hits.append((i, key))
+                elif key.startswith(f"{agent}_") and \
+                        key[len(agent) + 1:] in have:
+                    hits.append((i, key[len(agent) + 1:]))
+            if not hits:
+                problems.append(f"run {r}: {key!r} is not a parameter of "
+                                f"its loop")
+            for i, name in hits:
+                out[f"R{r}A{i + 1}_{name}"] = v
+    if problems:
+        raise SettingsError(problems, header="`params` of the batch's runs"
+                            " (names as `masndo.protocols.params` gives "
+                            "them for the run alone):")
+    return out
 
 
 def _output_rows(g, pos):
@@ -221,14 +252,19 @@ def monte_carlo(scenario, runs, seed=0, amplitude=0.2, phase=np.pi,
     Returns
     -------
     (list of Network, list of dict)
+        The networks, and per run what was drawn: ``run`` (its index),
+        ``x0`` (per agent, the initial state's offsets) and ``gain``
+        (the factors by the loop's parameter names,
+        `masndo.protocols.params`: ``{"A1_C1": factor, ...}``; run r's
+        ``C1`` of agent A1 is its scenario's times that factor).
     """
     from masndo.loop.network import Agent, Network
     rng = np.random.default_rng(seed)
     net = scenario.network
     nets, draws = [], []
     for r in range(runs):
-        agents, drawn = [], {"run": r, "x0": [], "gain": []}
-        for ag in net.agents:
+        agents, drawn = [], {"run": r, "x0": [], "gain": {}}
+        for name, ag in zip(net.names, net.agents):
             dist = [[SumOfSinusoids(
                 [Sinusoid(t.amplitude * (1 + amplitude * rng.uniform(-1, 1)),
                           t.frequency,
@@ -238,7 +274,8 @@ def monte_carlo(scenario, runs, seed=0, amplitude=0.2, phase=np.pi,
             dx = x0 * rng.normal(size=ag.x0.size)
             g = 1 + gain * rng.uniform(-1, 1, size=len(ag.C))
             drawn["x0"].append(dx.tolist())
-            drawn["gain"].append(g.tolist())
+            drawn["gain"].update({f"{name}_C{q + 1}": float(gq)
+                                  for q, gq in enumerate(g)})
             agents.append(Agent(ag.model, ag.x0 + dx,
                                 [c * gq for c, gq in zip(ag.C, g)], ag.tau,
                                 ag.ndo, dist, ag.params, ag.Dhat0))

@@ -153,7 +153,7 @@ def set_params(system, params):
     parameters `params` (None: their defaults), as
     `control.input_output_response` does at the start of a run; for the
     drivers that evaluate the blocks themselves (hybrid, sampled)."""
-    system._update_params(params)
+    _ct.update_params(system, params)
 
 
 class ClosedLoop:
@@ -352,7 +352,7 @@ class ClosedLoop:
         changes the gains and model parameters the values are computed
         with.
         """
-        from masndo.blocks.generated import initial_function
+        from masndo.blocks.generated import initial_function, ndo_design
         from masndo.protocols.params import (agent_values, default_values,
                                              entry_value)
         self.check_params(params)
@@ -374,15 +374,11 @@ class ClosedLoop:
                 if not blk.states or \
                         block_name(name, blk.name) in self._init:
                     continue
-                ng = None
-                if blk.name.startswith("ndo"):
-                    q = int(blk.name[3:])
-                    if not hasattr(ag.ndo[q - 1], "L_matrix"):
-                        ng = (q, ag.ndo[q - 1])
+                ng = ndo_design(blk.name, ag.ndo)
                 init = initial_function(d, blk.name, nb, h, ndo_gain=ng)
                 if vals is None:
                     vals = agent_values(d, name, default_values(
-                        net.protocol_spec, ag), params)
+                        net.protocol_spec, ag, net.use_ndo, name), params)
                 p = np.array([entry_value(vals, "model" if kind == "model"
                                           else nm, nm if kind == "model"
                                           else idx)

@@ -231,7 +231,8 @@ class Network:
         (python-control's names, `masndo.protocols.params`): ``{name:
         value}`` for every name its definition uses."""
         from masndo.protocols import params as _params
-        defaults = _params.default_values(self.protocol_spec, self.agents[i])
+        defaults = _params.default_values(self.protocol_spec, self.agents[i],
+                                          self.use_ndo, self.names[i])
         return _params.agent_values(self.definition(i), self.names[i],
                                     defaults, params)
 
@@ -276,7 +277,8 @@ class Network:
                                                pre("disturbance"))
         from masndo.blocks.generated import agent_controller
         from masndo.protocols import params as _params
-        defaults = _params.default_values(self.protocol_spec, ag)
+        defaults = _params.default_values(self.protocol_spec, ag,
+                                          self.use_ndo, name)
         out.update(agent_controller(self.definition(i), name, nb, h,
                                     defaults, ndo_gains=ag.ndo))
         return out

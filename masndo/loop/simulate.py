@@ -185,10 +185,12 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
     timepts = output_times(s["horizon"], s["dt"])
     if ct.isdtime(sysm, strict=True):
         set_params(sysm, params)
-        return _simulate_sampled(loop, timepts, U, X0, s, params)
+        return _with_params(_simulate_sampled(loop, timepts, U, X0, s,
+                                              params), params)
     if event_sources(sysm):
         set_params(sysm, params)
-        return _simulate_hybrid(loop, timepts, U, X0, s)
+        return _with_params(_simulate_hybrid(loop, timepts, U, X0, s),
+                            params)
     watch = _Watch(s["horizon"], s["max_state"], s["max_steps"],
                    s["progress"])
     t_start = _time.perf_counter()
@@ -221,7 +223,14 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
                                           atol=s["atol"],
                                           engine="interconnect",
                                           elapsed_s=elapsed,
-                                          steps=watch.steps))
+                                          steps=watch.steps),
+                            params=params)
+
+
+def _with_params(result, params):
+    """`result` (a `SimulationResult`) recording the run's `params`."""
+    result.params = dict(params) if params else None
+    return result
 
 
 def _check_params(loop, params):
@@ -245,7 +254,7 @@ def _check_params(loop, params):
         try:
             net.parameter_values(i, params)
         except SettingsError as err:
-            problems.append(str(err))
+            problems.extend(err.problems)      # each names its agent
     if problems:
         raise SettingsError(problems, header="`params`: values refused "
                             "(the gains as `masndo.Agent` takes them):")
@@ -321,9 +330,9 @@ def _stiff_advice(method):
     if method in STIFF_METHODS:
         return (f"the method is already a stiff one ({method}), so the "
                 f"loop itself is blowing up")
-    return (f"or, if the loop is stiff rather than unstable, use a stiff "
-            f"method: method='Radau' (`method = \"Radau\"` under "
-            f"[simulation] in a scenario file)")
+    return ("or, if the loop is stiff rather than unstable, use a stiff "
+            "method: method='Radau' (`method = \"Radau\"` under "
+            "[simulation] in a scenario file)")
 
 
 def pace_error(what, t, mean_step, budget_step, max_steps, method="RK45"):
@@ -795,6 +804,8 @@ class SimulationResult:
         Horizon, output step, method, tolerances and wall time (and, for
         a loop with events, their number and a ``terminated`` line if a
         block ended the run).
+    params : dict or None
+        The python-control ``params`` of the run (None: the defaults).
     events : list of masndo.events.Event
         Every event of the run in time order (time, block, agent, kind,
         indicators); empty for a loop without event sources.
@@ -804,9 +815,12 @@ class SimulationResult:
     """
 
     def __init__(self, response, loop, t_after=3.0, settings=None,
-                 events=(), terminated=None):
+                 events=(), terminated=None, params=None):
         self.response = response
         self.loop = loop
+        #: the python-control ``params`` the run was made with (None: the
+        #: loop's defaults); `linearize_along` linearises at them
+        self.params = dict(params) if params else None
         self.t_after = t_after
         self.settings = dict(settings or {})
         self.events = list(events)

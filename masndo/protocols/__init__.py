@@ -4,8 +4,8 @@ generated.  `dsc` holds the blocks the shipped protocols share, `shipped`
 the two protocols ``corrected`` and ``paper``."""
 
 from masndo.protocols.base import (
-    LEADER_SIGNALS, PROTOCOLS, AgentDefinition, AgentSymbols, Block,
-    Protocol, get_protocol, parameter_entries, register)
+    GAIN_RULES, LEADER_SIGNALS, PROTOCOLS, AgentDefinition, AgentSymbols,
+    Block, Protocol, get_protocol, parameter_entries, register)
 from masndo.protocols.dsc import DSCProtocol
 from masndo.protocols.shipped import Corrected, Paper
 
@@ -15,4 +15,4 @@ register_protocol = register
 __all__ = ["Protocol", "DSCProtocol", "Block", "AgentSymbols",
            "AgentDefinition", "Corrected", "Paper", "PROTOCOLS",
            "LEADER_SIGNALS", "get_protocol", "register", "register_protocol",
-           "parameter_entries"]
+           "parameter_entries", "GAIN_RULES"]

@@ -34,10 +34,12 @@ What an agent may read (the symbols of `AgentSymbols`):
     its weighted degree ``d_i = sum_j a_ij``, its pinning ``h_i``, and
     ``b_i = d_i + h_i``; numbers in the interconnect (a leader input whose
     term vanishes at ``h_i = 0`` is not read), arrays in the kernels;
-``a.gain(name, shape)``
+``a.gain(name, shape, rule=None)``
     a designed gain (``C1``, ``tau1``, ``L1``, ``p1``): parameter symbols
     whose values come from the agent's `masndo.Agent` and can be changed
-    through python-control's ``params`` without rebuilding;
+    through python-control's ``params`` without rebuilding; ``rule``
+    (``"spd"``: symmetric positive definite, ``"positive"``: every entry
+    > 0) is checked on every value given;
 ``a.F(q)``, ``a.G(q)``, ``a.solve_G(q, r)``
     the model's nominal functions (with its parameter symbols) and
     ``(G^q)^{-1} r`` (``(G^n)^+ r`` at q = n).
@@ -56,7 +58,7 @@ from masndo.errors import ProtocolError
 
 __all__ = ["AgentSymbols", "Block", "Protocol", "AgentDefinition",
            "LEADER_SIGNALS", "PLANT_SIGNALS", "register", "get_protocol",
-           "PROTOCOLS", "parameter_entries"]
+           "PROTOCOLS", "parameter_entries", "GAIN_RULES"]
 
 #: Signals published by the leader.
 LEADER_SIGNALS = ("yr", "dyr", "ddyr")
@@ -64,6 +66,11 @@ LEADER_SIGNALS = ("yr", "dyr", "ddyr")
 #: The plant's published signals, as functions of (n): every level's
 #: state ``x{q}`` and compound disturbance ``D{q}``.
 PLANT_SIGNALS = ("x", "D")
+
+#: The constraints a gain may declare (`AgentSymbols.gain`): ``"spd"``
+#: symmetric positive definite (an (m, m) gain), ``"positive"`` every entry
+#: > 0, None nothing.
+GAIN_RULES = (None, "spd", "positive")
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9]*$")
 
@@ -115,6 +122,7 @@ class AgentSymbols:
         self.info = {}                      # Symbol -> SymbolInfo
         self._signals = {}
         self._gains = {}
+        self._gain_rules = {}
         x, u, _, p = model.symbols
         self._x = list(x)
         self.u = sp.Matrix(u)
@@ -191,19 +199,39 @@ class AgentSymbols:
 
     # -- gains and the model ---------------------------------------------
 
-    def gain(self, name, shape):
+    def gain(self, name, shape, rule=None):
         """A designed gain's symbols: ``shape`` ``(m, m)`` gives a Matrix
         of ``name_r_c``, ``(m,)`` a column of ``name_r``.  Its value per
-        agent is the `Protocol.gain_values` entry of that name."""
+        agent is the `Protocol.gain_values` entry of that name.  ``rule``
+        (one of `GAIN_RULES`) is the constraint every value given through
+        ``params`` must meet: ``"spd"`` symmetric positive definite (a
+        square matrix gain), ``"positive"`` every entry > 0, None none."""
         if not _NAME.match(name):
             raise ProtocolError(f"gain name {name!r} must be letters and "
                                 f"digits, starting with a letter")
         shape = tuple(shape)
+        if rule not in GAIN_RULES:
+            raise ProtocolError(f"gain {name!r}: rule {rule!r} is not one "
+                                f"of {list(GAIN_RULES)}")
+        if rule == "spd" and (len(shape) != 2 or shape[0] != shape[1]):
+            raise ProtocolError(f"gain {name!r}: rule 'spd' needs a square "
+                                f"(m, m) shape, got {shape}; use 'positive' "
+                                f"for a vector gain")
         if name in self._gains:
             G = self._gains[name]
             if G.shape != (shape if len(shape) == 2 else (shape[0], 1)):
                 raise ProtocolError(f"gain {name!r} used with two shapes")
+            if rule is None:            # the symbols again, as declared
+                return G
+            if self._gain_rules[name] is None:
+                self._gain_rules[name] = rule
+            elif self._gain_rules[name] != rule:
+                raise ProtocolError(
+                    f"gain {name!r} declared with two rules "
+                    f"({self._gain_rules[name]!r} and {rule!r}); declare "
+                    f"it with one")
             return G
+        self._gain_rules[name] = rule
         if len(shape) == 2:
             G = sp.Matrix(shape[0], shape[1], lambda r, c: sp.Symbol(
                 f"gain_{name}_{r}_{c}", real=True))
@@ -222,6 +250,10 @@ class AgentSymbols:
     def gains(self):
         """``{name: Matrix of symbols}`` of every gain used so far."""
         return dict(self._gains)
+
+    def gain_rule(self, name):
+        """The rule gain `name` was declared with (`GAIN_RULES`)."""
+        return self._gain_rules[name]
 
     def F(self, q):
         """The model's nominal ``F^q(xbar^q)``, (m, 1)."""
@@ -435,6 +467,14 @@ class AgentDefinition:
                                     f"{pub[sig]!r} and {b.name!r}")
                 pub[sig] = b.name
         self.publisher = pub
+        problems += self._size_problems()
+        _, _, _, model_p = self.model.symbols
+        for name in sorted(set(model_p) & set(a.gains)):
+            problems.append(
+                f"model {self.model.name!r} has a parameter {name!r}, which "
+                f"is also the name of a gain of the protocol (the loop's "
+                f"parameter `<agent>_{name}` would be both); rename the "
+                f"model parameter")
         for b in self.blocks:
             allowed = set(b.input_symbols()) | set(b.state_symbols())
             exprs = list(b.outputs.items()) + [
@@ -495,6 +535,85 @@ class AgentDefinition:
                 f"the neighbours' messages (an algebraic loop over the "
                 f"graph); a message may read only the agent's own states "
                 f"and the leader")
+
+    def _size(self, signal):
+        """The number of entries of own signal `signal` as published."""
+        if self.publisher.get(signal) == "plant":
+            return self.m
+        return sp.Matrix(self.expression(signal)).rows
+
+    def _size_problems(self):
+        """Sizes that disagree: a block state's symbols, derivative and
+        initial value; the output layout's signals; ``u``."""
+        out = []
+        for b in self.blocks:
+            for sig, expr in b.outputs.items():
+                if sp.Matrix(expr).cols != 1:
+                    out.append(f"block {b.name!r}: output {sig!r} has shape "
+                               f"{sp.Matrix(expr).shape}; publish a column "
+                               f"(k, 1)")
+            for st, (syms, deriv) in b.states.items():
+                k = len(list(syms))
+                shape = sp.Matrix(deriv).shape
+                if shape != (k, 1):
+                    out.append(f"block {b.name!r}: state {st!r} has {k} "
+                               f"symbols but its derivative has shape "
+                               f"{shape}; give a ({k}, 1) derivative")
+                if st in b.initial:
+                    ishape = sp.Matrix(b.initial[st]).shape
+                    if ishape != (k, 1):
+                        out.append(f"block {b.name!r}: state {st!r} has {k} "
+                                   f"symbols but its initial value has "
+                                   f"shape {ishape}; give a ({k}, 1) value")
+            for st in b.initial:
+                if st not in b.states:
+                    out.append(f"block {b.name!r}: `initial` names {st!r}, "
+                               f"which is not one of its states "
+                               f"{list(b.states)}")
+        if "u" not in self.publisher:
+            out.append(f"no block publishes the plant input 'u' ({self.s} "
+                       f"entries); the last level must publish it")
+        elif self._size("u") != self.s:
+            out.append(f"block {self.publisher['u']!r} publishes 'u' with "
+                       f"{self._size('u')} entries; the model "
+                       f"{self.model.name!r} has s = {self.s} inputs")
+        try:
+            layout = self.protocol.outputs(self.n, self.m, self.s)
+        except Exception as err:            # noqa: BLE001 (user code)
+            return out + [f"`outputs({self.n}, {self.m}, {self.s})` "
+                          f"raised {type(err).__name__}: {err}"]
+        for label, sig, size in layout:
+            if sig not in self.publisher:
+                out.append(f"`outputs()` lists {label!r} reading signal "
+                           f"{sig!r}, which no block publishes; publish it "
+                           f"or drop it from `outputs()`")
+            elif self._size(sig) != size:
+                out.append(f"`outputs()` lists {label!r} with {size} "
+                           f"entries, but {sig!r} is published by "
+                           f"{self.publisher[sig]!r} with "
+                           f"{self._size(sig)}; make them agree")
+        return out
+
+    def gain_rule(self, name):
+        """The rule gain `name` was declared with (``"spd"``,
+        ``"positive"`` or None; `AgentSymbols.gain`)."""
+        return self.symbols.gain_rule(name)
+
+    @functools.cached_property
+    def gain_users(self):
+        """``{gain name: set of block names}``: the blocks whose outputs,
+        derivatives or initial values read each gain."""
+        a, out = self.symbols, {name: set() for name in self.gains()}
+        for b in self.blocks:
+            exprs = (list(b.outputs.values()) +
+                     [d for _, d in b.states.values()] +
+                     list(b.initial.values()))
+            for expr in exprs:
+                for sym in sp.Matrix(expr).free_symbols:
+                    info = a.info.get(sym)
+                    if info is not None and info.kind == "gain":
+                        out[info.signal].add(b.name)
+        return out
 
     def expression(self, signal):
         """The expression a block publishes as `signal`."""

@@ -87,7 +87,7 @@ class DSCProtocol(Protocol):
         publishing ``abar{q}`` and ``dabar{q} = (alpha - abar) / tau``."""
         alpha = a.signal(f"alpha{q}")
         abar = a.state(f"abar{q}")
-        tau = a.gain(f"tau{q}", (a.m,))
+        tau = a.gain(f"tau{q}", (a.m,), rule="positive")
         dabar = sp.Matrix([(alpha[l] - abar[l]) / tau[l]
                            for l in range(a.m)])
         return Block(f"filter{q}", [alpha],
@@ -106,7 +106,7 @@ class DSCProtocol(Protocol):
         final = q == a.n
         abar, dabar = a.signal(f"abar{q - 1}"), a.signal(f"dabar{q - 1}")
         Dhat, cprev = a.signal(f"Dhat{q}"), a.signal(f"c{q - 1}")
-        C = a.gain(f"C{q}", (a.m, a.m))
+        C = a.gain(f"C{q}", (a.m, a.m), rule="spd")
         z = a.x(q) - abar
         v = a.solve_G(q, -C * z - cprev - a.F(q) - Dhat + dabar)
         outputs = {("u" if final else f"alpha{q}"): v, f"z{q}": z}

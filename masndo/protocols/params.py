@@ -14,6 +14,8 @@ through `agent_values`, in the flat order of
 `masndo.protocols.base.parameter_entries` where the code is compiled.
 """
 
+import difflib
+
 import numpy as np
 
 from masndo.blocks.gains import as_matrix, as_vector
@@ -24,22 +26,66 @@ __all__ = ["default_values", "agent_values", "flat_values", "entry_value",
            "parameter_names", "coerce_gain"]
 
 
-def default_values(protocol, agent):
+def default_values(protocol, agent, use_ndo=True, agent_name=None):
     """``{name: value}`` of a resolved `masndo.Agent`: the protocol's
-    gains (`Protocol.gain_values`) and the model's parameters."""
+    gains (`Protocol.gain_values`) and the model's parameters.
+
+    Every gain the protocol's blocks read (with the observers when
+    `use_ndo`) must have a value, except the gains only a level-q observer
+    reads when the agent's level-q observer is a `NonlinearGain` (its
+    blocks read P and L from it); one `ProtocolError` lists the missing
+    ones."""
+    from masndo.errors import ProtocolError
     vals = dict(protocol.gain_values(agent))
-    vals.update(agent.model.parameter_values(agent.params))
+    model = agent.model
+    d = protocol.definition(model, use_ndo)
+    missing = sorted(name for name, users in d.gain_users.items()
+                     if name not in vals and
+                     not _nonlinear_observer_gain(users, agent))
+    if missing:
+        raise ProtocolError(
+            f"protocol {protocol.name!r}, "
+            f"{'agent ' + agent_name if agent_name else 'an agent'} of model "
+            f"{model.name!r}: the blocks "
+            f"read gain(s) {missing}, which `gain_values(agent)` does not "
+            f"return (it returned {sorted(vals)}); return a value for each "
+            f"from `{type(protocol).__name__}.gain_values`")
+    vals.update(model.parameter_values(agent.params))
     return vals
 
 
+def _nonlinear_observer_gain(users, agent):
+    """Whether a gain read by blocks `users` is read only by observers
+    ``ndo{q}`` that are `NonlinearGain` for `agent` (no linear gains)."""
+    from masndo.blocks.ndo import is_linear_gain
+    ndo = list(getattr(agent, "ndo", None) or [])
+    if not users:
+        return False
+    for b in users:
+        q = b[3:]
+        if not (b.startswith("ndo") and q.isdigit() and
+                0 < int(q) <= len(ndo) and
+                not is_linear_gain(ndo[int(q) - 1])):
+            return False
+    return True
+
+
 def coerce_gain(definition, name, value, where):
-    """`value` as the gain `name` of `definition` takes it (shape of its
-    symbols; ``C*`` symmetric positive definite, ``tau*`` positive)."""
+    """`value` as the gain `name` of `definition` takes it: the shape of
+    its symbols and the rule it was declared with (`AgentSymbols.gain`:
+    ``"spd"`` symmetric positive definite, ``"positive"`` every entry
+    > 0)."""
     G = definition.gains()[name]
+    rule = definition.gain_rule(name)
     m = G.rows
     if isinstance(definition.symbols.info[G[0]].index, tuple):   # (m, m)
-        return as_matrix(value, m, where, positive_definite=name.startswith("C"))
-    return as_vector(value, m, where, positive=name.startswith("tau"))
+        M = as_matrix(value, m, where, positive_definite=rule == "spd")
+        if rule == "positive" and np.any(M <= 0):
+            raise SettingsError(f"{where} must be > 0 (every entry; the "
+                                f"gain {name!r} is declared 'positive'), "
+                                f"got {value!r}")
+        return M
+    return as_vector(value, m, where, positive=rule == "positive")
 
 
 def agent_values(definition, agent_name, defaults, params=None,
@@ -70,18 +116,22 @@ def agent_values(definition, agent_name, defaults, params=None,
             try:
                 out[name] = coerce_gain(definition, name, v, where)
             except ValueError as err:
-                problems.append(str(err))
+                problems.append(f"agent {agent_name}: {err}")
             continue
         try:
             v = float(v)
         except (TypeError, ValueError):
-            problems.append(f"{where} must be a number, got {v!r}")
+            problems.append(f"agent {agent_name}: {where} must be a number, "
+                            f"got {v!r}")
             continue
         if not np.isfinite(v):
-            problems.append(f"{where} must be finite, got {v}")
+            problems.append(f"agent {agent_name}: {where} must be finite, "
+                            f"got {v}")
             continue
         out[name] = v
     if problems:
+        # each problem names the agent, so a caller collecting several
+        # agents' can list ``err.problems`` flat under its own header
         raise SettingsError(problems, header=f"`params` for agent "
                             f"{agent_name}:")
     return out
@@ -116,7 +166,7 @@ def parameter_names(names, definitions):
     accepted but not listed)."""
     out = []
     for agent, d in zip(names, definitions):
-        for name in list(d.gains()) + sorted(d.model.parameters):
+        for name in _names(d):
             out.append(f"{agent}_{name}")
     return out
 
@@ -126,22 +176,46 @@ def check_params(names, definitions, params, available=None):
     with names no agent has, or a bare and a per-agent name for the same
     gain.  `available`, the per-agent names a built loop's blocks take
     (``loop.params``), narrows the known names to those (an agent whose
-    observer is a `NonlinearGain` has no ``L1``, ``p1``)."""
+    observer is a `NonlinearGain` has no ``L1``, ``p1``).  An unknown name
+    is listed with the close matches among the loop's names, and a name
+    the definitions have but the loop does not take with the reason."""
     if not params:
         return
-    known_bare = set()
-    known = set()
+    known_bare, known = set(), set()
+    absent = {}             # name the definitions have -> [(agent, why)]
     for agent, d in zip(names, definitions):
-        for name in list(d.gains()) + sorted(d.model.parameters):
+        for name in _names(d):
             key = f"{agent}_{name}"
             if available is not None and key not in available:
+                absent.setdefault(name, []).append((agent, _why_absent(d,
+                                                                       name)))
                 continue
             known_bare.add(name)
             known.add(key)
+        for name in _observer_only_names(d):
+            absent.setdefault(name, []).append(
+                (agent, "the loop runs without observers (use_ndo=False), "
+                        "so no block reads it"))
     problems = []
     for key in params:
-        if key not in known and key not in known_bare:
-            problems.append(f"{key!r} is not a parameter of this loop")
+        if key in known or key in known_bare:
+            continue
+        agent = next((a for a in names if str(key).startswith(f"{a}_")),
+                     None)
+        bare = key[len(agent) + 1:] if agent is not None else key
+        why = [(a, w) for a, w in absent.get(bare, [])
+               if agent is None or a == agent]
+        if why:
+            reasons = "; ".join(f"agent {a}: {w}" for a, w in why)
+            problems.append(f"{key!r} is not a parameter of this loop "
+                            f"({reasons}); drop it")
+            continue
+        pool = (sorted(k for k in known if k.startswith(f"{agent}_"))
+                if agent is not None else sorted(known | known_bare))
+        close = difflib.get_close_matches(str(key), pool, n=3, cutoff=0.5)
+        hint = (f"did you mean {' or '.join(repr(c) for c in close)}?"
+                if close else "see `loop.params` for the names")
+        problems.append(f"{key!r} is not a parameter of this loop; {hint}")
     for bare in known_bare & set(params):
         both = sorted(k for k in params if k in known and
                       k.split("_", 1)[1] == bare)
@@ -154,3 +228,30 @@ def check_params(names, definitions, params, available=None):
             f"parameters, per agent (``{sorted(known)[:4]} ...``, listed "
             "by `loop.params`) or for every agent by the bare name "
             f"({sorted(known_bare)}):"))
+
+
+def _names(definition):
+    return list(definition.gains()) + sorted(definition.model.parameters)
+
+
+def _why_absent(definition, name):
+    """Why a built loop's blocks do not take `name` of `definition`."""
+    users = definition.gain_users.get(name)
+    if users and all(b.startswith("ndo") for b in users):
+        levels = ", ".join(sorted(b[3:] for b in users))
+        return (f"its observer at level {levels} is a NonlinearGain, whose "
+                f"P and L the blocks call instead of the linear gains "
+                f"{name!r}")
+    if name in definition.model.parameters:
+        return ("its plant is swapped (an FMU or a system of its own), "
+                f"so the model parameter {name!r} is not the loop's")
+    return "no block of the built loop reads it"
+
+
+def _observer_only_names(definition):
+    """The gains the definition with observers has and this one (built
+    with ``use_ndo=False``) has not."""
+    if definition.use_ndo:
+        return []
+    full = definition.protocol.definition(definition.model, True)
+    return sorted(set(full.gains()) - set(definition.gains()))

@@ -35,7 +35,7 @@ class Corrected(DSCProtocol):
             c^1     = b (G^1)^T z^1"""
         Dhat, z1 = a.signal("Dhat1"), a.signal("z1")
         nbr, dyr = a.neighbours("v"), a.leader("dyr")
-        C = a.gain("C1", (a.m, a.m))
+        C = a.gain("C1", (a.m, a.m), rule="spd")
         alpha = a.solve_G(1, -a.F(1) - Dhat + (nbr + a.h * dyr - C * z1)
                           / a.b)
         return Block("law1", [a.x(1), Dhat, z1, nbr, dyr],
@@ -56,7 +56,7 @@ class Paper(DSCProtocol):
             alpha^1 = -(G^1)^{-1} [C^1 (z^1 + varpi) + F^1 + Dhat^1]
             c^1     = (G^1)^T (z^1 + varpi)                   (Eq. 16)"""
         Dhat, z1, yr = a.signal("Dhat1"), a.signal("z1"), a.leader("yr")
-        C = a.gain("C1", (a.m, a.m))
+        C = a.gain("C1", (a.m, a.m), rule="spd")
         w = z1 + a.h * yr
         alpha = -a.solve_G(1, C * w + a.F(1) + Dhat)
         return Block("law1", [a.x(1), Dhat, z1, yr],

@@ -12,6 +12,11 @@ reported before anything runs (`masndo.studies.parallel.Cluster`, the
 runner of every study).  A Ctrl-C closes the cluster quietly and says how
 many runs are recorded; running the same sweep again resumes.
 
+A run's loop parameters (the sweep's ``params.`` paths) are passed as
+``params=`` to `masndo.Scenario.run`, or to
+`masndo.fast.batch.simulate_batch` under its per-run names
+(`masndo.fast.batch.batch_params`).
+
 A task (`run_tasks`, on a worker) runs its runs as one fused batch
 (`masndo.fast.batch.simulate_batch`) when they run on the fused path (engine
 ``fused``, or ``auto`` where the fused path applies) and can share a
@@ -52,9 +57,10 @@ def plan_tasks(sweep):
 
 def _spec(sweep, run, timeseries):
     from masndo import __version__
-    doc, drawn = run.document(sweep)
+    doc, drawn, params = run.inputs(sweep)
     return {"run_id": run.run_id, "point": run.point, "draw": run.draw,
             "params": run.params, "drawn": drawn, "doc": doc,
+            "loop_params": params,
             "base_dir": str(sweep.base_dir), "origin": sweep.origin,
             "engine": sweep.engine, "timeseries": timeseries,
             "masndo": __version__}
@@ -93,7 +99,7 @@ def _one(spec):
         sc = parse_scenario(spec["doc"], origin=spec["origin"],
                             base_dir=spec["base_dir"])
         engine = _engine(sc, engine)
-        res = sc.run(engine=engine)
+        res = sc.run(engine=engine, params=spec.get("loop_params") or None)
     except Exception as exc:                  # recorded, the sweep goes on
         return _row(spec, "failed", engine, time.perf_counter() - t0, 1,
                     error=_message(exc)), None
@@ -107,7 +113,7 @@ def _one(spec):
 
 def _as_batch(specs):
     """The runs as one fused batch, or None if they cannot share one."""
-    from masndo.fast.batch import simulate_batch
+    from masndo.fast.batch import batch_params, simulate_batch
     from masndo.io.scenario import parse_scenario
     t0 = time.perf_counter()
     scs = [parse_scenario(s["doc"], origin=s["origin"],
@@ -117,7 +123,9 @@ def _as_batch(specs):
             _engine(sc, s["engine"]) != "fused" for sc, s in zip(scs, specs)):
         return None
     sim = dict(sims[0])
-    res = simulate_batch([sc.network for sc in scs], **sim)
+    nets = [sc.network for sc in scs]
+    params = batch_params(nets, [s.get("loop_params") for s in specs])
+    res = simulate_batch(nets, params=params or None, **sim)
     each = (time.perf_counter() - t0) / len(specs)
     return [_row(s, "done", "fused batch", each, len(specs), metrics=m)
             for s, m in zip(specs, res.metrics)]

@@ -28,7 +28,8 @@ A sweep file (TOML)::
     "agents.*.x0.*" = { perturb = 0.05 }
     "defaults.C.1" = { uniform = [5.0, 15.0] }
 
-A parameter is a path into the scenario file's document: table keys,
+A parameter is a path into the scenario file's document, or a loop
+parameter ``params.<name>`` (below).  A document path is table keys,
 list indices, agent names under ``agents`` (``agents.A1.C.0``) and ``*``
 for every element at that level.  A random value is drawn for every
 element a path selects: ``uniform = [lo, hi]``, ``normal = [mean, std]``,
@@ -41,6 +42,25 @@ spaced, both ends), ``{start, stop, num, log = true}`` (geometric), or
 ``{start, stop, step}`` (``start, start + step, ...`` up to ``stop``,
 rounded to 12 digits; integers if start, stop and step are).  Paths must
 be quoted in TOML (``"defaults.C.0" = [...]``); a value may appear once.
+
+A path ``params.<name>`` sets a python-control parameter of the run's
+loop (`masndo.protocols.params`: a gain or model parameter by the loop's
+names, ``params.C1`` for every agent, ``params.A2_tau1`` for one), not
+the document: the run's document is unchanged and the values are passed
+as ``params=`` to `masndo.Scenario.run` (or, for a fused batch, to
+`masndo.fast.batch.simulate_batch` under its per-run names).  A matrix
+gain takes a scalar (times I), a diagonal or a matrix, as elsewhere.  In
+[random], ``uniform``, ``normal`` and ``choice`` draw one value; a bare
+name takes it for every agent.  ``scale``, ``shift`` and ``perturb``
+apply to the run's value of the parameter (the grid/zip value if the
+sweep sets it, else the scenario's, `masndo.Network.parameter_values`):
+a bare name draws ONE factor (or offset) for every agent, applied to
+each agent's own value, so the run passes one value per agent
+(``A1_C1``, ...); an offset is added to every entry of a vector and
+times I to a matrix.  Unknown names are refused (with close matches)
+before any run, and so are a bare and a per-agent name of one parameter
+in one sweep, and a document path that sets the same gain or model
+parameter (``defaults.C.0`` and ``params.C1``).
 
 Runs are the grid's combinations times the zip's rows times the draws.
 A run is identified by a hash of the base scenario's document, the
@@ -94,22 +114,66 @@ class Run:
     params: dict
     seed: tuple = ()          # (sweep seed, draw): with each path's hash
 
+    def _rng(self, path):
+        # one stream per path: the draws do not depend on the order of
+        # [random] or on the other paths; and not on the point, so every
+        # grid point sees the same draws (common random numbers)
+        return np.random.default_rng(np.random.SeedSequence(
+            list(self.seed) + [int(_hash(path)[:12], 16)]))
+
     def document(self, sweep):
-        """The run's scenario document, and what was drawn (path ->
-        list of values)."""
+        """The run's scenario document, and what was drawn in it (path ->
+        list of values); the ``params.`` paths are not the document's
+        (`inputs`)."""
         doc = copy.deepcopy(sweep.base)
         doc.setdefault("simulation", {}).update(sweep.simulation)
         for path, value in self.params.items():
-            _assign(doc, path, value)
+            if not is_loop_param(path):
+                _assign(doc, path, value)
         drawn = {}
         for path, dist in sweep.random.items():
-            # one stream per path: the draws do not depend on the order
-            # of [random] or on the other paths; and not on the point, so
-            # every grid point sees the same draws (common random numbers)
-            rng = np.random.default_rng(np.random.SeedSequence(
-                list(self.seed) + [int(_hash(path)[:12], 16)]))
-            drawn[path] = _draw(doc, path, dist, rng)
+            if not is_loop_param(path):
+                drawn[path] = _draw(doc, path, dist, self._rng(path))
         return doc, drawn
+
+    def inputs(self, sweep):
+        """``(document, drawn, params)``: `document` and its draws, with
+        the ``params.`` paths' values and draws, and `params`, the
+        python-control parameters of the run's loop (``{name: value}``,
+        `masndo.protocols.params` names)."""
+        doc, drawn = self.document(sweep)
+        fixed = {path[len(PARAMS):]: v for path, v in self.params.items()
+                 if is_loop_param(path)}
+        params = dict(fixed)
+        for path, dist in sweep.random.items():
+            if not is_loop_param(path):
+                continue
+            name = path[len(PARAMS):]
+            (kind, arg), = dist.items()
+            rng = self._rng(path)
+            if kind in ("uniform", "normal", "choice"):
+                v = _sample(kind, arg, rng)
+                params[name] = v
+                drawn[path] = [v]
+                continue
+            r = float(rng.normal(0.0, arg)) if kind == "perturb" else \
+                float(rng.uniform(arg[0], arg[1]))
+            net = sweep.network(doc)
+            values = []
+            for i, agent, base in _targets(net, name):
+                cur = np.asarray(net.parameter_values(i, fixed)[base],
+                                 dtype=float)
+                if kind == "scale":
+                    new = cur * r
+                else:                         # shift, perturb: r I
+                    new = cur + (r * np.eye(len(cur)) if cur.ndim == 2
+                                 else r)
+                new = float(new) if new.ndim == 0 else new.tolist()
+                params.pop(base, None)         # a grid value it varies
+                params[f"{agent}_{base}"] = new
+                values.append(new)
+            drawn[path] = values
+        return doc, drawn, params
 
 
 @dataclass
@@ -173,6 +237,75 @@ class Sweep:
 
     def parameter_names(self):
         return list(self.grid) + list(self.zipped)
+
+    def network(self, doc):
+        """The `masndo.Network` of a run's document, for the scenario's
+        values of the loop parameters (the last few cached, by what those
+        values depend on: draws of initial states or disturbances parse
+        no new scenario)."""
+        from masndo.io.scenario import parse_scenario
+        cache = self.__dict__.setdefault("_networks", {})
+
+        def values(table):
+            return {k: v for k, v in table.items() if k in _VALUES} \
+                if isinstance(table, dict) else table
+        key = _hash({"protocol": doc.get("protocol"), "ndo": doc.get("ndo"),
+                     "defaults": values(doc.get("defaults", {})),
+                     "agents": [values(a) for a in doc.get("agents", [])]})
+        if key not in cache:
+            if len(cache) >= 16:
+                cache.clear()
+            cache[key] = parse_scenario(doc, origin=self.origin,
+                                        base_dir=self.base_dir).network
+        return cache[key]
+
+
+#: the keys of a scenario's agent tables the loop parameters' values
+#: come from (`Sweep.network`)
+_VALUES = {"name", "model", "params", "C", "tau", "ndo", "Dhat0"}
+
+#: the prefix of a sweep path that is a loop parameter, not the document's
+PARAMS = "params."
+
+
+def is_loop_param(path):
+    """True if sweep path `path` is a loop parameter (``params.C1``)."""
+    return str(path).startswith(PARAMS)
+
+
+def loop_param_names(net):
+    """``(per-agent names, bare names)`` the loop of `net` takes (those
+    with a value, `masndo.Network.parameter_values`)."""
+    per, bare = [], []
+    for i, agent in enumerate(net.names):
+        for name in net.parameter_values(i):
+            per.append(f"{agent}_{name}")
+            if name not in bare:
+                bare.append(name)
+    return per, bare
+
+
+def _targets(net, name):
+    """``[(index, agent, bare name)]`` that loop parameter `name` (bare
+    or ``<agent>_<name>``) sets in `net`."""
+    out = []
+    for i, agent in enumerate(net.names):
+        have = net.parameter_values(i)
+        if name in have:
+            out.append((i, agent, name))
+        elif name.startswith(f"{agent}_") and \
+                name[len(agent) + 1:] in have:
+            out.append((i, agent, name[len(agent) + 1:]))
+    return out
+
+
+def _sample(kind, arg, rng):
+    """One value of ``uniform``, ``normal`` or ``choice``."""
+    if kind == "uniform":
+        return float(rng.uniform(arg[0], arg[1]))
+    if kind == "normal":
+        return float(rng.normal(arg[0], arg[1]))
+    return copy.deepcopy(arg[int(rng.integers(len(arg)))])
 
 
 def _hash(obj):
@@ -449,6 +582,8 @@ def _check_paths(sweep, p):
     for where, table in (("grid", sweep.grid), ("zip", sweep.zipped),
                          ("random", sweep.random)):
         for path in table:
+            if is_loop_param(path):
+                continue                  # _check_loop_params
             try:
                 found = _select(sweep.base, path, create=True, full=True)
             except SweepError as exc:
@@ -493,6 +628,9 @@ def _check_paths(sweep, p):
                           "for a list)")
                     broken[where].add(path)
                     break
+    if any(is_loop_param(path) for table in (sweep.grid, sweep.zipped,
+                                             sweep.random) for path in table):
+        _check_loop_params(sweep, p, broken)
     good = dataclasses.replace(sweep, **{
         attr: {k: v for k, v in getattr(sweep, attr).items()
                if k not in broken[where]}
@@ -507,17 +645,17 @@ def _check_paths(sweep, p):
     for run in checked:
         label = json.dumps(run.params, default=str)
         try:
-            doc, _ = run.document(good)
+            doc, _, params = run.inputs(good)
             sc = parse_scenario(doc, origin=sweep.origin,
                                 base_dir=sweep.base_dir)
-            problems = []
+            problems = _param_problems(sc.network, params)
             if good.engine == "fused" and (sc.sampling or not
                                            _fusable(sc.network)):
                 problems = [
                     f"engine = \"fused\" runs native plants with linear NDO "
                     f"gains in the continuous loop, and this scenario has "
                     f"{'[sampling]' if sc.sampling else 'swapped plants or nonlinear NDO gains'}; "
-                    f"use engine = \"auto\" or \"interconnect\""]
+                    f"use engine = \"auto\" or \"interconnect\""] + problems
         except MasndoError as exc:
             problems = getattr(exc, "problems", None) or [str(exc)]
         for prob in problems:
@@ -532,6 +670,136 @@ def _check_paths(sweep, p):
         else:
             runs = f"{len(labels)} runs, e.g. the run with {labels[0]}"
         p.add(None, f"in {runs}, draw 0, the scenario: {prob}")
+
+
+def _param_problems(net, params):
+    """The problems of loop parameters `params` in `net`'s loop (the
+    values each agent takes), as strings."""
+    from masndo.errors import SettingsError
+    from masndo.protocols.params import check_params
+    if not params:
+        return []
+    out = []
+    try:
+        check_params(net.names, [net.definition(i) for i in
+                                 range(len(net.agents))], params)
+        for i in range(len(net.agents)):
+            try:
+                net.parameter_values(i, params)
+            except SettingsError as exc:
+                out += list(exc.problems)        # "agent A1: ..."
+    except SettingsError as exc:
+        out += list(exc.problems)
+    return out
+
+
+def _chain(name):
+    """Where loop parameter `name` (bare) is in an agent's table of a
+    scenario document: keys, level indices (None: any index)."""
+    import re
+    m = re.fullmatch(r"(C|tau|L|p|Dhat0)(\d+)", name)
+    if m is None:                              # a model parameter
+        return ["params", name]
+    key, q = m.group(1), int(m.group(2)) - 1
+    if key in ("L", "p"):
+        return ["ndo", q, key]
+    return [key, None if key == "Dhat0" else q]
+
+
+def _sets_param(path, agent, name):
+    """True if document path `path` may set loop parameter `name` of
+    `agent` (None: every agent): the path ends at or above its value in
+    ``defaults`` or ``agents``, or selects it."""
+    parts = _split(path)
+    if not parts:
+        return False
+    if parts[0] == "defaults" or parts[0] == "*":
+        rest = parts[1:]
+    elif parts[0] == "agents":
+        if len(parts) > 1 and agent is not None and parts[1] not in (
+                "*", agent) and not parts[1].isdigit():
+            return False
+        rest = parts[2:]
+    else:
+        return False
+    for key in _chain(name):
+        if not rest:
+            return True
+        head, rest = rest[0], rest[1:]
+        if head == "*" or key is None:
+            continue
+        if head != str(key):
+            return False
+    return True
+
+
+def _check_loop_params(sweep, p, broken):
+    """Add to `p` the problems of the ``params.`` paths (and mark them in
+    `broken`): a name the base scenario's loop does not have (with close
+    matches); a bare and a per-agent name of one parameter; a document
+    path setting the same value; the same name set twice (other than
+    scale, shift or perturb around a grid or zip value)."""
+    from masndo.io.scenario import parse_scenario
+    doc = copy.deepcopy(sweep.base)       # its loop: no [simulation]
+    try:
+        net = parse_scenario(doc, origin=sweep.origin,
+                             base_dir=sweep.base_dir).network
+        per, bare = loop_param_names(net)
+    except MasndoError:
+        return                           # the points' check reports it
+    tables = (("grid", sweep.grid), ("zip", sweep.zipped),
+              ("random", sweep.random))
+    named = []                            # (where, path, agent, bare name)
+    for where, table in tables:
+        for path in table:
+            if not is_loop_param(path):
+                continue
+            name = path[len(PARAMS):]
+            if name in bare:
+                named.append((where, path, None, name))
+            elif name in per:
+                agent, base = name.split("_", 1)
+                named.append((where, path, agent, base))
+            else:
+                broken[where].add(path)
+                p.add(f"{where}.{path}", f"is not a parameter of the loop "
+                      f"of {sweep.scenario!r}: a loop parameter is "
+                      f"`params.<name>`, a gain or model parameter for "
+                      f"every agent ({', '.join(bare)}), or "
+                      f"`params.<agent>_<name>` for one (e.g. "
+                      f"`params.{per[0] if per else 'A1_C1'}`)", name,
+                      "check the name (`masndo.Network.parameter_values`"
+                      " lists an agent's)",
+                      suggestions=close_matches(name, bare + per))
+    for k, (where, path, agent, base) in enumerate(named):
+        for where2, path2, agent2, base2 in named[k + 1:]:
+            if base2 != base or (agent is not None and agent2 is not None
+                                 and agent != agent2):
+                continue
+            around = path == path2 and where2 == "random" and \
+                where != "random" and next(iter(sweep.random[path2])) in (
+                    "scale", "shift", "perturb")
+            if around:
+                continue
+            p.add(f"{where2}.{path2}", f"and `{where}.{path}` set the same "
+                  f"loop parameter ({base} of "
+                  f"{agent or agent2 or 'every agent'})",
+                  fix="set it in one place, by one name (scale, shift or "
+                  "perturb may vary around a grid or zip value of the "
+                  "same path)")
+            broken[where2].add(path2)
+        for where2, table in tables:
+            for path2 in table:
+                if not is_loop_param(path2) and \
+                        _sets_param(path2, agent, base):
+                    p.add(f"{where}.{path}", f"and `{where2}.{path2}` set "
+                          f"the same value ({base} of "
+                          f"{agent or 'every agent'}: the document's, and "
+                          f"the loop parameter over it), so a row would "
+                          f"show a value the run did not use",
+                          fix="vary it in one place: the document path or "
+                          "the `params.` path")
+                    broken[where].add(path)
 
 
 #: grid/zip points whose scenario is parsed before a sweep starts
