@@ -39,9 +39,18 @@ HERE = os.path.dirname(__file__)
 DATA = os.path.join(HERE, "data", "protocol_hetero.npz")
 CONFIGS = [(p, d) for p in ("corrected", "paper") for d in (True, False)]
 IDS = [f"{p}-{'ndo' if d else 'no_ndo'}" for p, d in CONFIGS]
-BACKENDS = ["numpy"] + (["numba"] if _compiled.available() else [])
+#: Every configuration on the numpy backend; the numba backend (which
+#: prints the same program, and compiles a module of four model groups per
+#: configuration, about 20 s each with an empty cache) on two that between
+#: them cover both protocols, with and without NDO.
+NUMBA_CONFIGS = [("corrected", True), ("paper", False)] \
+    if _compiled.available() else []
+FUSED = [(p, d, "numpy") for p, d in CONFIGS] + \
+    [(p, d, "numba") for p, d in NUMBA_CONFIGS]
+FUSED_IDS = [f"{p}-{'ndo' if d else 'no_ndo'}-{b}" for p, d, b in FUSED]
 #: The numpy backend's 0.5 s runs take seconds; numba's well under one.
-RUN_BACKENDS = [pytest.param("numpy", marks=pytest.mark.slow)] + BACKENDS[1:]
+FUSED_RUNS = [pytest.param(p, d, b, marks=pytest.mark.slow) if b == "numpy"
+              else (p, d, b) for p, d, b in FUSED]
 
 
 def _script():
@@ -132,8 +141,7 @@ def test_interconnect_initial_state_and_rhs(hetero, networks, protocol,
             close(f"y at t = {t}", y[ys], y_b, b["output_labels"])
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
-@pytest.mark.parametrize("protocol, ndo", CONFIGS, ids=IDS)
+@pytest.mark.parametrize("protocol, ndo, backend", FUSED, ids=FUSED_IDS)
 def test_fused_initial_state_and_rhs(hetero, networks, protocol, ndo,
                                      backend):
     b = entries(hetero, protocol, ndo)
@@ -176,8 +184,8 @@ def test_interconnect_run(hetero, networks, protocol, ndo):
     _check_run(res, b)
 
 
-@pytest.mark.parametrize("backend", RUN_BACKENDS)
-@pytest.mark.parametrize("protocol, ndo", CONFIGS, ids=IDS)
+@pytest.mark.parametrize("protocol, ndo, backend", FUSED_RUNS,
+                         ids=FUSED_IDS)
 def test_fused_run(hetero, networks, protocol, ndo, backend):
     b = entries(hetero, protocol, ndo)
     fused = FusedLoop(networks[(protocol, ndo)], backend=backend)

@@ -586,3 +586,22 @@ def test_linearize_along_a_run_with_params(params_loop):
     set_params(sysm, None)
     lin0 = linearize_along(params_loop, res, timepts=[0.1], params={})
     assert np.max(np.abs(lin0.A[0] - lin.A[0])) > 1.0
+
+
+def test_a_mistyped_param_is_refused_not_ignored(loops):
+    from masndo.analysis.linearize import loop_jacobian
+    from masndo.errors import SettingsError
+    system = next(iter(loops.values())).system
+    x = np.zeros(system.nstates)
+    w = np.zeros(system.ninputs)
+    with pytest.raises(SettingsError) as err:
+        loop_jacobian(system, 0.0, x, w, params={"Cl": 5.0, "C1": 2.0,
+                                                 "A1_C1": 3.0, "A1_tua1": 1})
+    text = str(err.value)
+    assert "'Cl' is not a parameter of system 'closed_loop'" in text
+    assert "'A1_tua1' is not a parameter of system 'closed_loop' (did you " \
+        "mean ['A1_tau1'" in text
+    assert "'C1' (every agent) and ['A1_C1'] (one agent) are both given" \
+        in text
+    with pytest.raises(SettingsError, match="'tau' is not a parameter"):
+        linearize_at(system, 0.0, x, w, params={"tau": 0.1})

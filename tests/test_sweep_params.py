@@ -114,10 +114,15 @@ def test_batch_params_are_the_per_run_names(base):
                                         for i in range(1, 5)})
     assert got == want
     with pytest.raises(masndo.errors.SettingsError) as err:
-        batch_params([net, net], [{"C9": 1.0}, {"A7_C1": 1.0}])
-    assert err.value.problems == [
-        "run 0: 'C9' is not a parameter of its loop",
-        "run 1: 'A7_C1' is not a parameter of its loop"]
+        batch_params([net, net, net], [{"C9": 1.0}, {"A7_C1": 1.0},
+                                       {"C1": 1.0, "A2_C1": 2.0}])
+    probs = err.value.problems
+    assert len(probs) == 3
+    assert probs[0].startswith("run 0: 'C9' is not a parameter of this loop")
+    assert probs[1].startswith("run 1: 'A7_C1' is not a parameter of this "
+                               "loop")
+    assert probs[2] == ("run 2: 'C1' (every agent) and ['A2_C1'] (one agent) "
+                        "are both given; give one of the two")
 
 
 def test_unknown_and_conflicting_names_are_refused_before_any_run():

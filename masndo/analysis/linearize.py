@@ -38,6 +38,7 @@ import control as ct
 from scipy.integrate import solve_ivp
 
 from masndo.blocks.jacobian import block_jacobian
+from masndo.protocols.params import check_names
 from masndo.errors import (DimensionError, SettingsError, SimulationError,
                            UnknownNameError)
 from masndo import control_adapter as _ct
@@ -56,6 +57,7 @@ def loop_jacobian(system, t, x, w, method="auto", params=None):
     ``A1_C1``) sets them first, as a run with `params` does (the blocks
     keep them)."""
     if params is not None:
+        check_names(system.params, params, f"system {system.name!r}")
         _ct.update_params(system, params)
     fast = _one_pass(system)
     ulist, _ = fast.signals(t, x, w) if fast else \
@@ -102,6 +104,7 @@ def linearize_at(sys, t, x, u, method="auto", params=None):
     an interconnected system), at its current python-control parameters,
     or at `params` (set first, as `loop_jacobian`)."""
     if params is not None:
+        check_names(sys.params, params, f"system {sys.name!r}")
         _ct.update_params(sys, params)
     A, B, C, D, _ = _jacobian(sys, t, np.asarray(x, float),
                               np.asarray(u, float), method)
@@ -351,7 +354,9 @@ def linearize_along(sys, response, timepts=None, method="auto",
                              f"response of this system "
                              f"(control.input_output_response)")
     if params is not None:
-        _ct.update_params(top if top is not None else sys, params)
+        owner = top if top is not None else sys
+        check_names(owner.params, params, f"system {owner.name!r}")
+        _ct.update_params(owner, params)
         if top is not None and not whole and sys is not top:
             _ct.update_params(sys, params)
     fast = _one_pass(top) if top is not None else None

@@ -97,10 +97,16 @@ def batch_params(networks, params):
     under its per-run names, ``R<r>A<i>_<name>`` (a bare name for every
     agent of run r that has it).  Every name no agent has is listed in
     one `SettingsError`."""
+    from masndo.protocols.params import check_params
     out, problems = {}, []
     for r, (net, given) in enumerate(zip(networks, params)):
-        names = [list(d.gains()) + sorted(d.model.parameters) for d in
-                 (net.definition(i) for i in range(len(net.agents)))]
+        defs = [net.definition(i) for i in range(len(net.agents))]
+        names = [list(d.gains()) + sorted(d.model.parameters) for d in defs]
+        try:                     # unknown names, bare and per-agent both
+            check_params(net.names, defs, given)
+        except SettingsError as err:
+            problems += [f"run {r}: {p}" for p in err.problems]
+            continue
         for key, v in (given or {}).items():
             hits = []
             for i, (agent, have) in enumerate(zip(net.names, names)):

@@ -645,12 +645,14 @@ class FusedLoop:
             output_labels=self.output_labels(),
             state_labels=self.state_labels, sysname="closed_loop",
             title="Fused closed loop")
-        return SimulationResult(
+        result = SimulationResult(
             resp, self, t_after=t_after,
             settings=dict(horizon=horizon, dt=dt, method=method, rtol=rtol,
                           atol=atol, engine="fused", backend=self.backend,
                           elapsed_s=elapsed,
                           rhs_evaluations=calls, steps=sol.steps))
+        result.params = dict(self._params) or None     # as the interconnect's
+        return result
 
 
 def _blown(what, t, max_state):

@@ -21,7 +21,7 @@ import numpy as np
 from masndo.blocks.gains import as_matrix, as_vector
 from masndo.errors import SettingsError
 
-__all__ = ["default_values", "agent_values", "flat_values", "entry_value",
+__all__ = ["check_names", "default_values", "agent_values", "flat_values", "entry_value",
            "check_params",
            "parameter_names", "coerce_gain"]
 
@@ -228,6 +228,37 @@ def check_params(names, definitions, params, available=None):
             f"parameters, per agent (``{sorted(known)[:4]} ...``, listed "
             "by `loop.params`) or for every agent by the bare name "
             f"({sorted(known_bare)}):"))
+
+
+def check_names(known, params, where="the system"):
+    """Refuse (one `SettingsError`) `params` names that are neither one of
+    `known` (per-agent names ``A1_C1``, as a python-control system's
+    ``params`` lists them) nor a bare name some of them end in, and a bare
+    and a per-agent name given for one gain: `check_params` for a system
+    whose network is not at hand (`masndo.analysis.linearize`)."""
+    if not params:
+        return
+    import difflib
+    known = set(known)
+    bare = {k.split("_", 1)[1] for k in known if "_" in k}
+    problems = []
+    for key in params:
+        if key in known or key in bare:
+            continue
+        near = difflib.get_close_matches(key, sorted(known | bare), n=3)
+        problems.append(f"{key!r} is not a parameter of {where}" +
+                        (f" (did you mean {near}?)" if near else ""))
+    for name in sorted(bare & set(params)):
+        both = sorted(k for k in params if k in known and
+                      k.split("_", 1)[1] == name)
+        if both:
+            problems.append(f"{name!r} (every agent) and {both} (one agent) "
+                            f"are both given; give one of the two")
+    if problems:
+        raise SettingsError(problems, header=(
+            f"`params`: the parameters of {where} are its blocks' "
+            f"(`system.params`: {sorted(known)[:4]} ...), or a bare name "
+            f"for every agent:"))
 
 
 def _names(definition):
