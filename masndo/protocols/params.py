@@ -216,12 +216,7 @@ def check_params(names, definitions, params, available=None):
         hint = (f"did you mean {' or '.join(repr(c) for c in close)}?"
                 if close else "see `loop.params` for the names")
         problems.append(f"{key!r} is not a parameter of this loop; {hint}")
-    for bare in known_bare & set(params):
-        both = sorted(k for k in params if k in known and
-                      k.split("_", 1)[1] == bare)
-        if both:
-            problems.append(f"{bare!r} (every agent) and {both} (one agent) "
-                            f"are both given; give one of the two")
+    problems += _both_given(known, known_bare, params)
     if problems:
         raise SettingsError(problems, header=(
             "`params`: the loop's parameters are its gains and model "
@@ -248,17 +243,25 @@ def check_names(known, params, where="the system"):
         near = difflib.get_close_matches(key, sorted(known | bare), n=3)
         problems.append(f"{key!r} is not a parameter of {where}" +
                         (f" (did you mean {near}?)" if near else ""))
-    for name in sorted(bare & set(params)):
-        both = sorted(k for k in params if k in known and
-                      k.split("_", 1)[1] == name)
-        if both:
-            problems.append(f"{name!r} (every agent) and {both} (one agent) "
-                            f"are both given; give one of the two")
+    problems += _both_given(known, bare, params)
     if problems:
         raise SettingsError(problems, header=(
             f"`params`: the parameters of {where} are its blocks' "
             f"(`system.params`: {sorted(known)[:4]} ...), or a bare name "
             f"for every agent:"))
+
+
+def _both_given(known, bare, params):
+    """The problems of `params` that give a bare name and per-agent names
+    (in `known`) for the same gain."""
+    out = []
+    for name in sorted(set(bare) & set(params)):
+        both = sorted(k for k in params if k in known and
+                      k.split("_", 1)[1] == name)
+        if both:
+            out.append(f"{name!r} (every agent) and {both} (one agent) are "
+                       f"both given; give one of the two")
+    return out
 
 
 def _names(definition):
