@@ -72,28 +72,15 @@ def _np_code(expr):
 
 
 def _np_loads(prog, used):
+    """Lines loading the input symbols `used` for every agent of a group at
+    once (`GroupProgram.decode_inputs`; rows of N agents)."""
+    src = {"state": "X[off + {0} * N:off + {0} * N + N]", "param": "P[{}]",
+           "nbr": "agg[{}]", "lead": "lead[{}, {}]", "deg": "deg",
+           "h": "h", "dist": "dist[{}]"}
     out = []
-    for sym in sorted(used, key=str):
-        name = str(sym)
-        kind, _, rest = name.partition("_")
-        if kind in ("x", "q"):
-            r = int(rest) + (prog.nplant if kind == "q" else 0)
-            out.append(f"    {name} = X[off + {r} * N:off + {r + 1} * N]")
-        elif kind == "p":
-            out.append(f"    {name} = P[{rest}]")
-        elif kind == "nb":
-            out.append(f"    {name} = agg[{rest}]")
-        elif kind == "ld":
-            k, l = rest.split("_")
-            out.append(f"    {name} = lead[{k}, {l}]")
-        elif name == "deg_i":
-            out.append("    deg_i = deg")
-        elif name == "h_i":
-            out.append("    h_i = h")
-        elif kind == "d":
-            out.append(f"    {name} = dist[{rest}]")
-        else:
-            raise AssertionError(f"unknown input {name}")
+    for name, kind, idx in prog.decode_inputs(used):
+        args = idx if isinstance(idx, tuple) else (idx,)
+        out.append(f"    {name} = {src[kind].format(*args)}")
     return out
 
 

@@ -50,32 +50,15 @@ PARALLEL_CHUNKS = 64
 
 def _loads(prog, used, indent):
     """Lines loading the input symbols `used` of one agent ``j`` (global
-    index ``i``) of a group."""
+    index ``i``) of a group (`GroupProgram.decode_inputs`)."""
     pad = " " * indent
+    src = {"state": "X[off + {} * N + j]", "param": "P[j, {}]",
+           "nbr": "agg[{}]", "lead": "lead[{}, {}]", "deg": "deg[i]",
+           "h": "h[i]", "dist": "dist[{}]"}
     out = []
-    for sym in sorted(used, key=lambda s_: (str(s_).split("_")[0],
-                                            [int(v) for v in str(s_).split(
-                                                "_")[1:] if v.isdigit()])):
-        name = str(sym)
-        kind, _, rest = name.partition("_")
-        if kind in ("x", "q"):
-            r = int(rest) + (prog.nplant if kind == "q" else 0)
-            out.append(f"{pad}{name} = X[off + {r} * N + j]")
-        elif kind == "p":
-            out.append(f"{pad}{name} = P[j, {rest}]")
-        elif kind == "nb":
-            out.append(f"{pad}{name} = agg[{rest}]")
-        elif kind == "ld":
-            k, l = rest.split("_")
-            out.append(f"{pad}{name} = lead[{k}, {l}]")
-        elif name == "deg_i":
-            out.append(f"{pad}deg_i = deg[i]")
-        elif name == "h_i":
-            out.append(f"{pad}h_i = h[i]")
-        elif kind == "d":
-            out.append(f"{pad}{name} = dist[{rest}]")
-        else:
-            raise AssertionError(f"unknown input {name}")
+    for name, kind, idx in prog.decode_inputs(used):
+        args = idx if isinstance(idx, tuple) else (idx,)
+        out.append(f"{pad}{name} = {src[kind].format(*args)}")
     return out
 
 

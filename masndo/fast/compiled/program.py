@@ -253,6 +253,35 @@ class GroupProgram:
             visit(sym)
         return out
 
+    def decode_inputs(self, used):
+        """The input symbols `used`, decoded, in one fixed order: ``[(name,
+        kind, index)]`` with kind ``"state"`` (index: the row of the
+        group's state block), ``"param"`` (the flat parameter), ``"nbr"``
+        (the aggregate's entry), ``"lead"`` (``(k, l)``: y_r^(k), entry
+        l), ``"deg"``, ``"h"`` (index None) or ``"dist"`` (the disturbance
+        row).  Each printer maps the kinds to its own loads."""
+        simple = {"p": "param", "nb": "nbr", "d": "dist"}
+        out = []
+        for sym in sorted(used, key=lambda s_: (str(s_).split("_")[0],
+                                                [int(v) for v in str(
+                                                    s_).split("_")[1:]
+                                                 if v.isdigit()])):
+            name = str(sym)
+            kind, _, rest = name.partition("_")
+            if kind in ("x", "q"):
+                out.append((name, "state", int(rest) +
+                            (self.nplant if kind == "q" else 0)))
+            elif kind in simple:
+                out.append((name, simple[kind], int(rest)))
+            elif kind == "ld":
+                k, l = rest.split("_")
+                out.append((name, "lead", (int(k), int(l))))
+            elif name in ("deg_i", "h_i"):
+                out.append((name, name[:-2], None))
+            else:
+                raise AssertionError(f"unknown input {name}")
+        return out
+
     @staticmethod
     def reads(lines, extra=()):
         """The input symbols `lines` (and expressions `extra`) read."""
