@@ -20,7 +20,7 @@ from masndo.blocks.sources import (
 
 #: The shipped protocols' names (the registry, with user protocols, is
 #: `masndo.protocols.PROTOCOLS`).
-PROTOCOLS = ("corrected", "paper")
+PROTOCOLS = ("corrected", "leader_observer", "paper")
 
 __all__ = [
     "plant_block", "ndo_block", "LinearGain", "NonlinearGain", "dsc_filter", "consensus_block",

@@ -42,6 +42,7 @@ block that is not polynomial in its states and inputs (a law, an observer)
 are derived on first use.
 """
 
+import contextlib
 import functools
 
 import numpy as np
@@ -55,7 +56,8 @@ from masndo.blocks.signals import neighbour_signal
 
 __all__ = ["generate_block", "agent_controller", "initial_function",
            "standalone_block", "ndo_design", "structure_values",
-           "GeneratedBlock", "linear_matrices"]
+           "GeneratedBlock", "linear_matrices", "ActiveGraph",
+           "SwitchingStructure"]
 
 
 class _Resolver:
@@ -173,6 +175,87 @@ def structure_values(neighbours, h):
     return np.array([sum(w), float(h)] + w, dtype=float)
 
 
+class ActiveGraph:
+    """Which graph of a `masndo.loop.schedule.Schedule` the blocks of a
+    switching network use at time t.
+
+    By default the schedule's own, ``Schedule.index_at(t)``
+    (right-continuous: from a switch instant on, the new graph).  The
+    drivers that integrate segment by segment (`masndo.simulate`, the
+    hybrid engine, the sampled loop) pin the segment they integrate
+    (`segment`), so that the blocks keep its graph also at the segment's
+    end point, where the solver evaluates the right-hand side and
+    `index_at` would already give the next graph.  A run outside those
+    drivers (``control.input_output_response`` called directly) has no
+    event location at the switches: a solver step may cross one.
+    """
+
+    def __init__(self, schedule):
+        self.schedule = schedule
+        #: the pinned segment's graph index, or None (`index_at`)
+        self.pinned = None
+        self._t, self._index = None, 0
+
+    def index(self, t):
+        """The index of the graph the blocks use at `t`."""
+        if self.pinned is not None:
+            return self.pinned
+        if t != self._t:
+            self._t, self._index = t, self.schedule.index_at(t)
+        return self._index
+
+    @contextlib.contextmanager
+    def segment(self, index):
+        """Pin graph `index` (None: unpin) for the duration of the
+        ``with`` block; the previous pin is restored after it."""
+        old, self.pinned = self.pinned, (None if index is None
+                                         else int(index))
+        try:
+            yield self
+        finally:
+            self.pinned = old
+
+
+class SwitchingStructure:
+    """The structural constants ``[deg, h, a_i1 ..]`` of one agent of a
+    switching network as a function of time: one row per graph of the
+    schedule over the union's neighbours (`Topology.neighbours` of
+    ``Schedule.union``, weight 0 where graph s has no such edge), the row
+    of the graph `ActiveGraph` says is active.
+
+    Parameters
+    ----------
+    active : ActiveGraph
+        The network's (shared by all its blocks).
+    i : int
+        The agent's index.
+    """
+
+    def __init__(self, active, i):
+        sched = active.schedule
+        union = sched.union
+        self.active = active
+        self.neighbours = union.neighbours(i)
+        names = list(sched.names)
+        cols = [names.index(nm) for nm in self.neighbours]
+        rows = [structure_values({nm: g.A[i, j] for nm, j in
+                                  zip(self.neighbours, cols)}, g.h[i])
+                for g in sched.graphs]
+        #: (graphs, 2 + neighbours): deg, h, the weights, per graph
+        self.table = np.array(rows, dtype=float).reshape(
+            len(sched.graphs), 2 + len(cols))
+        #: the union's pinning weight (pinned in some graph or not)
+        self.h = float(union.h[i])
+
+    def __call__(self, t):
+        """The structural constants at `t` (a row of `table`)."""
+        return self.table[self.active.index(t)]
+
+    def at_index(self, s):
+        """The structural constants of graph `s`."""
+        return self.table[s]
+
+
 def _flatten(mats):
     return [e for M in mats for e in sp.Matrix(M)]
 
@@ -228,6 +311,13 @@ class GeneratedBlock:
         ders = [e.xreplace(nbr_subs) for e in ders]
         used = set().union(*[e.free_symbols for e in outs + ders]) \
             if outs or ders else set()
+        #: whether the outputs or derivatives read the structural constants
+        #: (a switching network's block reads them at t)
+        self.structural = bool(used & set(struct))
+        #: the symbols the outputs read (for any weights: the direct
+        #: feedthrough of a switching network's block, in every graph)
+        self.output_reads = set().union(*[e.free_symbols for e in outs]) \
+            if outs else set()
         ins, self._inputs = [], []
         for kind, sig, syms in groups:
             if kind == "leader" and not (set(syms) & used):
@@ -337,13 +427,17 @@ class GeneratedBlock:
         return tuple(out)
 
     def input_labels(self, neighbour_names):
-        """The input names, the neighbours' named."""
+        """The input names, the neighbours' named; the leader's exosystem
+        state is ``leader__v0[k]`` (the leader block's ``v0``, read as a
+        node's signal: `ClosedLoop` resolves ``leader__``)."""
         out = []
         for kind, sig, l in self._inputs:
             if kind == "neighbour":
                 k, name = sig
                 out.append(f"{neighbour_signal(neighbour_names[k], name)}"
                            f"[{l}]")
+            elif kind == "leader" and sig == "v0":
+                out.append(f"{neighbour_signal('leader', sig)}[{l}]")
             else:
                 out.append(f"{sig}[{l}]")
         return out
@@ -362,7 +456,7 @@ def _generated(definition, block, n_neighbours, pinned, nonlinear):
 
 
 def generate_block(definition, block, agent, neighbours, h, defaults,
-                   name=None, ndo_gain=None):
+                   name=None, ndo_gain=None, structure=None):
     """The python-control system of block `block` of one agent.
 
     Parameters
@@ -383,6 +477,10 @@ def generate_block(definition, block, agent, neighbours, h, defaults,
         The system's name (``<agent>_<block>`` by default).
     ndo_gain : (q, NonlinearGain), optional
         A nonlinear observer design for block ``ndo{q}``.
+    structure : SwitchingStructure, optional
+        The structural constants as a function of time (a switching
+        network: `neighbours` and `h` are then the union's); a block that
+        reads them is a `NonlinearIOSystem` taking them at each call's t.
 
     Returns
     -------
@@ -394,6 +492,9 @@ def generate_block(definition, block, agent, neighbours, h, defaults,
     name = name or f"{agent}_{block}"
     inputs = g.input_labels(list(neighbours))
     res = _Resolver(definition, agent, defaults, g.entries)
+    if structure is not None and g.structural:
+        return _switching_block(g, res, structure, defaults, agent, name,
+                                inputs)
     if g.constant and g.shape[1]:
         A, B, C, D = g.jacobian(np.zeros(g.shape[0]), np.zeros(g.shape[1]),
                                 res.default, st)
@@ -428,6 +529,37 @@ def generate_block(definition, block, agent, neighbours, h, defaults,
     return sys
 
 
+def _switching_block(g, res, structure, defaults, agent, name, inputs):
+    """`generate_block` of a block that reads the structural constants of
+    a switching network: `structure` (a `SwitchingStructure`) gives them
+    at each call's t, in the functions and in the exact Jacobian; no
+    linear fact (its matrices change at the switches)."""
+    params = {f"{agent}_{nm}": defaults[nm] for nm in res.names}
+
+    def outfcn(t, x, u, params):
+        return g.output(x, u, res(params), structure(t))
+
+    def derivative(t, x, u, params):
+        return g.derivative(x, u, res(params), structure(t))
+
+    sys = ct.nlsys(derivative if g.shape[0] else None, outfcn,
+                   inputs=inputs, outputs=g.outputs,
+                   states=g.states or None, name=name, params=params)
+    # declared, not probed: a probe at one t sees one graph's edges only
+    sys.direct_feedthrough = {lab for lab, sym in zip(inputs, g.input_symbols)
+                              if sym in g.output_reads}
+    if g.nonlinear:
+        return mark_complex_step(sys)
+
+    def jacobian(t, x, u):
+        """Exact, from the protocol's SymPy definition, at the block's
+        current parameter values and the graph active at `t`."""
+        return g.jacobian(x, u, res(_ct.current_params(sys)), structure(t))
+
+    set_jacobian(sys, jacobian)
+    return sys
+
+
 def standalone_block(protocol, compiled_model, block, values,
                      neighbours=None, h=0.0, name=None, ndo_gain=None):
     """One block generated on its own (outside a `Network`): block
@@ -458,17 +590,18 @@ def linear_matrices(sys, params=None):
 
 
 def agent_controller(definition, agent, neighbours, h, defaults,
-                     ndo_gains=None):
+                     ndo_gains=None, structure=None):
     """Every controller block of one agent: ``{block key: system}`` in the
     definition's block order.  `ndo_gains` lists the agent's observer
     designs (level 1..n); a `NonlinearGain` among them is generated through
-    implemented functions."""
+    implemented functions.  `structure` (a `SwitchingStructure`): a
+    switching network's agent, `neighbours` and `h` the union's."""
     out = {}
     for blk in definition.blocks:
         ng = ndo_design(blk.name, ndo_gains) if blk.states else None
         out[blk.name] = generate_block(definition, blk.name, agent,
                                        neighbours, h, defaults,
-                                       ndo_gain=ng)
+                                       ndo_gain=ng, structure=structure)
     return out
 
 
@@ -536,13 +669,18 @@ def _initial(definition, block, n_neighbours, pinned, nonlinear):
     return _Initial(definition, block, n_neighbours, pinned, nonlinear)
 
 
-def initial_function(definition, block, neighbours, h, ndo_gain=None):
+def initial_function(definition, block, neighbours, h, ndo_gain=None,
+                     values=None):
     """The initial state of `block` of an agent (None if it has no
     states): an object with ``signals`` (the ``(kind, signal, index)`` it
     reads: ``plant``/``own`` bus signals, ``leader``, ``state``),
-    ``entries`` (its parameters) and ``__call__(signal values, p)``."""
+    ``entries`` (its parameters) and ``__call__(signal values, p)``.
+    `values` (``[deg, h, ..]``) gives the structural constants when they
+    are not those of `neighbours` and `h` (a switching network: the
+    graph active at the start, `neighbours` and `h` the union's)."""
     if not definition.block(block).states:
         return None
     init = _initial(definition, block, len(neighbours), float(h) != 0.0,
                     None if ndo_gain is None else tuple(ndo_gain))
-    return _AgentInitial(init, structure_values(neighbours, h))
+    return _AgentInitial(init, structure_values(neighbours, h)
+                         if values is None else np.asarray(values, float))

@@ -15,7 +15,13 @@ import control as ct
 from masndo.blocks.signals import LEADER_SIGNALS, vec
 from masndo.errors import DimensionError
 
-__all__ = ["Sinusoid", "SumOfSinusoids", "leader_block", "disturbance_block"]
+__all__ = ["Sinusoid", "SumOfSinusoids", "leader_block", "disturbance_block",
+           "exosystem", "exosystem_states", "exosystem_layout",
+           "EXOSYSTEM_SIGNAL"]
+
+#: The leader's published exosystem state (`leader_block` with
+#: ``exosystem=True``), read by agents as ``leader__v0[k]``.
+EXOSYSTEM_SIGNAL = "v0"
 
 
 @dataclass(frozen=True)
@@ -81,13 +87,97 @@ def _vector_source(signals, names, name):
     return ct.nlsys(None, outfcn, inputs=0, outputs=names, name=name)
 
 
-def leader_block(components, name="leader"):
+def leader_block(components, name="leader", exosystem=False):
     """The virtual leader: outputs ``yr[l]``, ``dyr[l]`` and ``ddyr[l]``
-    for ``components`` (one `SumOfSinusoids` per output channel)."""
+    for ``components`` (one `SumOfSinusoids` per output channel); with
+    `exosystem`, also its exosystem state ``v0[k]`` (`exosystem_states`,
+    the closed form of ``v' = S v``)."""
     m = len(components)
     sigs = [(c, k) for k in range(3) for c in components]
     names = [v for s in LEADER_SIGNALS for v in vec(s, m)]
+    if exosystem:
+        states = exosystem_states(components)
+        sigs += [(c, 0) for c in states]
+        names += vec(EXOSYSTEM_SIGNAL, len(states))
     return _vector_source(sigs, names, name)
+
+
+def exosystem_layout(components):
+    """The exosystem's states, in order: ``(l, kind, term)`` with kind
+    ``"sin"`` / ``"cos"`` (the two states of term ``term`` of component
+    l, frequency w != 0) or ``"const"`` (component l's constant: its offset
+    plus its w = 0 terms; present when either is non-zero)."""
+    rows = []
+    for l, c in enumerate(components):
+        for k, t in enumerate(c.terms):
+            if t.frequency != 0.0:
+                rows += [(l, "sin", k), (l, "cos", k)]
+        if c.offset != 0.0 or any(t.frequency == 0.0 and t.amplitude != 0.0
+                                  for t in c.terms):
+            rows.append((l, "const", None))
+    return rows
+
+
+def exosystem(components):
+    """The leader's linear exosystem ``v' = S v, y_r = Q v``.
+
+    Each term ``A sin(w t + phi)`` (w != 0) of component l is one
+    oscillator of two states, ``(A sin(w t + phi), A cos(w t + phi))``,
+    with ``S`` block ``[[0, w], [-w, 0]]`` and a 1 in row l of ``Q`` at
+    its first state; component l's offset and its w = 0 terms are one
+    constant state (``S`` row zero, ``Q`` 1).  Then ``y_r(t) = Q e^{S t}
+    v0`` is the sum of sinusoids exactly.
+
+    Parameters
+    ----------
+    components : sequence of m `SumOfSinusoids`
+        The leader's y_r, component by component.
+
+    Returns
+    -------
+    S : ndarray (k, k)
+    Q : ndarray (m, k)
+    v0 : ndarray (k,)
+        The state at t = 0.
+    """
+    rows = exosystem_layout(components)
+    k, m = len(rows), len(components)
+    S, Q, v0 = np.zeros((k, k)), np.zeros((m, k)), np.zeros(k)
+    for r, (l, kind, j) in enumerate(rows):
+        c = components[l]
+        if kind == "const":
+            Q[l, r] = 1.0
+            v0[r] = c.offset + sum(t.amplitude * np.sin(t.phase)
+                                   for t in c.terms if t.frequency == 0.0)
+            continue
+        t = c.terms[j]
+        if kind == "sin":
+            Q[l, r] = 1.0
+            S[r, r + 1] = t.frequency
+            v0[r] = t.amplitude * np.sin(t.phase)
+        else:
+            S[r, r - 1] = -t.frequency
+            v0[r] = t.amplitude * np.cos(t.phase)
+    return S, Q, v0
+
+
+def exosystem_states(components):
+    """The exosystem's state ``v(t) = e^{S t} v0`` of `exosystem`, in
+    closed form: one `SumOfSinusoids` per state (``A sin(w t + phi)``,
+    ``A cos(w t + phi)``, the constant)."""
+    out = []
+    for l, kind, j in exosystem_layout(components):
+        c = components[l]
+        if kind == "const":
+            out.append(SumOfSinusoids((), c.offset + sum(
+                t.amplitude * np.sin(t.phase) for t in c.terms
+                if t.frequency == 0.0)))
+            continue
+        t = c.terms[j]
+        shift = 0.0 if kind == "sin" else np.pi / 2
+        out.append(SumOfSinusoids((Sinusoid(t.amplitude, t.frequency,
+                                            t.phase + shift),)))
+    return out
 
 
 def disturbance_block(levels, name="disturbance"):

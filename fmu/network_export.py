@@ -45,7 +45,11 @@ parameters ``A1_disturbance.d1[0].offset``, ``....amplitude[k]``, ``....frequenc
     ``d^q_l(t) = offset + sum_k amplitude_k sin(frequency_k t + phase_k)``
     (k = 1, 2, ...; a cosine has phase pi/2).
 parameters ``leader.yr[l].offset``, ``...amplitude[k]`` ...
-    y_r the same way; dy_r and ddy_r are its exact derivatives.
+    y_r the same way; dy_r and ddy_r are its exact derivatives.  The
+    leader observer's exosystem state v0 (``leader_observer``) is computed
+    from the same parameters; its S is compiled into the agents' code, so
+    a leader frequency changed in the FMU leaves the observers on the
+    export's (docs/protocols.md, "The leader observer").
 ``cs_step``
     The Co-Simulation RK4 sub-step (s).
 
@@ -53,7 +57,8 @@ parameters ``leader.yr[l].offset``, ``...amplitude[k]`` ...
 states ``x1[0] ..``, each neighbour's messages ``A1__v[0]`` (one vector per
 neighbour, in `Topology.neighbours` order; a message that is a plant state,
 ``x1``, is read from the neighbour's plant), the leader's signals it reads
-(``yr[0]``, ``dyr[0]``); states ``A2_ndo1_eta1[0]`` ...; outputs ``u[k]``,
+(``yr[0]``, ``dyr[0]``; the leader observer's exosystem state
+``v0[0]`` ...); states ``A2_ndo1_eta1[0]`` ...; outputs ``u[k]``,
 its messages that are not plant states (``v[0]``), ``Dhat{q}``, ``z1``,
 ``e``, ``alpha{q}``, ``z{q}``; parameters the gains and model parameters
 under their bare names (``C1[0,0]``, ``c``), the weights ``a_A1`` (a_ij of
@@ -127,8 +132,17 @@ def _network(obj, continuous=False, option="continuous=True"):
 def network_fmu_problems(network, agents=None):
     """Why agents of `network` cannot be exported (a list of str; empty if
     they can): FMU or python-control plants, nonlinear NDO gains, models
-    with events.  `agents` (indices) restricts the check."""
+    with events, a switching topology.  `agents` (indices) restricts the
+    check."""
     problems = []
+    schedule = getattr(network, "schedule", None)
+    if schedule is not None:
+        problems.append(
+            f"the network's graph switches (a schedule of "
+            f"{len(schedule.graphs)} graphs, `graph.schedule`); these FMUs "
+            f"hold one fixed graph and have no switch events: export a "
+            f"network with a fixed graph (one `graph.adjacency`), or "
+            f"simulate the switching network with masndo")
     for i in (range(network.topology.N) if agents is None else agents):
         name, ag = network.names[i], network.agents[i]
         if ag.plant is not None:
@@ -192,9 +206,47 @@ class _Numeric:
 
 
 def _leader_values(network, t):
+    """The kernels' ``lead`` array at t: y_r, dy_r, ddy_r (3 m), then the
+    exosystem state v0 if an agent reads it (`masndo.blocks.sources.
+    exosystem_states`)."""
     m = network.m
-    return np.array([c.derivative(t, k) for k in range(3)
-                     for c in network.leader[:m]], dtype=float)
+    out = [c.derivative(t, k) for k in range(3) for c in network.leader[:m]]
+    if network.reads_exosystem:
+        from masndo.blocks.sources import exosystem_states
+        out += [c(t) for c in exosystem_states(network.leader)]
+    return np.array(out, dtype=float)
+
+
+def _lead_size(sig, m, nlead):
+    """The entries of leader signal `sig` in a ``lead`` array of `nlead`
+    (m for y_r and its derivatives; the exosystem's v0 the rest)."""
+    return nlead - 3 * m if sig == "v0" else m
+
+
+def _exosystem_fill(network):
+    """C lines filling ``lead[3 M + r]``, the exosystem state v0, from the
+    leader's parameters ``leader.yr[l]...`` (`masndo.blocks.sources.
+    exosystem_layout`: sin and cos of a term, a component's constant);
+    none if no agent reads it.  The layout (which terms have w = 0) is the
+    export's."""
+    if not network.reads_exosystem:
+        return ""
+    from masndo.blocks.sources import exosystem_layout
+    lines = []
+    for r, (l, kind, j) in enumerate(exosystem_layout(network.leader)):
+        def par(i):
+            return f"p[lead_p[{l}] + {i}]"
+        if kind == "const":          # the offset and the w = 0 terms
+            expr = " + ".join([par(0)] + [
+                f"{par(1 + 3 * k)} * sin({par(3 + 3 * k)})"
+                for k, t in enumerate(network.leader[l].terms)
+                if t.frequency == 0.0])
+        else:
+            fn = "sin" if kind == "sin" else "cos"
+            expr = (f"{par(1 + 3 * j)} * {fn}({par(2 + 3 * j)} * t + "
+                    f"{par(3 + 3 * j)})")
+        lines.append(f"    lead[3 * M + {r}] = {expr};")
+    return "\n".join(lines)
 
 
 def _dist_values(agent, t):
@@ -415,6 +467,7 @@ def _network_spec(network, cs_step, params=None):
     ch_first = dist_off             # channel index = dist offset
     tables = [
         f"#define NAGENTS {N}", f"#define NMSG {nmsg}", f"#define M {m}",
+        f"#define NV {len(kinds[0].arrays['lead']) - 3 * m}",
         f"#define NDIST {sum(ndist)}",
         _c_array("int", "rowptr", rowptr), _c_array("int", "col", col),
         _c_array("double", "weight", w), _c_array("double", "deg", deg),
@@ -443,7 +496,8 @@ def _network_spec(network, cs_step, params=None):
         f"            case {k}: kind{k}_initial({_args('i', nbr='nbr')}, "
         f"xn + xc_off[i]); break;" if ex.nxc else
         f"            case {k}: break;" for k, ex in enumerate(kinds))
-    out.append(_NETWORK_EVAL.format(calls_msg=calls_msg,
+    out.append(_NETWORK_EVAL.format(exo_fill=_exosystem_fill(network),
+                                    calls_msg=calls_msg,
                                     calls_eval=calls_eval,
                                     calls_init=calls_init,
                                     ny=V.n("y")))
@@ -506,7 +560,8 @@ static double sinusoids(const double *p, int nterms, int k, double t)
     return k == 0 ? acc + p[0] : acc;
 }}
 
-/* the leader's yr, dyr, ddyr and every agent's external disturbances
+/* the leader's yr, dyr, ddyr (and its exosystem state, NV entries) and
+   every agent's external disturbances
    d^q (parameters plus the inputs) at t */
 static void signals(double t, const double *u, const double *p,
                     double *lead, double *dist)
@@ -515,6 +570,7 @@ static void signals(double t, const double *u, const double *p,
     for (k = 0; k < 3; k++)
         for (l = 0; l < M; l++)
             lead[k * M + l] = sinusoids(p + lead_p[l], lead_terms[l], k, t);
+{exo_fill}
     for (i = 0; i < NAGENTS; i++)
         for (l = 0; l < ndist[i]; l++) {{
             const int c = dist_off[i] + l;
@@ -559,7 +615,7 @@ static void aggregate(int i, const double *msg, double *nbr)
 void ode_initial(double t, double *x, const double *u, const double *p,
                  const unsigned char *given)
 {{
-    double lead[3 * M], dist[NDIST], msg[NAGENTS * NMSG], nbr[NMSG];
+    double lead[3 * M + NV], dist[NDIST], msg[NAGENTS * NMSG], nbr[NMSG];
     double zero_nbr[NMSG], g[2], xn[ODE_NX];
     int r, i, k;
     signals(t, u, p, lead, dist);
@@ -585,7 +641,7 @@ void ode_initial(double t, double *x, const double *u, const double *p,
 void ode_eval(double t, const double *x, const double *u, const double *p,
               double *dx, double *y)
 {{
-    double lead[3 * M], dist[NDIST], msg[NAGENTS * NMSG], nbr[NMSG];
+    double lead[3 * M + NV], dist[NDIST], msg[NAGENTS * NMSG], nbr[NMSG];
     double zero_nbr[NMSG], g[2];
     int i, k, l;
     signals(t, u, p, lead, dist);
@@ -988,9 +1044,10 @@ def _controller_spec(network, agent, params=None):
                       float(msgs0[index[nb]][off + l]),
                       f"neighbour {nb}'s message {msg}[{l}]")
     lead0 = _leader_values(network, 0.0)
+    nlead = len(ex.arrays["lead"])         # 3 m, and the exosystem's k
     for sig in leaders:
         k = LEADER_SIGNALS.index(sig)
-        for l, lab in enumerate(vec(sig, m)):
+        for l, lab in enumerate(vec(sig, _lead_size(sig, m, nlead))):
             V.add("u", lab, float(lead0[k * m + l]),
                   f"the leader's {sig}[{l}]")
     for k, (label, blk, st) in enumerate(_controller_state_labels(agent,
@@ -1017,9 +1074,10 @@ def _controller_spec(network, agent, params=None):
     off = nxp + len(nbs) * nmsg
     for sig in leaders:
         k = LEADER_SIGNALS.index(sig)
-        for l in range(m):
+        size = _lead_size(sig, m, nlead)
+        for l in range(size):
             lead_input[k * m + l] = off + l
-        off += m
+        off += size
     for part, mat in (("dx", ex.state_derivatives()), ("y", ymat)):
         for row in ex.reads(mat):
             dep = set()
@@ -1045,9 +1103,10 @@ def _controller_spec(network, agent, params=None):
     off = nxp + len(nbs) * nmsg
     for sig in leaders:
         k = LEADER_SIGNALS.index(sig)
-        lead_fill.append(f"    for (l = 0; l < {m}; l++) lead[{k * m} + l] "
-                         f"= u[{off} + l];")
-        off += m
+        size = _lead_size(sig, m, nlead)
+        lead_fill.append(f"    for (l = 0; l < {size}; l++) lead[{k * m} + l]"
+                         f" = u[{off} + l];")
+        off += size
     nnb = len(nbs)
     nxc = ex.nxc
     if nxc:
@@ -1056,7 +1115,7 @@ def _controller_spec(network, agent, params=None):
                              doc="the controller states' start values "
                                  "(Block.initial)"))
         init_body = f"""\
-    double nbr[{max(nmsg, 1)}], lead[{3 * m}], g[2], dist[{nxp}];
+    double nbr[{max(nmsg, 1)}], lead[{nlead}], g[2], dist[{nxp}];
     double xn[{nxc}];
     int r, k;
     (void)t;
@@ -1083,7 +1142,7 @@ static void gather(const double *u, const double *p, double *nbr,
     int j, k, l;
     (void)j;
     (void)k;
-    for (l = 0; l < {3 * m}; l++) lead[l] = 0.0;
+    for (l = 0; l < {nlead}; l++) lead[l] = 0.0;
     for (l = 0; l < {nxp}; l++) dist[l] = 0.0;
 {chr(10).join(lead_fill)}
     g[0] = 0.0;
@@ -1110,7 +1169,7 @@ void ode_initial(double t, double *x, const double *u, const double *p,
 void ode_eval(double t, const double *x, const double *u, const double *p,
               double *dx, double *y)
 {{
-    double nbr[{max(nmsg, 1)}], lead[{3 * m}], g[2], dist[{nxp}];
+    double nbr[{max(nmsg, 1)}], lead[{nlead}], g[2], dist[{nxp}];
     (void)t;
     gather(u, p, nbr, lead, g, dist);
     controller(u, x, nbr, lead, g, p, dist, dx, y);

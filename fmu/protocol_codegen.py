@@ -12,12 +12,15 @@ bus, the controller states' derivatives, the plant's right-hand side (with
 u substituted) and the compound disturbances ``D^q = DeltaF^q + d^q``
 follow.  `c_kernel` prints any of them, after common-subexpression
 elimination, with SymPy's C99 printer (the printer of `masndo.fmu.codegen`)
-into one straight-line C function reading the primitives from arrays::
+into one straight-line C function reading the primitives from arrays (an
+agent with `Agent.u_max` calls ``masndo_sat``, whose definition,
+`masndo.protocols.saturation.C_HELPER`, the kernel carries)::
 
     xp   the plant's states, level by level        (n m)
     xc   the controller's states, in block order   (`AgentExpressions.nxc`)
     nbr  the neighbours' aggregates, message by message (`msg_layout`)
     lead yr, dyr, ddyr                             (3 m)
+         then the exosystem state v0, if read       (k)
     g    deg, h                                    (2)
     p    gains and model parameters               (parameter_entries)
     dist the plant's external disturbances d^q    (n m)
@@ -35,6 +38,7 @@ import sympy as sp
 from masndo.errors import FMUError
 from masndo.fmu.codegen import _Printer
 from masndo.protocols.base import LEADER_SIGNALS, parameter_entries
+from masndo.protocols.saturation import C_HELPER, uses_saturation
 
 __all__ = ["AgentExpressions", "agent_expressions", "c_kernel",
            "ARGUMENTS", "numeric_function"]
@@ -182,6 +186,9 @@ def agent_expressions(definition):
     lead = []
     for name in LEADER_SIGNALS:     # unregistered stand-ins for unread ones
         vec = a._signals.get(("leader", name))
+        if name == "v0":            # the exosystem state: only if read
+            lead += list(vec) if vec is not None else []
+            continue
         lead += list(vec) if vec is not None else [
             sp.Symbol(f"leader_unused_{name}_{l}", real=True)
             for l in range(d.m)]
@@ -253,6 +260,8 @@ def c_kernel(ex, name, outputs, substitute=None, doc=""):
             outs.append(arr)
     sig = ", ".join(args + [f"double *{o}" for o in outs])
     lines = [f"/* {doc} */", f"static void {name}({sig})", "{"]
+    if uses_saturation(exprs):          # `Agent.u_max`: masndo_sat()
+        lines = [C_HELPER] + lines
     for arr, locs in reads:
         for i, s in enumerate(locs):
             if s in used:

@@ -21,7 +21,8 @@ from typing import TYPE_CHECKING
 __version__ = "0.1.0"
 
 __all__ = [
-    "Agent", "Network", "ClosedLoop", "Topology", "simulate",
+    "Agent", "Network", "ClosedLoop", "Topology", "Schedule",
+    "Communication", "simulate",
     "hybrid_response", "SimulationResult", "load_scenario",
     "parse_scenario", "Scenario",
     "compute_metrics", "METRIC_KEYS", "MasndoError", "ModelError",
@@ -35,6 +36,8 @@ _SOURCES = {
     "GraphError": "masndo.errors", "DimensionError": "masndo.errors",
     "ScenarioError": "masndo.errors", "SimulationError": "masndo.errors",
     "Topology": "masndo.loop.graph",
+    "Schedule": "masndo.loop.schedule",
+    "Communication": "masndo.loop.communication",
     "METRIC_KEYS": "masndo.loop.metrics",
     "compute_metrics": "masndo.loop.metrics",
     "Agent": "masndo.loop.network", "ClosedLoop": "masndo.loop.network",
@@ -62,6 +65,8 @@ if TYPE_CHECKING:                                   # pragma: no cover
         SimulationError)
     from masndo.io.scenario import Scenario, load_scenario, parse_scenario
     from masndo.loop.graph import Topology
+    from masndo.loop.schedule import Schedule
+    from masndo.loop.communication import Communication
     from masndo.loop.metrics import METRIC_KEYS, compute_metrics
     from masndo.loop.network import Agent, ClosedLoop, Network
     from masndo.loop.hybrid import hybrid_response

@@ -12,6 +12,9 @@
     masndo export-fmu --controller SCENARIO --agent A2 --out FILE.fmu
     masndo verify-fmu MODEL FILE.fmu [--scenario S] [--agents A1,A2] [--tol]
     masndo sample-study SCENARIO --steps H1,H2,... --out DIR [--fmu FILE.fmu]
+    masndo compare SCENARIO --protocols P1,P2 --out DIR [--delays 0,2]
+                   [--loss 0,0.1] [--trigger 0,0.01] [--u-max 2] [--step H]
+                   [--delay-margin] [--trigger-savings]  protocols compared
     masndo linearize SCENARIO --times T1,T2,... | START:STOP:STEP --out DIR
     masndo bench [--sizes 10,100,1000,10000] [--runs 1000] [--horizon 20]
     masndo sweep SWEEP.toml --out DIR [--workers N | --scheduler ADDR]
@@ -44,13 +47,15 @@ _EXIT_ERROR = 2
 # checks that each equals the value of the module it stands for.
 
 #: `masndo.blocks.PROTOCOLS`.
-PROTOCOLS = ("corrected", "paper")
+PROTOCOLS = ("corrected", "leader_observer", "paper")
 #: `masndo.io.scenario.SHIPPED`.
 SHIPPED = ("paper", "coulomb_arms")
 #: `masndo.io.scenario.ENGINES`.
 ENGINES = ("auto", "interconnect", "fused")
 #: `masndo.fmu.export.DEFAULT_CS_STEP` (seconds).
 DEFAULT_CS_STEP = 0.001
+#: `masndo.studies.compare.MAX_DELAY` (samples).
+COMPARE_MAX_DELAY = 64
 #: The default ``--metric`` of ``sweep-report``, one of
 #: `masndo.loop.metrics.METRIC_KEYS`.
 DEFAULT_METRIC = "tracking_error_max_after"
@@ -265,6 +270,64 @@ def build_parser():
     p.add_argument("--quiet", action="store_true",
                    help="no progress on stderr")
     p.set_defaults(func=_cmd_sample_study)
+
+    p = sub.add_parser(
+        "compare", help="compare protocols, delays, losses, event "
+                        "triggers and input bounds on one scenario",
+        description="Run the scenario once per variant (the product of "
+                    "--protocols, --delays, --loss, --trigger and --u-max) "
+                    "and write compare.csv/.md/.json and compare.png "
+                    "(tracking error and input over time) into DIR; with "
+                    "--delay-margin, per protocol the largest delay (in "
+                    "samples) that still tracks within 1 % of max |y_r| "
+                    "(bisection; delay_margin.png); with --trigger-savings,"
+                    " the largest event-trigger threshold that tracks and "
+                    "the messages it saves (trigger_savings.png).  Delays, "
+                    "losses and triggers need the sampled loop: the "
+                    "scenario's [sampling] or --step.  More than a few runs "
+                    "go to an embedded Dask cluster of --workers processes.")
+    p.add_argument("scenario", metavar="SCENARIO", help=scen_help)
+    p.add_argument("--protocols", required=True, metavar="P1,P2",
+                   help="the protocols to compare, e.g. "
+                        "corrected,leader_observer")
+    p.add_argument("--delays", default="0", metavar="D1,D2",
+                   help="delays in samples on every edge (default 0)")
+    p.add_argument("--loss", default="0", metavar="P1,P2",
+                   help="packet-loss probabilities in [0, 1) (default 0)")
+    p.add_argument("--trigger", default="0", metavar="T1,T2",
+                   help="absolute event-trigger thresholds >= 0 (default "
+                        "0: every sample is sent)")
+    p.add_argument("--u-max", default=None, metavar="U1,U2",
+                   help="input bounds |u| <= U of every agent (none: the "
+                        "scenario's; default: the scenario's)")
+    p.add_argument("--step", type=float, default=None, metavar="H",
+                   help="run every variant sampled at step H (s) (default:"
+                        " the scenario's [sampling], else continuous)")
+    p.add_argument("--substeps", type=int, default=None, metavar="K",
+                   help="RK4 steps per sample (default: the scenario's, "
+                        "else 1)")
+    p.add_argument("--horizon", type=float, default=None,
+                   help="override the scenario's horizon (s)")
+    p.add_argument("--delay-margin", action="store_true",
+                   help="also find each protocol's delay margin")
+    p.add_argument("--max-delay", type=int, default=COMPARE_MAX_DELAY,
+                   metavar="D",
+                   help=f"the largest delay (samples) the margin search "
+                        f"tries (default {COMPARE_MAX_DELAY})")
+    p.add_argument("--trigger-savings", action="store_true",
+                   help="also find each protocol's largest trigger "
+                        "threshold that tracks, and the messages saved")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of the losses (default: the scenario's, "
+                        "else 0)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output directory; it must not exist, be empty, or "
+                        "hold an earlier comparison, which is replaced")
+    p.add_argument("--workers", type=int, default=2, metavar="N",
+                   help="worker processes (default: 2)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr")
+    p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser(
         "linearize", help="linearise the closed loop along a simulated "
@@ -791,6 +854,43 @@ def _parse_times(text):
     if times.size == 0 or np.any(times < 0):
         raise SettingsError(f"--times {text!r}: give one or more times >= 0")
     return np.unique(times)
+
+
+def _cmd_compare(args):
+    from masndo.errors import SettingsError
+    from masndo.studies.compare import (
+        COMPARE_OPTIONS, compare, parse_options)
+    try:
+        opts = parse_options(args.protocols, args.delays, args.loss,
+                             args.trigger, args.u_max, step=args.step,
+                             horizon=args.horizon, max_delay=args.max_delay)
+        problems = []
+    except SettingsError as exc:
+        opts, problems = None, list(exc.problems)
+    if args.substeps is not None and args.substeps < 1:
+        problems.append(f"`--substeps` must be an integer >= 1; found "
+                        f"{args.substeps}")
+    try:
+        _check_workers(args.workers)
+    except SettingsError as exc:
+        problems += list(exc.problems)
+    if problems:
+        n = len(problems)
+        raise SettingsError(problems, header=f"masndo compare: {n} bad "
+                                             f"option{'s' if n > 1 else ''}:")
+    _check_out(args.out)
+    opts.pop("max_delay")
+    study = compare(args.scenario, out_dir=args.out, substeps=args.substeps,
+                    delay_margin=args.delay_margin,
+                    trigger_savings=args.trigger_savings,
+                    max_delay=args.max_delay, seed=args.seed,
+                    workers=args.workers, progress=not args.quiet,
+                    options=COMPARE_OPTIONS, **opts)
+    with open(os.path.join(args.out, "compare.md")) as f:
+        print(f.read())
+    print(f"wrote {os.path.abspath(args.out)} "
+          f"({study['timing']['wall_time_s']:.1f} s)")
+    return 0
 
 
 def _cmd_linearize(args):

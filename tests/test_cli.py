@@ -260,6 +260,8 @@ def test_light_constants_equal_the_modules_they_stand_for():
     from masndo.fmu.export import DEFAULT_CS_STEP
     from masndo.io.scenario import ENGINES, SHIPPED
     assert cli.PROTOCOLS == tuple(PROTOCOLS)
+    from masndo.protocols import PROTOCOLS as REGISTERED
+    assert set(PROTOCOLS) <= set(REGISTERED)
     assert cli.SHIPPED == tuple(SHIPPED)
     assert cli.ENGINES == tuple(ENGINES)
     assert cli.DEFAULT_CS_STEP == DEFAULT_CS_STEP

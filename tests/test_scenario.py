@@ -98,8 +98,8 @@ def test_missing_required_key(paper_data):
 
 def test_bad_protocol(paper_data):
     msg = refused(paper_data, lambda d: d.update(protocol="papr"))
-    assert "`protocol` must be one of ['corrected', 'paper']; found 'papr'; " \
-        "did you mean `paper`?" in msg
+    assert "`protocol` must be one of ['corrected', 'leader_observer', " \
+        "'paper']; found 'papr'; did you mean `paper`?" in msg
 
 
 def test_bad_sinusoid(paper_data):

@@ -338,8 +338,8 @@ def test_a_sweep_with_a_typo_reports_it_once_and_the_next_problem(
                                "`defaults.Cx` unknown key")
     assert "did you mean `C`?" in lines[1]
     assert lines[2].startswith("in 60 runs, e.g. the run with ")
-    assert "`protocol` must be one of ['corrected', 'paper']; found 'papr'" \
-        in lines[2]
+    assert "`protocol` must be one of ['corrected', 'leader_observer', " \
+        "'paper']; found 'papr'" in lines[2]
     assert err.count("`defaults.Cx` unknown key") == 1
     assert not (tmp_path / "out").exists()
 

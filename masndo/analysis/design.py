@@ -32,6 +32,18 @@ proven bound, and the report says which.
 These are the conditions of the paper's proof, which is written for the
 protocol as printed (``paper``); they are reported for any network, whatever
 its protocol.
+
+Directed graphs and schedules.  Theorem 1 and Lemma 2 assume a fixed
+undirected graph (``L + H`` symmetric positive definite).  For a directed
+graph Eq. (11) is not evaluated (its ``lambda_max(Delta)`` is the quantity
+of the symmetric proof); the per-agent conditions of Eq. (39) do not
+involve the graph and are reported as stated; and `graph_numbers` reports
+what replaces Lemma 2: ``L + H`` nonsingular, the real parts of its
+eigenvalues, and a diagonal Lyapunov certificate (`lyapunov_certificate`).
+For a switching network (`masndo.loop.schedule.Schedule`) these numbers are
+given per scheduled graph and for their union; Eq. (11), for an undirected
+schedule, uses the largest ``lambda_max(Delta)`` over the scheduled graphs
+(a condition on each graph held alone, not a proof for switching).
 """
 
 import textwrap
@@ -42,7 +54,8 @@ from masndo.blocks.gains import as_matrix
 from masndo.blocks.ndo import LinearGain
 from masndo.errors import SettingsError
 
-__all__ = ["check_design", "DesignReport", "PAPER_LAMBDA_MAX_DELTA"]
+__all__ = ["check_design", "DesignReport", "PAPER_LAMBDA_MAX_DELTA",
+           "graph_numbers", "lyapunov_certificate"]
 
 #: The value of lambda_max(Delta) printed in the paper (Section 3).
 PAPER_LAMBDA_MAX_DELTA = 4.414
@@ -61,12 +74,23 @@ class DesignReport:
         ``agent`` (name, or None for a network-wide condition), ``level``
         (q, or None), ``value``, ``threshold``, ``holds`` (bool) and
         ``note`` (str, possibly empty).
-    lambda_max_delta : float
-        ``lambda_max(Ltilde^{-1}) = 1 / lambda_min(L + H)``.
-    lambda_max_L_plus_I : float
-        ``lambda_max(L + I)``, what the paper printed as lambda_max(Delta).
-    eigenvalues_Ltilde : list of float
-        The eigenvalues of ``L + H``, ascending.
+    lambda_max_delta : float or None
+        ``lambda_max(Ltilde^{-1}) = 1 / lambda_min(L + H)`` (for a schedule
+        the largest over its graphs, inf if one of them does not reach
+        every agent alone); None for a directed graph.
+    lambda_max_L_plus_I : float or None
+        ``lambda_max(L + I)``, what the paper printed as lambda_max(Delta)
+        (None for a directed graph or a schedule).
+    eigenvalues_Ltilde : list of float or None
+        The eigenvalues of ``L + H``, ascending (None for a directed graph
+        or a schedule; see `graphs`).
+    graphs : list of dict
+        `graph_numbers` of the graph, or of every scheduled graph and then
+        their union, each with a ``label``; empty for a fixed undirected
+        graph (whose numbers are the ones above).
+    applies : str
+        Which of Theorem 1's conditions apply to this graph (empty for a
+        fixed undirected graph: all of them).
     explanation : str
         Why the two numbers above differ.
     kappa : float
@@ -79,8 +103,10 @@ class DesignReport:
 
     def __init__(self, conditions, lambda_max_delta, lambda_max_L_plus_I,
                  eigenvalues_Ltilde, explanation, kappa, k, lambda_bar,
-                 protocol=None, use_ndo=True):
+                 protocol=None, use_ndo=True, graphs=(), applies=""):
         self.conditions = conditions
+        self.graphs = [dict(g) for g in graphs]
+        self.applies = applies
         self.lambda_max_delta = lambda_max_delta
         self.lambda_max_L_plus_I = lambda_max_L_plus_I
         self.eigenvalues_Ltilde = eigenvalues_Ltilde
@@ -107,7 +133,8 @@ class DesignReport:
             "lambda_max_delta": self.lambda_max_delta,
             "lambda_max_L_plus_I": self.lambda_max_L_plus_I,
             "paper_lambda_max_delta": PAPER_LAMBDA_MAX_DELTA,
-            "eigenvalues_Ltilde": list(self.eigenvalues_Ltilde),
+            "eigenvalues_Ltilde": None if self.eigenvalues_Ltilde is None
+            else list(self.eigenvalues_Ltilde),
             "explanation": self.explanation,
             "kappa": self.kappa,
             "k": list(self.k),
@@ -115,6 +142,8 @@ class DesignReport:
             "protocol": self.protocol,
             "use_ndo": self.use_ndo,
             "conditions": [dict(c) for c in self.conditions],
+            "graphs": [dict(g) for g in self.graphs],
+            "applies": self.applies,
         }
 
     def to_text(self):
@@ -125,13 +154,20 @@ class DesignReport:
             f"{'on' if self.use_ndo else 'off'}; the conditions are those of "
             f"the paper's proof",
             "  (written for its printed protocol, 'paper').",
-            f"  lambda_max(Delta) = 1/lambda_min(L+H) = "
-            f"{self.lambda_max_delta:.4f}",
-            f"  lambda_max(L + I)                   = "
-            f"{self.lambda_max_L_plus_I:.4f}   (the paper printed "
-            f"{PAPER_LAMBDA_MAX_DELTA} as lambda_max(Delta))",
         ]
+        if self.lambda_max_delta is not None:
+            lines.append(f"  lambda_max(Delta) = 1/lambda_min(L+H) = "
+                         f"{self.lambda_max_delta:.4f}")
+        if self.lambda_max_L_plus_I is not None:
+            lines.append(f"  lambda_max(L + I)                   = "
+                         f"{self.lambda_max_L_plus_I:.4f}   (the paper "
+                         f"printed {PAPER_LAMBDA_MAX_DELTA} as "
+                         f"lambda_max(Delta))")
         lines += ["  " + s for s in _wrap(self.explanation, 76)]
+        if self.applies:
+            lines += ["  " + s for s in _wrap(self.applies, 76)]
+        if self.graphs:
+            lines += _graph_table(self.graphs)
         lines.append("  lambda_bar (upper bound of lambda_max(G G^T)):")
         for lb in self.lambda_bar:
             lines.append(f"    {lb['agent']} q={lb['level']}: "
@@ -174,8 +210,10 @@ class DesignReport:
         return self.to_text()
 
     def __repr__(self):
+        lmd = "-" if self.lambda_max_delta is None \
+            else f"{self.lambda_max_delta:.4f}"
         return (f"<DesignReport holds={self.holds} kappa={self.kappa:.4g} "
-                f"lambda_max_delta={self.lambda_max_delta:.4f}>")
+                f"lambda_max_delta={lmd}>")
 
 
 def check_design(network, k=2.0, result=None, box=1.0, samples=_BOX_SAMPLES,
@@ -231,18 +269,52 @@ def check_design(network, k=2.0, result=None, box=1.0, samples=_BOX_SAMPLES,
                             else f"check_design: {len(problems)} bad "
                                  f"settings:")
 
-    if top.sparse:              # a large graph: the extreme eigenvalues
-        from scipy.sparse.linalg import eigsh
-        eig = eigsh(top.Ltilde.tocsc(), k=1, sigma=0.0, which="LM",
-                    return_eigenvectors=False)
-        lmax_LI = float(eigsh(top.laplacian.tocsc(), k=1, which="LA",
-                              return_eigenvectors=False)[0]) + 1.0
+    schedule = getattr(network, "schedule", None)
+    graphs, applies = [], ""
+    eig = lmax_LI = lmax_delta = None
+    paper_graph = False
+    if schedule is not None:
+        graphs = [{"label": f"schedule[{s}] (from t = {t:g})",
+                   **graph_numbers(g)}
+                  for s, (t, g) in enumerate(zip(schedule.times,
+                                                 schedule.graphs))]
+        graphs.append({"label": "union", **graph_numbers(top)})
+        applies = _SCHEDULE_APPLIES
+        if not top.directed:
+            per = [g["lambda_max_delta"] for g in graphs[:-1]]
+            lmax_delta = np.inf if None in per else float(max(per))
+            worst = [g["label"] for g in graphs[:-1]
+                     if g["lambda_max_delta"] is None]
+            explanation = (
+                "lambda_max(Delta) = 1/lambda_min(L + H) is taken as the "
+                "largest over the scheduled graphs (Eq. 11 for each graph "
+                "held alone): " + ", ".join(
+                    f"{g['label']}: " + ("inf (not every agent reached)"
+                                         if g["lambda_max_delta"] is None
+                                         else f"{g['lambda_max_delta']:.4f}")
+                    for g in graphs[:-1]) + "." + (
+                    f" {', '.join(worst)} alone leave L + H singular, so "
+                    f"Eq. 11 cannot hold." if worst else ""))
+        else:
+            explanation = _DIRECTED_EXPLAIN
+    elif top.directed:
+        graphs = [{"label": "graph", **graph_numbers(top)}]
+        applies = _DIRECTED_APPLIES
+        explanation = _DIRECTED_EXPLAIN
     else:
-        eig = np.linalg.eigvalsh(top.Ltilde)
-        lmax_LI = float(np.linalg.eigvalsh(top.laplacian + np.eye(N)).max())
-    lmax_delta = float(1.0 / eig.min())
-    explanation = _explain(lmax_delta, lmax_LI, eig)
-    paper_graph = abs(lmax_LI - PAPER_LAMBDA_MAX_DELTA) < 5e-4
+        if top.sparse:          # a large graph: the extreme eigenvalues
+            from scipy.sparse.linalg import eigsh
+            eig = eigsh(top.Ltilde.tocsc(), k=1, sigma=0.0, which="LM",
+                        return_eigenvectors=False)
+            lmax_LI = float(eigsh(top.laplacian.tocsc(), k=1, which="LA",
+                                  return_eigenvectors=False)[0]) + 1.0
+        else:
+            eig = np.linalg.eigvalsh(top.Ltilde)
+            lmax_LI = float(np.linalg.eigvalsh(top.laplacian
+                                               + np.eye(N)).max())
+        lmax_delta = float(1.0 / eig.min())
+        explanation = _explain(lmax_delta, lmax_LI, eig)
+        paper_graph = abs(lmax_LI - PAPER_LAMBDA_MAX_DELTA) < 5e-4
 
     conds, lbars, kappa_terms = [], [], []
 
@@ -250,6 +322,24 @@ def check_design(network, k=2.0, result=None, box=1.0, samples=_BOX_SAMPLES,
         conds.append({"name": name, "agent": agent, "level": level,
                       "value": float(value), "threshold": float(threshold),
                       "holds": bool(holds), "note": note})
+
+    if graphs:                  # what replaces Lemma 2: of the union
+        g = graphs[-1]
+        what = "the union of the scheduled graphs" if schedule is not None \
+            else "the directed graph"
+        add("graph: L + H nonsingular (every agent reached)", None, None,
+            g["N"] - len(g["unreached"]), g["N"], g["nonsingular"],
+            f"of {what}; value: agents reached, threshold: N")
+        if g["min_re_eig"] is not None:
+            add("graph: min Re eig(L + H) > 0", None, None, g["min_re_eig"],
+                0.0, g["min_re_eig"] > 0, f"of {what}")
+        lam = g["lyapunov_min_eig"]
+        add("graph: lmin(P(L+H) + (L+H)^T P) > 0, P = diag(p/q) > 0", None,
+            None, np.nan if lam is None else lam, 0.0,
+            lam is not None and lam > 0,
+            f"of {what}; q = (L+H)^-1 1, p = (L+H)^-T 1" + (
+                "" if lam is not None else ": no certificate (L + H is not "
+                "a nonsingular M-matrix)"))
 
     rng = np.random.default_rng(seed)
     for i, (name, ag) in enumerate(zip(top.names, network.agents)):
@@ -268,13 +358,16 @@ def check_design(network, k=2.0, result=None, box=1.0, samples=_BOX_SAMPLES,
                 for q, c in enumerate(ag.C)]
         ki = float(k_arr[i])
         # Eq. (11)
-        thr = ki / 2 * lmax_delta + (lbar[1] + 1) / 2
-        thr_paper = ki / 2 * PAPER_LAMBDA_MAX_DELTA + (lbar[1] + 1) / 2
-        add("Eq.11: lmin(C^1) >= k/2 lmax(Delta) + (lbar^1+1)/2", name, 1,
-            Cmin[0], thr, Cmin[0] >= thr,
-            f"with the paper's printed lambda_max(Delta) = "
-            f"{PAPER_LAMBDA_MAX_DELTA} the threshold would be "
-            f"{thr_paper:.4g}" if paper_graph else "")
+        if lmax_delta is not None:
+            thr = ki / 2 * lmax_delta + (lbar[1] + 1) / 2
+            thr_paper = ki / 2 * PAPER_LAMBDA_MAX_DELTA + (lbar[1] + 1) / 2
+            add("Eq.11: lmin(C^1) >= k/2 lmax(Delta) + (lbar^1+1)/2", name,
+                1, Cmin[0], thr, Cmin[0] >= thr,
+                f"with the paper's printed lambda_max(Delta) = "
+                f"{PAPER_LAMBDA_MAX_DELTA} the threshold would be "
+                f"{thr_paper:.4g}" if paper_graph else
+                "the largest lambda_max(Delta) over the scheduled graphs"
+                if schedule is not None else "")
         # Theorem 1: the NDO terms
         for q in range(1, n + 1):
             if network.use_ndo:
@@ -317,13 +410,170 @@ def check_design(network, k=2.0, result=None, box=1.0, samples=_BOX_SAMPLES,
         "kappa = min{k, lambda_min(C^q) - (lambda_bar^q+1)/2, "
         "lambda_min(C^n) - 1/2, 1/tau - 1, lambda_min(L^q) - 1}")
     return DesignReport(conds, lmax_delta, lmax_LI,
-                        [float(e) for e in eig], explanation, kappa,
-                        [float(v) for v in k_arr], lbars,
+                        None if eig is None else [float(e) for e in eig],
+                        explanation, kappa, [float(v) for v in k_arr], lbars,
                         protocol=getattr(network, "protocol", None),
-                        use_ndo=bool(getattr(network, "use_ndo", True)))
+                        use_ndo=bool(getattr(network, "use_ndo", True)),
+                        graphs=graphs, applies=applies)
+
+
+def lyapunov_certificate(M):
+    """A positive diagonal P with ``P M + M^T P`` positive definite, for a
+    nonsingular M-matrix `M` (such as ``L + H`` of a graph in which every
+    agent is reached from the leader).
+
+    The construction is ``q = M^{-1} 1``, ``p = M^{-T} 1`` (both > 0 for a
+    nonsingular M-matrix) and ``P = diag(p_i / q_i)``; the result is then
+    verified: the smallest eigenvalue of the symmetric ``P M + M^T P``.
+
+    Parameters
+    ----------
+    M : array_like (N, N) or scipy sparse array
+        A Z-matrix (off-diagonal entries <= 0).
+
+    Returns
+    -------
+    (P, min_eig) or None
+        ``P`` the diagonal of P (shape (N,)), ``min_eig`` the smallest
+        eigenvalue of ``P M + M^T P`` (> 0 when P is a certificate); None
+        when `M` is singular or q or p has an entry <= 0 (no certificate
+        of this form: M is not a nonsingular M-matrix).
+    """
+    import scipy.sparse as sps
+    ones = np.ones(M.shape[0])
+    try:
+        if sps.issparse(M):
+            from scipy.sparse.linalg import spsolve
+            M = sps.csc_array(M)
+            q, p = spsolve(M, ones), spsolve(sps.csc_array(M.T), ones)
+        else:
+            M = np.asarray(M, dtype=float)
+            q, p = np.linalg.solve(M, ones), np.linalg.solve(M.T, ones)
+    except (np.linalg.LinAlgError, RuntimeError):
+        return None
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(p))
+            and np.all(q > 0) and np.all(p > 0)):
+        return None
+    P = p / q
+    if sps.issparse(M):
+        from scipy.sparse.linalg import eigsh
+        PM = sps.diags_array(P) @ M
+        try:
+            lam = float(eigsh((PM + PM.T).tocsc(), k=1, which="SA",
+                              return_eigenvectors=False)[0])
+        except Exception:               # no convergence: not verified
+            return None
+    else:
+        PM = P[:, None] * M
+        lam = float(np.linalg.eigvalsh(PM + PM.T).min())
+    return P, lam
+
+
+#: Graphs up to this many agents list every eigenvalue of L + H.
+_LIST_EIGENVALUES = 20
+
+
+def graph_numbers(topology):
+    """What the design check reports of a graph, directed or not.
+
+    Parameters
+    ----------
+    topology : Topology
+
+    Returns
+    -------
+    dict
+        ``directed``, ``N``, ``unreached`` (the agents the leader does not
+        reach), ``nonsingular`` (L + H), ``min_re_eig`` and ``max_re_eig``
+        (real parts of the eigenvalues of L + H), ``eigenvalues`` (``[re,
+        im]`` pairs for graphs of up to 20 agents, else None),
+        ``lambda_max_delta`` (undirected and nonsingular: ``1 /
+        lambda_min(L + H)``, else None), ``lyapunov_P`` (the diagonal of
+        the certificate P, or None) and ``lyapunov_min_eig`` (the smallest
+        eigenvalue of ``P (L + H) + (L + H)^T P``, or None).
+    """
+    M = topology.Ltilde
+    N = topology.N
+    if topology.sparse:
+        from scipy.sparse.linalg import eigs
+        try:
+            lo = eigs(M.tocsc(), k=1, which="SR", return_eigenvectors=False)
+            hi = eigs(M.tocsc(), k=1, which="LR", return_eigenvectors=False)
+            min_re, max_re = float(lo.real.min()), float(hi.real.max())
+        except Exception:               # no convergence
+            min_re = max_re = None
+        eig = None
+    else:
+        eig = np.linalg.eigvals(M)
+        eig = eig[np.lexsort((eig.imag, eig.real))]
+        min_re, max_re = float(eig.real.min()), float(eig.real.max())
+    unreached = topology.unreached()
+    # L + H is a Z-matrix: nonsingular iff every agent is reached
+    nonsingular = not unreached
+    cert = lyapunov_certificate(M) if nonsingular else None
+    lmd = None
+    if not topology.directed and nonsingular and min_re:
+        lmd = float(1.0 / min_re)
+    return {
+        "directed": bool(topology.directed), "N": N,
+        "unreached": list(unreached), "nonsingular": nonsingular,
+        "min_re_eig": min_re, "max_re_eig": max_re,
+        "eigenvalues": None if eig is None or N > _LIST_EIGENVALUES else
+        [[float(e.real), float(e.imag)] for e in eig],
+        "lambda_max_delta": lmd,
+        "lyapunov_P": None if cert is None else [float(v) for v in cert[0]],
+        "lyapunov_min_eig": None if cert is None else cert[1],
+    }
 
 
 # -- helpers ------------------------------------------------------------------
+
+_DIRECTED_EXPLAIN = (
+    "The graph is directed: L + H is not symmetric, and lambda_max(Delta) "
+    "= 1/lambda_min(L + H) of Lemma 2 is not defined; Eq. 11 is not "
+    "evaluated.")
+
+_DIRECTED_APPLIES = (
+    "Theorem 1 assumes an undirected graph (Lemma 2: L + H symmetric "
+    "positive definite, Delta = (L + H)^-1).  Still checked as stated: the "
+    "per-agent conditions of Eq. 39 (NDO lambda_min(L^q) > 1, filters 1/tau "
+    "> 1, lambda_min(C^q) > (lambda_bar^q + 1)/2, lambda_min(C^n) > 1/2, "
+    "k > 0, kappa > 0), which do not involve the graph.  Not applicable: "
+    "Eq. 11 (lambda_max(Delta)).  In place of Lemma 2: L + H nonsingular "
+    "(every agent reached from the leader), the real parts of its "
+    "eigenvalues (> 0) and a diagonal Lyapunov certificate P > 0 with "
+    "P(L+H) + (L+H)^T P > 0; these are the ingredients of a directed-graph "
+    "argument, not a proof of Theorem 1 for this graph.")
+
+_SCHEDULE_APPLIES = (
+    "Theorem 1 assumes a fixed (undirected) graph; a switching schedule is "
+    "outside it.  The per-agent conditions of Eq. 39 are checked as stated; "
+    "the graph numbers are given per scheduled graph (a graph need not reach "
+    "every agent alone) and for their union.")
+
+
+def _graph_table(graphs):
+    """The lines of the graph numbers of `DesignReport.to_text`."""
+    rows = [("graph", "directed", "reached", "L+H nonsingular",
+             "min Re eig", "Lyapunov min eig")]
+    for g in graphs:
+        rows.append((g["label"], "yes" if g["directed"] else "no",
+                     f"{g['N'] - len(g['unreached'])}/{g['N']}",
+                     "yes" if g["nonsingular"] else "NO",
+                     _num(g["min_re_eig"]), _num(g["lyapunov_min_eig"])))
+    widths = [max(len(r[j]) for r in rows) for j in range(6)]
+    fmt = "  ".join(f"{{:<{w}}}" if j == 0 else f"{{:>{w}}}"
+                    for j, w in enumerate(widths))
+    out = ["", "L + H of each graph (P = diag(p/q), q = (L+H)^-1 1, p = "
+           "(L+H)^-T 1):", "  " + fmt.format(*rows[0]),
+           "  " + "  ".join("-" * w for w in widths)]
+    out += ["  " + fmt.format(*r) for r in rows[1:]]
+    for g in graphs:
+        if g["unreached"]:
+            out.append(f"  {g['label']}: not reached alone: "
+                       f"{g['unreached'][:20]}")
+    out.append("")
+    return out
 
 def _explain(lmax_delta, lmax_LI, eig):
     text = (f"Delta = Ltilde^-1 = (L + H)^-1 (Lemma 2), so lambda_max(Delta) "

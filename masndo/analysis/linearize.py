@@ -294,6 +294,12 @@ def linearize_along(sys, response, timepts=None, method="auto",
     Returns
     -------
     Linearization
+
+    Notes
+    -----
+    A switching network's blocks are linearised at each t_k with the
+    graph active at t_k (`masndo.loop.schedule.Schedule.index_at`; at a
+    switch instant, the new graph), as the run evaluated them.
     """
     loop, data = _loop_and_data(response)
     if params is None and loop is not None:

@@ -74,20 +74,62 @@ def union_network(networks):
         if net.leader != first.leader:
             problems.append(f"run {r}: every network of a batch must "
                             f"follow the same leader (run 0's)")
+    problems += _schedule_problems(networks)
     if problems:
         raise SettingsError(problems, header="the networks cannot share a "
                             "batch (simulate them separately):")
-    blocks, agents, h, names = [], [], [], []
+    agents, names = [], []
     for r, net in enumerate(networks):
-        top = net.topology
-        blocks.append(sps.csr_array(top.A) if not top.sparse else top.A)
         agents += copy.copy(net.agents)
-        h.append(np.asarray(top.h))
-        names += [f"R{r}A{i + 1}" for i in range(top.N)]
-    A = sps.csr_array(sps.block_diag(blocks, format="csr"))
-    return Network(A, agents, first.leader, pinning=np.concatenate(h),
-                   names=names, protocol=first.protocol_spec,
+        names += [f"R{r}A{i + 1}" for i in range(net.topology.N)]
+    schedule = getattr(first, "schedule", None)
+    if schedule is None:
+        A, h = _block_diagonal([net.topology for net in networks])
+        return Network(A, agents, first.leader, pinning=h, names=names,
+                       protocol=first.protocol_spec, use_ndo=first.use_ndo)
+    from masndo.loop.schedule import Schedule
+    graphs = [_block_diagonal([net.schedule.graphs[k] for net in networks])
+              for k in range(len(schedule.graphs))]
+    union = Schedule.from_graphs(
+        schedule.times, [A for A, _ in graphs], pinning=[h for _, h in graphs],
+        names=names, directed=schedule.directed, period=schedule.period,
+        window=schedule.window)
+    return Network(union, agents, first.leader, protocol=first.protocol_spec,
                    use_ndo=first.use_ndo)
+
+
+def _block_diagonal(tops):
+    """``(A, h)`` of the disjoint union of the `Topology` objects
+    `tops`."""
+    blocks = [sps.csr_array(top.A) if not top.sparse else top.A
+              for top in tops]
+    return (sps.csr_array(sps.block_diag(blocks, format="csr")),
+            np.concatenate([np.asarray(top.h) for top in tops]))
+
+
+def _schedule_problems(networks):
+    """Why switching `networks` cannot share a batch: a batch switches
+    every run at the same instants, so either no network switches or all
+    have schedules with the same switch instants and period."""
+    scheds = [getattr(net, "schedule", None) for net in networks]
+    if all(s is None for s in scheds):
+        return []
+    first = scheds[0]
+
+    def kind(s):
+        return "a fixed graph" if s is None else "a switching graph"
+    out = []
+    for r, s in enumerate(scheds):
+        if (s is None) != (first is None):
+            out.append(f"run {r} has {kind(s)}, run 0 {kind(first)}: a "
+                       f"batch switches every run at the same instants")
+        elif (s.times, s.period, s.window, s.directed) != \
+                (first.times, first.period, first.window, first.directed):
+            out.append(f"run {r}: switch instants {list(s.times)} (period "
+                       f"{s.period}) differ from run 0's {list(first.times)} "
+                       f"(period {first.period}): a batch switches every run "
+                       f"at the same instants")
+    return out
 
 
 def batch_params(networks, params):
@@ -178,12 +220,13 @@ def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
         what="the batch (a run, or the solver; simulate the runs "
              "separately to find which)")
     metrics = _metrics(fused, sol, run_of, len(networks), t_after)
+    switches = fused._switch_settings(sol.t)
     settings = dict(horizon=horizon, dt=dt, method=method, rtol=rtol,
                     atol=atol, solver_rtol=rtol / scale,
                     solver_atol=atol / scale, engine="fused batch",
                     runs=len(networks),
                     elapsed_s=_time.perf_counter() - t0,
-                    rhs_evaluations=calls, steps=sol.steps)
+                    rhs_evaluations=calls, steps=sol.steps, **switches)
     return BatchResult(metrics, settings, draws)
 
 
@@ -206,11 +249,9 @@ def _metrics(fused, sol, run_of, runs, t_after, chunk=64):
             zip(fused.groups, fused._output_positions())]
     for k0 in range(0, len(t), chunk):
         ks = np.arange(k0, min(k0 + chunk, len(t)))
-        if fused.compiled is not None:
-            Y = fused.compiled.outputs_at(t[ks], sol.y[:, ks])
-        else:
-            Y = np.column_stack([fused.outputs(t[k], sol.y[:, k])
-                                 for k in ks])
+        graph = getattr(sol, "segment", None)
+        Y = fused.outputs_at(t[ks], sol.y[:, ks],
+                             None if graph is None else graph[ks])
         after = t[ks] >= t_after
         for g, r in zip(fused.groups, rows):
             idx = g.index
@@ -264,7 +305,8 @@ def monte_carlo(scenario, runs, seed=0, amplitude=0.2, phase=np.pi,
         `masndo.protocols.params`: ``{"A1_C1": factor, ...}``; run r's
         ``C1`` of agent A1 is its scenario's times that factor).
     """
-    from masndo.loop.network import Agent, Network
+    import dataclasses
+    from masndo.loop.network import Network
     rng = np.random.default_rng(seed)
     net = scenario.network
     nets, draws = [], []
@@ -282,10 +324,11 @@ def monte_carlo(scenario, runs, seed=0, amplitude=0.2, phase=np.pi,
             drawn["x0"].append(dx.tolist())
             drawn["gain"].update({f"{name}_C{q + 1}": float(gq)
                                   for q, gq in enumerate(g)})
-            agents.append(Agent(ag.model, ag.x0 + dx,
-                                [c * gq for c, gq in zip(ag.C, g)], ag.tau,
-                                ag.ndo, dist, ag.params, ag.Dhat0))
-        nets.append(Network(net.topology, agents, net.leader,
-                            protocol=net.protocol, use_ndo=net.use_ndo))
+            agents.append(dataclasses.replace(
+                ag, x0=ag.x0 + dx, C=[c * gq for c, gq in zip(ag.C, g)],
+                disturbance=dist))
+        nets.append(Network(getattr(net, "schedule", None) or net.topology,
+                            agents, net.leader, protocol=net.protocol,
+                            use_ndo=net.use_ndo))
         draws.append(drawn)
     return nets, draws

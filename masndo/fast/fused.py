@@ -39,6 +39,7 @@ on numba's threads from `masndo.fast.compiled.PARALLEL_FROM_AGENTS`
 agents on.
 """
 
+import contextlib
 import time as _time
 import types
 import warnings
@@ -293,6 +294,15 @@ class FusedLoop:
         self.deg = np.asarray(self.A.sum(axis=1)).ravel()
         self.h = np.asarray(top.h, dtype=float)
         self.b = self.deg + self.h
+        #: the switching topology (`masndo.loop.schedule.Schedule`) or None;
+        #: `A` holds the union's edges, the weights, `deg` and `h` those of
+        #: the graph in use (`use_graph`)
+        self.schedule = getattr(network, "schedule", None)
+        self._graph, self._pinned = None, None
+        if self.schedule is not None:
+            self._graphs = [self._graph_arrays(g)
+                            for g in self.schedule.graphs]
+            self.use_graph(self.schedule.index_at(0.0))
         groups = {}
         keys = {}
         for i, ag in enumerate(network.agents):
@@ -301,7 +311,8 @@ class FusedLoop:
                 key = keys[id(ag.model)] = (
                     type(ag.model), ag.model.name,
                     sp.srepr(ag.model.symbolic["rhs"]))
-            groups.setdefault(key, []).append(i)
+            # a saturated input is another definition (`Agent.u_max`)
+            groups.setdefault(key + (ag.u_max is not None,), []).append(i)
         self.groups = []
         offset = 0
         self._offsets = []
@@ -330,24 +341,81 @@ class FusedLoop:
                 out[f"{name}_{key}"] = v
         return out
 
+    # -- a switching topology ----------------------------------------------
+
+    def _graph_arrays(self, graph):
+        """``(data, deg, h)`` of `graph` (a `Topology`) on the union's
+        pattern `A` (weight 0 where it has no such edge)."""
+        A = self.A
+        rows = np.repeat(np.arange(self.N), np.diff(A.indptr))
+        G = graph.A
+        data = np.asarray(G[rows, A.indices], dtype=float).ravel() if \
+            sps.issparse(G) else np.asarray(G, dtype=float)[rows, A.indices]
+        deg = np.bincount(rows, weights=data, minlength=self.N)
+        return data, deg, np.asarray(graph.h, dtype=float)
+
+    def use_graph(self, index):
+        """Use graph `index` of the schedule (the weights of `A`, `deg`,
+        `h`, and the compiled code's arguments) from now on."""
+        if index == self._graph:
+            return
+        data, deg, h = self._graphs[index]
+        A = self.A
+        self.A = sps.csr_matrix((data, A.indices, A.indptr), shape=A.shape)
+        self.deg, self.h = deg, h
+        self.b = deg + h
+        self._graph = index
+        if self._compiled is not None:
+            self._compiled.set_graph(self.A.data, deg, h)
+
+    def _select(self, t):
+        """A switching loop evaluated at `t`: the graph of the pinned
+        segment, else the schedule's at `t` (`Schedule.index_at`)."""
+        if self.schedule is not None:
+            self.use_graph(self._pinned if self._pinned is not None
+                           else self.schedule.index_at(t))
+
+    @contextlib.contextmanager
+    def segment(self, index):
+        """Pin graph `index` for the duration of the ``with`` block (as
+        `masndo.blocks.generated.ActiveGraph.segment`)."""
+        old, self._pinned = self._pinned, int(index)
+        self.use_graph(index)
+        try:
+            yield self
+        finally:
+            self._pinned = old
+
     # -- signals -----------------------------------------------------------
 
     def _leader_arrays(self):
-        m = self.m
-        K = max([len(c.terms) for c in self.leader] + [1])
+        """The leader's sums of sinusoids as arrays (`leader_signals`); an
+        exosystem state v0 an agent reads (`masndo.blocks.sources.
+        exosystem_states`) rides along as k more components after y_r's
+        m, whose derivative rows are zero."""
+        comps = list(self.leader)
+        ders = [3] * len(comps)
+        if self.network.reads_exosystem:
+            from masndo.blocks.sources import exosystem_states
+            states = exosystem_states(self.leader)
+            comps += states
+            ders += [1] * len(states)
+        m = len(comps)
+        K = max([len(c.terms) for c in comps] + [1])
         self._lr = np.zeros((3, m, K))                  # amplitude * w^k
         self._lw = np.zeros((m, K))
         self._lp = np.zeros((3, m, K))
-        self._lo = np.array([c.offset for c in self.leader])
-        for l, c in enumerate(self.leader):
+        self._lo = np.array([c.offset for c in comps])
+        for l, c in enumerate(comps):
             for k, t in enumerate(c.terms):
-                for j in range(3):
+                for j in range(ders[l]):
                     self._lr[j, l, k] = t.amplitude * t.frequency ** j
                     self._lp[j, l, k] = t.phase + j * np.pi / 2
                 self._lw[l, k] = t.frequency
 
     def leader_signals(self, t):
-        """``(yr, dyr, ddyr)``, (3, m)."""
+        """``(yr, dyr, ddyr)``, (3, m); with an exosystem state (an agent
+        reads it), (3, m + k), v0 in row 0 after y_r (`_leader_arrays`)."""
         out = np.sum(self._lr * np.sin(self._lw * t + self._lp), axis=-1)
         out[0] += self._lo
         return out
@@ -388,7 +456,9 @@ class FusedLoop:
         return self._compiled
 
     def rhs(self, t, X):
-        """``dX/dt`` at ``(t, X)`` (on the backend)."""
+        """``dX/dt`` at ``(t, X)`` (on the backend; a switching loop with
+        the graph active at `t`)."""
+        self._select(t)
         if self.backend == "numba":
             return self.compiled.rhs(t, X)
         return self._numpy_eval(t, X)[0]
@@ -414,6 +484,7 @@ class FusedLoop:
         values are evaluated again until no state changes (one pass per
         state that starts at a value depending on another)."""
         X = np.zeros(self.nstates)
+        self._select(0.0)
         for g, o in zip(self.groups, self._offsets):
             ags = [self.network.agents[i] for i in g.index]
             plant = np.stack([a.x0 for a in ags]).T            # (nm, N)
@@ -472,14 +543,48 @@ class FusedLoop:
 
     def outputs(self, t, X):
         """The interconnect's outputs at ``(t, X)``, in `output_labels`
-        order (on the backend)."""
+        order (on the backend; a switching loop with the graph active at
+        `t`)."""
+        self._select(t)
         if self.backend == "numba":
             return self.compiled.outputs(t, X)
         self._output_positions()
         Y = np.empty(self._yr_position + self.m)
         _, lead = self._numpy_eval(t, X, Y)
-        Y[self._yr_position:] = lead[0]
+        Y[self._yr_position:] = lead[0, :self.m]
         return Y
+
+    def outputs_at(self, ts, Xs, graph=None):
+        """The outputs (`outputs`) at the times `ts` (T,) of the states `Xs`
+        (nstates, T), shape (outputs, T); for a switching loop `graph`
+        gives the graph of each time (the solution's ``segment``), the
+        schedule's at each t by default."""
+        ts = np.asarray(ts, dtype=float)
+        if self.schedule is not None and graph is None:
+            graph = np.array([self.schedule.index_at(t) for t in ts])
+        if graph is None:
+            return self._outputs_at(ts, Xs)
+        self._output_positions()
+        Y = np.empty((self._yr_position + self.m, ts.size))
+        for g in np.unique(graph):
+            k = np.flatnonzero(graph == g)
+            with self.segment(g):
+                Y[:, k] = self._outputs_at(ts[k], Xs[:, k])
+        return Y
+
+    def _outputs_at(self, ts, Xs):
+        if self.backend == "numba":
+            return self.compiled.outputs_at(ts, Xs)
+        return np.column_stack([self.outputs(t, Xs[:, k])
+                                for k, t in enumerate(ts)])
+
+    def _switch_settings(self, t):
+        """``{"switches": [..]}`` of a switching loop's run over the times
+        `t` (`masndo.loop.simulate.switch_settings`); ``{}`` otherwise."""
+        if self.schedule is None:
+            return {}
+        return {"switches": self.schedule.switch_times(
+            float(t[0]), float(t[-1])).tolist()}
 
     # -- simulation --------------------------------------------------------
 
@@ -522,9 +627,47 @@ class FusedLoop:
             warnings.warn(f"`rtol` = {rtol:g} is below 100 * eps; using "
                           f"{100 * np.finfo(float).eps:g}", stacklevel=2)
             rtol = 100 * np.finfo(float).eps
+        if self.schedule is not None:
+            return self._integrate_segments(timepts, method, rtol, atol, X0,
+                                            max_state, s, what)
+        return self._integrate_span(timepts, horizon, method, rtol, atol,
+                                    X0, max_state, s, what)
+
+    def _integrate_segments(self, timepts, method, rtol, atol, X0,
+                            max_state, s, what):
+        """`integrate` of a switching loop: segment by segment between the
+        switch instants (`masndo.loop.simulate.switch_segments`), each with
+        its graph (`segment`), the state carried across; the solution's
+        ``segment`` gives the graph of each output time (an output time at
+        a switch instant: the new graph's)."""
+        from masndo.loop.simulate import switch_segments
+        n = len(timepts)
+        Y = np.full((self.nstates, n), np.nan)
+        graph = np.zeros(n, dtype=int)
+        x, calls, elapsed, steps = np.asarray(X0, dtype=float), 0, 0.0, 0
+        for _, tb, idx, tseg, sel, pos in switch_segments(self.schedule,
+                                                          timepts):
+            with self.segment(idx):
+                sol, c, e = self._integrate_span(tseg, tb, method, rtol,
+                                                 atol, x, max_state, s, what)
+            Y[:, sel] = sol.y[:, pos]
+            graph[sel] = idx
+            calls, elapsed, steps = calls + c, elapsed + e, steps + sol.steps
+            x = sol.y[:, -1]
+        graph[-1] = self.schedule.index_at(timepts[-1])  # right-continuous
+        sol = types.SimpleNamespace(t=timepts, y=Y, nfev=calls, status=0,
+                                    success=True, message=STATUS_OK,
+                                    steps=steps, segment=graph)
+        return sol, calls, elapsed
+
+    def _integrate_span(self, timepts, t_end, method, rtol, atol, X0,
+                        max_state, s, what):
+        """`integrate` from ``timepts[0]`` to `t_end` at the times
+        `timepts` (checked settings `s`)."""
+        horizon = s["horizon"]
         if self.backend == "numba" and method == "RK45":
             return self._integrate_compiled(timepts, horizon, rtol, atol, X0,
-                                            max_state, s, what)
+                                            max_state, s, what, t_end)
         from masndo.loop.simulate import _Stopped, _Watch
         calls = [0]
         rhs = self.rhs if self.backend == "numpy" else self.compiled.rhs
@@ -542,9 +685,9 @@ class FusedLoop:
         watch = _Watch(horizon, np.inf, s["max_steps"], s["progress"])
         t0 = _time.perf_counter()
         try:
-            sol = solve_ivp(f, (0.0, horizon), X0, method=method,
-                            t_eval=timepts, rtol=rtol, atol=atol,
-                            events=[blown, watch.event])
+            sol = solve_ivp(f, (float(timepts[0]), t_end), X0,
+                            method=method, t_eval=timepts, rtol=rtol,
+                            atol=atol, events=[blown, watch.event])
         except _Stopped as stop:
             raise stop.error(what, method) from None
         finally:
@@ -559,8 +702,9 @@ class FusedLoop:
         return sol, calls[0], elapsed
 
     def _integrate_compiled(self, timepts, horizon, rtol, atol, X0,
-                            max_state, s, what):
+                            max_state, s, what, t_end=None):
         from masndo.loop import simulate as _sim
+        t_end = horizon if t_end is None else t_end
         comp = self.compiled
         window, min_span, ulps = _sim.watchdog_limits(horizon,
                                                       s["max_steps"])
@@ -568,7 +712,7 @@ class FusedLoop:
                       enabled=s["progress"]) as bar:
             t0 = _time.perf_counter()
             status, t_stop, Y, nfev, nsteps, value = comp.integrate(
-                X0, timepts, horizon, rtol, atol, max_state, window,
+                X0, timepts, t_end, rtol, atol, max_state, window,
                 min_span, ulps)
             elapsed = _time.perf_counter() - t0
             bar.update_to(t_stop)
@@ -617,11 +761,7 @@ class FusedLoop:
         sol, calls, elapsed = self.integrate(horizon, dt, method, rtol, atol,
                                              X0, max_state, max_steps,
                                              progress)
-        if self.backend == "numba":
-            Y = self.compiled.outputs_at(sol.t, sol.y)
-        else:
-            Y = np.column_stack([self.outputs(t, sol.y[:, k])
-                                 for k, t in enumerate(sol.t)])
+        Y = self.outputs_at(sol.t, sol.y, getattr(sol, "segment", None))
         if not np.all(np.isfinite(Y)):
             k = int(np.argmax(~np.all(np.isfinite(Y), axis=0)))
             raise SimulationError(f"the closed loop has non-finite outputs "
@@ -637,7 +777,8 @@ class FusedLoop:
             settings=dict(horizon=horizon, dt=dt, method=method, rtol=rtol,
                           atol=atol, engine="fused", backend=self.backend,
                           elapsed_s=elapsed,
-                          rhs_evaluations=calls, steps=sol.steps))
+                          rhs_evaluations=calls, steps=sol.steps,
+                          **self._switch_settings(sol.t)))
         result.params = dict(self._params) or None     # as the interconnect's
         return result
 

@@ -12,7 +12,9 @@ Sampled loops.  A ``[sampling]`` table (``step = h`` in seconds, optional
 ``substeps``, RK4 steps per sample, default 1) makes the scenario run as
 the sampled loop of `masndo.loop.sampled` at communication step h instead of the
 continuous loop; ``simulation.dt`` must then be a multiple of h and the
-solver keys are not used.
+solver keys are not used.  A ``[communication]`` table (the fields of
+`masndo.loop.communication.Communication`: delays, loss, noise, event
+trigger) needs ``[sampling]``.
 
 FMU plants.  An agent's ``fmu`` key swaps its plant for an FMI 2.0 FMU,
 either a path (its Model Exchange interface) or a table ``{path = "...",
@@ -58,12 +60,14 @@ __all__ = ["Scenario", "load_scenario", "parse_scenario", "shipped_scenario",
 SHIPPED = ("paper", "coulomb_arms")
 
 _TOP = {"name", "description", "protocol", "ndo", "graph", "leader",
-        "simulation", "sampling", "defaults", "agents"}
+        "simulation", "sampling", "communication", "defaults", "agents"}
 _AGENT = {"name", "model", "params", "x0", "C", "tau", "ndo", "disturbance",
           "fmu",
-          "Dhat0"}
+          "Dhat0", "u_max", "gains"}
 _DEFAULTS = _AGENT - {"name", "x0"}
-_GRAPH = {"adjacency", "pinning", "names"}
+_GRAPH = {"adjacency", "pinning", "names", "directed", "schedule", "period",
+          "window"}
+_SCHEDULE = {"start", "adjacency", "pinning"}
 _SIMULATION = {"horizon": 20.0, "dt": 0.01, "method": "RK45", "rtol": 1e-6,
                "atol": 1e-8, "t_after": 3.0}
 #: [simulation] keys kept only where the file sets them (the defaults are
@@ -71,6 +75,9 @@ _SIMULATION = {"horizon": 20.0, "dt": 0.01, "method": "RK45", "rtol": 1e-6,
 #: the watchdog's step budget.
 _SIMULATION_OPTIONAL = ("max_state", "max_steps")
 _SAMPLING = {"step", "substeps"}
+#: [communication] keys: the fields of `masndo.loop.communication.Communication`
+_COMMUNICATION = ("delay", "loss", "noise", "noise_bandwidth", "trigger",
+                  "trigger_rel", "seed")
 _FMU = {"path", "interface", "start_values"}
 _TERM = {"amplitude", "frequency", "phase", "basis"}
 FMU_INTERFACES = ("model-exchange", "co-simulation")
@@ -93,11 +100,12 @@ class Scenario:
     source: dict = field(default_factory=dict, repr=False)
     base_dir: str = "."
     sampling: dict = None
+    communication: object = None
     sizes: dict = field(default=None, repr=False, compare=False)
     build: object = field(default=None, repr=False, compare=False)
 
     def with_options(self, protocol=None, use_ndo=None, step=None,
-                     substeps=None):
+                     substeps=None, communication=None):
         """The same scenario with another protocol, with/without NDO, or
         sampled at another step.
 
@@ -107,9 +115,14 @@ class Scenario:
         use_ndo : bool, optional
         step : float or False, optional
             ``sampling.step`` (the sampled loop at step h); False removes
-            ``[sampling]`` (the continuous loop).
+            ``[sampling]`` (the continuous loop) and ``[communication]``,
+            which needs it.
         substeps : int, optional
             ``sampling.substeps``.
+        communication : Communication, dict or False, optional
+            The ``[communication]`` table (a
+            `masndo.loop.communication.Communication` or a dict of its
+            keys); False removes it.
         """
         data = copy.deepcopy(self.source)
         if protocol is not None:
@@ -118,10 +131,15 @@ class Scenario:
             data["ndo"] = bool(use_ndo)
         if step is False:
             data.pop("sampling", None)
+            data.pop("communication", None)
         elif step is not None:
             data.setdefault("sampling", {})["step"] = step
         if substeps is not None:
             data.setdefault("sampling", {})["substeps"] = substeps
+        if communication is False:
+            data.pop("communication", None)
+        elif communication is not None:
+            data["communication"] = _communication_table(communication)
         return parse_scenario(data, origin=f"{self.name} (modified)",
                               base_dir=self.base_dir)
 
@@ -139,8 +157,9 @@ class Scenario:
         if self.sizes is not None:
             check_interconnect_memory(sizes=self.sizes)
         if self.sampling:
-            return self.network.sampled_loop(self.sampling["step"],
-                                             self.sampling["substeps"])
+            return self.network.sampled_loop(
+                self.sampling["step"], self.sampling["substeps"],
+                communication=self.communication)
         return self.network.closed_loop()
 
     def run(self, progress=False, engine="auto", params=None, **settings):
@@ -292,6 +311,8 @@ def parse_scenario(data, origin="<scenario>", base_dir="."):
         if "sampling" in data else None
     models, agents, names = _agents(p, data, base_dir, sampling)
     topology = _graph(p, data, names)
+    communication = _communication(p, data, sampling, topology) \
+        if "communication" in data else None
     ms = {m.m for m in models if m is not None}
     if len(ms) > 1:
         p.add("agents", "must all have models with the same number of "
@@ -301,18 +322,20 @@ def parse_scenario(data, origin="<scenario>", base_dir="."):
         p.add("leader.components", f"must have m = {min(ms)} components, "
               f"one signal per output of the agents' models",
               Found(f"{len(leader)} components"))
+    if not len(p):
+        _gain_names(p, data, protocol, leader, models, agents, names)
     p.raise_if_any()
-    top = topology
+    top = getattr(topology, "union", topology)     # a Schedule's union
     sizes = {"N": top.N, "m": min(ms), "n": [m.n for m in models],
              "s": [m.s for m in models],
-             "edges": int((top.A > 0).sum()) // 2,
+             "edges": int((top.A > 0).sum()) // (1 if top.directed else 2),
              "pinned": int(np.count_nonzero(top.h > 0)), "protocol": protocol}
 
-    build = _Build(origin, top, agents, leader, protocol, use_ndo)
+    build = _Build(origin, topology, agents, leader, protocol, use_ndo)
     return Scenario(name=data.get("name", Path(origin).stem),
                     simulation=sim, description=data.get("description", ""),
                     source=data, base_dir=str(base_dir), sampling=sampling,
-                    sizes=sizes, build=build)
+                    communication=communication, sizes=sizes, build=build)
 
 
 class _Build:
@@ -407,6 +430,53 @@ def _sampling(table, sim, bad, p):
         except ResourceError as exc:
             p.add(None, str(exc))
     return {"step": step, "substeps": substeps}
+
+
+def _communication_table(communication):
+    """A `Communication` (or a dict) as a ``[communication]`` table: its
+    fields but the None ones, a delay array as nested lists."""
+    import dataclasses
+    if not dataclasses.is_dataclass(communication):
+        return dict(communication)
+    table = {}
+    for f in _COMMUNICATION:
+        v = getattr(communication, f)
+        if v is None:
+            continue
+        if f == "delay" and not isinstance(v, (int, np.integer, dict)):
+            v = np.asarray(v).tolist()
+        table[f] = v
+    return table
+
+
+def _communication(p, data, sampling, topology):
+    """The ``[communication]`` table as a
+    `masndo.loop.communication.Communication` (None with the problems
+    added): its keys are the dataclass's fields (``delay`` a number or an
+    N x N array; ``noise_bandwidth`` and ``trigger`` left out for None), it
+    needs ``[sampling]``, and the delays are checked on the graph's edges
+    (a switching graph's union)."""
+    from types import SimpleNamespace
+    from masndo.loop.communication import (
+        Communication, communication_problems)
+    table = p.table(data, "communication")
+    p.keys(table, "communication", _COMMUNICATION)
+    if sampling is None:
+        p.add("communication", "needs a [sampling] table (step = h): "
+              "delays, losses, noise and event-triggered messages are "
+              "modelled in the sampled loop only", Found("no [sampling]"),
+              "add [sampling] with step = h, or remove [communication]")
+    values = {k: v for k, v in table.items() if k in _COMMUNICATION}
+    defaults = Communication.__dataclass_fields__
+    fields = SimpleNamespace(**{**{f: defaults[f].default
+                                   for f in _COMMUNICATION}, **values})
+    before = len(p)
+    communication_problems(p, fields, topology,
+                           None if sampling is None else sampling["step"],
+                           where="communication.")
+    if len(p) > before:
+        return None
+    return Communication(**values)
 
 
 def _agents(p, data, base_dir, sampling):
@@ -512,8 +582,66 @@ def _agent(p, raw, defaults, key, base_dir, sampling):
         p.add(where("Dhat0"), f"must hold n*m = {n * m} numbers (levels "
               f"1..{n}, {m} each){for_model}", Dhat0)
     plant = _fmu(get("fmu", None), where("fmu"), p, base_dir, sampling)
+    u_max = get("u_max", None)
+    if u_max is not None:       # masndo.protocols.saturation
+        from masndo.protocols.saturation import u_max_trouble
+        trouble = u_max_trouble(u_max, None if model is None else model.s)
+        if trouble is not None:
+            p.add(where("u_max"), trouble, u_max)
+    extra = _gains(p, defaults.get("gains", {}), "defaults.gains")
+    extra.update(_gains(p, raw.get("gains", {}), f"{key}.gains"))
     return model, Agent(model, x0, C, tau, gains, levels, params, Dhat0,
-                        plant)
+                        plant, u_max=u_max, gains=extra)
+
+
+def _gain_names(p, data, protocol, leader, models, agents, names):
+    """Every ``gains`` name (`_gains`) that is not a gain of the
+    protocol's definition for the agent's model, and every value the
+    gain's shape or rule refuses, as a problem at its key."""
+    from masndo.errors import ProtocolError
+    from masndo.protocols import get_protocol
+    from masndo.protocols.params import coerce_gain
+    try:            # the leader observer binds to the leader's exosystem
+        spec = get_protocol(protocol).for_leader(leader)
+    except ProtocolError as err:
+        return p.add("leader.components", str(err))
+    for i, (model, agent) in enumerate(zip(models, agents)):
+        if model is None or agent is None or not agent.gains:
+            continue
+        raw = data["agents"][i]
+        d = spec.definition(model, data.get("ndo", True) is not False)
+        known = d.gains()
+        for k, v in agent.gains.items():
+            where = (f"agents[{i}] ({names[i]}).gains.{k}"
+                     if k in raw.get("gains", {}) else
+                     f"defaults.gains.{k}")
+            if k not in known:
+                p.add(where, f"must name a gain of protocol "
+                      f"{protocol!r} for model {model.name!r}: "
+                      f"{sorted(known)}", k)
+                continue
+            try:
+                coerce_gain(d, k, v, "@")
+            except ValueError as err:     # "`@` <rule>; found <value>"
+                rule = str(err).replace("`@` ", "", 1).rsplit("; found",
+                                                              1)[0]
+                p.add(where, rule, v)
+
+
+def _gains(p, table, where):
+    """``gains = {name = value}`` (`masndo.Agent.gains`: the protocol's
+    gains by name, a value a number or an array of numbers; the agent's
+    table over ``[defaults]``'s); the names and shapes are checked against
+    the protocol's gains when the network is built."""
+    if not isinstance(table, dict):
+        p.add(where, "must be a table {gain name = value} (e.g. "
+              "gains = { mu = 5.0 })", table)
+        return {}
+    out = {}
+    for k, v in table.items():
+        if p.numbers(f"{where}.{k}", v):
+            out[k] = v
+    return out
 
 
 def _model(p, name, where, key):
@@ -610,7 +738,8 @@ def _disturbance(p, dist, where, model, for_model):
 
 def _graph(p, data, names):
     """The `Topology` of ``[graph]`` for the agents `names` (None if
-    ``agents`` is not a list), or None."""
+    ``agents`` is not a list), its `Schedule` if it has ``[[graph.schedule]]``,
+    or None."""
     if "graph" not in data:
         return p.add("graph", "is required (a table with adjacency and "
                      "pinning)")
@@ -620,45 +749,121 @@ def _graph(p, data, names):
     N = len(names) if names is not None else None
     listed = (f"{', '.join(names[:8])}{', ...' if N > 8 else ''}"
               if N else "")
-    arrays = {}
-    for k, rule in (("adjacency", "an N x N array, one row and one column "
-                     "per agent"),
-                    ("pinning", "a list of N weights h_i >= 0, one per "
-                     "agent")):
-        v = graph.get(k, MISSING)
-        if v is MISSING:
-            p.add(f"graph.{k}", f"is required: {rule}")
-        elif not isinstance(v, list):
-            p.add(f"graph.{k}", f"must be {rule}", v)
-        elif p.numbers(f"graph.{k}", v):
-            arrays[k] = np.array(v, dtype=float) if _size(v) is not None \
-                else None
-    A, h = arrays.get("adjacency"), arrays.get("pinning")
-    if "adjacency" in arrays:
-        if A is None or A.ndim != 2 or A.shape[0] != A.shape[1]:
-            rows = graph["adjacency"]
-            p.add("graph.adjacency", "must be an N x N array, one row and "
-                  "one column per agent", Found("rows of lengths " + str(
-                      [len(r) if isinstance(r, list) else 1 for r in rows])))
-        elif N and A.shape[0] != N:
-            p.add("graph.adjacency", f"must be {N} x {N}: one row and one "
-                  f"column for each of the N = {N} agents ([[agents]] "
-                  f"{listed})", Found(f"a {A.shape[0]} x {A.shape[1]} array"))
-    if "pinning" in arrays and N and (h is None or h.shape != (N,)):
-        p.add("graph.pinning", f"must have one weight h_i for each of the "
-              f"N = {N} agents ([[agents]] {listed})",
-              Found(f"{len(graph['pinning'])} entries"))
+    directed = graph.get("directed", False)
+    if not isinstance(directed, bool):
+        p.add("graph.directed", "must be true or false (true: a_ij > 0 "
+              "means i receives from j, A need not be symmetric)", directed)
+        directed = False
+    schedule = graph.get("schedule", MISSING)
+    if schedule is MISSING:
+        for k in ("period", "window"):
+            if k in graph:
+                p.add(f"graph.{k}", "applies to a switching graph only (a "
+                      "[[graph.schedule]] of graphs)", graph[k],
+                      "add [[graph.schedule]] tables or remove the key")
+    elif "adjacency" in graph:
+        p.add("graph.adjacency", "must not be given with [[graph.schedule]] "
+              "(each scheduled graph has its own adjacency)",
+              Found("both"), "move it into a [[graph.schedule]] table")
+    pin_rule = "a list of N weights h_i >= 0, one per agent"
+    h = _graph_array(p, graph, "pinning", "graph.pinning", N, listed,
+                     pin_rule, required=schedule is MISSING)
     gnames = graph.get("names")
     if gnames is not None and names is not None and gnames != names:
         p.add("graph.names", "must list the agents' names in order (the "
               f"[[agents]] are named {names[:20]})", gnames)
+    if schedule is not MISSING:
+        return _schedule(p, graph, schedule, h, names, N, listed, directed,
+                         before)
+    A = _graph_array(p, graph, "adjacency", "graph.adjacency", N, listed,
+                     "an N x N array, one row and one column per agent")
     if len(p) > before or A is None or h is None:
         return None
     try:
         return Topology.from_graph(
-            A, h, names, keys={"graph": "graph.adjacency",
-                               "pinning": "graph.pinning",
-                               "names": "graph.names"})
+            A, h, names, directed=directed,
+            keys={"graph": "graph.adjacency", "pinning": "graph.pinning",
+                  "names": "graph.names"})
+    except GraphError as exc:
+        p.extend(exc.problems)
+        return None
+
+
+def _graph_array(p, table, k, where, N, listed, rule, required=True):
+    """The adjacency (``k = "adjacency"``, N x N) or the pinning (N
+    weights) at ``table[k]`` as an array, or None with the problems
+    added."""
+    v = table.get(k, MISSING)
+    if v is MISSING:
+        if required:
+            p.add(where, f"is required: {rule}")
+        return None
+    if not isinstance(v, list):
+        return p.add(where, f"must be {rule}", v)
+    if not p.numbers(where, v):
+        return None
+    a = np.array(v, dtype=float) if _size(v) is not None else None
+    if k == "adjacency":
+        if a is None or a.ndim != 2 or a.shape[0] != a.shape[1]:
+            return p.add(where, "must be an N x N array, one row and one "
+                         "column per agent", Found("rows of lengths " + str(
+                             [len(r) if isinstance(r, list) else 1
+                              for r in v])))
+        if N and a.shape[0] != N:
+            return p.add(where, f"must be {N} x {N}: one row and one column "
+                         f"for each of the N = {N} agents ([[agents]] "
+                         f"{listed})", Found(f"a {a.shape[0]} x "
+                                             f"{a.shape[1]} array"))
+    elif N and (a is None or a.shape != (N,)):
+        return p.add(where, f"must have one weight h_i for each of the N = "
+                     f"{N} agents ([[agents]] {listed})",
+                     Found(f"{len(v)} entries"))
+    return a
+
+
+def _schedule(p, graph, schedule, h, names, N, listed, directed, before):
+    """The `Schedule` of ``[[graph.schedule]]`` (`h`: the default pinning
+    ``graph.pinning``, or None), or None with the problems added."""
+    from masndo.loop.schedule import Schedule
+    if not isinstance(schedule, list) or not schedule or not all(
+            isinstance(e, dict) for e in schedule):
+        return p.add("graph.schedule", "must be one or more "
+                     "[[graph.schedule]] tables {start, adjacency, pinning}",
+                     schedule)
+    keyed = len(p)
+    for k, item in enumerate(schedule):     # an unknown key hides nothing
+        p.keys(item, f"graph.schedule[{k}]", _SCHEDULE)
+    before += len(p) - keyed
+    times, graphs, pins, pkeys = [], [], [], []
+    for k, item in enumerate(schedule):
+        where = f"graph.schedule[{k}]"
+        t = item.get("start", MISSING)
+        if t is MISSING:
+            p.add(f"{where}.start", "is required (the switch instant in s; "
+                  "0 for the first graph)")
+        times.append(t)
+        graphs.append(_graph_array(
+            p, item, "adjacency", f"{where}.adjacency", N, listed,
+            "an N x N array, one row and one column per agent"))
+        own = "pinning" in item
+        pins.append(_graph_array(
+            p, item, "pinning", f"{where}.pinning", N, listed,
+            "a list of N weights h_i >= 0, one per agent") if own else h)
+        pkeys.append(f"{where}.pinning" if own else "graph.pinning")
+        if not own and h is None and "pinning" not in graph:
+            p.add(f"{where}.pinning", "is required (or graph.pinning, the "
+                  "default of every scheduled graph): a list of N weights "
+                  "h_i >= 0, one per agent")
+    if len(p) > before or any(g is None for g in graphs) or \
+            any(v is None for v in pins):
+        return None
+    try:
+        return Schedule.from_graphs(
+            times, graphs, pins, names, directed=directed,
+            period=graph.get("period"), window=graph.get("window"),
+            keys={"schedule": "graph.schedule", "period": "graph.period",
+                  "window": "graph.window", "names": "graph.names",
+                  "pinning": "graph.pinning", "pinnings": pkeys})
     except GraphError as exc:
         p.extend(exc.problems)
         return None

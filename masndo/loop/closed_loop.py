@@ -103,7 +103,7 @@ def network_sizes(network):
     return {"N": top.N, "m": network.m,
             "n": [a.model.n for a in network.agents],
             "s": [a.model.s for a in network.agents],
-            "edges": int((top.A > 0).sum()) // 2,
+            "edges": (int((top.A > 0).sum()) + 1) // 2,  # arcs / 2 (directed)
             "pinned": int(np.count_nonzero(np.asarray(top.h) > 0)),
             "protocol": network.protocol}
 
@@ -245,10 +245,11 @@ class ClosedLoop:
         base, idx = mt["base"], mt["idx"]
         if base in LEADER_SIGNALS:
             owner, sbase = "leader", base
-        elif "__" in base:
+        elif "__" in base and base not in self._publishers.get(agent, {}):
             owner, sbase = base.split("__", 1)
-        else:
-            owner, sbase = agent, base
+        else:       # the agent's own signal, or a channel of its own that
+            owner, sbase = agent, base      # publishes ``A2__x1`` (a
+            # neighbour's message as received, `masndo.loop.communication`)
         pub = self._publishers.get(owner, {})
         if sbase not in pub:
             raise BlockError(
@@ -369,13 +370,16 @@ class ClosedLoop:
                     self.blocks[name]["plant"], ag.model, ag.x0)
             d = net.definition(i)
             nb, h = top.neighbours(i), float(top.h[i])
+            sw = net.structure(i)      # a switching network's, at t0
+            st0 = None if sw is None else sw(t0)
             vals = None
             for blk in d.blocks:
                 if not blk.states or \
                         block_name(name, blk.name) in self._init:
                     continue
                 ng = ndo_design(blk.name, ag.ndo)
-                init = initial_function(d, blk.name, nb, h, ndo_gain=ng)
+                init = initial_function(d, blk.name, nb, h, ndo_gain=ng,
+                                        values=st0)
                 if vals is None:
                     vals = agent_values(d, name, default_values(
                         net.protocol_spec, ag, net.use_ndo, name), params)

@@ -1,11 +1,16 @@
 """The communication graph: validation and the matrices of Section 1.
 
-An undirected weighted graph with adjacency ``A`` (``a_ij >= 0``,
-``a_ii = 0``), pinning weights ``h`` to the virtual leader, ``d_i = sum_j
-a_ij``, ``L = diag(d) - A``, ``Ltilde = L + H`` and ``b_i = d_i + h_i``.
-``Ltilde`` is positive definite iff every connected component has a pinned
-agent, which `Topology` checks (naming the agents that no path connects to a
-pinned agent).
+A weighted graph with adjacency ``A`` (``a_ij >= 0``, ``a_ii = 0``; ``a_ij >
+0`` means agent i receives from agent j, row i is what i reads), pinning
+weights ``h`` to the virtual leader, ``d_i = sum_j a_ij``, ``L = diag(d) -
+A``, ``Ltilde = L + H`` and ``b_i = d_i + h_i``.  The paper's graph is
+undirected (``A`` symmetric); ``directed=True`` drops the symmetry.
+
+Every agent must be reached from the leader: i is reached if ``h_i > 0`` or
+``a_ij > 0`` for some reached j (a spanning tree rooted at the leader; for an
+undirected graph, a pinned agent in every connected part, which makes
+``Ltilde`` positive definite).  `Topology` checks it and names the agents
+that are not reached.
 """
 
 import re
@@ -17,7 +22,8 @@ import scipy.sparse as sps
 from masndo.errors import GraphError
 from masndo.problems import Found, Problem, Problems, close_matches
 
-__all__ = ["Topology", "default_names", "is_agent_name", "KEYS"]
+__all__ = ["Topology", "default_names", "is_agent_name", "reached", "KEYS",
+           "REACH_RULE"]
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9]*$")
 
@@ -44,6 +50,31 @@ SPARSE_FROM = 1000
 KEYS = {"graph": "graph", "pinning": "pinning", "names": "names"}
 
 
+#: The reachability rule, as the messages state it.
+REACH_RULE = "a spanning tree rooted at the leader: a_ij > 0 means i " \
+    "receives from j"
+
+
+def reached(A, h):
+    """A boolean mask of the agents reached from the leader through the
+    adjacency `A` (dense or sparse; ``a_ij > 0``: i receives from j) and the
+    pinning `h`: i is reached if ``h_i > 0`` or ``a_ij > 0`` for a reached
+    j."""
+    from scipy.sparse.csgraph import breadth_first_order
+    h = np.asarray(h, dtype=float)
+    N = h.size
+    # node 0 the leader, node j + 1 agent j; an edge j -> i where a_ij > 0
+    A = sps.csr_array(A) if sps.issparse(A) else sps.csr_array(
+        np.asarray(A, dtype=float))
+    M = sps.block_array([[None, sps.csr_array((h > 0).astype(float)[None])],
+                         [sps.csr_array((N, 1)), (A > 0).T.astype(float)]])
+    order = breadth_first_order(sps.csr_array(M), 0, directed=True,
+                                return_predecessors=False)
+    seen = np.zeros(N, dtype=bool)
+    seen[order[order > 0] - 1] = True
+    return seen
+
+
 def _problem(key, rule, found, fix=None):
     """One problem (`masndo.problems.Problem`); `found` is described in
     words (a `Found`)."""
@@ -60,11 +91,12 @@ def _nonzeros(M):
     return rows, cols, M[rows, cols]
 
 
-def _entry_problems(p, A, key, label):
+def _entry_problems(p, A, key, label, symmetric=True):
     """Add to `p` the checks of `Topology.from_graph` on the entries of A
     (dense or sparse alike, one pass over its nonzero entries): finite,
-    >= 0, a zero diagonal, symmetric; each problem shows the first entry
-    that breaks the rule, named by the agents (``a[A3, A4] = -0.5``)."""
+    >= 0, a zero diagonal, symmetric (if `symmetric`); each problem shows
+    the first entry that breaks the rule, named by the agents (``a[A3, A4]
+    = -0.5``)."""
     rows, cols, vals = _nonzeros(A)
 
     def entry(k):
@@ -79,6 +111,8 @@ def _entry_problems(p, A, key, label):
         k = np.flatnonzero(hits)
         if k.size:
             p.add(key, rule, Found(entry(k[0])))
+    if not symmetric:
+        return
     scale = max(1.0, float(np.abs(vals).max()) if vals.size else 1.0)
     drow, dcol, dval = _nonzeros(A - A.T)
     k = np.flatnonzero(np.abs(dval) > 1e-12 * scale)
@@ -91,22 +125,31 @@ def _entry_problems(p, A, key, label):
 
 @dataclass(frozen=True, eq=False)
 class Topology:
-    """A validated graph.  Build it with `Topology.from_graph`."""
+    """A validated graph.  Build it with `Topology.from_graph`.
+
+    ``A[i, j] = a_ij > 0`` means agent i receives from agent j; `directed`
+    says whether `A` may be non-symmetric.
+    """
 
     A: np.ndarray
     h: np.ndarray
     names: tuple
+    directed: bool = False
 
     @classmethod
-    def from_graph(cls, graph, pinning=None, names=None, keys=None):
+    def from_graph(cls, graph, pinning=None, names=None, keys=None,
+                   directed=False, reachable=True):
         """Validate and build.
 
         Parameters
         ----------
         graph : array_like (N, N) or networkx.Graph
-            Weighted adjacency matrix, or an undirected networkx graph whose
-            edge attribute ``weight`` (default 1) gives a_ij.  Node order is
-            ``list(graph.nodes)``.
+            Weighted adjacency matrix (``a_ij > 0``: agent i receives from
+            agent j), or a networkx graph whose edge attribute ``weight``
+            (default 1) gives the weights.  Node order is
+            ``list(graph.nodes)``.  A `networkx.DiGraph` needs
+            ``directed=True``; its edge ``(j, i)`` means j sends to i
+            (``a_ij`` = its weight).
         pinning : array_like (N,) or dict, optional
             The pinning weights h_i >= 0; a dict maps node (or agent name)
             to h_i, missing nodes being unpinned.  For a networkx graph the
@@ -117,6 +160,14 @@ class Topology:
             What the messages call ``graph``, ``pinning`` and ``names``
             (`KEYS` by default; a scenario file gives its keys, e.g.
             ``graph.adjacency``).
+        directed : bool
+            False (default): `A` must be symmetric (the paper's undirected
+            graph).  True: any weights ``a_ij >= 0``.
+        reachable : bool
+            True (default): refuse a graph in which some agent is not
+            reached from the leader (`unreached`), or no agent is pinned.
+            False skips both checks (the graphs of a `Schedule`, whose
+            union is checked instead).
 
         Raises
         ------
@@ -132,17 +183,19 @@ class Topology:
         except ImportError:  # pragma: no cover - networkx is a dependency
             nx = None
         if nx is not None and isinstance(graph, nx.Graph):
-            if graph.is_directed():
+            if graph.is_directed() and not directed:
                 raise GraphError(_problem(
-                    gkey, "must be undirected (use graph.to_undirected())",
+                    gkey, "must be undirected (use graph.to_undirected(), "
+                    "or directed=True for a directed graph)",
                     "a directed networkx graph"))
             nodes = list(graph.nodes)
             if len(nodes) >= SPARSE_FROM:
                 A = sps.csr_array(nx.to_scipy_sparse_array(
-                    graph, nodelist=nodes, weight="weight", dtype=float))
+                    graph, nodelist=nodes, weight="weight", dtype=float).T)
             else:
+                # networkx puts edge (j, i) at [j, i]; a_ij is at [i, j]
                 A = nx.to_numpy_array(graph, nodelist=nodes, weight="weight",
-                                      dtype=float)
+                                      dtype=float).T.copy()
             if pinning is None:
                 pinning = {v: graph.nodes[v].get("pinning", 0.0)
                            for v in nodes}
@@ -184,12 +237,19 @@ class Topology:
             return names[i] if named else f"A{i + 1}"
 
         h = cls._pinning(pinning, N, nodes, names, p, keys["pinning"],
-                         label)
-        _entry_problems(p, A, gkey, label)
+                         label, required=reachable)
+        _entry_problems(p, A, gkey, label, symmetric=not directed)
         p.raise_if_any(header="invalid graph:")
-        top = cls(A=A, h=h, names=tuple(names))
-        unreached = top._unpinned_agents()
+        top = cls(A=A, h=h, names=tuple(names), directed=bool(directed))
+        unreached = top.unreached() if reachable else []
         more = " ..." if len(unreached) > 20 else ""
+        if unreached and directed:
+            raise GraphError(_problem(
+                gkey, f"must reach every agent from the leader ({REACH_RULE})",
+                f"agents {unreached[:20]}{more} not reached" + (
+                    f" ({len(unreached)} agents)" if more else ""),
+                "add an edge a_ij > 0 from a reached agent j to each of "
+                "them, or pin one of them (h_i > 0)"))
         if unreached:
             raise GraphError(_problem(
                 keys["pinning"], "must pin an agent in every connected part "
@@ -201,7 +261,9 @@ class Topology:
         return top
 
     @staticmethod
-    def _pinning(pinning, N, nodes, names, p, key, label):
+    def _pinning(pinning, N, nodes, names, p, key, label, required=True):
+        if pinning is None and not required:
+            return np.zeros(N)
         if pinning is None:
             p.add(key, "must pin at least one agent to the leader (h_i > 0)",
                   Found("no pinning weights"),
@@ -235,28 +297,17 @@ class Topology:
             i = int(np.flatnonzero(~np.isfinite(h) | (h < 0))[0])
             p.add(key, "weights must be finite and >= 0",
                   Found(f"h[{label(i)}] = {h[i]:g}"))
-        elif not np.any(h > 0):
+        elif required and not np.any(h > 0):
             p.add(key, "must pin at least one agent to the leader (h_i > 0)",
                   Found(f"every h_i = 0 ({h.tolist()[:20]})"),
                   "give at least one h_i > 0")
         return h
 
-    def _unpinned_agents(self):
-        N = len(self.names)
-        if sps.issparse(self.A):
-            from scipy.sparse.csgraph import connected_components
-            _, comp = connected_components(self.A, directed=False)
-            ok = set(comp[self.h > 0].tolist())
-            return [self.names[i] for i in range(N) if comp[i] not in ok]
-        seen = set(np.flatnonzero(self.h > 0).tolist())
-        stack = list(seen)
-        while stack:
-            i = stack.pop()
-            for j in np.flatnonzero(self.A[i] > 0):
-                if j not in seen:
-                    seen.add(int(j))
-                    stack.append(int(j))
-        return [self.names[i] for i in range(N) if i not in seen]
+    def unreached(self):
+        """The names of the agents not reached from the leader: i is
+        reached if ``h_i > 0`` or ``a_ij > 0`` for some reached j."""
+        return [self.names[i] for i in np.flatnonzero(
+            ~reached(self.A, self.h))]
 
     # -- derived matrices --------------------------------------------------
 
@@ -295,7 +346,14 @@ class Topology:
 
     @property
     def lambda_max_delta(self):
-        """``lambda_max(Ltilde^{-1}) = 1 / lambda_min(L + H)``."""
+        """``lambda_max(Ltilde^{-1}) = 1 / lambda_min(L + H)`` (undirected
+        graphs only)."""
+        if self.directed:
+            raise GraphError(
+                "lambda_max_delta = 1 / lambda_min(L + H) is defined for "
+                "undirected graphs only (L + H symmetric); for a directed "
+                "graph see masndo.analysis.design.check_design (min Re eig "
+                "of L + H and a diagonal Lyapunov certificate)")
         if self.sparse:
             from scipy.sparse.linalg import eigsh
             lam = eigsh(self.Ltilde.tocsc(), k=1, sigma=0.0, which="LM",

@@ -116,7 +116,7 @@ DISCRETE_INPUT_FIX = (
 
 def hybrid_response(sys, T, U=0.0, X0=0.0, *, method="RK45", rtol=1e-6,
                     atol=1e-8, max_state=1e6, max_steps=None,
-                    progress=False, agent_of=None):
+                    progress=False, agent_of=None, switching=None):
     """The response of a continuous system with event sources.
 
     Parameters
@@ -153,6 +153,13 @@ def hybrid_response(sys, T, U=0.0, X0=0.0, *, method="RK45", rtol=1e-6,
     agent_of : callable, optional
         ``agent_of(block_name) -> agent name or None``, recorded in each
         `masndo.events.Event` and named in the messages.
+    switching : masndo.blocks.generated.ActiveGraph, optional
+        The active graph of a switching network: its switch instants are
+        time events of the run (hit exactly, no step across them), each
+        segment integrated with its graph pinned (its end point
+        included); the outputs at a switch instant are the new graph's,
+        and an event iteration there sets the discrete inputs the new
+        graph changes.  Switches are not recorded as events.
 
     Returns
     -------
@@ -195,9 +202,11 @@ def hybrid_response(sys, T, U=0.0, X0=0.0, *, method="RK45", rtol=1e-6,
     what = ("the closed loop" if sys.name == "closed_loop"
             else f"system {sys.name!r}")
     run = _Run(sys, T, U, method, rtol, atol, agent_of, what)
+    run.active = switching
     blocks = [s.block for s in run.sources]
     watch = _Watch(horizon, max_state, max_steps, progress)
     failed = True
+    pinned = None if switching is None else switching.pinned
     try:
         try:
             begin_run(blocks, T[0], [X0[s.states] for s in run.sources])
@@ -209,6 +218,8 @@ def hybrid_response(sys, T, U=0.0, X0=0.0, *, method="RK45", rtol=1e-6,
         failed = False
     finally:
         watch.close()
+        if switching is not None:
+            switching.pinned = pinned
         error = end_run(blocks)
         if error is not None and not failed:
             raise error
@@ -317,6 +328,8 @@ class _Run:
         self.events, self.terminated = [], None
         self._chatter = ChatterGuard()
         self._signals = None        # (t, x bytes, ulist) of the last rhs
+        #: the active graph of a switching network (`hybrid_response`)
+        self.active = None
 
     # -- evaluation ---------------------------------------------------------
 
@@ -559,18 +572,40 @@ class _Run:
                 f"model's time events)", time=float(t))
         return tev
 
+    def switch(self, t):
+        """Pin the graph of a switching network active from `t` on."""
+        if self.active is not None:
+            self.active.pinned = self.active.schedule.index_at(t)
+            self._signals = None            # the last ones: the old graph
+
+    def next_switch(self, t):
+        """The first switch instant after `t` (``inf`` if none); one within
+        rounding of `t` is passed, one within rounding of the end is the
+        end (as `masndo.loop.simulate.switch_segments` cuts a run)."""
+        if self.active is None:
+            return math.inf
+        end = float(self.T[-1])
+        tol = 64 * np.finfo(float).eps * max(1.0, abs(float(self.T[0])),
+                                             abs(end))
+        for ts in self.active.schedule.switch_times(t, end + 2 * tol):
+            if ts - t > tol:
+                return end if abs(ts - end) <= tol else float(ts)
+        return math.inf
+
     def go(self, x0, watch):
         T = self.T
         t = float(T[0])
         x = np.array(x0, dtype=float)
         watch.start(t)
         try:
+            self.switch(t)
             x = self.iterate(t, x)
             self.emit(t, lambda s, x=x: x, True)
             while t < T[-1]:
                 tev = self.next_time_event(t)
-                t, x = self.segment(t, x, min(float(T[-1]), tev), tev,
-                                    watch)
+                tsw = self.next_switch(t)
+                t, x = self.segment(t, x, min(float(T[-1]), tev, tsw), tev,
+                                    watch, tsw)
         except _Terminate as stop:
             self.finish_terminated(stop.t, stop.x)
 
@@ -599,9 +634,11 @@ class _Run:
             yield (t_old, solver.t, solver.y.copy(), _LazyDense(solver),
                    solver.status == "finished")
 
-    def segment(self, t, x, t_bound, tev, watch):
+    def segment(self, t, x, t_bound, tev, watch, tsw=math.inf):
         """Integrate from ``(t, x)`` up to `t_bound` or the first event;
-        returns the time and state to go on from."""
+        returns the time and state to go on from.  At a switch instant
+        `tsw` (= `t_bound`) the new graph is pinned after the step's
+        completion, before the event iteration and the outputs at it."""
         z_prev = self.indicators(t, x)
         watch.start(t)
         for t_old, t_new, x_new, dense, clipped in self.steps(t, x, t_bound):
@@ -639,6 +676,12 @@ class _Run:
                 causes += [(s, "time", ()) for s in self.sources
                            if float(s.block.next_event_time()) <= t_end
                            or s.next_held(t) <= t_end]
+            if t_end == t_bound and tsw == t_bound:
+                self.emit(t_end, dense, False)      # before: the old graph
+                self.switch(t_end)
+                if not causes and self.d_sources:
+                    x_end = self.iterate(t_end, x_end)
+                    dense = (lambda s, x=x_end: x)
             if causes:
                 for s, kind, ix in causes:
                     self.record(t_end, s, kind, ix)

@@ -76,6 +76,20 @@ class Agent:
         Exchange FMU (path; `masndo.fmu.FMUPlant`, with its events) or any
         python-control system with the native plant's signal names (see
         `masndo.blocks.external_plant`).
+    u_max : float or sequence of s floats, optional
+        Input saturation ``|u_k| <= u_max_k`` in the plant input, one bound
+        for every channel or one per channel, each > 0 (``inf``: that
+        channel unbounded); None (the default) for none.  The controller's
+        final ``u`` is saturated in the protocol's definition
+        (`masndo.protocols.saturation`), so the plant, the observer and
+        the logged ``u`` see the applied input on every path; the bound is
+        the python-control parameter ``A1_umax``.
+    gains : dict, optional
+        ``{gain name: value}``: values of the protocol's gains that
+        replace (or add to) those `Protocol.gain_values` derives from the
+        fields above, such as the leader observer's ``mu``
+        (``{"mu": 5.0}``); each coerced and checked as a ``params`` value
+        of that name (python-control's ``A1_mu`` still overrides it).
     """
 
     model: object
@@ -87,6 +101,8 @@ class Agent:
     params: dict = field(default_factory=dict)
     Dhat0: object = None
     plant: object = None
+    u_max: object = None
+    gains: dict = field(default_factory=dict)
 
     def resolved(self, name):
         """A copy with the model looked up and every array checked."""
@@ -155,7 +171,15 @@ class Agent:
                     f"numbers (levels 1..{n}, {m} each), got "
                     f"{self.Dhat0!r}")
             Dhat0 = Dhat0.reshape(n, m)
-        return Agent(model, x0, C, tau, ndo, dist, params, Dhat0, self.plant)
+        from masndo.protocols.saturation import check_u_max
+        u_max = check_u_max(self.u_max, model.s, f"agent {name}: u_max")
+        gains = self.gains if self.gains is not None else {}
+        if not isinstance(gains, dict) or not all(
+                isinstance(k, str) for k in gains):
+            raise SettingsError(f"agent {name}: `gains` must be a dict "
+                                f"{{gain name: value}}, got {self.gains!r}")
+        return Agent(model, x0, C, tau, ndo, dist, params, Dhat0, self.plant,
+                     u_max=u_max, gains=dict(gains))
 
 
 class Network:
@@ -163,8 +187,11 @@ class Network:
 
     Parameters
     ----------
-    graph : array_like (N, N) or networkx.Graph
-        Undirected communication graph (see `Topology.from_graph`).
+    graph : array_like (N, N), networkx.Graph, Topology or Schedule
+        The communication graph (see `Topology.from_graph`; ``a_ij > 0``:
+        agent i receives from agent j), or a switching topology
+        (`masndo.loop.schedule.Schedule`, built with its own pinning and
+        names).
     agents : sequence of `Agent`
         One per node, in node order.
     leader : sequence of m `SumOfSinusoids`
@@ -180,10 +207,23 @@ class Network:
     plants : dict, optional
         ``{agent name: plant}`` swaps agents' plants (an FMU path or a
         python-control system), as `Agent.plant` does.
+    directed : bool
+        Whether `graph` (an array or a networkx graph) may be directed
+        (non-symmetric); False by default.
+
+    Attributes
+    ----------
+    topology : Topology
+        The graph; for a switching network the union of its graphs
+        (`Schedule.union`: who may ever be a neighbour, who is ever
+        pinned).
+    schedule : Schedule or None
+        The switching topology, or None for a fixed graph.
     """
 
     def __init__(self, graph, agents, leader, pinning=None, names=None,
-                 protocol="corrected", use_ndo=True, plants=None):
+                 protocol="corrected", use_ndo=True, plants=None,
+                 directed=False):
         from masndo.protocols import PROTOCOLS as _REGISTERED, Protocol
         if not isinstance(protocol, Protocol) and \
                 protocol not in _REGISTERED:
@@ -191,8 +231,22 @@ class Network:
                                 f"{sorted(_REGISTERED)} or a "
                                 f"masndo.protocols.Protocol, got "
                                 f"{protocol!r}")
-        self.topology = graph if isinstance(graph, Topology) else \
-            Topology.from_graph(graph, pinning, names)
+        from masndo.loop.schedule import Schedule
+        self.schedule = graph if isinstance(graph, Schedule) else None
+        if self.schedule is not None:
+            self.topology = self.schedule.union
+        else:
+            self.topology = graph if isinstance(graph, Topology) else \
+                Topology.from_graph(graph, pinning, names, directed=directed)
+        # a Topology may have been built unchecked (reachable=False)
+        unreached = self.topology.unreached() \
+            if isinstance(graph, Topology) else []
+        if unreached:
+            from masndo.loop.graph import REACH_RULE
+            raise GraphError(f"`graph` must reach every agent from the "
+                             f"leader ({REACH_RULE}); agents "
+                             f"{unreached[:20]} are not reached; add edges "
+                             f"or pinning weights reaching them")
         top = self.topology
         agents = list(agents)
         if len(agents) != top.N:
@@ -216,15 +270,32 @@ class Network:
         self.m = len(self.leader)
         from masndo.protocols import get_protocol
         #: the `masndo.protocols.Protocol` (`protocol` is its name)
-        self.protocol_spec = get_protocol(protocol)
+        # bound to the leader (`Protocol.for_leader`: the leader observer's
+        # exosystem is part of its definition)
+        self.protocol_spec = get_protocol(protocol).for_leader(self.leader)
         self.protocol = self.protocol_spec.name
         self.use_ndo = use_ndo
+        if any(a.gains for a in self.agents):
+            from masndo.protocols.params import check_agent_gains
+            check_agent_gains(self)
+
+    @property
+    def reads_exosystem(self):
+        """Whether some agent's controller reads the leader's exosystem
+        state ``v0`` (the leader block then publishes it,
+        `masndo.blocks.sources.exosystem_states`)."""
+        defs = {id(d): d for d in (self.definition(i)
+                                   for i in range(len(self.agents)))}
+        return any(info.kind == "leader" and info.signal == "v0"
+                   for d in defs.values()
+                   for info in d.symbols.info.values())
 
     def definition(self, i):
         """The `masndo.protocols.AgentDefinition` of agent ``i`` (index):
         the protocol's blocks for its model, symbolically."""
-        return self.protocol_spec.definition(self.agents[i].model,
-                                             self.use_ndo)
+        return self.protocol_spec.definition(
+            self.agents[i].model, self.use_ndo,
+            saturate=self.agents[i].u_max is not None)
 
     def parameter_values(self, i, params=None):
         """Agent ``i``'s gains and model parameters after `params`
@@ -243,14 +314,14 @@ class Network:
     def with_plants(self, plants):
         """The same network with some agents' plants swapped:
         ``{agent name: FMU path or python-control system}``."""
-        return Network(self.topology, self.agents, self.leader,
-                       protocol=self.protocol_spec, use_ndo=self.use_ndo,
-                       plants=plants)
+        return Network(self.schedule or self.topology, self.agents,
+                       self.leader, protocol=self.protocol_spec,
+                       use_ndo=self.use_ndo, plants=plants)
 
     def with_agents(self, agents):
         """The same graph, leader and protocol with other `agents` (one per
         node, in order)."""
-        return Network(self.topology, agents, self.leader,
+        return Network(self.schedule or self.topology, agents, self.leader,
                        protocol=self.protocol_spec, use_ndo=self.use_ndo)
 
     # -- blocks ------------------------------------------------------------
@@ -280,13 +351,36 @@ class Network:
         defaults = _params.default_values(self.protocol_spec, ag,
                                           self.use_ndo, name)
         out.update(agent_controller(self.definition(i), name, nb, h,
-                                    defaults, ndo_gains=ag.ndo))
+                                    defaults, ndo_gains=ag.ndo,
+                                    structure=self.structure(i)))
         return out
+
+    @property
+    def active_graph(self):
+        """The `masndo.blocks.generated.ActiveGraph` every block of a
+        switching network reads its graph from (one per network, so a
+        driver pins a segment for all of them); None for a fixed graph."""
+        if self.schedule is None:
+            return None
+        if getattr(self, "_active_graph", None) is None:
+            from masndo.blocks.generated import ActiveGraph
+            self._active_graph = ActiveGraph(self.schedule)
+        return self._active_graph
+
+    def structure(self, i):
+        """Agent ``i``'s structural constants over time (a
+        `masndo.blocks.generated.SwitchingStructure`) in a switching
+        network; None for a fixed graph."""
+        if self.schedule is None:
+            return None
+        from masndo.blocks.generated import SwitchingStructure
+        return SwitchingStructure(self.active_graph, i)
 
     def blocks(self, sampled=False):
         """Every block: ``{'leader': sys, 'A1': {block: sys}, ...}``
         (``sampled`` as in `agent_blocks`)."""
-        out = {"leader": leader_block(self.leader, "leader")}
+        out = {"leader": leader_block(self.leader, "leader",
+                                      exosystem=self.reads_exosystem)}
         try:
             for i, name in enumerate(self.names):
                 out[name] = self.agent_blocks(i, sampled=sampled)
@@ -325,11 +419,14 @@ class Network:
             close_blocks(blocks)
             raise
 
-    def sampled_loop(self, h, substeps=1):
+    def sampled_loop(self, h, substeps=1, communication=None):
         """The loop as discrete-time blocks of step `h` (a `ClosedLoop`
         whose `system` has ``dt = h``); `substeps` RK4 steps per sample in
-        the nonlinear blocks.  See `masndo.loop.sampled`."""
-        return sampled_loop(self, h, substeps)
+        the nonlinear blocks; `communication` (a
+        `masndo.loop.communication.Communication`, None: ideal) the delays,
+        losses, noise and event-triggered sending of the messages.  See
+        `masndo.loop.sampled`."""
+        return sampled_loop(self, h, substeps, communication=communication)
 
     def _close_loop(self, blocks, replace):
         init = {}

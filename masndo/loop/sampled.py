@@ -38,6 +38,13 @@ Asking for a plant.  ``plants={"A2": ...}`` (in `Network` or
 
 A `CoSimulationPlant` or a discrete plant cannot be used in the continuous
 loop (`Network.closed_loop` refuses it).
+
+Imperfect communication.  ``communication=Communication(...)``
+(`masndo.loop.communication`) delays, loses, corrupts with noise or
+event-triggers the messages between agents: sender and channel blocks of
+step h are added between the senders' message signals and the receivers'
+neighbour inputs (docs/communication.md).  Every sampled run counts the
+messages (`SimulationResult.messages`).
 """
 
 from dataclasses import dataclass, field, replace
@@ -52,6 +59,7 @@ from masndo.blocks.signals import block_name
 from masndo.errors import DimensionError, SettingsError
 from masndo.loop.closed_loop import (
     ClosedLoop, check_interconnect_memory, close_blocks)
+from masndo.loop.communication import Communication, attach_channels
 
 __all__ = ["CoSimulationPlant", "sampled_loop", "is_sampled_plant"]
 
@@ -101,7 +109,7 @@ def is_sampled_plant(plant):
         and ct.isdtime(plant, strict=True))
 
 
-def sampled_loop(network, h, substeps=1):
+def sampled_loop(network, h, substeps=1, communication=None):
     """The sampled closed loop of `network` at step `h`.
 
     Parameters
@@ -112,6 +120,10 @@ def sampled_loop(network, h, substeps=1):
     substeps : int
         RK4 steps per sample step in the NDOs and the native and Model
         Exchange plants (>= 1).
+    communication : Communication, optional
+        Delays, losses, noise and event-triggered sending of the messages
+        between agents (`masndo.loop.communication`); None or an ideal
+        one: every message arrives at once (no block is added).
 
     Returns
     -------
@@ -124,6 +136,12 @@ def sampled_loop(network, h, substeps=1):
     """
     h, substeps = _check_step(h, substeps)
     check_interconnect_memory(network)
+    if communication is not None:
+        if not isinstance(communication, Communication):
+            raise SettingsError(
+                f"`communication` must be a masndo.Communication (or None "
+                f"for ideal messages), got {communication!r}")
+        communication.check(network, h=h)
     discrete = {nm: ag.plant for nm, ag in zip(network.names, network.agents)
                 if is_sampled_plant(ag.plant)}
     native = network
@@ -148,11 +166,14 @@ def sampled_loop(network, h, substeps=1):
         for name in network.names:
             blocks[name] = {b: discretize(sys, h, substeps=substeps)
                             for b, sys in blocks[name].items()}
+        channels = attach_channels(communication, network, blocks, h)
         loop = ClosedLoop(network, blocks, init, dt=h)
     except BaseException:
         close_blocks(blocks)
         raise
     loop.h, loop.substeps = h, substeps
+    loop.communication = communication
+    loop.channels = channels        # what `message_counts` reads
     return loop
 
 

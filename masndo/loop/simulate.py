@@ -196,11 +196,8 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
     t_start = _time.perf_counter()
     try:
         with _evaluated_in_one_pass(loop):
-            resp = ct.input_output_response(
-                sysm, timepts, U, X0, params=params, ignore_errors=True,
-                solve_ivp_method=s["method"],
-                solve_ivp_kwargs=dict(rtol=s["rtol"], atol=s["atol"],
-                                      events=watch.event))
+            resp = _continuous_response(loop, timepts, U, X0, params, s,
+                                        watch)
     except _Stopped as stop:
         raise stop.error("the closed loop", s["method"]) from None
     finally:
@@ -223,8 +220,109 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
                                           atol=s["atol"],
                                           engine="interconnect",
                                           elapsed_s=elapsed,
-                                          steps=watch.steps),
+                                          steps=watch.steps,
+                                          **switch_settings(loop,
+                                                            timepts)),
                             params=params)
+
+
+def active_graph(loop):
+    """The `masndo.blocks.generated.ActiveGraph` of a loop's switching
+    network (None for a fixed graph or a system that is not a masndo
+    loop)."""
+    return getattr(getattr(loop, "network", loop), "active_graph", None)
+
+
+def switch_settings(loop, timepts):
+    """``{"switches": [t_s, ..]}``, the switch instants inside the run,
+    for a switching network's result settings; ``{}`` otherwise."""
+    active = active_graph(loop)
+    if active is None:
+        return {}
+    return {"switches": active.schedule.switch_times(
+        float(timepts[0]), float(timepts[-1])).tolist()}
+
+
+def switch_segments(schedule, timepts):
+    """The pieces of a run at output times `timepts` between the switch
+    instants of `schedule`: ``[(ta, tb, index, tseg, sel, pos)]`` with
+    `index` the graph of ``[ta, tb)``, `tseg` the times to integrate the
+    piece at (``ta``, the output times inside, ``tb``), `sel` the
+    positions in `timepts` of the output times it gives and `pos` their
+    positions in `tseg` (an output time at a switch
+    instant is the next piece's first point: right-continuous outputs;
+    one within rounding of it counts as at it; a switch within rounding
+    of the run's start or end makes no piece: the output at the end is
+    then the graph's at the end, ``schedule.index_at(timepts[-1])``, as
+    at any switch instant)."""
+    t0, t1 = float(timepts[0]), float(timepts[-1])
+    tol = 64 * np.finfo(float).eps * max(1.0, abs(t0), abs(t1))
+    cuts = [t0] + [float(ts) for ts in schedule.switch_times(t0, t1)
+                   if ts - t0 > tol and t1 - ts > tol] + [t1]
+    segs = [(ta, tb, schedule.index_at(ta))
+            for ta, tb in zip(cuts[:-1], cuts[1:])]
+    out = []
+    for k, (ta, tb, idx) in enumerate(segs):
+        last = k == len(segs) - 1
+        inside = (timepts > ta - tol) & ((timepts < tb - tol) | last)
+        sel = np.flatnonzero(inside)
+        tsel = np.array(timepts[sel], dtype=float)
+        tsel[np.abs(tsel - ta) <= tol] = ta
+        if last:
+            tsel[np.abs(tsel - tb) <= tol] = tb
+        tseg = np.unique(np.concatenate([[ta], tsel, [tb]]))
+        out.append((ta, tb, idx, tseg, sel, np.searchsorted(tseg, tsel)))
+    return out
+
+
+def _continuous_response(loop, timepts, U, X0, params, s, watch):
+    """`control.input_output_response` of the loop at `timepts` (the
+    watchdog's event `watch`); for a switching network segment by segment
+    between the switch instants (`switch_segments`), each with its graph
+    pinned (`masndo.blocks.generated.ActiveGraph.segment`, its end point
+    included), the state carried across: no solver step crosses a
+    switch."""
+    sysm = loop.system
+    kw = dict(params=params, ignore_errors=True,
+              solve_ivp_method=s["method"],
+              solve_ivp_kwargs=dict(rtol=s["rtol"], atol=s["atol"],
+                                    events=watch.event))
+    active = active_graph(loop)
+    if active is None:
+        return ct.input_output_response(sysm, timepts, U, X0, **kw)
+    n = len(timepts)
+    Y = np.full((sysm.noutputs, n), np.nan)
+    Xs = np.full((sysm.nstates, n), np.nan)
+    Us = np.full((sysm.ninputs, n), np.nan)
+    x, filled, ok, message = np.asarray(X0, dtype=float), 0, True, None
+    for _, _, idx, tseg, sel, pos in switch_segments(active.schedule,
+                                                     timepts):
+        useg = _sampled_inputs(U, timepts, tseg, sysm.ninputs)
+        with active.segment(idx):
+            r = ct.input_output_response(sysm, tseg, useg, x, **kw)
+        got = pos[pos < len(r.time)]      # fewer if the run stopped
+        cols = sel[:got.size]
+        Y[:, cols] = np.asarray(r.outputs).reshape(sysm.noutputs, -1)[:, got]
+        Xs[:, cols] = np.asarray(r.states).reshape(sysm.nstates, -1)[:, got]
+        Us[:, cols] = np.asarray(r.inputs).reshape(sysm.ninputs, -1)[:, got]
+        filled = int(cols[-1]) + 1 if cols.size else filled
+        if not r.success or len(r.time) < len(tseg):
+            ok, message = r.success, r.message
+            break
+        x = np.asarray(r.states)[:, -1]
+    end = active.schedule.index_at(timepts[-1])
+    if filled == n and end != idx:     # a switch at the end: its graph
+        set_params(sysm, params)
+        with active.segment(end):
+            Y[:, -1] = np.asarray(sysm.output(timepts[-1], Xs[:, -1],
+                                              Us[:, -1])).reshape(-1)
+    resp = ct.TimeResponseData(
+        timepts[:filled], Y[:, :filled], Xs[:, :filled], Us[:, :filled],
+        issiso=False, output_labels=sysm.output_labels,
+        input_labels=sysm.input_labels, state_labels=sysm.state_labels,
+        sysname=sysm.name, title="Input/output response for " + sysm.name,
+        success=ok, message=message)
+    return resp
 
 
 def _with_params(result, params):
@@ -288,7 +386,8 @@ def _simulate_hybrid(loop, timepts, U, X0, s):
     resp = hybrid_response(
         loop.system, timepts, U, X0, method=s["method"], rtol=s["rtol"],
         atol=s["atol"], max_state=s["max_state"], max_steps=s["max_steps"],
-        progress=s["progress"], agent_of=agent_lookup(loop))
+        progress=s["progress"], agent_of=agent_lookup(loop),
+        switching=active_graph(loop))
     elapsed = _time.perf_counter() - t_start
     if not np.all(np.isfinite(resp.outputs)):
         k = int(np.argmax(~np.all(np.isfinite(resp.outputs), axis=0)))
@@ -299,7 +398,7 @@ def _simulate_hybrid(loop, timepts, U, X0, s):
     settings = dict(horizon=s["horizon"], dt=s["dt"], method=s["method"],
                     rtol=s["rtol"], atol=s["atol"], engine="hybrid",
                     elapsed_s=elapsed, steps=resp.steps,
-                    events=len(resp.events))
+                    events=len(resp.events), **switch_settings(loop, timepts))
     if resp.terminated is not None:
         settings["terminated"] = termination_note(resp.terminated)
     return SimulationResult(resp, loop, t_after=s["t_after"],
@@ -395,6 +494,8 @@ def _simulate_sampled(loop, timepts, U, X0, s, params=None):
     pairs = _sampled_event_blocks(sysm)
     sources = [blk for blk, _ in pairs]
     agent_of = agent_lookup(loop)
+    active = active_graph(loop)
+    pinned = None if active is None else active.pinned
     t_start = _time.perf_counter()
     failed = True
     try:                    # the protocol's start and end of a run
@@ -403,13 +504,16 @@ def _simulate_sampled(loop, timepts, U, X0, s, params=None):
                 blk.agent = agent_of(blk.name)
             blk.begin_events(tk[0], x0(x))
         last = _run_samples(sysm, fast, sources, tk, u, y, xs, x, s, h,
-                            params)
+                            params, active=active)
         failed = False
     finally:
+        if active is not None:
+            active.pinned = pinned
         error = end_run(sources)
         if error is not None and not failed:
             raise error
     elapsed = _time.perf_counter() - t_start
+    messages = _message_counts(loop, xs[:, last], last)
     if last < K:
         keep = np.union1d(np.arange(0, last + 1, every), [last])
         y, xs, u, tk = y[:, :last + 1], xs[:, :last + 1], u[:, :last + 1], \
@@ -429,10 +533,10 @@ def _simulate_sampled(loop, timepts, U, X0, s, params=None):
         title="Input/output response for " + sysm.name)
     settings = dict(horizon=float(horizon), dt=float(dt), method="sampled",
                     h=h, substeps=getattr(loop, "substeps", None),
-                    elapsed_s=elapsed)
+                    elapsed_s=elapsed, **switch_settings(loop, timepts))
     if not sources:
         return SimulationResult(resp, loop, t_after=s["t_after"],
-                                settings=settings)
+                                settings=settings, messages=messages)
     import dataclasses
     events = sorted((dataclasses.replace(ev, agent=agent_of(ev.block))
                      for b in sources for ev in b.events),
@@ -445,13 +549,26 @@ def _simulate_sampled(loop, timepts, U, X0, s, params=None):
             f" (the last sample kept is t = {tk[last]:.9g} s)")
     return SimulationResult(resp, loop, t_after=s["t_after"],
                             settings=settings, events=events,
-                            terminated=terminated)
+                            terminated=terminated, messages=messages)
 
 
-def _run_samples(sysm, fast, sources, tk, u, y, xs, x, s, h, params=None):
+def _message_counts(loop, x, samples):
+    """``result.messages`` of a sampled run
+    (`masndo.loop.communication.message_counts`), None for a system that
+    is not a masndo loop."""
+    if not (hasattr(loop, "blocks") and hasattr(loop, "network")):
+        return None
+    from masndo.loop.communication import message_counts
+    return message_counts(loop, x, samples)
+
+
+def _run_samples(sysm, fast, sources, tk, u, y, xs, x, s, h, params=None,
+                 active=None):
     """The samples of `_simulate_sampled` from state `x`, filling `y` and
     `xs`; returns the last sample kept (``len(tk) - 1`` unless a block
-    terminated the run)."""
+    terminated the run).  `active` (a switching network's
+    `masndo.blocks.generated.ActiveGraph`) is pinned at each sample to the
+    graph active at t_k, for the whole sample ``[t_k, t_k + h)``."""
     K = len(tk) - 1
     max_state = s["max_state"]
     last = K
@@ -469,6 +586,8 @@ def _run_samples(sysm, fast, sources, tk, u, y, xs, x, s, h, params=None):
                     f"magnitude); try a smaller step h (now {h:g} s), check "
                     f"the gains, the graph and the protocol", time=float(t))
             xs[:, k] = x
+            if active is not None:
+                active.pinned = active.schedule.index_at(t)
             if fast is None:
                 y[:, k] = sysm.output(t, x, u[:, k], params=params)
                 if k < K:
@@ -812,10 +931,16 @@ class SimulationResult:
     terminated : masndo.events.Event or None
         The 'terminate' event of a run a block stopped: the result ends
         at its time (the output times before it, then that time).
+    messages : dict or None
+        A sampled run's message counts
+        (`masndo.loop.communication.message_counts`: ``sent``,
+        ``possible``, ``delivered``, ``by_agent``, ...; ``sent ==
+        possible`` without event-triggered sending); None for a continuous
+        run.
     """
 
     def __init__(self, response, loop, t_after=3.0, settings=None,
-                 events=(), terminated=None, params=None):
+                 events=(), terminated=None, params=None, messages=None):
         self.response = response
         self.loop = loop
         #: the python-control ``params`` the run was made with (None: the
@@ -825,6 +950,7 @@ class SimulationResult:
         self.settings = dict(settings or {})
         self.events = list(events)
         self.terminated = terminated
+        self.messages = messages
         self._index = {lab: k for k, lab in
                        enumerate(response.output_labels)}
 
@@ -921,6 +1047,8 @@ class SimulationResult:
             metrics.update(self.metrics)
             metrics.update(extra_metrics or {})
             metrics["settings"] = self.settings
+            if self.messages is not None:
+                metrics["messages"] = self.messages
             metrics["generator"] = self.SAVE_GENERATOR
             with open(os.path.join(tmp, "metrics.json"), "w") as f:
                 json.dump(metrics, f, indent=2)

@@ -30,6 +30,9 @@ What an agent may read (the symbols of `AgentSymbols`):
     in the fused kernels, one input per neighbour in the interconnect;
 ``a.leader(name)``
     ``yr``, ``dyr`` or ``ddyr``, the leader's output and its derivatives;
+    ``a.leader("v0", size)``: the state of the leader's exosystem (a
+    protocol bound to its leader, `Protocol.for_leader`;
+    `masndo.blocks.sources.exosystem`);
 ``a.deg``, ``a.h``, ``a.b``
     its weighted degree ``d_i = sum_j a_ij``, its pinning ``h_i``, and
     ``b_i = d_i + h_i``; numbers in the interconnect (a leader input whose
@@ -60,8 +63,10 @@ __all__ = ["AgentSymbols", "Block", "Protocol", "AgentDefinition",
            "LEADER_SIGNALS", "PLANT_SIGNALS", "register", "get_protocol",
            "PROTOCOLS", "parameter_entries", "GAIN_RULES"]
 
-#: Signals published by the leader.
-LEADER_SIGNALS = ("yr", "dyr", "ddyr")
+#: Signals published by the leader: y_r and its derivatives (m entries
+#: each), then its exosystem's state ``v0`` (`masndo.blocks.sources.
+#: exosystem`; published only when a protocol reads it).
+LEADER_SIGNALS = ("yr", "dyr", "ddyr", "v0")
 
 #: The plant's published signals, as functions of (n): every level's
 #: state ``x{q}`` and compound disturbance ``D{q}``.
@@ -69,14 +74,20 @@ PLANT_SIGNALS = ("x", "D")
 
 #: The constraints a gain may declare (`AgentSymbols.gain`): ``"spd"``
 #: symmetric positive definite (an (m, m) gain), ``"positive"`` every entry
-#: > 0, None nothing.
-GAIN_RULES = (None, "spd", "positive")
+#: > 0, ``"bound"`` every entry > 0 or ``inf`` (a bound; ``inf`` is held as
+#: the largest float, the input saturation's ``umax``), None nothing.
+GAIN_RULES = (None, "spd", "positive", "bound")
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9]*$")
 
 #: Functions a protocol may not use: they switch, and the generated
 #: controllers have no event handling (the plant models' are handled as
-#: events, `masndo.models.events`).
+#: events, `masndo.models.events`).  The one switching function in a
+#: definition is the input saturation the generator adds itself for an
+#: agent with `u_max` (`AgentDefinition._saturate`,
+#: `masndo.protocols.saturation`): Lipschitz-continuous, no reset, so the
+#: solvers' step control copes and its instants need no event location;
+#: a protocol's own blocks may not use it either.
 _NONSMOOTH = (sp.Abs, sp.Min, sp.Max, sp.sign, sp.Piecewise, sp.Heaviside,
               sp.floor, sp.ceiling, sp.frac)
 
@@ -170,11 +181,18 @@ class AgentSymbols:
                 f"`messages`")
         return self._vec("neighbours", name, f"nbr_{name}", size)
 
-    def leader(self, name):
-        """The leader's ``yr``, ``dyr`` or ``ddyr``, an (m, 1) Matrix."""
+    def leader(self, name, size=None):
+        """The leader's ``yr``, ``dyr`` or ``ddyr``, an (m, 1) Matrix, or
+        its exosystem state ``v0`` of `size` entries (the exosystem's
+        order, which the protocol knows from `Protocol.for_leader`)."""
         if name not in LEADER_SIGNALS:
             raise ProtocolError(f"`a.leader({name!r})`: the leader publishes "
                                 f"{list(LEADER_SIGNALS)}")
+        if name == "v0":
+            if size is None:
+                raise ProtocolError("`a.leader('v0', size)`: give the size "
+                                    "of the leader's exosystem state")
+            return self._vec("leader", name, f"leader_{name}", size)
         return self._vec("leader", name, f"leader_{name}", self.m)
 
     def _vec(self, kind, name, prefix, size):
@@ -205,7 +223,8 @@ class AgentSymbols:
         agent is the `Protocol.gain_values` entry of that name.  ``rule``
         (one of `GAIN_RULES`) is the constraint every value given through
         ``params`` must meet: ``"spd"`` symmetric positive definite (a
-        square matrix gain), ``"positive"`` every entry > 0, None none."""
+        square matrix gain), ``"positive"`` every entry > 0, ``"bound"``
+        every entry > 0 or inf (held as the largest float), None none."""
         if not _NAME.match(name):
             raise ProtocolError(f"gain name {name!r} must be letters and "
                                 f"digits, starting with a letter")
@@ -389,18 +408,28 @@ class Protocol:
                 out[f"p{q}"] = np.asarray(g.p, dtype=float)
         return out
 
-    def definition(self, model, use_ndo=True):
+    def for_leader(self, leader):
+        """The protocol as run with `leader` (its m `SumOfSinusoids`); a
+        `masndo.Network` calls it once.  This one is the same for every
+        leader (returns itself); a protocol whose blocks depend on the
+        leader (its exosystem, ``leader_observer``) returns a copy bound to
+        it, which compares equal (and hashes equal) to every copy bound to
+        the same exosystem: the definitions' cache keys on the protocol."""
+        return self
+
+    def definition(self, model, use_ndo=True, saturate=False):
         """The validated `AgentDefinition` of an agent of `model` (cached
-        per protocol, model and `use_ndo`)."""
-        return _definition(self, model, bool(use_ndo))
+        per protocol, model, `use_ndo` and `saturate`: the final ``u``
+        saturated at the gain ``umax``, `masndo.protocols.saturation`)."""
+        return _definition(self, model, bool(use_ndo), bool(saturate))
 
     def __repr__(self):
         return f"<{type(self).__name__} {self.name!r}>"
 
 
 @functools.lru_cache(maxsize=64)
-def _definition(protocol, model, use_ndo):
-    return AgentDefinition(protocol, model, use_ndo)
+def _definition(protocol, model, use_ndo, saturate=False):
+    return AgentDefinition(protocol, model, use_ndo, saturate)
 
 
 class AgentDefinition:
@@ -410,6 +439,11 @@ class AgentDefinition:
     Attributes
     ----------
     protocol, model, use_ndo
+    saturated : bool
+        The block publishing ``u`` has it saturated entry by entry at the
+        gain ``umax`` (``|u_k| <= umax_k``, `masndo.protocols.saturation`):
+        the one switching function in a definition, added here, after the
+        protocol's own blocks are checked smooth.
     symbols : AgentSymbols
     blocks : list of Block
     publisher : dict
@@ -421,13 +455,46 @@ class AgentDefinition:
         straight-line code).
     """
 
-    def __init__(self, protocol, model, use_ndo=True):
+    def __init__(self, protocol, model, use_ndo=True, saturate=False):
         self.protocol, self.model, self.use_ndo = protocol, model, use_ndo
+        self.saturated = bool(saturate)
         a = AgentSymbols(model, protocol.messages)
         self.symbols = a
         blocks = list(protocol.blocks(a, use_ndo=use_ndo))
         self.blocks = blocks
         self._validate()
+        if self.saturated:
+            self._saturate()
+
+    def _saturate(self):
+        """Wrap the published ``u`` in `Saturation` at the gain ``umax``
+        ((s,), rule ``"bound"``).  The protocol's blocks were checked
+        smooth (`_NONSMOOTH`) before: the saturation keeps the right-hand
+        side Lipschitz-continuous (no reset), so it needs no event
+        handling, and its instants are not located as events."""
+        from masndo.protocols import saturation as _sat
+        a = self.symbols
+        _, _, _, model_p = self.model.symbols
+        problems = []
+        if _sat.GAIN in a.gains:
+            problems.append(f"the protocol has a gain {_sat.GAIN!r}, the "
+                            f"name of the input saturation's bound; rename "
+                            f"the gain")
+        if _sat.GAIN in model_p:
+            problems.append(f"model {self.model.name!r} has a parameter "
+                            f"{_sat.GAIN!r}, the name of the input "
+                            f"saturation's bound; rename the parameter")
+        if problems:
+            raise ProtocolError(problems, header=f"protocol "
+                                f"{self.protocol.name!r} for model "
+                                f"{self.model.name!r} with `u_max`:")
+        bound = a.gain(_sat.GAIN, (self.s,), rule="bound")
+        name = self.publisher["u"]
+        k = next(i for i, b in enumerate(self.blocks) if b.name == name)
+        b = self.blocks[k]
+        outputs = dict(b.outputs)
+        outputs["u"] = _sat.saturate(outputs["u"], bound)
+        self.blocks[k] = dataclasses.replace(b, outputs=outputs)
 
     @property
     def n(self):
@@ -504,18 +571,22 @@ class AgentDefinition:
                         problems.append(f"block {b.name!r} reads "
                                         f"{info.signal!r}, which no block "
                                         f"publishes")
+        from masndo.protocols.saturation import Saturation, SaturationSlope
         for b in self.blocks:
             exprs = list(b.outputs.items()) + [
                 (f"d{k}/dt", d) for k, (_, d) in b.states.items()]
             for sig, expr in exprs:
                 found = sorted({type(f).__name__ for f in
-                                sp.Matrix(expr).atoms(*_NONSMOOTH)})
+                                sp.Matrix(expr).atoms(
+                                    *_NONSMOOTH, Saturation,
+                                    SaturationSlope)})
                 if found:
                     problems.append(
                         f"block {b.name!r}, {sig}: uses {found}, which switch; "
                         f"a protocol must be smooth (no path locates events "
                         f"of the controller): write a smooth law (tanh, a "
-                        f"smooth saturation) instead")
+                        f"smooth saturation) instead (a bound on the plant "
+                        f"input is `Agent.u_max`)")
         for name in self.protocol.messages:
             if name not in pub:
                 problems.append(f"message {name!r} is published by no block")
@@ -596,7 +667,7 @@ class AgentDefinition:
 
     def gain_rule(self, name):
         """The rule gain `name` was declared with (``"spd"``,
-        ``"positive"`` or None; `AgentSymbols.gain`)."""
+        ``"positive"``, ``"bound"`` or None; `AgentSymbols.gain`)."""
         return self.symbols.gain_rule(name)
 
     @functools.cached_property

@@ -22,7 +22,7 @@ from masndo.blocks.gains import as_matrix, as_vector
 from masndo.errors import SettingsError
 
 __all__ = ["check_names", "default_values", "agent_values", "flat_values", "entry_value",
-           "check_params",
+           "check_params", "check_agent_gains",
            "parameter_names", "coerce_gain"]
 
 
@@ -38,7 +38,13 @@ def default_values(protocol, agent, use_ndo=True, agent_name=None):
     from masndo.errors import ProtocolError
     vals = dict(protocol.gain_values(agent))
     model = agent.model
-    d = protocol.definition(model, use_ndo)
+    u_max = getattr(agent, "u_max", None)
+    d = protocol.definition(model, use_ndo, saturate=u_max is not None)
+    if d.saturated:
+        from masndo.protocols.saturation import GAIN, bound_values
+        where = f"agent {agent_name}: u_max" if agent_name else "u_max"
+        vals[GAIN] = bound_values(u_max, model.s, where)
+    vals.update(_agent_gains(d, agent, agent_name))       # `Agent.gains`
     missing = sorted(name for name, users in d.gain_users.items()
                      if name not in vals and
                      not _nonlinear_observer_gain(users, agent))
@@ -52,6 +58,46 @@ def default_values(protocol, agent, use_ndo=True, agent_name=None):
             f"from `{type(protocol).__name__}.gain_values`")
     vals.update(model.parameter_values(agent.params))
     return vals
+
+
+def _agent_gains(definition, agent, agent_name=None):
+    """``{name: value}`` of `Agent.gains`, coerced as the definition's
+    gains of those names (`coerce_gain`); every name the definition has no
+    gain of and every value refused is listed in one `SettingsError`."""
+    gains = getattr(agent, "gains", None) or {}
+    who = f"agent {agent_name}" if agent_name else "an agent"
+    out, problems = {}, []
+    known = definition.gains()
+    for name, value in gains.items():
+        where = f"{who}: gains[{name!r}]"
+        if name not in known:
+            problems.append(
+                f"{where}: protocol {definition.protocol.name!r} has no gain "
+                f"{name!r}; its gains are {sorted(known)}")
+            continue
+        try:
+            out[name] = coerce_gain(definition, name, value, where)
+        except ValueError as err:
+            problems.append(str(err))
+    if problems:
+        raise SettingsError(problems, header=f"`gains` of {who}:")
+    return out
+
+
+def check_agent_gains(network):
+    """Refuse, in one `SettingsError`, every `Agent.gains` entry of
+    `network` that names no gain of its agent's definition or whose value
+    the gain's shape and rule refuse."""
+    problems = []
+    for i, (name, agent) in enumerate(zip(network.names, network.agents)):
+        if not agent.gains:
+            continue
+        try:
+            _agent_gains(network.definition(i), agent, name)
+        except SettingsError as err:
+            problems += list(getattr(err, "problems", None) or [str(err)])
+    if problems:
+        raise SettingsError(problems, header="`Agent.gains`:")
 
 
 def _nonlinear_observer_gain(users, agent):
@@ -74,10 +120,13 @@ def coerce_gain(definition, name, value, where):
     """`value` as the gain `name` of `definition` takes it: the shape of
     its symbols and the rule it was declared with (`AgentSymbols.gain`:
     ``"spd"`` symmetric positive definite, ``"positive"`` every entry
-    > 0)."""
+    > 0, ``"bound"`` every entry > 0 or inf, held as the largest float)."""
     G = definition.gains()[name]
     rule = definition.gain_rule(name)
     m = G.rows
+    if rule == "bound":
+        from masndo.protocols.saturation import bound_values
+        return bound_values(value, m, where)
     if isinstance(definition.symbols.info[G[0]].index, tuple):   # (m, m)
         M = as_matrix(value, m, where, positive_definite=rule == "spd")
         if rule == "positive" and np.any(M <= 0):
@@ -287,5 +336,6 @@ def _observer_only_names(definition):
     with ``use_ndo=False``) has not."""
     if definition.use_ndo:
         return []
-    full = definition.protocol.definition(definition.model, True)
+    full = definition.protocol.definition(definition.model, True,
+                                          definition.saturated)
     return sorted(set(full.gains()) - set(definition.gains()))

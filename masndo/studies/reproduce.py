@@ -88,6 +88,15 @@ def reproduce(out_dir, progress=True, workers=2, scenario="paper"):
         # load the scenario here first, so a bad file fails before any work
         from masndo.io.scenario import load_scenario
         sc = load_scenario(scenario)
+        top = sc.network.topology
+        if top.directed or sc.network.schedule is not None:
+            from masndo.errors import SettingsError
+            raise SettingsError(
+                f"`scenario`: reproduce judges the paper's claims, which "
+                f"are for a fixed undirected graph; "
+                f"{sc.name!r} has a "
+                f"{'switching' if sc.network.schedule else 'directed'} "
+                f"graph; use masndo run and masndo check for it")
         runs = _run_all(scenario, tmp, progress, workers)
         t_sim = time.perf_counter() - t_start
         figures = _figures(runs, tmp, progress)

@@ -92,6 +92,14 @@ class CompiledLoop:
                               np.inf, 1, 0.0, 0.0)
         self.compile_s = _time.perf_counter() - t0
 
+    def set_graph(self, data, deg, h):
+        """Use other weights on the same CSR pattern, degrees and pinning
+        weights (a switching topology's graph; the code is the same)."""
+        a = self.args
+        self.args = (a[0], a[1], a[2], np.ascontiguousarray(data, float),
+                     np.ascontiguousarray(deg, float),
+                     np.ascontiguousarray(h, float)) + tuple(a[6:])
+
     def rhs(self, t, X):
         """``dX/dt`` in the fused layout."""
         X = np.ascontiguousarray(X, dtype=float)

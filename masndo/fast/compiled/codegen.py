@@ -170,7 +170,7 @@ def module_source(programs, parallel=False):
              "@nb.njit(cache=True)",
              "def outputs(t, X, Y, yr_at, args):",
              "    lead = evaluate(t, X, np.empty(X.size), Y, args)",
-             "    for l in range(lead.shape[1]):",
+             "    for l in range(Y.size - yr_at):      # y_r (not v0)",
              "        Y[yr_at + l] = lead[0, l]", "", "",
              "@nb.njit(cache=True)",
              "def outputs_at(ts, Xs, ny, yr_at, args):",

@@ -90,7 +90,8 @@ def _maxabs(y):
 
 def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state, window,
            min_span, ulps):
-    """Integrate ``y' = rhs(t, y, out, args)`` from 0 to `t_end`.
+    """Integrate ``y' = rhs(t, y, out, args)`` from ``t_eval[0]`` (the
+    start; 0 if `t_eval` is empty) to `t_end`.
 
     A template, as the kernels' phases: `masndo.fast.compiled.codegen` compiles
     its text with ``rhs`` bound to a generated right-hand side
@@ -115,12 +116,12 @@ def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state, window,
     ynew = np.empty(n)
     tmp = np.empty(n)
     Q = np.empty((n, 4))
-    t = 0.0
+    t = t_eval[0] if T else 0.0
     nfev = 0
     nsteps = 0
     ke = 0
     ring = np.zeros(max(window, 1))            # ends of the last steps
-    while ke < T and t_eval[ke] <= t:          # output times at t = 0
+    while ke < T and t_eval[ke] <= t:          # output times at the start
         Y[:, ke] = y
         ke += 1
     rhs(t, y, K[0], args)
@@ -136,7 +137,7 @@ def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state, window,
         h0 = 1e-6
     else:
         h0 = 0.01 * d0 / d1
-    h0 = min(h0, t_end)
+    h0 = min(h0, t_end - t)
     for i in range(n):
         ynew[i] = y[i] + h0 * K[0, i]
     rhs(t + h0, ynew, K[1], args)
@@ -148,7 +149,7 @@ def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state, window,
         h1 = max(1e-6, h0 * 1e-3)
     else:
         h1 = (0.01 / max(d1, d2)) ** (1 / 5)
-    h_abs = min(100 * h0, h1, t_end)
+    h_abs = min(100 * h0, h1, t_end - t)
     while t < t_end:
         min_step = 10 * abs(np.nextafter(t, np.inf) - t)
         if h_abs < min_step:

@@ -258,7 +258,7 @@ class GroupProgram:
         kind, index)]`` with kind ``"state"`` (index: the row of the
         group's state block), ``"param"`` (the flat parameter), ``"nbr"``
         (the aggregate's entry), ``"lead"`` (``(k, l)``: y_r^(k), entry
-        l), ``"deg"``, ``"h"`` (index None) or ``"dist"`` (the disturbance
+        l; the exosystem state's entry l is ``(0, m + l)``), ``"deg"``, ``"h"`` (index None) or ``"dist"`` (the disturbance
         row).  Each printer maps the kinds to its own loads."""
         simple = {"p": "param", "nb": "nbr", "d": "dist"}
         out = []
@@ -274,8 +274,11 @@ class GroupProgram:
             elif kind in simple:
                 out.append((name, simple[kind], int(rest)))
             elif kind == "ld":
-                k, l = rest.split("_")
-                out.append((name, "lead", (int(k), int(l))))
+                k, l = (int(v) for v in rest.split("_"))
+                # the exosystem state v0 rides in row 0 after y_r's m
+                # entries (`FusedLoop._leader_arrays`)
+                out.append((name, "lead", (0, self.m + l) if
+                            LEADER_SIGNALS[k] == "v0" else (k, l)))
             elif name in ("deg_i", "h_i"):
                 out.append((name, name[:-2], None))
             else:

@@ -1,0 +1,370 @@
+"""A switching topology: a time-triggered schedule of graphs.
+
+Graph ``s`` is active from ``times[s]`` on, until ``times[s + 1]``
+(right-continuous: at a switch instant the new graph is active).  Without a
+period the last graph holds for ever; with a period ``P`` the schedule
+repeats, graph ``s`` being active on ``[k P + times[s], k P + times[s +
+1])`` (``times[S] = P``).
+
+The graphs need not reach every agent on their own (the leader's link, or an
+edge, may be off for a while); the union of the graphs active over every
+window ``[t, t + window)`` must (see `Schedule.from_graphs`).  The union of
+all the graphs (`Schedule.union`) is the network's structure: who may ever
+be a neighbour, who is ever pinned.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sps
+
+from masndo.errors import GraphError
+from masndo.loop.graph import REACH_RULE, Topology, default_names, reached
+from masndo.problems import Found, Problems, is_number
+
+__all__ = ["Schedule", "KEYS"]
+
+#: What the messages of `Schedule.from_graphs` call its items (a scenario
+#: file passes its keys: ``graph.schedule``, ``graph.window``, ...).  Graph
+#: ``k`` is ``{schedule}[k]``, its switch instant ``{schedule}[k].start``.
+KEYS = {"schedule": "schedule", "period": "schedule.period",
+        "window": "schedule.window", "names": "names", "pinning": "pinning"}
+
+
+def _size(graph):
+    """The number of agents of a graph item, or None if it has no square
+    shape."""
+    if isinstance(graph, Topology):
+        return graph.N
+    try:
+        import networkx as nx
+    except ImportError:  # pragma: no cover - networkx is a dependency
+        nx = None
+    if nx is not None and isinstance(graph, nx.Graph):
+        return graph.number_of_nodes()
+    shape = graph.shape if sps.issparse(graph) else np.shape(graph) \
+        if not isinstance(graph, (str, bytes, dict)) else ()
+    try:
+        shape = tuple(shape)
+    except TypeError:
+        return None
+    if len(shape) == 2 and shape[0] == shape[1] and shape[0] > 0:
+        return int(shape[0])
+    return None
+
+
+def _union(graphs):
+    """``(A, h)``: the elementwise maximum of the graphs' weights."""
+    A, h = graphs[0].A, graphs[0].h
+    for g in graphs[1:]:
+        if sps.issparse(A) or sps.issparse(g.A):
+            A = sps.csr_array(sps.csr_array(A).maximum(sps.csr_array(g.A)))
+        else:
+            A = np.maximum(A, g.A)
+        h = np.maximum(h, g.h)
+    return A, h
+
+
+@dataclass(frozen=True, eq=False)
+class Schedule:
+    """A time-triggered schedule of graphs.  Build it with
+    `Schedule.from_graphs`.
+
+    Attributes
+    ----------
+    times : tuple of float
+        The switch instants: ``times[0] == 0``, strictly increasing.
+    graphs : tuple of Topology
+        The graph of each segment (same names, same `directed`).
+    period : float or None
+        None: the last graph holds for ever; else the schedule repeats with
+        this period (> every time).
+    window : float or None
+        The reachability window (s); None: the union of all the graphs.
+    """
+
+    times: tuple
+    graphs: tuple
+    period: object = None
+    window: object = None
+
+    @classmethod
+    def from_graphs(cls, times, graphs, pinning=None, names=None,
+                    directed=False, period=None, window=None, keys=None):
+        """Validate and build.
+
+        Parameters
+        ----------
+        times : sequence of float
+            The switch instants, one per graph: ``times[0] == 0``, strictly
+            increasing (two equal times would be an empty segment), finite.
+        graphs : sequence
+            One graph per segment: adjacency arrays, networkx graphs (as
+            `Topology.from_graph` takes them) or `Topology` objects (used
+            as they are, with their pinning).
+        pinning : array_like (N,) or dict, or a list of them, optional
+            The pinning weights of every graph, or a list (or an (S, N)
+            array) with one entry per graph (an entry None: the graph has
+            none, or, for a networkx graph, its node attribute
+            ``pinning``).
+        names : sequence of str, optional
+            Agent names (those of the first `Topology` given, else ``A1 ..
+            AN``).
+        directed : bool
+            Whether the graphs may be non-symmetric (`Topology.from_graph`).
+        period : float, optional
+            Repeat the schedule with this period (> ``times[-1]``).  None:
+            the last graph holds for ever, so it must reach every agent on
+            its own.
+        window : float, optional
+            The reachability window (> 0, finite): the union of the graphs
+            active over every window ``[t, t + window)`` (t a switch
+            instant; wrapping around with a period) must reach every agent
+            from the leader.  None: the union of all the graphs must.
+        keys : dict, optional
+            What the messages call the items (`KEYS` by default).  An entry
+            ``"pinnings"`` (a list, one key per graph) names where each
+            graph's pinning comes from.
+
+        Raises
+        ------
+        GraphError
+            Listing every problem, each naming the item (``schedule[2]
+            .adjacency``, ``schedule.window``), the rule and the fix.
+        """
+        keys = {**KEYS, **(keys or {})}
+        skey = keys["schedule"]
+        p = Problems("schedule", GraphError)
+        graphs = list(graphs) if isinstance(graphs, (list, tuple)) \
+            else [graphs] if graphs is not None else []
+        times = list(times) if isinstance(times, (list, tuple, np.ndarray)) \
+            else [times]
+        S = len(graphs)
+        if S == 0:
+            p.add(skey, "must have at least one graph", Found("none"))
+            p.raise_if_any(header="invalid schedule:")
+        if len(times) != S:
+            p.add(f"{skey}.times", f"must give one switch instant per graph "
+                  f"({S} graphs)", Found(f"{len(times)} times"))
+        good = []
+        for k, t in enumerate(times[:S]):
+            if not is_number(t):
+                p.add(f"{skey}[{k}].start", "must be a finite number (the "
+                      "switch instant, s)", t)
+                good = None
+            elif good is not None:
+                good.append(float(t))
+        if good is not None and len(good) == S:
+            if good[0] != 0.0:
+                p.add(f"{skey}[0].start", "must be 0 (the first graph holds "
+                      "from the start)", good[0])
+            for k in range(1, S):
+                if good[k] <= good[k - 1]:
+                    rule = ("must be later than the switch before it (two "
+                            "equal instants make an empty segment)"
+                            if good[k] == good[k - 1] else
+                            "must be later than the switch before it (the "
+                            "instants strictly increasing)")
+                    p.add(f"{skey}[{k}].start", rule, Found(
+                        f"{good[k]:g} after {skey}[{k - 1}].start = "
+                        f"{good[k - 1]:g}"),
+                        "remove one of the graphs or give increasing times")
+        else:
+            good = None
+        if period is not None:
+            if not is_number(period) or period <= 0:
+                p.add(keys["period"], "must be a finite number > 0 (s)",
+                      period)
+                period = None
+            elif good is not None and period <= good[-1]:
+                p.add(keys["period"], "must be later than the last switch "
+                      "(the last graph needs a non-empty segment)",
+                      Found(f"{period:g} <= {skey}[{S - 1}].start = "
+                            f"{good[-1]:g}"))
+                period = None
+            else:
+                period = float(period)
+        if window is not None:
+            if not is_number(window) or window <= 0:
+                p.add(keys["window"], "must be a finite number > 0 (s; an "
+                      "empty or negative window reaches nobody)", window,
+                      "give the length of the window over which the union "
+                      "of the graphs reaches every agent")
+                window = None
+            else:
+                window = float(window)
+
+        # -- the graphs --------------------------------------------------
+        first = next((g for g in graphs if isinstance(g, Topology)), None)
+        if names is None and first is not None:
+            names = list(first.names)
+        sizes = [_size(g) for g in graphs]
+        N = len(names) if names is not None else next(
+            (n for n in sizes if n is not None), None)
+        if names is None and N is not None:
+            names = default_names(N)
+        if isinstance(pinning, np.ndarray) and pinning.ndim == 2:
+            pinning = list(pinning)             # one row per graph
+        per_graph = isinstance(pinning, (list, tuple)) and len(pinning) == S \
+            and all(v is None or isinstance(v, dict) or np.ndim(v) == 1
+                    for v in pinning)
+        pins = list(pinning) if per_graph else [pinning] * S
+        pkeys = keys.get("pinnings") or [
+            f"{skey}[{k}].pinning" if per_graph else keys["pinning"]
+            for k in range(S)]
+        tops = []
+        for k, g in enumerate(graphs):
+            gkey = f"{skey}[{k}]"
+            if isinstance(g, Topology):
+                if list(g.names) != list(names):
+                    p.add(f"{gkey}.names", f"must be the agents of the "
+                          f"schedule, in order ({list(names)[:20]})",
+                          list(g.names)[:20],
+                          "give every graph the same agents")
+                elif g.directed and not directed:
+                    p.add(gkey, "must be undirected like the schedule",
+                          Found("a directed Topology"),
+                          "pass directed=True")
+                else:
+                    tops.append(g)
+                continue
+            if sizes[k] is not None and N is not None and sizes[k] != N:
+                p.add(f"{gkey}.adjacency", f"must be {N} x {N} like the "
+                      f"other graphs (the same agents in every graph)",
+                      Found(f"{sizes[k]} agents"))
+                continue
+            try:
+                tops.append(Topology.from_graph(
+                    g, pins[k], names, directed=directed, reachable=False,
+                    keys={"graph": f"{gkey}.adjacency",
+                          "pinning": pkeys[k], "names": keys["names"]}))
+            except GraphError as exc:
+                p.extend(exc.problems)
+        p.raise_if_any(header="invalid schedule:")
+
+        out = cls(times=tuple(good), graphs=tuple(tops), period=period,
+                  window=window)
+        for (ta, tb), idx in out._windows():
+            A, h = _union([tops[s] for s in idx])
+            missed = [names[i] for i in np.flatnonzero(~reached(A, h))]
+            if not missed:
+                continue
+            more = " ..." if len(missed) > 20 else ""
+            where = keys["window"] if window is not None else skey
+            if tb == np.inf and len(idx) == 1 and S > 1:
+                what = (f"the last graph ({skey}[{S - 1}]), which holds "
+                        f"for ever from t = {ta:g} (no period)")
+                fix = ("make the last graph reach every agent, or give a "
+                       "period")
+            elif window is None:
+                what = "the union of all the graphs"
+                fix = "add edges or pinning weights reaching them"
+            else:
+                active = ", ".join(f"{skey}[{r}]" for r in idx)
+                what = (f"the graphs active in the window [{ta:g}, {tb:g}) "
+                        f"({active}; their union)")
+                fix = ("make the graphs of every window reach them, or a "
+                       "longer window")
+            p.add(where, f"must let every agent be reached from the leader "
+                  f"in every window ({REACH_RULE})",
+                  Found(f"{what} does not reach agents {missed[:20]}{more}"),
+                  fix)
+        p.raise_if_any(header="invalid schedule:")
+        return out
+
+    # -- windows -----------------------------------------------------------
+
+    def _windows(self):
+        """``[((ta, tb), graph indices)]``: every window the reachability
+        rule checks and the graphs active in it."""
+        S, times = len(self.graphs), np.array(self.times)
+        if self.window is None:
+            out = [((0.0, np.inf), tuple(range(S)))]
+            if self.period is None and S > 1:
+                out.append(((times[-1], np.inf), (S - 1,)))
+            return out
+        out = []
+        for s in range(S):
+            ta = float(times[s])
+            tb = ta + self.window
+            if self.period is None:
+                idx = [s] + [r for r in range(s + 1, S) if times[r] < tb]
+            elif self.window >= self.period:
+                idx = list(range(S))
+            else:
+                idx = sorted({self.index_at(t) for t in
+                              [ta] + list(self.switch_times(ta, tb))})
+            out.append(((ta, tb if self.period is not None or s < S - 1
+                         else np.inf), tuple(idx)))
+        return out
+
+    # -- structure ---------------------------------------------------------
+
+    @property
+    def names(self):
+        return self.graphs[0].names
+
+    @property
+    def N(self):
+        return self.graphs[0].N
+
+    @property
+    def directed(self):
+        return self.graphs[0].directed
+
+    @property
+    def union(self):
+        """The `Topology` of every edge and pinning weight the schedule ever
+        uses (elementwise maxima; its structure, not a graph that is ever
+        active)."""
+        A, h = _union(self.graphs)
+        return Topology(A=A, h=h, names=self.names, directed=self.directed)
+
+    # -- time --------------------------------------------------------------
+
+    def _phase(self, t):
+        """``(k, tau)``: the period number and the time within it (``(0,
+        t)`` without a period)."""
+        if self.period is None:
+            return 0, float(t)
+        k = np.floor(t / self.period)
+        tau = float(t - k * self.period)
+        if tau >= self.period:
+            k, tau = k + 1, tau - self.period
+        return int(k), tau
+
+    def index_at(self, t):
+        """The index of the graph active at `t` (right-continuous: from a
+        switch instant on, the new graph; a time within rounding of a switch
+        instant counts as at it).  Before 0, the first graph."""
+        k, tau = self._phase(t)
+        tol = 8 * np.finfo(float).eps * max(1.0, abs(float(t)))
+        if self.period is not None and tau + tol >= self.period:
+            return 0
+        s = int(np.searchsorted(self.times, tau + tol, side="right")) - 1
+        return max(s, 0)
+
+    def topology_at(self, t):
+        """The `Topology` active at `t` (`index_at`)."""
+        return self.graphs[self.index_at(t)]
+
+    def switch_times(self, t0, t1):
+        """The switch instants strictly inside ``(t0, t1)``, increasing (an
+        array)."""
+        times = np.array(self.times[1:] if self.period is None
+                         else self.times)
+        if len(self.graphs) == 1:
+            return np.array([])
+        if self.period is not None:
+            k0 = int(np.floor(t0 / self.period)) - 1
+            k1 = int(np.ceil(t1 / self.period)) + 1
+            times = (np.arange(k0, k1 + 1)[:, None] * self.period
+                     + times[None, :]).ravel()
+        return times[(times > t0) & (times < t1)]
+
+    def segments(self, t0, t1):
+        """``[(ta, tb, index)]``: the pieces of ``[t0, t1]`` between switch
+        instants, each with the index of its graph."""
+        cuts = [float(t0)] + self.switch_times(t0, t1).tolist() + [float(t1)]
+        return [(ta, tb, self.index_at(ta))
+                for ta, tb in zip(cuts[:-1], cuts[1:])]

@@ -1,0 +1,173 @@
+"""The ``leader_observer`` protocol: a distributed observer of the
+leader's exosystem, then DSC tracking of the agent's own estimate
+(docs/protocols.md, "The leader observer").
+
+The leader's y_r is a sum of sinusoids, the output of a linear exosystem
+``v' = S v, y_r = Q v`` (`masndo.blocks.sources.exosystem`).  Only pinned
+agents read the leader, and only its state ``v0``; every agent i runs::
+
+    vhat_i' = S vhat_i + mu (sum_j a_ij (vhat_j - vhat_i)
+                             + h_i (v0 - vhat_i)),      vhat_i(0) = 0
+    yhat_i  = Q vhat_i,   dyhat_i = Q S vhat_i
+
+and the corrected DSC structure on its local tracking error ``z1 = x1 -
+yhat_i`` (no neighbour x1 coupling).  Neighbours exchange ``vhat``; nobody
+reads dy_r or ddy_r.
+
+S and Q reach the definition as numbers: the protocol is bound to its
+leader (`LeaderObserver.for_leader`, which every `masndo.Network` calls),
+and a bound copy compares and hashes by (S, Q), so the definitions' cache
+(`Protocol.definition`) and the generated code key on the exosystem.  The
+registered ``leader_observer`` is unbound: its definition is refused
+until bound.
+"""
+
+import numpy as np
+import sympy as sp
+
+from masndo.errors import ProtocolError
+from masndo.protocols.base import Block, register
+from masndo.protocols.dsc import DSCProtocol
+
+__all__ = ["LeaderObserver", "MU_DEFAULT"]
+
+#: The observer gain ``mu`` when the agent gives none (`Agent.gains`).
+MU_DEFAULT = 10.0
+
+
+class LeaderObserver(DSCProtocol):
+    """Distributed observer of the leader's exosystem + local DSC tracking.
+
+    Parameters
+    ----------
+    S, Q : array_like, optional
+        The exosystem (``(k, k)`` and ``(m, k)``); None for the unbound,
+        registered protocol (`for_leader` binds it).
+    """
+
+    name = "leader_observer"
+    messages = ("vhat",)
+    description = ("distributed observer of the leader's exosystem, local "
+                   "DSC tracking of the estimate (only pinned agents read "
+                   "the leader; protocols.md)")
+
+    def __init__(self, S=None, Q=None):
+        if (S is None) != (Q is None):
+            raise ProtocolError("LeaderObserver(S, Q): give both or neither")
+        if S is None:
+            self.S = self.Q = None
+            self._key = None
+            return
+        S, Q = np.array(S, dtype=float), np.array(Q, dtype=float)
+        k = S.shape[0] if S.ndim == 2 else -1
+        if S.shape != (k, k) or Q.ndim != 2 or Q.shape[1] != k or k < 1 \
+                or not (np.all(np.isfinite(S)) and np.all(np.isfinite(Q))):
+            raise ProtocolError(
+                f"LeaderObserver(S, Q): S must be a finite (k, k) matrix "
+                f"and Q a finite (m, k) matrix, k >= 1; got shapes "
+                f"{S.shape} and {Q.shape}")
+        S.setflags(write=False)
+        Q.setflags(write=False)
+        self.S, self.Q = S, Q
+        self._key = (S.shape, S.tobytes(), Q.shape, Q.tobytes())
+
+    # -- binding to the leader ----------------------------------------------
+
+    def for_leader(self, leader):
+        """The protocol bound to `leader`'s exosystem
+        (`masndo.blocks.sources.exosystem`)."""
+        from masndo.blocks.sources import exosystem
+        S, Q, _ = exosystem(list(leader))
+        if not S.shape[0]:
+            raise ProtocolError(
+                "protocol 'leader_observer': the leader's y_r is zero (no "
+                "term and no offset), so its exosystem has no state; give "
+                "the leader a signal to follow")
+        return type(self)(S, Q)
+
+    @property
+    def order(self):
+        """The exosystem's order k (None if unbound)."""
+        return None if self.S is None else self.S.shape[0]
+
+    def __eq__(self, other):
+        return type(other) is type(self) and other._key == self._key
+
+    def __hash__(self):
+        return hash((type(self), self._key))
+
+    def __repr__(self):
+        k = "unbound" if self.S is None else f"k={self.order}"
+        return f"<{type(self).__name__} {self.name!r} ({k})>"
+
+    # -- the blocks ------------------------------------------------------
+
+    def blocks(self, a, use_ndo=True):
+        if self.S is None:
+            raise ProtocolError(
+                "protocol 'leader_observer' is not bound to a leader: its "
+                "blocks hold the leader's exosystem (S, Q); build it through "
+                "a masndo.Network (which binds it) or "
+                "LeaderObserver().for_leader(leader)")
+        if self.Q.shape[0] != a.m:
+            raise ProtocolError(
+                f"protocol 'leader_observer': the exosystem has "
+                f"{self.Q.shape[0]} outputs, the model {a.model.name!r} "
+                f"m = {a.m}")
+        return super().blocks(a, use_ndo)
+
+    def _matrices(self):
+        return sp.Matrix(self.S), sp.Matrix(self.Q)
+
+    def message(self, a):
+        """The observer of the leader's exosystem (block ``exo``)::
+
+            vhat' = S vhat + mu (sum_j a_ij vhat_j - b vhat + h v0)
+            yhat = Q vhat,  dyhat = Q S vhat,   vhat(0) = 0
+
+        publishing the message ``vhat`` (its state)."""
+        S, Q = self._matrices()
+        k = S.rows
+        vhat = a.state("vhat", k)
+        nbr = a.neighbours("vhat", k)
+        v0 = a.leader("v0", k)
+        mu = a.gain("mu", (1,), rule="positive")[0]
+        dv = S * vhat + mu * (nbr - a.b * vhat + a.h * v0)
+        return Block("exo", [nbr, v0],
+                     {"vhat": vhat, "yhat": Q * vhat, "dyhat": Q * S * vhat},
+                     states={"vhat": (vhat, dv)},
+                     equations="protocols.md (leader observer)")
+
+    def consensus(self, a):
+        """``z1 = x1 - yhat``: the local tracking error of the estimate."""
+        x1, yhat = a.x(1), a.signal("yhat")
+        return Block("consensus", [x1, yhat], {"z1": x1 - yhat},
+                     equations="protocols.md (leader observer)")
+
+    def first_level(self, a):
+        """::
+
+            alpha^1 = (G^1)^{-1} [-F^1 - Dhat^1 + dyhat - C^1 z^1]
+            c^1     = (G^1)^T z^1"""
+        Dhat, z1, dyhat = a.signal("Dhat1"), a.signal("z1"), \
+            a.signal("dyhat")
+        C = a.gain("C1", (a.m, a.m), rule="spd")
+        alpha = a.solve_G(1, -a.F(1) - Dhat + dyhat - C * z1)
+        return Block("law1", [a.x(1), Dhat, z1, dyhat],
+                     {"alpha1": alpha, "c1": a.G(1).T * z1},
+                     equations="protocols.md (leader observer)")
+
+    def outputs(self, n, m, s):
+        """`Protocol.outputs` and ``yhat``, the agent's estimate of
+        y_r."""
+        return super().outputs(n, m, s) + [("yhat", "yhat", m)]
+
+    def gain_values(self, agent):
+        """`DSCProtocol.gain_values` and ``mu`` (`MU_DEFAULT`; an agent's
+        own in `Agent.gains`)."""
+        out = super().gain_values(agent)
+        out["mu"] = np.array([MU_DEFAULT])
+        return out
+
+
+register(LeaderObserver)
