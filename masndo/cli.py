@@ -308,6 +308,9 @@ def build_parser():
                         "else 1)")
     p.add_argument("--horizon", type=float, default=None,
                    help="override the scenario's horizon (s)")
+    p.add_argument("--t-after", type=float, default=None, metavar="T",
+                   help="override the scenario's t_after, the start of the "
+                        "metrics' window (s)")
     p.add_argument("--delay-margin", action="store_true",
                    help="also find each protocol's delay margin")
     p.add_argument("--max-delay", type=int, default=COMPARE_MAX_DELAY,
@@ -881,6 +884,7 @@ def _cmd_compare(args):
     _check_out(args.out)
     opts.pop("max_delay")
     study = compare(args.scenario, out_dir=args.out, substeps=args.substeps,
+                    t_after=args.t_after,
                     delay_margin=args.delay_margin,
                     trigger_savings=args.trigger_savings,
                     max_delay=args.max_delay, seed=args.seed,

@@ -376,3 +376,14 @@ def test_figures_draw_what_the_study_holds():
     ax_e, ax_m = cmp.plot_trigger_savings(study).axes
     sent, = [ln for ln in ax_m.get_lines() if ln.get_label() == "corrected"]
     assert list(sent.get_ydata()) == [0.5, 0.5, 0.5]
+
+
+def test_a_problem_of_every_variant_is_named_once(tmp_path, capsys):
+    status = main(["compare", "paper", "--protocols", "corrected,paper",
+                   "--horizon", "2", "--out", str(tmp_path / "o"),
+                   "--quiet"])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err.count("`simulation.t_after` must be < `simulation.horizon` "
+                     "= 2") == 1, err
+    assert "1 problem before any run" in err

@@ -302,3 +302,21 @@ def test_to_text_is_a_table_with_every_condition(report):
     assert sum(ln.rstrip().endswith("NO") for ln in rows) == \
         len(report.failed())
     assert "5.7834" in text and "4.4142" in text
+
+
+def test_what_theorem_1_does_not_cover_is_said(paper):
+    """A protocol other than the paper's DSC laws and saturated inputs are
+    named in the report; the paper's own network has no such note."""
+    import dataclasses
+    paper = paper.network
+    assert check_design(paper).applies == ""
+    lo = masndo.Network(paper.topology, paper.agents, paper.leader,
+                        protocol="leader_observer")
+    text = check_design(lo).to_text()
+    assert "'leader_observer' is not the paper's" in text
+    sat = paper.with_agents([dataclasses.replace(a, u_max=2.0)
+                             if nm == "A3" else a
+                             for nm, a in zip(paper.names, paper.agents)])
+    applies = check_design(sat).applies
+    assert "Agents ['A3'] saturate their inputs" in applies
+    assert "leader_observer" not in applies

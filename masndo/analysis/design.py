@@ -409,12 +409,32 @@ def check_design(network, k=2.0, result=None, box=1.0, samples=_BOX_SAMPLES,
     add("Thm1: kappa > 0 (Eq. 39)", None, None, kappa, 0.0, kappa > 0,
         "kappa = min{k, lambda_min(C^q) - (lambda_bar^q+1)/2, "
         "lambda_min(C^n) - 1/2, 1/tau - 1, lambda_min(L^q) - 1}")
+    applies = " ".join(filter(None, [applies, _outside(network)]))
     return DesignReport(conds, lmax_delta, lmax_LI,
                         None if eig is None else [float(e) for e in eig],
                         explanation, kappa, [float(v) for v in k_arr], lbars,
                         protocol=getattr(network, "protocol", None),
                         use_ndo=bool(getattr(network, "use_ndo", True)),
                         graphs=graphs, applies=applies)
+
+
+def _outside(network):
+    """What of `network` Theorem 1 does not cover besides its graph: a
+    protocol other than the DSC laws of the paper (``paper`` as printed,
+    ``corrected``), and saturated inputs; '' if nothing."""
+    out = []
+    protocol = getattr(network, "protocol", None)
+    if protocol not in (None, "paper", "corrected"):
+        out.append(f"The protocol {protocol!r} is not the paper's: Theorem 1 "
+                   f"is not proved for it, and its conditions are reported "
+                   f"as stated for the NDO and DSC gains it shares.")
+    names = getattr(network, "names", [])
+    sat = [nm for nm, ag in zip(names, getattr(network, "agents", []))
+           if getattr(ag, "u_max", None) is not None]
+    if sat:
+        out.append(f"Agents {sat} saturate their inputs (u_max): Theorem 1 "
+                   f"assumes an unbounded input, so it does not cover them.")
+    return " ".join(out)
 
 
 def lyapunov_certificate(M):

@@ -238,7 +238,8 @@ COMPARE_OPTIONS = {"protocols": "--protocols", "delays": "--delays",
                    "u_max": "--u-max", "step": "--step",
                    "horizon": "--horizon", "max_delay": "--max-delay",
                    "out": "--out", "delay_margin": "--delay-margin",
-                   "trigger_savings": "--trigger-savings"}
+                   "trigger_savings": "--trigger-savings",
+                   "t_after": "--t-after"}
 
 
 def check_options(p, protocols, delays=None, loss=None, trigger=None,
@@ -311,7 +312,8 @@ def make_variants(protocols, delays=None, loss=None, trigger=None,
 
 # -- one run ------------------------------------------------------------------
 
-def _scenario_data(source, variant, step=None, substeps=None, horizon=None):
+def _scenario_data(source, variant, step=None, substeps=None, horizon=None,
+                   t_after=None):
     """``(scenario data, communication dict or None)`` of `variant`: the
     scenario's data with the protocol, sampling, horizon and input bound
     set, and its ``[communication]`` table taken out (and the variant's
@@ -320,6 +322,8 @@ def _scenario_data(source, variant, step=None, substeps=None, horizon=None):
     data["protocol"] = variant.protocol
     if horizon is not None:
         data.setdefault("simulation", {})["horizon"] = horizon
+    if t_after is not None:
+        data.setdefault("simulation", {})["t_after"] = t_after
     if step is not None:
         data.setdefault("sampling", {})["step"] = step
     if substeps is not None:
@@ -336,10 +340,11 @@ def _scenario_data(source, variant, step=None, substeps=None, horizon=None):
 
 
 def _build(source, base_dir, name, variant, step=None, substeps=None,
-           horizon=None, seed=None):
+           horizon=None, seed=None, t_after=None):
     """``(Scenario, Communication or None)`` of `variant`."""
     from masndo.io.scenario import parse_scenario
-    data, comm = _scenario_data(source, variant, step, substeps, horizon)
+    data, comm = _scenario_data(source, variant, step, substeps, horizon,
+                                t_after)
     sc = parse_scenario(data, origin=f"{name} [{variant.label}]",
                         base_dir=base_dir)
     if comm is not None:
@@ -353,16 +358,17 @@ def _build(source, base_dir, name, variant, step=None, substeps=None,
 
 
 def run_variant(scenario, variant, step=None, substeps=None, horizon=None,
-                seed=None):
+                seed=None, t_after=None):
     """One variant of `scenario` run in this process.
 
     Parameters
     ----------
     scenario : Scenario, str or path-like
     variant : Variant
-    step, substeps, horizon : optional
+    step, substeps, horizon, t_after : optional
         The sample step (s) and RK4 substeps (the sampled loop; default:
-        the scenario's ``[sampling]``, if any) and the horizon (s).
+        the scenario's ``[sampling]``, if any), the horizon (s) and the
+        start of the metrics' window (s).
     seed : int, optional
         The seed of the communication's losses and noise.
 
@@ -373,7 +379,7 @@ def run_variant(scenario, variant, step=None, substeps=None, horizon=None,
     """
     sc = _scenario(scenario)
     sc, comm = _build(sc.source, sc.base_dir, sc.name, variant, step,
-                      substeps, horizon, seed)
+                      substeps, horizon, seed, t_after)
     return _simulate(sc, comm)
 
 
@@ -451,11 +457,11 @@ def _curves(res):
 
 
 def _run_job(source, base_dir, name, variant, step, substeps, horizon, seed,
-             curves=True):
+             t_after=None, curves=True):
     """Worker: one variant; returns its row."""
     t0 = time.perf_counter()
     sc, comm = _build(source, base_dir, name, variant, step, substeps,
-                      horizon, seed)
+                      horizon, seed, t_after)
     try:
         res = _simulate(sc, comm)
     except (MasndoError, ValueError) as exc:
@@ -551,7 +557,7 @@ def largest_passing_log(passes, lo, hi, ratio=LOG_RATIO):
 
 
 def _margin_job(source, base_dir, name, protocol, step, substeps, horizon,
-                seed, max_delay, u_max):
+                seed, t_after, max_delay, u_max):
     """Worker: the delay margin of `protocol`; ``{"protocol", "margin",
     "bounded", "h", "rows"}``."""
     rows = {}
@@ -559,7 +565,7 @@ def _margin_job(source, base_dir, name, protocol, step, substeps, horizon,
     def passes(d):
         rows[d] = _run_job(source, base_dir, name,
                            Variant(protocol, delay=d, u_max=u_max), step,
-                           substeps, horizon, seed, curves=False)
+                           substeps, horizon, seed, t_after, curves=False)
         return rows[d]["status"] == "tracks"
 
     d, bounded, _ = largest_passing(passes, 0, max_delay)
@@ -568,14 +574,14 @@ def _margin_job(source, base_dir, name, protocol, step, substeps, horizon,
 
 
 def _savings_job(source, base_dir, name, protocol, step, substeps, horizon,
-                 seed, trigger_range, u_max):
+                 seed, t_after, trigger_range, u_max):
     """Worker: the trigger savings of `protocol`."""
     rows = {}
 
     def passes(x):
         rows[x] = _run_job(source, base_dir, name,
                            Variant(protocol, trigger=x, u_max=u_max), step,
-                           substeps, horizon, seed, curves=False)
+                           substeps, horizon, seed, t_after, curves=False)
         return rows[x]["status"] == "tracks"
 
     x, _ = largest_passing_log(passes, *trigger_range)
@@ -601,7 +607,7 @@ def _scenario(scenario):
 
 def compare(scenario, protocols, out_dir, delays=None, loss=None,
             trigger=None, u_max=None, step=None, substeps=None,
-            horizon=None, delay_margin=False, trigger_savings=False,
+            horizon=None, t_after=None, delay_margin=False, trigger_savings=False,
             max_delay=MAX_DELAY, trigger_range=TRIGGER_RANGE, seed=None,
             workers=2, progress=True, options=None):
     """Run every variant of `scenario` and write the comparison.
@@ -633,6 +639,8 @@ def compare(scenario, protocols, out_dir, delays=None, loss=None,
         RK4 steps per sample (default: the scenario's, else 1).
     horizon : float, optional
         Override ``simulation.horizon``.
+    t_after : float, optional
+        Override ``simulation.t_after`` (the start of the metrics' window).
     delay_margin, trigger_savings : bool
         Also search, per protocol, the delay margin and the largest
         trigger threshold that tracks (module docstring).
@@ -669,6 +677,9 @@ def compare(scenario, protocols, out_dir, delays=None, loss=None,
     protocols = list(protocols or [])
     check_options(p, protocols, delays, loss, trigger, u_max, step, horizon,
                   max_delay, options=names)
+    if t_after is not None:
+        p.number(names.get("t_after", "t_after"), t_after, nonnegative=True,
+                 fix="seconds")
     check_workers(workers, "--workers" if options else "`workers`")
     lo, hi = (tuple(trigger_range) + (None, None))[:2]
     if not (is_number(lo) and is_number(hi) and 0 < lo < hi) or \
@@ -680,7 +691,7 @@ def compare(scenario, protocols, out_dir, delays=None, loss=None,
     variants = make_variants(protocols, delays, loss, trigger, u_max)
     sampled = step is not None or bool(sc.sampling)
     _check_variants(p, sc, variants, sampled, step, substeps, horizon, seed,
-                    delay_margin, trigger_savings, names)
+                    t_after, delay_margin, trigger_savings, names)
     p.raise_if_any(header=f"compare: {len(p)} problem"
                           f"{'s' if len(p) > 1 else ''} before any run:")
     target = OutputDirectory(out_dir, GENERATOR, "compare.json",
@@ -690,22 +701,24 @@ def compare(scenario, protocols, out_dir, delays=None, loss=None,
     jobs = []
     if delay_margin:
         jobs += [Job(f"delay margin of {pr}", _margin_job,
-                     args + (pr, step, substeps, horizon, seed, max_delay,
-                             bound)) for pr in protocols]
+                     args + (pr, step, substeps, horizon, seed, t_after,
+                             max_delay, bound)) for pr in protocols]
     if trigger_savings:
         jobs += [Job(f"trigger savings of {pr}", _savings_job,
-                     args + (pr, step, substeps, horizon, seed,
+                     args + (pr, step, substeps, horizon, seed, t_after,
                              tuple(trigger_range), bound))
                  for pr in protocols]
     jobs += [Job(v.label, _run_job, args + (v, step, substeps, horizon,
-                                           seed)) for v in variants]
+                                           seed, t_after))
+             for v in variants]
     results = _run_all(jobs, workers, progress, sc.name)
     rows = [results[v.label] for v in variants]
     study = {
         "generator": GENERATOR, "scenario": sc.name,
         "loop": rows[0]["loop"],
         "horizon": horizon or sc.simulation["horizon"],
-        "t_after": sc.simulation["t_after"],
+        "t_after": sc.simulation["t_after"] if t_after is None
+        else t_after,
         "step": step or (sc.sampling or {}).get("step"),
         "band": TRACKING_BAND,
         "rows": rows,
@@ -732,7 +745,7 @@ def compare(scenario, protocols, out_dir, delays=None, loss=None,
 
 
 def _check_variants(p, sc, variants, sampled, step, substeps, horizon, seed,
-                    delay_margin, trigger_savings, names):
+                    t_after, delay_margin, trigger_savings, names):
     """Every variant's scenario built and its communication checked, in
     this process, before any run; problems added to `p`."""
     needs = [v for v in variants if v.communicates]
@@ -771,15 +784,21 @@ def _check_variants(p, sc, variants, sampled, step, substeps, horizon, seed,
                   f"simulation.dt = {sc.simulation['dt']:g} s of scenario "
                   f"{sc.name!r}", step, "e.g. a step of dt / 10")
             return
+    found = {}                  # problem -> the variants that have it
     for v in variants:
         try:
             vsc, comm = _build(sc.source, sc.base_dir, sc.name, v, step,
-                               substeps, horizon, seed)
+                               substeps, horizon, seed, t_after)
             if comm is not None:
                 comm.check(vsc.network)
             vsc.network             # the network built: graph, agents
         except MasndoError as exc:
-            p.add(None, f"variant {v.label}: {exc}")
+            for prob in getattr(exc, "problems", None) or [str(exc)]:
+                found.setdefault(str(prob), []).append(v.label)
+    for prob, which in found.items():
+        p.add(None, prob + ("" if len(which) == len(variants) else
+                            f" (variant{'s' if len(which) > 1 else ''} "
+                            f"{'; '.join(which)})"))
 
 
 def _run_all(jobs, workers, progress, name):
