@@ -163,20 +163,22 @@ def exosystem(components):
 
 def exosystem_states(components):
     """The exosystem's state ``v(t) = e^{S t} v0`` of `exosystem`, in
-    closed form: one `SumOfSinusoids` per state (``A sin(w t + phi)``,
-    ``A cos(w t + phi)``, the constant)."""
+    closed form from its ``(S, v0)``: one `SumOfSinusoids` per state.  An
+    oscillator's pair ``(a, b)`` of v0 with ``S`` block ``[[0, w], [-w,
+    0]]`` is ``(A sin(w t + phi), A cos(w t + phi))``, ``A = hypot(a,
+    b)``, ``phi = atan2(a, b)``; a constant state is its v0 entry."""
+    S, _, v0 = exosystem(components)
     out = []
-    for l, kind, j in exosystem_layout(components):
-        c = components[l]
+    for r, (_, kind, _) in enumerate(exosystem_layout(components)):
         if kind == "const":
-            out.append(SumOfSinusoids((), c.offset + sum(
-                t.amplitude * np.sin(t.phase) for t in c.terms
-                if t.frequency == 0.0)))
+            out.append(SumOfSinusoids((), float(v0[r])))
             continue
-        t = c.terms[j]
+        s = r if kind == "sin" else r - 1      # the pair's first state
+        a, b, w = v0[s], v0[s + 1], S[s, s + 1]
         shift = 0.0 if kind == "sin" else np.pi / 2
-        out.append(SumOfSinusoids((Sinusoid(t.amplitude, t.frequency,
-                                            t.phase + shift),)))
+        out.append(SumOfSinusoids((Sinusoid(float(np.hypot(a, b)), float(w),
+                                            float(np.arctan2(a, b)) + shift),
+                                   )))
     return out
 
 

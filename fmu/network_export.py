@@ -47,9 +47,13 @@ parameters ``A1_disturbance.d1[0].offset``, ``....amplitude[k]``, ``....frequenc
 parameters ``leader.yr[l].offset``, ``...amplitude[k]`` ...
     y_r the same way; dy_r and ddy_r are its exact derivatives.  The
     leader observer's exosystem state v0 (``leader_observer``) is computed
-    from the same parameters; its S is compiled into the agents' code, so
-    a leader frequency changed in the FMU leaves the observers on the
-    export's (docs/protocols.md, "The leader observer").
+    from the same parameters, and its S (the frequencies, which terms have
+    w = 0, which components have a constant state) is compiled into the
+    agents' code: for such a network the frequencies, and the offset and
+    w = 0 amplitudes of a component without a constant state, are
+    constants (causality local, variability constant; not settable), the
+    other leader parameters stay fixed parameters (docs/protocols.md, "The
+    leader observer").
 ``cs_step``
     The Co-Simulation RK4 sub-step (s).
 
@@ -249,6 +253,32 @@ def _exosystem_fill(network):
     return "\n".join(lines)
 
 
+def _exosystem_constants(network):
+    """The leader's parameters (`_sinusoid_params` names) the compiled
+    exosystem depends on, when an agent reads it: every term's frequency
+    (S and which terms have w = 0), and, for a component without a
+    constant state (`masndo.blocks.sources.exosystem_layout`: offset and
+    w = 0 terms all zero), its offset and its w = 0 terms' amplitudes (a
+    non-zero value would need that state).  The network FMU declares them
+    constants, which an importer cannot set.  Empty if no agent reads the
+    exosystem."""
+    if not network.reads_exosystem:
+        return set()
+    from masndo.blocks.sources import exosystem_layout
+    has_const = {l for l, kind, _ in exosystem_layout(network.leader)
+                 if kind == "const"}
+    out = set()
+    for l, sig in enumerate(network.leader):
+        prefix = f"leader.yr[{l}]"
+        for k, t in enumerate(sig.terms, start=1):
+            out.add(f"{prefix}.frequency[{k}]")
+            if l not in has_const and t.frequency == 0.0:
+                out.add(f"{prefix}.amplitude[{k}]")
+        if l not in has_const:
+            out.add(f"{prefix}.offset")
+    return out
+
+
 def _dist_values(agent, t):
     return np.array([c(t) for lv in agent.disturbance for c in lv],
                     dtype=float)
@@ -390,11 +420,16 @@ def _network_spec(network, cs_step, params=None):
                     V.add("p", name, v, f"agent {nm}: disturbance d^{q}_{l}:"
                           f" {desc}")
     lead_terms, lead_p = [], []
+    fixed = _exosystem_constants(network)
     for l, sig in enumerate(network.leader):
         lead_p.append(V.n("p"))
         lead_terms.append(len(sig.terms))
         for name, v, desc in _sinusoid_params(f"leader.yr[{l}]", sig):
-            V.add("p", name, v, f"the leader's y_r[{l}]: {desc}")
+            if name in fixed:
+                desc += (" (constant: the agents' leader observers "
+                         "compile the exosystem S)")
+            V.add("p", name, v, f"the leader's y_r[{l}]: {desc}",
+                  constant=name in fixed)
 
     # ModelStructure: what each derivative and output reads
     kind_reads = []
@@ -703,11 +738,16 @@ class _Vars:
         #: names of the states whose start the FMU computes (initial
         #: approx; `ode_initial`)
         self.computed = set()
+        #: names of the parameters that are constants (local, variability
+        #: constant: not settable; `_exosystem_constants`)
+        self.constant = set()
 
-    def add(self, kind, name, start, desc, computed=False):
+    def add(self, kind, name, start, desc, computed=False, constant=False):
         self.items[kind].append((name, float(start), desc))
         if computed:
             self.computed.add(name)
+        if constant:
+            self.constant.add(name)
 
     def n(self, kind):
         return len(self.items[kind])
@@ -815,6 +855,10 @@ def _xml(V, identifier, name, guid, cs_step, description):
             attrs.update(causality="output", variability="continuous",
                          initial="calculated")
             idx["y"].append(k)
+        elif vname in V.constant:   # compiled into the code it feeds
+            attrs.update(causality="local", variability="constant",
+                         initial="exact")
+            real["start"] = repr(start)
         else:
             attrs.update(causality="parameter", variability="fixed",
                          initial="exact")

@@ -585,6 +585,10 @@ def _cmd_simulate(args):
     width = max(map(len, metrics))
     for k, v in metrics.items():
         print(f"  {k:<{width}}  {_fmt(v)}")
+    msgs = getattr(res, "messages", None)
+    if msgs is not None:            # every sampled run counts its messages
+        print(f"  {'messages':<{width}}  sent {msgs['sent']} / possible "
+              f"{msgs['possible']}, delivered {msgs['delivered']}")
     events = list(getattr(res, "events", ()))
     if "events" in res.settings:
         kinds = {}

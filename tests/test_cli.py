@@ -207,6 +207,41 @@ def test_simulate_options_protocol_and_no_ndo(tmp_path):
     assert col["yr[1]"][-1] == pytest.approx(np.cos(0.5), abs=1e-9)
 
 
+def test_simulate_sampled_prints_message_counts(tmp_path):
+    """A sampled run with a delay of 2 samples on every edge: the printed
+    counts are what the rules give (every agent with a receiver sends at
+    each of the K samples; each arc delivers from sample 2 on) and what
+    metrics.json holds."""
+    import tomllib
+    scen = _short_toml(tmp_path, 0.5, 0.25)
+    h, d = 0.005, 2
+    scen.write_text(scen.read_text() + f"\n[sampling]\nstep = {h}\n\n"
+                    f"[communication]\ndelay = {d}\n")
+    A = np.array(tomllib.loads(scen.read_text())["graph"]["adjacency"])
+    np.fill_diagonal(A, 0)
+    K = round(0.5 / h)
+    senders, arcs = int(np.sum(A.sum(axis=0) > 0)), int(np.sum(A > 0))
+    out = tmp_path / "out"
+    r = run("simulate", scen, "--out", out)
+    assert r.returncode == 0, r.stderr
+    line, = [ln for ln in r.stdout.splitlines()
+             if ln.strip().startswith("messages")]
+    assert line.split(None, 1)[1] == (
+        f"sent {senders * K} / possible {senders * K}, delivered "
+        f"{arcs * (K - d)}")
+    saved = json.loads((out / "metrics.json").read_text())["messages"]
+    assert (saved["sent"], saved["delivered"]) == (senders * K,
+                                                   arcs * (K - d))
+
+
+def test_simulate_continuous_prints_no_message_counts(tmp_path):
+    scen = _short_toml(tmp_path, 0.2, 0.1)
+    r = run("simulate", scen, "--out", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    assert not any(ln.strip().startswith("messages")
+                   for ln in r.stdout.splitlines())
+
+
 # -- a light start, a closed pipe ---------------------------------------------
 
 HEAVY = ("control", "numpy", "scipy", "dask", "numba", "matplotlib")

@@ -351,3 +351,95 @@ def test_scenario_table(network):
     with sampled.closed_loop() as loop:        # the scenario's loop has them
         assert loop.communication == comm
         assert len(loop.channels["channels"]) == 6
+
+
+def test_sparse_topology_is_checked_by_edge():
+    """A 1000-agent ring (N >= SPARSE_FROM: a sparse Topology): `check`
+    and `delays` read the edges of the CSR adjacency; a delay off the ring
+    is refused by name, as for a dense graph."""
+    from types import SimpleNamespace
+    from masndo.loop.graph import SPARSE_FROM, Topology
+    N = SPARSE_FROM
+    A = np.zeros((N, N))
+    ring = np.arange(N)
+    A[ring, (ring + 1) % N] = A[(ring + 1) % N, ring] = 1.0
+    h = np.zeros(N)
+    h[0] = 1.0
+    import scipy.sparse as sps
+    top = Topology.from_graph(sps.csr_array(A), pinning=h)
+    assert top.sparse
+    net = SimpleNamespace(topology=top)
+    Communication(delay=3).check(net, h=H)
+    D = Communication(delay=3).delays(top)
+    assert np.array_equal(D, 3 * (A > 0))
+    bad = np.zeros((N, N), dtype=int)
+    bad[0, 1], bad[0, 2] = 2, 5                    # (0, 2) is no edge
+    with pytest.raises(SettingsError) as err:
+        Communication(delay=bad).check(net)
+    assert "delay[0][2]" in str(err.value)
+    assert "delay[0][1]" not in str(err.value)
+    Communication(delay=bad * (A > 0)).check(net)     # on edges: fine
+    with pytest.raises(SettingsError, match=r"A1 does not receive from A3"):
+        Communication(delay={("A1", "A3"): 1}).check(net)
+    assert np.array_equal(Communication(delay={("A1", "A2"): 4}).delays(
+        top)[0, :3], [0, 4, 0])
+
+
+# ----------------------------------------------------------- switching
+
+SWITCH_ON = 0.101       # A1 stops receiving from A2 (sample 51 on)
+SWITCH_PERIOD = 0.201   # ... and receives again from sample 101 on
+
+
+@pytest.fixture(scope="module")
+def switching(network):
+    """A2 receives from A1 always; A1 from A2 on [0, 0.101) and again from
+    0.201 (directed schedule of period 0.201); switch instants between
+    samples, so the graph of sample k is unambiguous."""
+    both = np.array([[0.0, 1.0], [1.0, 0.0]])
+    one = np.array([[0.0, 0.0], [1.0, 0.0]])
+    sched = masndo.Schedule.from_graphs(
+        [0.0, SWITCH_ON], [both, one], pinning=[1.0, 0.0], directed=True,
+        period=SWITCH_PERIOD)
+    return masndo.Network(sched, list(network.agents), network.leader)
+
+
+def _edge_on(K):
+    """A1 <- A2 is in the active graph at sample k (hand-computed)."""
+    t = np.arange(K + 1) * H
+    return (t < SWITCH_ON) | (t >= SWITCH_PERIOD)
+
+
+def test_inactive_edge_carries_nothing(switching):
+    """Delay 2 on A1 <- A2: what A1 uses at k is A2's x1 of k - 2 only if
+    the edge is there at k - 2 (sent) and at k (arrival); otherwise A1
+    holds.  The always-present edge A2 <- A1 passes every sample.  The
+    delivered count is the arrivals on present edges."""
+    res = _run(switching, Communication(delay=[[0, 2], [0, 0]]))
+    K = len(res.time) - 1
+    on = _edge_on(K)
+    assert on[:K].sum() < K - 40                    # the edge is off a while
+    x1 = res.agent_signal("A2", "x1")
+    expect = np.empty((2, K))
+    expect[:, 0] = x1[:, 0]
+    delivered = 0
+    for k in range(1, K):
+        arrives = k >= 2 and on[k] and on[k - 2]
+        expect[:, k] = x1[:, k - 2] if arrives else expect[:, k - 1]
+        delivered += arrives
+    assert np.array_equal(_held(res, "A1", "A2"), expect)
+    assert np.array_equal(_held(res, "A2", "A1"),
+                          res.agent_signal("A1", "x1")[:, :K])
+    m = res.messages
+    assert m["delivered"] == delivered + K
+    assert m["sent"] == m["possible"] == 2 * K
+
+
+def test_ideal_switching_counts_present_edges(switching):
+    """Ideal channels on a switching network: a message is delivered per
+    sample on each edge of the active graph."""
+    res = _run(switching, Communication())
+    K = len(res.time) - 1
+    m = res.messages
+    assert m["delivered"] == K + int(_edge_on(K)[:K].sum())
+    assert m["sent"] == m["possible"] == 2 * K

@@ -340,9 +340,57 @@ def test_cli_constants_equal_the_module():
     assert set(cmp.COMPARE_OPTIONS) >= set(cmp._KEYWORDS)
 
 
+def _pairwise(res, t_after):
+    """max |y_i - y_j| over pairs, components and t >= t_after, from the
+    run's outputs y (every pair written out)."""
+    names = list(res.loop.network.names)
+    y = {a: res.agent_signal(a, "y") for a in names}
+    after = res.time >= t_after
+    return max(np.abs(y[a] - y[b])[:, after].max()
+               for a in names for b in names if a != b)
+
+
+def test_output_disagreement_is_max_pairwise_difference():
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 1.0, 41)
+    e = rng.normal(size=(4, 2, 41))
+    after = t >= 0.5
+    want = max(np.abs(e[i] - e[j])[:, after].max()
+               for i in range(4) for j in range(4))
+    from masndo.loop.metrics import output_disagreement
+    assert output_disagreement(t, e, 0.5) == pytest.approx(want, rel=1e-15)
+    with pytest.raises(SettingsError, match="beyond the horizon"):
+        output_disagreement(t, e, 2.0)
+
+
+def test_consensus_column_is_output_disagreement(two, tmp_path, in_process):
+    """The consensus column is max |y_i - y_j| of the same run made
+    directly, for the DSC protocols and the leader observer alike; the
+    z1 column stays the protocol's own error (for leader_observer the
+    local x1 - yhat, another quantity)."""
+    out = tmp_path / "cmp"
+    compare(two, ["corrected", "leader_observer"], out, progress=False)
+    rows = _read_csv(out / "compare.csv")
+    t_after = two.simulation["t_after"]
+    for row in rows:
+        res = _direct(two, row["protocol"])
+        assert _close(row["output_disagreement_max_after"],
+                      _pairwise(res, t_after)), row["variant"]
+        assert _close(row["consensus_error_max_after"],
+                      res.metrics["consensus_error_max_after"])
+    lo = rows[1]
+    assert abs(float(lo["output_disagreement_max_after"])
+               - float(lo["consensus_error_max_after"])) > 1e-6
+    md = (out / "compare.md").read_text()
+    assert "consensus max abs(y_i - y_j)" in md
+    assert "protocol's consensus error max abs(z1)" in md
+
+
 def test_figures_draw_what_the_study_holds():
     """Synthetic study: a line per run that ran, in its protocol's style;
-    the margins and the sent fractions as given."""
+    the margins and the sent fractions as given (the figures live in
+    `masndo.io.plot` with every other figure)."""
+    from masndo.io import plot
     def row(protocol, delay=0, trigger=None, e=0.005, status="tracks"):
         return {"variant": f"{protocol} {delay} {trigger}",
                 "protocol": protocol, "delay": delay, "loss": 0.0,
@@ -361,19 +409,19 @@ def test_figures_draw_what_the_study_holds():
              "trigger_savings": [{"protocol": "corrected", "threshold": 0.01,
                                   "rows": [row("corrected", 0, x)
                                            for x in (1e-5, 0.01, 1.0)]}]}
-    fig = cmp.plot_comparison(study)
+    fig = plot.plot_comparison(study)
     ax_e, ax_u = fig.axes
     drawn = [ln for ln in ax_e.get_lines() if ln.get_label() in
              {r["variant"] for r in rows}]
     assert [ln.get_label() for ln in drawn] == [r["variant"] for r in rows]
     assert [ln.get_linestyle() for ln in drawn] == ["-", "-", "--"]
     assert len(ax_u.get_lines()) == 3
-    ax, = cmp.plot_delay_margins(study).axes
+    ax, = plot.plot_delay_margins(study).axes
     data, = [ln for ln in ax.get_lines() if ln.get_label() == "corrected"]
     assert list(data.get_xdata()) == [0, 1, 2, 3, 4]      # sorted
     assert any(ln.get_label() == "corrected: margin d = 2"
                for ln in ax.get_lines())
-    ax_e, ax_m = cmp.plot_trigger_savings(study).axes
+    ax_e, ax_m = plot.plot_trigger_savings(study).axes
     sent, = [ln for ln in ax_m.get_lines() if ln.get_label() == "corrected"]
     assert list(sent.get_ydata()) == [0.5, 0.5, 0.5]
 

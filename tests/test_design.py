@@ -312,8 +312,24 @@ def test_what_theorem_1_does_not_cover_is_said(paper):
     assert check_design(paper).applies == ""
     lo = masndo.Network(paper.topology, paper.agents, paper.leader,
                         protocol="leader_observer")
-    text = check_design(lo).to_text()
+    rep = check_design(lo)
+    text = rep.to_text()
     assert "'leader_observer' is not the paper's" in text
+    # its z1 has no neighbour coupling: Eq. 11 is neither held nor failed
+    eq11 = [c for c in rep.conditions if c["name"].startswith("Eq.11")]
+    assert len(eq11) == paper.topology.N
+    assert all(c["holds"] is None and c["note"].startswith(
+        "not applicable") for c in eq11)
+    assert eq11[0] not in rep.failed()
+    assert rep.holds == all(c["holds"] for c in rep.conditions
+                            if not c["name"].startswith("Eq.11"))
+    rows = [r for r in text.splitlines() if r.startswith("Eq.11")]
+    assert len(rows) == paper.topology.N
+    assert all(r.split()[-1] == "n/a" for r in rows)
+    # the paper's network: a verdict on every Eq. 11 row
+    assert all(isinstance(c["holds"], bool) for c in
+               check_design(paper).conditions
+               if c["name"].startswith("Eq.11"))
     sat = paper.with_agents([dataclasses.replace(a, u_max=2.0)
                              if nm == "A3" else a
                              for nm, a in zip(paper.names, paper.agents)])

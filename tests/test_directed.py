@@ -1,6 +1,6 @@
 """Directed graphs: orientation (a_ij > 0: i receives from j), reachability
-from the leader against a fixed-point oracle written here, the refusals, the
-design check's numbers for a directed graph (L + H, its eigenvalues, the
+from the leader against a fixed-point oracle (`helpers.reached_oracle`), the
+refusals, the design check's numbers for a directed graph (L + H, its eigenvalues, the
 diagonal Lyapunov certificate) against independent computations, and the
 acceptance run: a directed spanning tree of 6 paper agents tracks within
 1 % after 5 s, with the consensus error of the directed graph, and the
@@ -18,6 +18,8 @@ from masndo.analysis.design import (
 from masndo.errors import GraphError
 from masndo.loop.graph import Topology
 
+from helpers import reached_oracle
+
 # A directed spanning tree rooted at the leader (A2 pinned) with a back
 # edge A3 <- A4 and a cross edge A5 <- A6; weights not symmetric.
 EDGES = [(0, 1, 1.5), (2, 1, 0.7), (3, 2, 1.2), (2, 3, 0.3), (4, 3, 0.9),
@@ -26,19 +28,6 @@ A6 = np.zeros((6, 6))
 for _i, _j, _w in EDGES:
     A6[_i, _j] = _w
 H6 = np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
-
-
-def _reached_oracle(A, h):
-    """The agents reached from the leader, by iterating the rule to its
-    fixed point (independent of masndo's search)."""
-    N = len(h)
-    seen = {i for i in range(N) if h[i] > 0}
-    while True:
-        more = {i for i in range(N) if i not in seen
-                and any(A[i, j] > 0 for j in seen)}
-        if not more:
-            return seen
-        seen |= more
 
 
 # -- orientation and reachability ---------------------------------------------
@@ -69,7 +58,7 @@ def test_reachability_against_the_fixed_point_oracle():
             h[rng.integers(N)] = 1.0
         top = Topology.from_graph(A, h, directed=True, reachable=False)
         want = [f"A{i + 1}" for i in range(N)
-                if i not in _reached_oracle(A, h)]
+                if i not in reached_oracle(A, h)]
         assert top.unreached() == want
         if want:
             checked += 1
@@ -117,6 +106,22 @@ def test_directed_graph_needs_directed_true():
         Topology.from_graph(A6, H6)
     with pytest.raises(GraphError, match="directed=True"):
         Topology.from_graph(nx.DiGraph([(0, 1)]), [1, 0])
+
+
+def test_edge_count_is_arcs_directed_and_pairs_undirected():
+    """`Topology.edge_count`: every arc of a directed graph (here the list
+    it was built from), each pair {i, j} once for an undirected one; the
+    interconnect's size estimate uses it."""
+    from masndo.loop.closed_loop import network_sizes
+    assert Topology.from_graph(A6, H6, directed=True).edge_count == \
+        len(EDGES)
+    sym = A6 + A6.T                     # A3 <-> A4 both ways: one pair
+    pairs = {frozenset((i, j)) for i, j, _ in EDGES}
+    assert Topology.from_graph(sym, H6).edge_count == len(pairs) == 6
+    # the same symmetric weights read as directed: both arcs of each pair
+    assert Topology.from_graph(sym, H6, directed=True).edge_count == 12
+    sc = masndo.load_scenario("paper")
+    assert network_sizes(sc.network)["edges"] == sc.sizes["edges"] == 3
 
 
 def test_lambda_max_delta_is_for_undirected_graphs_only():

@@ -16,7 +16,6 @@ Oracles:
   network at the same settings over 1 s: every output within 1e-7.
 """
 
-import ctypes
 import dataclasses
 
 import numpy as np
@@ -30,10 +29,10 @@ from masndo.fmu import export_controller_fmu
 from masndo.io.scenario import load_scenario, shipped_scenario
 
 from fmu_fixtures import compliance_log, compliance_problems
+from helpers import ModelExchange as _ME, controller_fmu_point
 
 fmpy = pytest.importorskip("fmpy")
 from fmpy import read_model_description  # noqa: E402
-from fmpy.fmi2 import FMU2Model  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -51,52 +50,6 @@ def fmus(paper, tmp_path_factory):
     return out
 
 
-class _ME:
-    """A Model Exchange instance of an FMU, in continuous-time mode."""
-
-    def __init__(self, path, name="test", start=None):
-        self.md = md = read_model_description(path)
-        self.fmu = FMU2Model(guid=md.guid, unzipDirectory=fmpy.extract(path),
-                             modelIdentifier=md.modelExchange.modelIdentifier,
-                             instanceName=name)
-        self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.var = {v.name: v for v in md.modelVariables}
-        self.states = [v.name for v in md.modelVariables
-                       if v.causality == "local"
-                       and not v.name.startswith("der(")]
-        self.inputs = [v.name for v in md.modelVariables
-                       if v.causality == "input"]
-        self.outputs = [v.name for v in md.modelVariables
-                        if v.causality == "output"]
-        f = self.fmu
-        f.instantiate()
-        f.setupExperiment(startTime=0.0)
-        f.enterInitializationMode()
-        if start:
-            f.setReal([self.vr[k] for k in start], list(start.values()))
-        f.exitInitializationMode()
-        f.enterContinuousTimeMode()
-
-    def eval(self, t, x, inputs):
-        nx = len(self.states)
-        self.fmu.setTime(t)
-        self.fmu.setContinuousStates((ctypes.c_double * nx)(*x), nx)
-        self.fmu.setReal([self.vr[k] for k in inputs], list(inputs.values()))
-        buf = (ctypes.c_double * nx)()
-        self.fmu.getDerivatives(buf, nx)
-        y = self.fmu.getReal([self.vr[k] for k in self.outputs])
-        return np.array(buf), dict(zip(self.outputs, y))
-
-    def close(self):
-        self.fmu.terminate()
-        self.fmu.freeInstance()
-
-
-def _close(a, b):
-    return np.max(np.abs(np.asarray(a) - np.asarray(b)) /
-                  (1.0 + np.abs(np.asarray(b))))
-
-
 @pytest.mark.parametrize("key, agent, protocol", [
     ("A2", "A2", "corrected"), ("A1", "A1", "corrected"),
     ("paper-A2", "A2", "paper")])
@@ -104,39 +57,23 @@ def test_matches_the_agents_blocks_at_random_points(paper, fmus, key, agent,
                                                     protocol):
     sc = paper if protocol == "corrected" else \
         paper.with_options(protocol="paper")
-    loop = sc.network.closed_loop()
-    sub = loop.agent_subsystem(agent)
-    me = _ME(fmus[key])
     rng = np.random.default_rng(7)
-    try:
+
+    def dropped(name):      # a leader input the blocks drop (unpinned A1)
+        assert agent == "A1" and name[:-3] in ("yr", "dyr")
+        return rng.normal()
+
+    with sc.network.closed_loop() as loop, _ME(fmus[key]) as me:
+        sub = loop.agent_subsystem(agent)
         for _ in range(5):
             t = rng.uniform(0, 10)
             x = rng.normal(scale=0.7, size=sub.nstates)
             u = rng.normal(scale=0.7, size=sub.ninputs)
-            dx_ref = sub.dynamics(t, x, u)
-            y_ref = dict(zip(sub.output_labels, sub.output(t, x, u)))
-            xs = dict(zip(sub.state_labels, x))
-            us = dict(zip(sub.input_labels, u))
-            inputs = {}
-            for name in me.inputs:
-                if name.startswith("x"):           # the plant's states
-                    inputs[name] = xs[f"{agent}_plant_{name}"]
-                elif name in us:
-                    inputs[name] = us[name]
-                else:     # a leader input the blocks drop (unpinned agent)
-                    assert agent == "A1" and name[:-3] in ("yr", "dyr")
-                    inputs[name] = rng.normal()
-            dx, y = me.eval(t, [xs[s] for s in me.states], inputs)
-            idx = [sub.state_labels.index(s) for s in me.states]
-            assert _close(dx, dx_ref[idx]) < 1e-12
-            for name, val in y.items():
-                src = [k for k in y_ref if k.startswith(f"{agent}_")
-                       and k.split("_", 2)[2] == name]
-                assert len(src) == 1, (name, src)
-                assert _close(val, y_ref[src[0]]) < 1e-12, name
-    finally:
-        me.close()
-        loop.close()
+            err, pairs = controller_fmu_point(me, sub, agent, t, x, u,
+                                              other=dropped)
+            assert err < 1e-12
+            for name, (val, want) in pairs.items():
+                assert abs(val - want) < 1e-12 * (1 + abs(want)), name
 
 
 def test_variables(fmus):

@@ -19,8 +19,6 @@ Oracles: the interconnect's ``system.dynamics`` / ``system.output`` and
   [ERROR] or [FATAL] line (ME and CS).
 """
 
-import ctypes
-
 import numpy as np
 import pytest
 
@@ -30,10 +28,11 @@ from masndo.fmu import export_network_fmu
 from masndo.io.scenario import load_scenario, shipped_scenario
 
 from fmu_fixtures import compliance_log, compliance_problems
+from helpers import ModelExchange, fmu_states, network_fmu_errors, \
+    random_points, relative_error as _close
 
 fmpy = pytest.importorskip("fmpy")
 from fmpy import read_model_description, simulate_fmu  # noqa: E402
-from fmpy.fmi2 import FMU2Model  # noqa: E402
 
 H = 2.0          # the runs' horizon (s)
 
@@ -56,22 +55,9 @@ def paper_loop(paper):
     loop.close()
 
 
-def _me_instance(path):
-    md = read_model_description(path)
-    fmu = FMU2Model(guid=md.guid,
-                    unzipDirectory=fmpy.extract(path),
-                    modelIdentifier=md.modelExchange.modelIdentifier,
-                    instanceName="test")
-    return md, fmu
-
-
 def _start(md):
     return {v.name: float(v.start) for v in md.modelVariables
             if v.start is not None}
-
-
-def _close(a, b, tol=1e-12):
-    return np.max(np.abs(a - b) / (1.0 + np.abs(b)))
 
 
 def test_variables_follow_the_interconnect(paper_fmu, paper_loop):
@@ -80,9 +66,7 @@ def test_variables_follow_the_interconnect(paper_fmu, paper_loop):
     disturbance channels."""
     md = read_model_description(paper_fmu)
     sysm = paper_loop.system
-    local = [v.name for v in md.modelVariables if v.causality == "local"
-             and not v.name.startswith("der(")]
-    assert sorted(local) == sorted(sysm.state_labels)
+    assert sorted(fmu_states(md)) == sorted(sysm.state_labels)
     assert [v.name for v in md.modelVariables
             if v.causality == "output"] == list(sysm.output_labels)
     assert [v.name for v in md.modelVariables
@@ -108,36 +92,10 @@ def test_variables_follow_the_interconnect(paper_fmu, paper_loop):
 
 def test_derivatives_and_outputs_at_random_points(paper_fmu, paper_loop):
     sysm = paper_loop.system
-    md, fmu = _me_instance(paper_fmu)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    states = [v.name for v in md.modelVariables if v.causality == "local"
-              and not v.name.startswith("der(")]
-    perm = [sysm.state_labels.index(s) for s in states]
-    nx = len(states)
-    fmu.instantiate()
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
-    fmu.enterContinuousTimeMode()
     rng = np.random.default_rng(3)
-    X0 = paper_loop.initial_state()
-    try:
-        for _ in range(6):
-            t = rng.uniform(0.0, 10.0)
-            x = X0 + rng.normal(scale=0.5, size=X0.size)
-            u = rng.normal(scale=0.3, size=sysm.ninputs)
-            fmu.setTime(t)
-            fmu.setContinuousStates((ctypes.c_double * nx)(*x[perm]), nx)
-            fmu.setReal([vr[n] for n in sysm.input_labels], list(u))
-            buf = (ctypes.c_double * nx)()
-            fmu.getDerivatives(buf, nx)
-            y = np.array(fmu.getReal([vr[n] for n in sysm.output_labels]))
-            assert _close(np.array(buf), sysm.dynamics(t, x, u)[perm]) \
-                < 1e-12
-            assert _close(y, sysm.output(t, x, u)) < 1e-12
-    finally:
-        fmu.terminate()
-        fmu.freeInstance()
+    with ModelExchange(paper_fmu) as me:
+        for t, x, u in random_points(paper_loop, rng, 6):
+            assert max(network_fmu_errors(me, sysm, t, x, u)) < 1e-12
 
 
 def test_a_gain_set_through_fmi_changes_the_loop(paper, paper_fmu):
@@ -148,36 +106,15 @@ def test_a_gain_set_through_fmi_changes_the_loop(paper, paper_fmu):
     import dataclasses
     agents[0] = dataclasses.replace(agents[0], C=[50.0, agents[0].C[1]])
     other = net.with_agents(agents)
-    loop = other.closed_loop()
-    sysm = loop.system
-    md, fmu = _me_instance(paper_fmu)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    states = [v.name for v in md.modelVariables if v.causality == "local"
-              and not v.name.startswith("der(")]
-    perm = [sysm.state_labels.index(s) for s in states]
-    nx = len(states)
-    fmu.instantiate()
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.setReal([vr["A1_C1[0,0]"], vr["A1_C1[1,1]"]], [50.0, 50.0])
-    fmu.exitInitializationMode()
-    fmu.enterContinuousTimeMode()
-    try:
+    start = {"A1_C1[0,0]": 50.0, "A1_C1[1,1]": 50.0}
+    with other.closed_loop() as loop, paper.network.closed_loop() as base, \
+            ModelExchange(paper_fmu, start=start) as me:
+        sysm = loop.system
         x = loop.initial_state() + 0.1
-        fmu.setTime(0.7)
-        fmu.setContinuousStates((ctypes.c_double * nx)(*x[perm]), nx)
-        buf = (ctypes.c_double * nx)()
-        fmu.getDerivatives(buf, nx)
-        ref = sysm.dynamics(0.7, x, np.zeros(sysm.ninputs))[perm]
-        assert _close(np.array(buf), ref) < 1e-12
-        base = paper.network.closed_loop()
-        assert _close(base.system.dynamics(0.7, x, np.zeros(
-            sysm.ninputs))[perm], ref) > 1e-3       # the gain matters
-        base.close()
-    finally:
-        fmu.terminate()
-        fmu.freeInstance()
-        loop.close()
+        u = np.zeros(sysm.ninputs)
+        assert network_fmu_errors(me, sysm, 0.7, x, u)[0] < 1e-12
+        # the gain matters
+        assert network_fmu_errors(me, base.system, 0.7, x, u)[0] > 1e-3
 
 
 @pytest.fixture(scope="module")
@@ -364,42 +301,15 @@ def test_every_shipped_model_and_protocol(tmp_path, model, protocol,
     net = ring_network(model, N=3, protocol=protocol, disturbance=True,
                        use_ndo=use_ndo)
     path = export_network_fmu(net, tmp_path / f"{model}.fmu")
-    loop = net.closed_loop()
-    sysm = loop.system
-    md, fmu = _me_instance(path)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    states = [v.name for v in md.modelVariables if v.causality == "local"
-              and not v.name.startswith("der(")]
-    perm = [sysm.state_labels.index(s) for s in states]
-    nx = len(states)
-    X0 = loop.initial_state()
-    start = _start(md)
-    assert _close(np.array([start[s] for s in sysm.state_labels]), X0) \
-        < 1e-12
-    fmu.instantiate()
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
-    fmu.enterContinuousTimeMode()
     rng = np.random.default_rng(5)
-    try:
-        for _ in range(3):
-            t = rng.uniform(0.0, 10.0)
-            x = X0 + rng.normal(scale=0.3, size=X0.size)
-            u = rng.normal(scale=0.3, size=sysm.ninputs)
-            fmu.setTime(t)
-            fmu.setContinuousStates((ctypes.c_double * nx)(*x[perm]), nx)
-            fmu.setReal([vr[n] for n in sysm.input_labels], list(u))
-            buf = (ctypes.c_double * nx)()
-            fmu.getDerivatives(buf, nx)
-            y = np.array(fmu.getReal([vr[n] for n in sysm.output_labels]))
-            assert _close(np.array(buf), sysm.dynamics(t, x, u)[perm]) \
-                < 1e-12
-            assert _close(y, sysm.output(t, x, u)) < 1e-12
-    finally:
-        fmu.terminate()
-        fmu.freeInstance()
-        loop.close()
+    with net.closed_loop() as loop, ModelExchange(path) as me:
+        sysm = loop.system
+        X0 = loop.initial_state()
+        start = _start(me.md)
+        assert _close(np.array([start[s] for s in sysm.state_labels]),
+                      X0) < 1e-12
+        for t, x, u in random_points(loop, rng, 3, scale=0.3):
+            assert max(network_fmu_errors(me, sysm, t, x, u)) < 1e-12
 
 
 @pytest.mark.slow
@@ -443,37 +353,13 @@ def test_a_user_defined_protocol_exports_with_no_other_code(paper,
     variant = masndo.Network(net.topology, net.agents, net.leader,
                              protocol=_cubic_protocol())
     path = export_network_fmu(variant, tmp_path / "variant.fmu")
-    loop = variant.closed_loop()
-    sysm = loop.system
-    md, fmu = _me_instance(path)
-    states = [v.name for v in md.modelVariables if v.causality == "local"
-              and not v.name.startswith("der(")]
-    perm = [sysm.state_labels.index(s) for s in states]
-    nx = len(states)
-    fmu.instantiate()
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
-    fmu.enterContinuousTimeMode()
     rng = np.random.default_rng(11)
-    X0 = loop.initial_state()
-    base = paper.network.closed_loop().system
-    try:
-        for _ in range(3):
-            t = rng.uniform(0.0, 10.0)
-            x = X0 + rng.normal(scale=0.5, size=X0.size)
-            u = np.zeros(sysm.ninputs)
-            fmu.setTime(t)
-            fmu.setContinuousStates((ctypes.c_double * nx)(*x[perm]), nx)
-            buf = (ctypes.c_double * nx)()
-            fmu.getDerivatives(buf, nx)
-            ref = sysm.dynamics(t, x, u)[perm]
-            assert _close(np.array(buf), ref) < 1e-12
-            assert _close(base.dynamics(t, x, u)[perm], ref) > 1e-6
-    finally:
-        fmu.terminate()
-        fmu.freeInstance()
-        loop.close()
+    with variant.closed_loop() as loop, paper.network.closed_loop() as base, \
+            ModelExchange(path) as me:
+        for t, x, u in random_points(loop, rng, 3, u_scale=0):
+            assert network_fmu_errors(me, loop.system, t, x, u)[0] < 1e-12
+            # the cubic term matters
+            assert network_fmu_errors(me, base.system, t, x, u)[0] > 1e-6
 
 
 # -- start values computed from the parameters (Block.initial) -----------------
@@ -518,21 +404,9 @@ def ring3(tmp_path_factory):
 
 
 def _initialized_states(path, start):
-    md, fmu = _me_instance(path)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    states = [v.name for v in md.modelVariables if v.causality == "local"
-              and not v.name.startswith("der(")]
-    fmu.instantiate()
-    fmu.setupExperiment(startTime=0.0)
-    if start:
-        fmu.setReal([vr[k] for k in start], list(start.values()))
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
-    try:
-        return dict(zip(states, fmu.getReal([vr[s] for s in states])))
-    finally:
-        fmu.terminate()
-        fmu.freeInstance()
+    with ModelExchange(path, start=start) as me:
+        return dict(zip(me.states, me.fmu.getReal([me.vr[s]
+                                                    for s in me.states])))
 
 
 def test_controller_starts_are_computed_from_the_parameters(ring3):
@@ -560,7 +434,7 @@ def test_controller_starts_are_computed_from_the_parameters(ring3):
                                                     rel=1e-12, abs=1e-12)
     md = read_model_description(fmu)
     initial = {v.name: v.initial for v in md.modelVariables
-               if v.causality == "local" and not v.name.startswith("der(")}
+               if v.name in fmu_states(md)}
     assert {k for k, v in initial.items() if v == "exact"} == \
         {k for k in X0 if "_plant_" in k}
     assert {k for k, v in initial.items() if v == "approx"} == \

@@ -25,8 +25,6 @@ Oracles:
   tracking within 1 % after 5 s.
 """
 
-import ctypes
-
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -365,114 +363,95 @@ def test_linearisation_of_the_observer(chain, chain_runs):
 # -- the network FMU ------------------------------------------------------------
 
 def test_network_fmu_matches_the_interconnect(chain, tmp_path):
-    fmpy = pytest.importorskip("fmpy")
-    from fmpy import read_model_description
-    from fmpy.fmi2 import FMU2Model
+    pytest.importorskip("fmpy")
     from fmpy.validation import validate_fmu
+    from helpers import ModelExchange, network_fmu_errors, random_points
     from masndo.fmu import export_network_fmu
     path = export_network_fmu(chain, tmp_path / "lo.fmu")
     assert validate_fmu(str(path)) == []
-    loop = chain.closed_loop()
-    sysm = loop.system
-    md = read_model_description(path)
-    fmu = FMU2Model(guid=md.guid, unzipDirectory=fmpy.extract(path),
-                    modelIdentifier=md.modelExchange.modelIdentifier,
-                    instanceName="test")
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    states = [v.name for v in md.modelVariables if v.causality == "local"
-              and not v.name.startswith("der(")]
-    perm = [sysm.state_labels.index(s) for s in states]
-    nx = len(states)
-    fmu.instantiate()
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
-    fmu.enterContinuousTimeMode()
     rng = np.random.default_rng(5)
-    X0 = loop.initial_state()
-    try:
-        for _ in range(4):
-            t = rng.uniform(0.0, 10.0)
-            x = X0 + rng.normal(scale=0.5, size=X0.size)
-            u = rng.normal(scale=0.3, size=sysm.ninputs)
-            fmu.setTime(t)
-            fmu.setContinuousStates((ctypes.c_double * nx)(*x[perm]), nx)
-            fmu.setReal([vr[n] for n in sysm.input_labels], list(u))
-            buf = (ctypes.c_double * nx)()
-            fmu.getDerivatives(buf, nx)
-            y = np.array(fmu.getReal([vr[n] for n in sysm.output_labels]))
-            dx = sysm.dynamics(t, x, u)[perm]
-            yref = sysm.output(t, x, u)
-            assert np.max(np.abs(np.array(buf) - dx) / (1 + np.abs(dx))) \
-                < 1e-12
-            assert np.max(np.abs(y - yref) / (1 + np.abs(yref))) < 1e-12
-    finally:
-        fmu.terminate()
-        fmu.freeInstance()
-        loop.close()
+    with chain.closed_loop() as loop, ModelExchange(path) as me:
+        for t, x, u in random_points(loop, rng, 4):
+            assert max(network_fmu_errors(me, loop.system, t, x, u)) < 1e-12
+
+
+def test_network_fmu_exosystem_parameters_are_constants(tmp_path):
+    """The leader parameters the compiled exosystem S depends on (every
+    frequency; the offset and w = 0 amplitudes of a component without a
+    constant state) are constants in the network FMU (local, variability
+    constant): fmpy refuses to set them, the other leader parameters stay
+    settable (a changed amplitude gives the interconnect of that leader:
+    the exosystem state v0 follows it), and the FMU passes fmpy's
+    validation and the FMI Compliance Checker."""
+    pytest.importorskip("fmpy")
+    from fmpy import read_model_description, simulate_fmu
+    from fmpy.validation import validate_fmu
+    from fmu_fixtures import compliance_log, compliance_problems
+    from helpers import ModelExchange, network_fmu_errors, random_points
+    from masndo.fmu import export_network_fmu
+    # component 0: an offset, a w = 0 term (a constant state); component
+    # 1: no constant state
+    leader = [SumOfSinusoids([Sinusoid(1.0, 0.5, 0.3),
+                              Sinusoid(0.2, 0.0, 1.0)], offset=0.2),
+              SumOfSinusoids([Sinusoid(0.5, 1.2, 0.4),
+                              Sinusoid(0.0, 0.0, 0.0)])]
+    net = _chain(leader=leader)
+    path = export_network_fmu(net, tmp_path / "lo.fmu")
+    assert validate_fmu(str(path)) == []
+    for kind in ("me", "cs"):
+        log = compliance_log(path, kind, stop_time=1.0)
+        if log is not None:
+            assert compliance_problems(log) == []
+    md = read_model_description(path)
+    var = {v.name: v for v in md.modelVariables}
+    constant = {"leader.yr[0].frequency[1]", "leader.yr[0].frequency[2]",
+                "leader.yr[1].frequency[1]", "leader.yr[1].frequency[2]",
+                "leader.yr[1].offset", "leader.yr[1].amplitude[2]"}
+    leader_vars = {n for n in var if n.startswith("leader.")}
+    assert {n for n in leader_vars if var[n].variability == "constant"} \
+        == constant
+    for n in constant:
+        assert (var[n].causality, var[n].initial) == ("local", "exact")
+    for n in leader_vars - constant:
+        assert (var[n].causality, var[n].variability) == ("parameter",
+                                                          "fixed")
+    for n in sorted(constant):
+        with pytest.raises(Exception, match="could not be set"):
+            simulate_fmu(str(path), stop_time=0.01,
+                         start_values={n: float(var[n].start) + 0.5})
+    # a settable leader parameter: the loop of that leader
+    other = _chain(leader=[SumOfSinusoids(
+        [Sinusoid(0.6, 0.5, 0.3), Sinusoid(0.2, 0.0, 1.0)], offset=-0.1),
+        leader[1]])
+    rng = np.random.default_rng(2)
+    start = {"leader.yr[0].amplitude[1]": 0.6, "leader.yr[0].offset": -0.1}
+    with other.closed_loop() as loop, ModelExchange(path, start=start) as me:
+        for t, x, u in random_points(loop, rng, 3):
+            assert max(network_fmu_errors(me, loop.system, t, x, u)) < 1e-12
 
 
 def test_controller_fmu_matches_the_agents_blocks(chain, tmp_path):
     """The pinned A1's controller FMU (inputs its plant's states, yr and
     the leader's v0[k]) against its blocks interconnected
     (`ClosedLoop.agent_subsystem`, which reads ``leader__v0[k]``)."""
-    fmpy = pytest.importorskip("fmpy")
-    from fmpy import read_model_description
-    from fmpy.fmi2 import FMU2Model
+    pytest.importorskip("fmpy")
+    from helpers import ModelExchange, controller_fmu_point
     from masndo.fmu import export_controller_fmu
     path = export_controller_fmu(chain, "A1", tmp_path / "c1.fmu")
-    loop = chain.closed_loop()
-    sub = loop.agent_subsystem("A1")
-    md = read_model_description(path)
-    inputs = [v.name for v in md.modelVariables if v.causality == "input"]
     k = chain.protocol_spec.order
-    assert [nm for nm in inputs if nm.startswith("v0")] == \
-        [f"v0[{r}]" for r in range(k)]
-    fmu = FMU2Model(guid=md.guid, unzipDirectory=fmpy.extract(path),
-                    modelIdentifier=md.modelExchange.modelIdentifier,
-                    instanceName="test")
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    states = [v.name for v in md.modelVariables if v.causality == "local"
-              and not v.name.startswith("der(")]
-    outputs = [v.name for v in md.modelVariables if v.causality == "output"]
-    fmu.instantiate()
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
-    fmu.enterContinuousTimeMode()
     rng = np.random.default_rng(11)
-    try:
+    with chain.closed_loop() as loop, ModelExchange(path) as me:
+        assert [nm for nm in me.inputs if nm.startswith("v0")] == \
+            [f"v0[{r}]" for r in range(k)]
+        sub = loop.agent_subsystem("A1")
         for _ in range(4):
             t = rng.uniform(0, 10)
             x = rng.normal(scale=0.7, size=sub.nstates)
             u = rng.normal(scale=0.7, size=sub.ninputs)
-            xs = dict(zip(sub.state_labels, x))
-            us = dict(zip(sub.input_labels, u))
-            vals = [xs[f"A1_plant_{nm}"] if nm.startswith("x") else
-                    us[f"leader__{nm}" if nm.startswith("v0") else nm]
-                    for nm in inputs]
-            nx = len(states)
-            fmu.setTime(t)
-            fmu.setContinuousStates((ctypes.c_double * nx)(
-                *[xs[st] for st in states]), nx)
-            fmu.setReal([vr[nm] for nm in inputs], vals)
-            buf = (ctypes.c_double * nx)()
-            fmu.getDerivatives(buf, nx)
-            dx_ref = sub.dynamics(t, x, u)[[sub.state_labels.index(st)
-                                            for st in states]]
-            assert np.max(np.abs(np.array(buf) - dx_ref) /
-                          (1 + np.abs(dx_ref))) < 1e-12
-            y = dict(zip(outputs, fmu.getReal([vr[nm] for nm in outputs])))
-            y_ref = dict(zip(sub.output_labels, sub.output(t, x, u)))
-            for nm, val in y.items():
-                src = [key for key in y_ref if key.split("_", 2)[2] == nm]
-                assert len(src) == 1, (nm, src)
-                assert abs(val - y_ref[src[0]]) < 1e-12 * (
-                    1 + abs(y_ref[src[0]])), nm
-    finally:
-        fmu.terminate()
-        fmu.freeInstance()
-        loop.close()
+            err, pairs = controller_fmu_point(me, sub, "A1", t, x, u)
+            assert err < 1e-12
+            for nm, (val, want) in pairs.items():
+                assert abs(val - want) < 1e-12 * (1 + abs(want)), nm
 
 
 # -- tracking on the paper scenario ---------------------------------------------
@@ -545,25 +524,40 @@ def test_gains_and_mu(chain):
         masndo.simulate(chain, horizon=0.1, params={"mu": 0.0})
 
 
-def test_agent_gains_override_any_gain():
-    """`Agent.gains` is generic: ``{"C1": 50.0}`` on a corrected agent
-    gives the loop of ``C = [50, ...]`` (the same blocks' parameters)."""
+def test_agent_gains_refuse_field_gains_and_apply_mu():
+    """`Agent.gains` holds only the gains no Agent field holds: C1, tau1,
+    L1, p1, Dhat01 and umax are refused in one error naming each item, the
+    rule and the field to set (so `monte_carlo` and `check_design`, which
+    read the fields, see the loop's gains); the leader observer's own
+    ``mu`` is applied: the blocks' parameters are those of
+    ``params={"A1_mu": 3.0}`` on the default loop."""
     import dataclasses
     from helpers import ring_network
     net = ring_network("paper", N=3)
     ags = list(net.agents)
-    via_gains = net.with_agents([dataclasses.replace(
-        ags[0], gains={"C1": 50.0})] + ags[1:])
-    via_C = net.with_agents([dataclasses.replace(
-        ags[0], C=[50.0, ags[0].C[1]])] + ags[1:])
-    assert np.array_equal(via_gains.parameter_values(0)["C1"],
-                          50.0 * np.eye(2))
-    x = via_C.closed_loop()
-    y = via_gains.closed_loop()
-    assert set(x.params) == set(y.params)
-    assert all(np.array_equal(x.params[k], y.params[k]) for k in x.params)
-    assert not np.array_equal(net.parameter_values(0)["C1"],
-                              50.0 * np.eye(2))
+    held = {"C1": 50.0, "tau1": 0.1, "L1": 2.0, "p1": [0.0, 0.0],
+            "Dhat01": [0.0, 0.0], "umax": 2.0}
+    fields = {"C1": "C", "tau1": "tau", "L1": "ndo", "p1": "ndo",
+              "Dhat01": "Dhat0", "umax": "u_max"}
+    with pytest.raises(SettingsError) as err:
+        net.with_agents([dataclasses.replace(ags[0], gains=held)] + ags[1:])
+    problems = err.value.problems
+    assert len(problems) == len(held)
+    for name, field in fields.items():
+        line = next(p for p in problems if f"gains[{name!r}]" in p)
+        assert "agent A1" in line and f"set `Agent.{field}`" in line
+        assert "no Agent field holds" in line
+    lo = ring_network("paper", N=3, protocol="leader_observer")
+    ags = list(lo.agents)
+    via_gains = lo.with_agents([dataclasses.replace(
+        ags[0], gains={"mu": 3.0})] + ags[1:])
+    assert via_gains.parameter_values(0)["mu"] == pytest.approx([3.0])
+    assert lo.parameter_values(0)["mu"] == pytest.approx([MU_DEFAULT])
+    x = via_gains.closed_loop()
+    y = lo.closed_loop()
+    want = dict(y.params, A1_mu=np.array([3.0]))
+    assert set(x.params) == set(want)
+    assert all(np.array_equal(x.params[k], want[k]) for k in want)
     x.close()
     y.close()
 
@@ -584,3 +578,41 @@ def test_scenario_gains_key():
     text = str(err.value)
     assert "agents[0] (A1).gains.nu" in text and "agents[0] (A1).gains.mu" \
         in text
+    # a gain an agent key holds is refused at its key, with the key to set
+    data["agents"][0]["gains"] = {"mu": 3.0}
+    data["defaults"]["gains"] = {"C1": 50.0, "tau1": 0.1, "Dhat02": 0.0}
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(data)
+    problems = [p for p in err.value.problems if "gains" in p]
+    assert len(problems) == 3
+    for name, key in (("C1", "C"), ("tau1", "tau"), ("Dhat02", "Dhat0")):
+        line = next(p for p in problems if f"`defaults.gains.{name}`" in p)
+        assert f"the agent key `{key}` holds" in line
+        assert f"set `{key}` (in the agent's table or [defaults])" in line
+
+
+def test_monte_carlo_gain_draws_reach_the_loop():
+    """With ``gains = {mu = ...}`` (no field-backed gain in `gains`),
+    `monte_carlo`'s gain draws are the loop's: run r's C1 (the blocks'
+    parameter values) is the scenario's C1 times the drawn factor, and mu
+    stays the scenario's."""
+    from masndo.fast.batch import monte_carlo
+    from masndo.io.scenario import parse_scenario, read_toml, \
+        shipped_scenario
+    data = read_toml(shipped_scenario("paper"))
+    data["protocol"] = "leader_observer"
+    data["defaults"]["gains"] = {"mu": 4.0}
+    sc = parse_scenario(data)
+    base = sc.network
+    nets, draws = monte_carlo(sc, 2, seed=5, gain=0.5)
+    factors = set()
+    for net, drawn in zip(nets, draws):
+        for i, name in enumerate(net.names):
+            for q in (1, 2):
+                f = drawn["gain"][f"{name}_C{q}"]
+                factors.add(f)
+                want = f * base.parameter_values(i)[f"C{q}"]
+                assert np.allclose(net.parameter_values(i)[f"C{q}"], want,
+                                   rtol=1e-15, atol=0)
+            assert net.parameter_values(i)["mu"] == pytest.approx([4.0])
+    assert len(factors) == 2 * 2 * len(base.names) and 1.0 not in factors

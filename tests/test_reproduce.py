@@ -86,6 +86,47 @@ def test_bad_workers_is_refused(tmp_path, monkeypatch, workers):
     assert not (tmp_path / "out").exists()
 
 
+def _paper_text():
+    from masndo.io.scenario import shipped_scenario
+    return pathlib.Path(shipped_scenario("paper")).read_text()
+
+
+@pytest.mark.parametrize("case", ["u_max", "communication", "both"])
+def test_scenarios_outside_the_paper_are_refused(tmp_path, monkeypatch,
+                                                 case):
+    """Input saturation would make claim 3 (inputs within +-2) hold by
+    clipping, and imperfect communication degrades the loop the claims
+    are about: both refused before any run, each naming its key and the
+    rule (one error listing every item); the paper scenario passes."""
+    monkeypatch.setattr(reproduce_module, "_run_all", _no_runs)
+    text = _paper_text()
+    keys = []
+    if case in ("u_max", "both"):
+        text = text.replace('tau = 0.02 ', 'u_max = 2.0\ntau = 0.02 ', 1)
+        text = text.replace('name = "A3"\n', 'name = "A3"\nu_max = 1.5\n',
+                            1)
+        keys += ["`defaults.u_max`", "`agents[2].u_max`"]
+    if case in ("communication", "both"):
+        text += "\n[sampling]\nstep = 0.01\n\n[communication]\ndelay = 1\n"
+        keys += ["`[communication]`"]
+    src = tmp_path / "outside.toml"
+    src.write_text(text)
+    with pytest.raises(SettingsError) as exc:
+        reproduce(tmp_path / "out", progress=False, scenario=src)
+    msg = str(exc.value)
+    assert len(exc.value.problems) == len(keys)
+    rule = ("reproduce judges the paper's claims, which are for a fixed "
+            "undirected graph, unbounded inputs and ideal communication")
+    for key, line in zip(keys, exc.value.problems):
+        assert line.startswith(key) and rule in line
+    assert "an input bound u_max = 2.0" in msg or case == "communication"
+    assert not (tmp_path / "out").exists()
+    # the unmodified scenario is not refused (it reaches the runs)
+    src.write_text(_paper_text())
+    with pytest.raises(AssertionError, match="reproduce started its runs"):
+        reproduce(tmp_path / "out", progress=False, scenario=src)
+
+
 def test_claim_values_are_formatted_for_the_report():
     """A paper value given as a table (claim 2's band and time) is
     written as text, not as a Python dict."""

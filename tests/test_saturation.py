@@ -207,65 +207,27 @@ def test_controller_fmu_matches_the_agents_blocks(net, tmp_path):
     """A1's controller FMU against its python-control blocks
     (`ClosedLoop.agent_subsystem`) at random states and inputs, channel 0
     saturated at some: derivatives and outputs to 1e-12 relative."""
-    fmpy = pytest.importorskip("fmpy")
-    import ctypes
-    from fmpy import read_model_description
-    from fmpy.fmi2 import FMU2Model
+    pytest.importorskip("fmpy")
+    from helpers import ModelExchange, controller_fmu_point
     from masndo.fmu import export_controller_fmu
     path = export_controller_fmu(net, "A1", tmp_path / "A1.fmu")
-    md = read_model_description(path)
-    f = FMU2Model(guid=md.guid, unzipDirectory=fmpy.extract(path),
-                  modelIdentifier=md.modelExchange.modelIdentifier,
-                  instanceName="sat")
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    states = [v.name for v in md.modelVariables if v.causality == "local"
-              and not v.name.startswith("der(")]
-    inputs = [v.name for v in md.modelVariables if v.causality == "input"]
-    outputs = [v.name for v in md.modelVariables if v.causality == "output"]
-    f.instantiate()
-    f.setupExperiment(startTime=0.0)
-    f.enterInitializationMode()
-    f.exitInitializationMode()
-    f.enterContinuousTimeMode()
     rng = np.random.default_rng(5)
-    saturated = 0
-    with net.closed_loop() as loop:
+    saturated = expected = 0
+    bound = float(net.agents[0].u_max[0])     # A1's channel 0
+    with net.closed_loop() as loop, ModelExchange(path, "sat") as me:
         sub = loop.agent_subsystem("A1")
-        try:
-            for k in range(8):
-                t = rng.uniform(0, 5)
-                scale = 0.7 if k % 2 else 1e-3     # saturated, or not
-                x = rng.normal(scale=scale, size=sub.nstates)
-                u = rng.normal(scale=scale, size=sub.ninputs)
-                dx_ref = sub.dynamics(t, x, u)
-                y_ref = dict(zip(sub.output_labels, sub.output(t, x, u)))
-                xs = dict(zip(sub.state_labels, x))
-                us = dict(zip(sub.input_labels, u))
-                vals = [xs[f"A1_plant_{n}"] if n.startswith("x") else us[n]
-                        for n in inputs]
-                nx = len(states)
-                f.setTime(t)
-                f.setContinuousStates(
-                    (ctypes.c_double * nx)(*[xs[k] for k in states]), nx)
-                f.setReal([vr[n] for n in inputs], vals)
-                buf = (ctypes.c_double * nx)()
-                f.getDerivatives(buf, nx)
-                y = dict(zip(outputs, f.getReal([vr[n] for n in outputs])))
-                idx = [sub.state_labels.index(k) for k in states]
-                ref = dx_ref[idx]
-                assert np.max(np.abs(np.array(buf) - ref) /
-                              (1 + np.abs(ref))) < 1e-12
-                for name, val in y.items():
-                    want = y_ref[f"A1_{name}"] if f"A1_{name}" in y_ref \
-                        else next(v for k, v in y_ref.items() if
-                                  k.startswith("A1_") and
-                                  k.split("_", 2)[2] == name)
-                    assert abs(val - want) <= 1e-12 * (1 + abs(want)), name
-                saturated += abs(y["u[0]"]) == 1.0
-        finally:
-            f.terminate()
-            f.freeInstance()
-    assert 0 < saturated < 8
+        for k in range(8):
+            t = rng.uniform(0, 5)
+            scale = 0.7 if k % 2 else 1e-3     # saturated, or not
+            x = rng.normal(scale=scale, size=sub.nstates)
+            u = rng.normal(scale=scale, size=sub.ninputs)
+            err, pairs = controller_fmu_point(me, sub, "A1", t, x, u)
+            assert err < 1e-12
+            for name, (val, want) in pairs.items():
+                assert abs(val - want) <= 1e-12 * (1 + abs(want)), name
+            expected += abs(pairs["u[0]"][1]) >= bound  # the blocks' clip
+            saturated += abs(pairs["u[0]"][0]) == bound
+    assert saturated == expected        # clipped where the blocks clip
 
 
 def test_law_jacobian_is_zero_outside_the_bound(net):

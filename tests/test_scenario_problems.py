@@ -388,6 +388,15 @@ def test_interconnect_size_from_the_sizes_alone(model, protocol):
     assert interconnect_bytes(N=4, m=md.m, n=md.n, s=md.s, edges=4,
                               pinned=2, protocol=protocol) == actual
     assert net.interconnect_bytes() == actual
+    # a directed graph: each arc is one neighbour input (A3 <- A1 dropped)
+    A[2, 0] = 0.0
+    net = masndo.Network(A, net.agents, net.leader, pinning=[1.0, 0, 0, 2.0],
+                         protocol=protocol, directed=True)
+    with net.closed_loop() as loop:
+        s = loop.system
+        actual = 8 * (s.connect_map.size + s.input_map.size +
+                      s.output_map.size)
+    assert net.interconnect_bytes() == actual
 
 
 def _ring_scenario(tmp_path, N):
@@ -427,7 +436,8 @@ def test_too_large_an_interconnect_is_refused_before_the_network_is_built(
     monkeypatch.setattr(scenario, "Network", no_network)
     sc = scenario.load_scenario(path)
     assert sc.sizes == {"N": N, "m": 2, "n": [2] * N, "s": [2] * N,
-                        "edges": N, "pinned": 1, "protocol": "corrected"}
+                        "edges": N, "pinned": 1, "protocol": "corrected",
+                        "directed": False}
     with pytest.raises(ResourceError, match=rf"the interconnect of {N} "
                        rf"agents would need about {need / 1e9:.1f} GB"):
         sc.run(engine="interconnect")

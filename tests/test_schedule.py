@@ -12,9 +12,12 @@ import pytest
 
 import masndo
 from masndo.analysis.design import check_design
-from masndo.errors import GraphError, ScenarioError
+from masndo.errors import GraphError, ScenarioError, SettingsError
+from masndo.loop.closed_loop import network_sizes
 from masndo.loop.graph import Topology
 from masndo.loop.schedule import Schedule
+
+from helpers import reached_oracle
 
 # Three directed graphs of 4 agents (a_ij > 0: i receives from j); no one
 # of them reaches every agent, their union over 6 s does.
@@ -29,17 +32,6 @@ def _sched(**kw):
     kw = {"pinning": [H, H, H2], "directed": True, "period": 6.0,
           "window": 6.0, **kw}
     return Schedule.from_graphs([0.0, 2.0, 4.5], [G0, G1, G2], **kw)
-
-
-def _reached(A, h):
-    N = len(h)
-    seen = {i for i in range(N) if h[i] > 0}
-    while True:
-        more = {i for i in range(N) if i not in seen
-                and any(A[i, j] > 0 for j in seen)}
-        if not more:
-            return seen
-        seen |= more
 
 
 def _index_oracle(times, period, t):
@@ -123,6 +115,33 @@ def test_union_is_the_elementwise_maximum():
     assert sch.union.unreached() == []
 
 
+
+def test_directed_argument_is_the_schedule_kind():
+    """``directed=True`` makes the schedule, every graph and the union
+    directed, even when the first graph is an undirected `Topology` (the
+    union of a symmetric and a directed graph is not symmetric, so the
+    symmetric-only numbers must not be computed on it)."""
+    A0 = np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0.]])
+    A1 = np.array([[0, 0, 0], [1, 0, 0], [1, 0, 0.]])
+    h = [1.0, 0.0, 0.0]
+    t0 = Topology.from_graph(A0, h)                  # undirected
+    t1 = Topology.from_graph(A1, h, directed=True)
+    for graphs in ([t0, t1], [A0, A1], [t0, A1]):
+        sch = Schedule.from_graphs([0.0, 1.0], graphs, pinning=h,
+                                   directed=True)
+        assert sch.directed and sch.union.directed
+        assert all(g.directed for g in sch.graphs)
+        np.testing.assert_array_equal(sch.union.A, np.maximum(A0, A1))
+        with pytest.raises(GraphError, match="undirected graphs only"):
+            sch.union.lambda_max_delta
+    # undirected graphs only: an undirected schedule
+    und = Schedule.from_graphs([0.0, 1.0], [t0, A0], pinning=h)
+    assert not und.directed and not und.union.directed
+    with pytest.raises(GraphError, match=r"`schedule\[1\]` must be "
+                                         r"undirected like the schedule"):
+        Schedule.from_graphs([0.0, 1.0], [t0, t1])
+
+
 # -- the window rule ------------------------------------------------------------
 
 def _window_oracle(times, graphs, pins, period, window):
@@ -135,7 +154,7 @@ def _window_oracle(times, graphs, pins, period, window):
                for u in np.arange(t, t + window - 1e-9, 0.01)}
         A = np.max([graphs[s] for s in idx], axis=0)
         h = np.max([pins[s] for s in idx], axis=0)
-        if len(_reached(A, h)) < N:
+        if len(reached_oracle(A, h)) < N:
             return False
     return True
 
@@ -284,6 +303,34 @@ def test_network_of_a_schedule(paper):
     fixed = masndo.Network(G0 + G1, paper.network.agents,
                            paper.network.leader, pinning=H, directed=True)
     assert fixed.schedule is None and fixed.topology.directed
+    # a Topology given directed=True, as it says itself: accepted
+    assert masndo.Network(fixed.topology, paper.network.agents,
+                          paper.network.leader, directed=True).topology \
+        is fixed.topology
+
+
+@pytest.mark.parametrize("kw, names", [
+    ({"pinning": [5, 5, 5, 5]}, "`pinning`"),
+    ({"names": ["B1", "B2", "B3", "B4"]}, "`names`"),
+    ({"pinning": H, "names": ["B1", "B2", "B3", "B4"]}, "`pinning`, `names`"),
+])
+def test_network_refuses_what_a_schedule_holds(paper, kw, names):
+    """A pinning or names next to a Schedule (or a Topology) would be
+    ignored: refused, naming them and where to give them."""
+    agents, leader = paper.network.agents, paper.network.leader
+    with pytest.raises(SettingsError) as exc:
+        masndo.Network(_sched(), agents, leader, **kw)
+    msg = str(exc.value)
+    assert msg.startswith(f"{names}: must not be given with a Schedule as "
+                          f"`graph`")
+    assert "give " in msg and " to Schedule.from_graphs" in msg
+    top = paper.network.topology                       # undirected
+    with pytest.raises(SettingsError) as exc:
+        masndo.Network(top, agents, leader, directed=True, **kw)
+    msg = str(exc.value)
+    assert msg.startswith(f"{names}, `directed`: must not be given with a "
+                          f"Topology as `graph`")
+    assert "give them to Topology.from_graph" in msg
 
 
 SCHEDULE_TOML = {
@@ -311,6 +358,8 @@ def test_scenario_schedule(paper):
         np.testing.assert_array_equal(g.A, want)
         np.testing.assert_array_equal(g.h, h)
     assert sc.sizes["edges"] == 3 and sc.sizes["pinned"] == 2
+    # one edge count (the union's arcs: directed) for both size estimates
+    assert network_sizes(sc.network)["edges"] == sch.union.edge_count == 3
     # the same as the Python API
     api = _sched()
     for g, h in zip(sch.graphs, api.graphs):
@@ -410,7 +459,7 @@ def test_check_design_of_a_schedule(paper):
     assert labels == ["schedule[0] (from t = 0)", "schedule[1] (from t = 2)",
                       "schedule[2] (from t = 4.5)", "union"]
     for g, A, h in zip(rep.graphs, (G0, G1, G2), (H, H, H2)):
-        want = [f"A{i + 1}" for i in range(4) if i not in _reached(A, h)]
+        want = [f"A{i + 1}" for i in range(4) if i not in reached_oracle(A, h)]
         assert g["unreached"] == want and g["nonsingular"] == (not want)
         M = np.diag(A.sum(axis=1) + h) - A
         assert g["min_re_eig"] == pytest.approx(

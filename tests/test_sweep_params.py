@@ -248,3 +248,59 @@ def test_monte_carlo_names_its_gain_draws(base):
         g = 1 + 0.1 * rng.uniform(-1, 1, size=len(ag.C))
     assert [draws[0]["gain"]["A4_C1"], draws[0]["gain"]["A4_C2"]] == \
         g.tolist()
+
+
+def test_a_sweep_varies_u_max_and_communication(tmp_path):
+    """A grid over ``defaults.u_max`` and ``communication.delay`` on a
+    sampled scenario without a [communication] table: each run is the
+    scenario with those values written in by hand, run directly (the
+    same metrics bit for bit; bounded inputs, the delay changes the run);
+    without [sampling] the table is refused before any run."""
+    import re
+    from masndo.studies.sweeps import load_sweep
+    text = re.sub(r"(?m)^horizon = .*$", "horizon = 0.2",
+                  _paper_toml().read_text())
+    text = re.sub(r"(?m)^t_after = .*$", "t_after = 0.1", text)
+    (tmp_path / "sc.toml").write_text(text + "\n[sampling]\nstep = 0.005\n")
+    (tmp_path / "plain.toml").write_text(text)
+    grid = ('[grid]\n"defaults.u_max" = [1.0, 2.0]\n'
+            '"communication.delay" = [0, 2]\n')
+    (tmp_path / "sw.toml").write_text(
+        f'[sweep]\nscenario = "sc.toml"\n\n{grid}')
+    sw = load_sweep(tmp_path / "sw.toml")
+    rows = {tuple(r["params"].values()): r for r in _rows(sw)}
+    assert len(rows) == 4 and all(r["status"] == "done"
+                                  for r in rows.values())
+    base = _toml_load(tmp_path / "sc.toml")
+    for (u_max, d), row in rows.items():
+        doc = copy.deepcopy(base)
+        doc["defaults"]["u_max"] = u_max
+        doc["communication"] = {"delay": d}
+        sc = parse_scenario(doc, base_dir=tmp_path)
+        assert sc.communication.delay == d
+        assert all(list(a.u_max) == [u_max, u_max]
+                   for a in sc.network.agents)
+        want = sc.run().metrics
+        for k in KEYS:
+            assert row["metrics"][k] == want[k], (u_max, d, k)
+        assert row["metrics"]["u_max_after"] <= u_max
+    for u_max in (1.0, 2.0):        # z1 reads the delayed neighbours
+        assert abs(rows[(u_max, 0)]["metrics"]["consensus_error_max_after"]
+                   - rows[(u_max, 2)]["metrics"][
+                       "consensus_error_max_after"]) > 1e-6
+    (tmp_path / "sw.toml").write_text(
+        f'[sweep]\nscenario = "plain.toml"\n\n{grid}')
+    with pytest.raises(SweepError, match=r"needs a \[sampling\] table"):
+        load_sweep(tmp_path / "sw.toml")
+
+
+def _paper_toml():
+    from pathlib import Path
+    return Path(masndo.__file__).resolve().parent / "scenarios" / \
+        "paper.toml"
+
+
+def _toml_load(path):
+    import tomllib
+    with open(path, "rb") as f:
+        return tomllib.load(f)

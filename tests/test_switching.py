@@ -354,3 +354,38 @@ def test_cli_export_of_a_switching_scenario_exits_2(tmp_path, capsys, what):
     assert err.startswith("masndo: error: cannot export the ")
     assert "graph switches" in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_one_cut_rule_for_every_engine(network):
+    """`masndo.loop.schedule.next_switch` / `switch_cuts`, the rule the
+    interconnect's pieces (`switch_segments`), the fused path and the
+    hybrid engine share, against the switch instants written out
+    (k * 0.05): a switch within rounding of the current time is passed,
+    one within rounding of the end is the end, none left is inf;
+    `switch_segments`' pieces are those cuts, each with the graph written
+    out (`_index`); `switch_settings` lists the instants inside the run
+    (the hybrid engine calls `next_switch` itself:
+    test_hybrid_engine_switches checks its runs)."""
+    from masndo.loop.schedule import (next_switch, switch_cuts,
+                                      switch_settings, switch_tolerance)
+    from masndo.loop.simulate import switch_segments
+    sch = network.schedule
+    eps = np.finfo(float).eps
+    assert next_switch(sch, 0.0, 0.0, 0.3) == sch.switch_times(0, 1)[0]
+    assert next_switch(sch, 0.05 - 4 * eps, 0.0, 0.3) == \
+        sch.switch_times(0.06, 1)[0]                          # passed
+    assert next_switch(sch, 0.2, 0.0, 0.25 + 4 * eps) == 0.25 + 4 * eps
+    assert next_switch(sch, 0.26, 0.0, 0.28) == np.inf
+    assert switch_tolerance(0.0, 0.3) == 64 * eps
+    want = [0.0] + [k * 0.05 for k in range(1, 6)] + [0.3]
+    cuts = switch_cuts(sch, 0.0, 0.3 - 8 * eps)
+    assert np.allclose(cuts[:-1], want[:-1], rtol=0, atol=1e-15)
+    assert len(cuts) == 7 and cuts[-1] == 0.3 - 8 * eps   # no sliver
+    timepts = np.linspace(0.0, 0.3, 31)
+    pieces = switch_segments(sch, timepts)
+    assert [p[0] for p in pieces] + [pieces[-1][1]] == \
+        switch_cuts(sch, 0.0, 0.3)
+    assert [p[2] for p in pieces] == [_index(p[0]) for p in pieces]
+    assert switch_settings(sch, timepts)["switches"] == \
+        sch.switch_times(0.0, 0.3).tolist()
+    assert switch_settings(None, timepts) == {}

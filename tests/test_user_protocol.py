@@ -17,7 +17,6 @@ Oracles and tolerances:
   derivatives at random points equal the interconnect's to 1e-12.
 """
 
-import ctypes
 import os
 import sys
 
@@ -161,43 +160,18 @@ def test_linearize_along_is_the_jacobian(loop, run):
 
 def test_network_fmu_validates_and_has_the_loops_derivatives(
         network, loop, tmp_path):
-    fmpy = pytest.importorskip("fmpy")
+    pytest.importorskip("fmpy")
     from fmpy import read_model_description
-    from fmpy.fmi2 import FMU2Model
     from fmpy.validation import validate_fmu
+    from helpers import ModelExchange, network_fmu_errors, random_points
     from masndo.fmu import export_network_fmu
     path = export_network_fmu(network, tmp_path / "saturated.fmu")
     assert validate_fmu(path) == []
     md = read_model_description(path)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    assert {"A1_k[0]", "A3_k[1]"} <= set(vr)
+    assert {"A1_k[0]", "A3_k[1]"} <= {v.name for v in md.modelVariables}
     sysm = loop.system
-    states = [v.name for v in md.modelVariables if v.causality == "local"
-              and not v.name.startswith("der(")]
-    perm = [sysm.state_labels.index(s) for s in states]
-    nx = len(states)
-    fmu = FMU2Model(guid=md.guid, unzipDirectory=fmpy.extract(path),
-                    modelIdentifier=md.modelExchange.modelIdentifier,
-                    instanceName="test")
-    fmu.instantiate()
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
-    fmu.enterContinuousTimeMode()
     rng = np.random.default_rng(5)
-    X0 = loop.initial_state()
-    try:
-        for _ in range(4):
-            t = rng.uniform(0.0, 5.0)
-            x = X0 + rng.normal(scale=0.4, size=X0.size)
-            u = rng.normal(scale=0.2, size=sysm.ninputs)
-            fmu.setTime(t)
-            fmu.setContinuousStates((ctypes.c_double * nx)(*x[perm]), nx)
-            fmu.setReal([vr[n] for n in sysm.input_labels], list(u))
-            buf = (ctypes.c_double * nx)()
-            fmu.getDerivatives(buf, nx)
-            assert _close(np.array(buf), sysm.dynamics(t, x, u)[perm]) \
-                < 1e-12
-    finally:
-        fmu.terminate()
-        fmu.freeInstance()
+    with ModelExchange(path) as me:
+        for t, x, u in random_points(loop, rng, 4, scale=0.4, u_scale=0.2,
+                                     horizon=5.0):
+            assert network_fmu_errors(me, sysm, t, x, u)[0] < 1e-12

@@ -31,7 +31,9 @@ proven bound, and the report says which.
 
 These are the conditions of the paper's proof, which is written for the
 protocol as printed (``paper``); they are reported for any network, whatever
-its protocol.
+its protocol, except that Eq. (11), which couples ``z1`` through the graph as
+the ``paper`` and ``corrected`` laws do, is reported as not applicable
+(``holds`` None, "n/a") for any other protocol.
 
 Directed graphs and schedules.  Theorem 1 and Lemma 2 assume a fixed
 undirected graph (``L + H`` symmetric positive definite).  For a directed
@@ -72,7 +74,9 @@ class DesignReport:
     conditions : list of dict
         One per inequality, with keys ``name`` (the inequality, in words),
         ``agent`` (name, or None for a network-wide condition), ``level``
-        (q, or None), ``value``, ``threshold``, ``holds`` (bool) and
+        (q, or None), ``value``, ``threshold``, ``holds`` (bool; None
+        for a condition that does not apply to the network, e.g. Eq. 11
+        for a protocol without the paper's neighbour coupling) and
         ``note`` (str, possibly empty).
     lambda_max_delta : float or None
         ``lambda_max(Ltilde^{-1}) = 1 / lambda_min(L + H)`` (for a schedule
@@ -119,12 +123,12 @@ class DesignReport:
 
     @property
     def holds(self):
-        """True when every condition holds."""
-        return all(c["holds"] for c in self.conditions)
+        """True when every condition holds (those not applicable aside)."""
+        return all(c["holds"] is not False for c in self.conditions)
 
     def failed(self):
-        """The conditions that do not hold."""
-        return [c for c in self.conditions if not c["holds"]]
+        """The conditions that do not hold (not those not applicable)."""
+        return [c for c in self.conditions if c["holds"] is False]
 
     def to_dict(self):
         """A JSON-serialisable dict of everything in the report."""
@@ -177,6 +181,7 @@ class DesignReport:
             rows.append((c["name"], c["agent"] or "-",
                          "-" if c["level"] is None else str(c["level"]),
                          _num(c["value"]), _num(c["threshold"]),
+                         "n/a" if c["holds"] is None else
                          "yes" if c["holds"] else "NO"))
         widths = [max(len(r[j]) for r in rows) for j in range(6)]
         fmt = "  ".join(f"{{:<{w}}}" if j < 3 else f"{{:>{w}}}"
@@ -317,11 +322,14 @@ def check_design(network, k=2.0, result=None, box=1.0, samples=_BOX_SAMPLES,
         paper_graph = abs(lmax_LI - PAPER_LAMBDA_MAX_DELTA) < 5e-4
 
     conds, lbars, kappa_terms = [], [], []
+    protocol = getattr(network, "protocol", None)
+    coupled = protocol in _DSC_PROTOCOLS    # z1 coupled through the graph
 
     def add(name, agent, level, value, threshold, holds, note=""):
         conds.append({"name": name, "agent": agent, "level": level,
                       "value": float(value), "threshold": float(threshold),
-                      "holds": bool(holds), "note": note})
+                      "holds": None if holds is None else bool(holds),
+                      "note": note})
 
     if graphs:                  # what replaces Lemma 2: of the union
         g = graphs[-1]
@@ -357,12 +365,13 @@ def check_design(network, k=2.0, result=None, box=1.0, samples=_BOX_SAMPLES,
         Cmin = [float(np.linalg.eigvalsh(as_matrix(c, m, f"C^{q + 1}")).min())
                 for q, c in enumerate(ag.C)]
         ki = float(k_arr[i])
-        # Eq. (11)
+        # Eq. (11): the graph-coupled gain condition of the paper's z1
         if lmax_delta is not None:
             thr = ki / 2 * lmax_delta + (lbar[1] + 1) / 2
             thr_paper = ki / 2 * PAPER_LAMBDA_MAX_DELTA + (lbar[1] + 1) / 2
             add("Eq.11: lmin(C^1) >= k/2 lmax(Delta) + (lbar^1+1)/2", name,
-                1, Cmin[0], thr, Cmin[0] >= thr,
+                1, Cmin[0], thr, Cmin[0] >= thr if coupled else None,
+                _EQ11_NA.format(protocol=protocol) if not coupled else
                 f"with the paper's printed lambda_max(Delta) = "
                 f"{PAPER_LAMBDA_MAX_DELTA} the threshold would be "
                 f"{thr_paper:.4g}" if paper_graph else
@@ -424,10 +433,11 @@ def _outside(network):
     ``corrected``), and saturated inputs; '' if nothing."""
     out = []
     protocol = getattr(network, "protocol", None)
-    if protocol not in (None, "paper", "corrected"):
+    if protocol not in _DSC_PROTOCOLS:
         out.append(f"The protocol {protocol!r} is not the paper's: Theorem 1 "
                    f"is not proved for it, and its conditions are reported "
-                   f"as stated for the NDO and DSC gains it shares.")
+                   f"as stated for the NDO and DSC gains it shares; the "
+                   f"graph-coupled Eq. 11 is not applicable (n/a).")
     names = getattr(network, "names", [])
     sat = [nm for nm, ag in zip(names, getattr(network, "agents", []))
            if getattr(ag, "u_max", None) is not None]
@@ -435,6 +445,18 @@ def _outside(network):
         out.append(f"Agents {sat} saturate their inputs (u_max): Theorem 1 "
                    f"assumes an unbounded input, so it does not cover them.")
     return " ".join(out)
+
+
+#: The protocols whose first-level error z1 is coupled through the graph as
+#: in the paper's proof (Eq. 11's lambda_max(Delta)); None: a network
+#: without a protocol name, checked as the paper's.
+_DSC_PROTOCOLS = (None, "paper", "corrected")
+
+#: The note of Eq. 11 for any other protocol.
+_EQ11_NA = ("not applicable: the protocol {protocol!r} does not couple z1 "
+            "through the graph as the paper's laws do, so lambda_max(Delta) "
+            "plays no part; the value and threshold are shown for reference "
+            "only")
 
 
 def lyapunov_certificate(M):

@@ -220,7 +220,8 @@ def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
         what="the batch (a run, or the solver; simulate the runs "
              "separately to find which)")
     metrics = _metrics(fused, sol, run_of, len(networks), t_after)
-    switches = fused._switch_settings(sol.t)
+    from masndo.loop.schedule import switch_settings
+    switches = switch_settings(fused.schedule, sol.t)
     settings = dict(horizon=horizon, dt=dt, method=method, rtol=rtol,
                     atol=atol, solver_rtol=rtol / scale,
                     solver_atol=atol / scale, engine="fused batch",

@@ -54,6 +54,7 @@ from masndo.blocks.ndo import LinearGain
 from masndo.blocks.signals import closed_loop_label, vec
 from masndo.errors import DimensionError, SettingsError, SimulationError
 from masndo.progress import Progress
+from masndo.loop.schedule import switch_settings
 
 __all__ = ["FusedLoop", "BACKENDS", "agent_outputs"]
 
@@ -578,14 +579,6 @@ class FusedLoop:
         return np.column_stack([self.outputs(t, Xs[:, k])
                                 for k, t in enumerate(ts)])
 
-    def _switch_settings(self, t):
-        """``{"switches": [..]}`` of a switching loop's run over the times
-        `t` (`masndo.loop.simulate.switch_settings`); ``{}`` otherwise."""
-        if self.schedule is None:
-            return {}
-        return {"switches": self.schedule.switch_times(
-            float(t[0]), float(t[-1])).tolist()}
-
     # -- simulation --------------------------------------------------------
 
     def integrate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
@@ -778,7 +771,7 @@ class FusedLoop:
                           atol=atol, engine="fused", backend=self.backend,
                           elapsed_s=elapsed,
                           rhs_evaluations=calls, steps=sol.steps,
-                          **self._switch_settings(sol.t)))
+                          **switch_settings(self.schedule, sol.t)))
         result.params = dict(self._params) or None     # as the interconnect's
         return result
 

@@ -21,12 +21,16 @@ callers and tests can inspect what was drawn.
 `plot_sample_study`        a sample study's errors against the step h
 `plot_eigenvalues`         frozen-time eigenvalues along a trajectory
 `plot_attenuation`         disturbance-to-error gain with and without NDO
+`plot_comparison`          a comparison study's error and input curves
+`plot_delay_margins`       its tracking error against the delay
+`plot_trigger_savings`     its tracking and messages against the trigger
 =========================  ===================================================
 
 `plot_sample_study` takes the dict `masndo.studies.sample_study.sample_study`
 returns (the content of ``sample_study.json``) instead of a run;
 `plot_eigenvalues` a `masndo.analysis.linearize.Linearization`;
-`plot_attenuation` a `masndo.analysis.trajectory.DisturbanceAttenuation`.
+`plot_attenuation` a `masndo.analysis.trajectory.DisturbanceAttenuation`;
+the comparison figures the dict `masndo.studies.compare.compare` returns.
 """
 
 import math
@@ -52,7 +56,8 @@ from masndo.errors import SettingsTypeError, UnknownNameError  # noqa: E402
 __all__ = ["plot_sample_study", "plot_eigenvalues", "plot_attenuation",
            "plot_outputs", "plot_tracking_errors", "plot_consensus_errors",
            "plot_inputs", "plot_disturbances", "plot_ndo_comparison",
-           "plot_result", "save_figure", "FIGURES", "DPI"]
+           "plot_result", "plot_comparison", "plot_delay_margins",
+           "plot_trigger_savings", "save_figure", "FIGURES", "DPI"]
 
 #: Resolution of the PNGs written by `plot_result` and `save_figure`.
 DPI = 150
@@ -708,4 +713,160 @@ def plot_sweep_histogram(panels, metric):
         _panel_title(a1, f"{metric} over {v.size} runs"
                      + (f" ({failed} failed, not shown)" if failed else ""),
                      facet)
+    return fig
+
+
+# -- the comparison study (masndo.studies.compare) ---------------------------
+
+def plot_comparison(study):
+    """A comparison study's curves: max_i |e_i(t)| (log) and max_i |u_i(t)|
+    of every variant that ran, the tracking band dotted.
+
+    Parameters
+    ----------
+    study : dict
+        What `masndo.studies.compare.compare` returns (rows with their
+        ``curves``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Axes: the errors, the inputs; one line per variant, labelled with
+        the variant, in its protocol's line style.
+    """
+    fig, (ax_e, ax_u) = plt.subplots(2, 1, figsize=(11.5, 7.0), sharex=True)
+    # one line style per protocol, one colour per communication and bound
+    styles = {}
+    colours = {}
+    cmap = plt.get_cmap("tab20" if len(study["rows"]) > 20 else "tab10")
+    for r in study["rows"]:
+        c = r.get("curves")
+        if not c:
+            continue
+        style = styles.setdefault(r["protocol"],
+                                  ("-", "--", ":", "-.")[len(styles) % 4])
+        which = (r["delay"], r["loss"], r["trigger"], r["u_max"])
+        colour = colours.setdefault(which, cmap(len(colours) % cmap.N))
+        ax_e.semilogy(c["t"], np.maximum(c["e"], 1e-12), lw=1.0, ls=style,
+                      color=colour, label=r["variant"])
+        ax_u.semilogy(c["t"], np.maximum(c["u"], 1e-12), lw=0.8, ls=style,
+                      color=colour)
+    bounds = [r["tracking_bound"] for r in study["rows"]
+              if r.get("tracking_bound") is not None]
+    if bounds:
+        ax_e.axhline(max(bounds), color="k", ls=":", lw=1.2,
+                     label=f"{study['band']:.0%} of max |y_r|")
+    ax_e.axvline(study["t_after"], color="0.6", ls="--", lw=0.8)
+    ax_e.set_ylabel("max_i |e_i(t)|")
+    ax_u.set_ylabel("max_i |u_i(t)|")
+    ax_u.set_xlabel("t (s)")
+    for ax in (ax_e, ax_u):
+        ax.grid(True, which="both", alpha=0.3)
+    ax_e.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax_e.set_title(f"scenario {study['scenario']!r}, {study['loop']}",
+                   fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def plot_delay_margins(study):
+    """A comparison study's delay margins: the tracking error against the
+    delay d (samples) per protocol, the band dotted, each margin marked.
+
+    Parameters
+    ----------
+    study : dict
+        What `masndo.studies.compare.compare` returns with
+        ``delay_margin=True``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, ax = plt.subplots(figsize=(9.5, 4.6))
+    top = 1.0
+    for m in study["delay_margins"]:
+        ran = [r for r in m["rows"] if r["tracking_error_max_after"]
+               is not None]
+        top = max([top] + [r["tracking_error_max_after"] for r in ran])
+    for m in study["delay_margins"]:
+        ran = sorted((r for r in m["rows"]
+                      if r["tracking_error_max_after"] is not None),
+                     key=lambda r: r["delay"])
+        line, = ax.semilogy([r["delay"] for r in ran],
+                            [r["tracking_error_max_after"] for r in ran],
+                            "o-", lw=1.2, label=m["protocol"])
+        bad = [r["delay"] for r in m["rows"] if r["status"] == "unstable"]
+        if bad:
+            ax.plot(bad, [top * 2] * len(bad), "x", color=line.get_color(),
+                    ms=9, mew=2, label=f"{m['protocol']}: unstable")
+        if m["margin"] is not None:
+            ax.axvline(m["margin"], color=line.get_color(), ls="--", lw=1.0,
+                       label=f"{m['protocol']}: margin d = {m['margin']}"
+                             f"{' or more' if m['bounded'] else ''}")
+    bounds = [r["tracking_bound"] for m in study["delay_margins"]
+              for r in m["rows"] if r.get("tracking_bound") is not None]
+    if bounds:
+        ax.axhline(max(bounds), color="k", ls=":", lw=1.2,
+                   label=f"{study['band']:.0%} of max |y_r|")
+    ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
+    ax.set_xlabel(f"delay d (samples of h = {study['step']:g} s)")
+    ax.set_ylabel(f"max |e| over t >= {study['t_after']:g} s")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"delay margins on scenario {study['scenario']!r}",
+                 fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def plot_trigger_savings(study):
+    """A comparison study's trigger savings: per protocol, against the
+    trigger threshold (log), the tracking error (left) and the fraction of
+    messages sent (right).
+
+    Parameters
+    ----------
+    study : dict
+        What `masndo.studies.compare.compare` returns with
+        ``trigger_savings=True``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, (ax_e, ax_m) = plt.subplots(1, 2, figsize=(10.5, 4.4))
+    for s in study["trigger_savings"]:
+        ran = sorted((r for r in s["rows"]
+                      if r["tracking_error_max_after"] is not None),
+                     key=lambda r: r["trigger"])
+        line, = ax_e.loglog([r["trigger"] for r in ran],
+                            [r["tracking_error_max_after"] for r in ran],
+                            "o-", lw=1.0, label=s["protocol"])
+        sent = [r for r in ran if r.get("messages_possible")]
+        ax_m.semilogx([r["trigger"] for r in sent],
+                      [r["messages_sent"] / r["messages_possible"]
+                       for r in sent], "o-", lw=1.0, color=line.get_color(),
+                      label=s["protocol"])
+        if s["threshold"] is not None:
+            for ax in (ax_e, ax_m):
+                ax.axvline(s["threshold"], color=line.get_color(), ls="--",
+                           lw=1.0)
+    bounds = [r["tracking_bound"] for s in study["trigger_savings"]
+              for r in s["rows"] if r.get("tracking_bound") is not None]
+    if bounds:
+        ax_e.axhline(max(bounds), color="k", ls=":", lw=1.2,
+                     label=f"{study['band']:.0%} of max |y_r|")
+    ax_e.set_xlabel("trigger threshold")
+    ax_e.set_ylabel(f"max |e| over t >= {study['t_after']:g} s")
+    ax_m.set_xlabel("trigger threshold")
+    ax_m.set_ylabel("messages sent / possible")
+    ax_m.set_ylim(0, 1.05)
+    for ax in (ax_e, ax_m):
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"event-triggered messages on scenario "
+                 f"{study['scenario']!r} (dashed: the largest threshold "
+                 f"that tracks)", fontsize=9)
+    fig.tight_layout()
     return fig

@@ -328,8 +328,9 @@ def parse_scenario(data, origin="<scenario>", base_dir="."):
     top = getattr(topology, "union", topology)     # a Schedule's union
     sizes = {"N": top.N, "m": min(ms), "n": [m.n for m in models],
              "s": [m.s for m in models],
-             "edges": int((top.A > 0).sum()) // (1 if top.directed else 2),
-             "pinned": int(np.count_nonzero(top.h > 0)), "protocol": protocol}
+             "edges": top.edge_count,
+             "pinned": int(np.count_nonzero(top.h > 0)), "protocol": protocol,
+             "directed": top.directed}
 
     build = _Build(origin, topology, agents, leader, protocol, use_ndo)
     return Scenario(name=data.get("name", Path(origin).stem),
@@ -631,15 +632,27 @@ def _gain_names(p, data, protocol, leader, models, agents, names):
 def _gains(p, table, where):
     """``gains = {name = value}`` (`masndo.Agent.gains`: the protocol's
     gains by name, a value a number or an array of numbers; the agent's
-    table over ``[defaults]``'s); the names and shapes are checked against
-    the protocol's gains when the network is built."""
+    table over ``[defaults]``'s); a gain an agent key holds (``C``,
+    ``tau``, ``ndo``, ``Dhat0``, ``u_max``:
+    `masndo.protocols.params.field_gain`) is refused here, the other
+    names and shapes are checked against the protocol's gains when the
+    network is built."""
+    from masndo.protocols.params import field_gain
     if not isinstance(table, dict):
         p.add(where, "must be a table {gain name = value} (e.g. "
               "gains = { mu = 5.0 })", table)
         return {}
     out = {}
     for k, v in table.items():
-        if p.numbers(f"{where}.{k}", v):
+        held = field_gain(k)
+        if held is not None:
+            p.add(f"{where}.{k}", f"names a gain the agent key `{held[1]}` "
+                  f"holds; `gains` holds only the gains no agent key holds "
+                  f"(such as the leader observer's mu), so that one value "
+                  f"sits in one place", v,
+                  fix=f"set `{held[1]}` (in the agent's table or "
+                      f"[defaults]) instead")
+        elif p.numbers(f"{where}.{k}", v):
             out[k] = v
     return out
 

@@ -46,7 +46,8 @@ def _available_bytes():
         return None
 
 
-def interconnect_bytes(N, m, n, s, edges, pinned, protocol="corrected"):
+def interconnect_bytes(N, m, n, s, edges, pinned, protocol="corrected",
+                       directed=False):
     """An estimate of the memory python-control's interconnect of a network
     needs, from its sizes alone (no block, no `Network` is built): the
     dense ``connect_map`` (internal inputs x internal outputs),
@@ -61,10 +62,15 @@ def interconnect_bytes(N, m, n, s, edges, pinned, protocol="corrected"):
     n, s : int or sequence of N ints
         Each agent's order and number of inputs (one value for all).
     edges : int
-        The undirected edges of the graph (pairs with a_ij > 0).
+        The edges of the graph (`Topology.edge_count`): pairs with
+        a_ij > 0 for an undirected graph, arcs (entries a_ij > 0) for a
+        directed one.
     pinned : int
         The agents pinned to the leader (h_i > 0).
     protocol : {'corrected', 'paper'}
+    directed : bool
+        Whether `edges` counts arcs (each is one neighbour input of one
+        agent) rather than undirected pairs (two inputs).
 
     Notes
     -----
@@ -89,7 +95,8 @@ def interconnect_bytes(N, m, n, s, edges, pinned, protocol="corrected"):
           + (tri + 4 * (n - 1)) * m)
     no = (2 * n * m + n * m + m + m + n * m + (m if corrected else 0)
           + 2 * m + 2 * m * (n - 1) + 3 * m * np.maximum(n - 2, 0) + s + m)
-    NI = int(ni.sum()) + 2 * int(edges) * m * (2 if corrected else 1) + \
+    links = int(edges) * (1 if directed else 2)   # neighbour inputs
+    NI = int(ni.sum()) + links * m * (2 if corrected else 1) + \
         int(pinned) * 2 * m
     NO = int(no.sum()) + 3 * m
     NW = int((n * m).sum())
@@ -103,9 +110,9 @@ def network_sizes(network):
     return {"N": top.N, "m": network.m,
             "n": [a.model.n for a in network.agents],
             "s": [a.model.s for a in network.agents],
-            "edges": (int((top.A > 0).sum()) + 1) // 2,  # arcs / 2 (directed)
+            "edges": top.edge_count,
             "pinned": int(np.count_nonzero(np.asarray(top.h) > 0)),
-            "protocol": network.protocol}
+            "protocol": network.protocol, "directed": top.directed}
 
 
 def check_interconnect_memory(network=None, available=None, sizes=None):

@@ -23,6 +23,13 @@ at the samples ``t_k = k h`` of a sampled loop (`masndo.loop.sampled`):
 
 The leader's signals (``yr``, ``dyr``, ``ddyr``) stay ideal.
 
+On a switching network the channels sit on the union's edges, and an edge
+absent from the graph active at sample k (``Schedule.index_at(t_k)``,
+weight 0) carries nothing at k: nothing is delivered or counted (the
+receiver holds), and what the sender sends at k does not enter the
+edge's delay queue; what entered while the edge was there stays queued
+and arrives at its sample if the edge is there then (`edge_on`).
+
 How it is built.  `attach_channels` adds discrete python-control blocks of
 step h to the sampled loop's blocks, so the loop stays one
 `control.interconnect` (and `masndo.loop.onepass.OnePass` evaluates it):
@@ -152,10 +159,9 @@ class Communication:
 
     def delays(self, topology):
         """The (N, N) integer delays of `topology`'s edges (0 elsewhere);
-        the values are checked (`check`)."""
-        A = np.asarray(topology.A)
-        N = A.shape[0]
-        edges = (A > 0) & ~np.eye(N, dtype=bool)
+        the values are checked (`check`).  A sparse topology (`Topology`
+        ``sparse``) is read edge by edge."""
+        N = topology.N
         d = self.delay
         if isinstance(d, dict):
             D = np.zeros((N, N), dtype=np.int64)
@@ -165,8 +171,27 @@ class Communication:
             return D
         D = np.asarray(d, dtype=float)
         if D.ndim == 0:
-            return np.where(edges, int(D), 0).astype(np.int64)
+            out = np.zeros((N, N), dtype=np.int64)
+            rows, cols = _edges(topology)
+            out[rows, cols] = int(D)
+            return out
         return D.astype(np.int64)
+
+
+def _edges(top):
+    """``(rows, cols)``: the edges (i, j), ``a_ij > 0`` and ``i != j``, of
+    `top` (dense or sparse)."""
+    A = top.A
+    if getattr(top, "sparse", False):
+        A = A.tocoo()
+        rows, cols, w = A.row, A.col, A.data
+    else:
+        A = np.asarray(A)
+        rows, cols = np.nonzero(A)
+        w = A[rows, cols]
+    keep = (w > 0) & (rows != cols)
+    return np.asarray(rows[keep], dtype=np.int64), np.asarray(
+        cols[keep], dtype=np.int64)
 
 
 
@@ -188,9 +213,10 @@ def communication_problems(p, c, topology=None, h=None, where=""):
 
 
 def _delay_problems(p, c, top, where):
-    """The problems of `c`'s delays on the graph `top`."""
-    A = np.asarray(top.A)
-    N, names = A.shape[0], list(top.names)
+    """The problems of `c`'s delays on the graph `top` (dense or sparse:
+    ``A[i, j]`` reads one weight of either)."""
+    A = top.A
+    N, names = top.N, list(top.names)
     d = c.delay
     key = f"{where}delay"
     if isinstance(d, dict):
@@ -219,14 +245,13 @@ def _delay_problems(p, c, top, where):
               f"entry ij the delay of what agent i receives from j",
               Found(f"an array of shape {D.shape}"))
         return
-    for i in range(N):
-        for j in range(N):
-            v = D[i, j]
-            if _is_int(v) and v != 0 and (i == j or not A[i, j] > 0):
-                p.add(f"{key}[{i}][{j}]", f"is a delay on a pair that "
-                      f"is not an edge ({names[i]} does not receive "
-                      f"from {names[j]}: a_ij = 0)", v,
-                      "set it to 0 (delays on edges only)")
+    for i, j in np.argwhere(D != 0):        # only the nonzero entries
+        v = D[i, j]
+        if _is_int(v) and (i == j or not A[i, j] > 0):
+            p.add(f"{key}[{i}][{j}]", f"is a delay on a pair that "
+                  f"is not an edge ({names[i]} does not receive "
+                  f"from {names[j]}: a_ij = 0)", v,
+                  "set it to 0 (delays on edges only)")
 
 
 def _is_int(v):
@@ -421,15 +446,31 @@ def attach_channels(comm, network, blocks, h):
     for j, msg in messages.items():
         blocks[names[j]]["sender"] = _sender(comm, names[j], msg, h)
         senders[names[j]] = comm.trigger is not None
+    active = network.active_graph
     for i, j in edges:
         blocks[names[i]][f"channel_{names[j]}"] = _channel(
-            comm, names[i], names[j], i, j, messages[j], int(D[i, j]), h)
+            comm, names[i], names[j], i, j, messages[j], int(D[i, j]), h,
+            edge_on(active, i, j))
     return {"senders": senders,
             "channels": [(names[i], names[j]) for i, j in edges]}
 
 
 def _sample(t, h):
     return int(round(t / h))
+
+
+def edge_on(active, i, j):
+    """Whether edge (receiver `i`, sender `j`) is in the graph a switching
+    network uses at time t: a function ``on(t) -> bool`` reading `active`
+    (the network's `masndo.blocks.generated.ActiveGraph`, pinned by the
+    sampled loop to ``Schedule.index_at(t_k)``); None for a fixed graph
+    (`active` None: the edge is always there)."""
+    if active is None:
+        return None
+    present = [bool(g.A[i, j] > 0) for g in active.schedule.graphs]
+    if all(present):
+        return None
+    return lambda t: present[active.index(t)]
 
 
 def _sender(comm, agent, msg, h):
@@ -468,11 +509,16 @@ def _sender(comm, agent, msg, h):
     return sys
 
 
-def _channel(comm, rcv, snd, i, j, msg, d, h):
+def _channel(comm, rcv, snd, i, j, msg, d, h, on=None):
     """The channel block of edge (`rcv` receives from `snd`) with delay `d`
     samples (module docstring).  Its state: ``d`` slots of ``M`` values
     and a sent flag (slot 0 arrives next), the value held, the count of
-    messages delivered."""
+    messages delivered.  `on` (`edge_on`; None: always) says whether the
+    edge is in the active graph at a sample: while it is not, the channel
+    delivers nothing (the receiver holds) and what the sender sends does
+    not enter the queue (it goes in with sent flag 0); what entered while
+    the edge was there stays in the queue and arrives at its sample if
+    the edge is there then."""
     M = len(msg)
     draws = _Draws(comm, i, j, M, h)
     noisy = comm.noise > 0
@@ -483,10 +529,11 @@ def _channel(comm, rcv, snd, i, j, msg, d, h):
     def receive(t, x, u):
         """``(k, held value, delivered)`` at this sample."""
         k = _sample(t, h)
+        up = on is None or on(t)
         if k == 0:
-            return k, np.asarray(u[:M], dtype=float), d == 0
+            return k, np.asarray(u[:M], dtype=float), d == 0 and up
         arrival = u if d == 0 else x[:M + 1]
-        if arrival[M] > 0.5 and not draws.lost(k):
+        if up and arrival[M] > 0.5 and not draws.lost(k):
             return k, np.asarray(arrival[:M], dtype=float), True
         return k, np.asarray(x[H0:H0 + M], dtype=float), False
 
@@ -499,7 +546,8 @@ def _channel(comm, rcv, snd, i, j, msg, d, h):
         if d:
             queue = x[:H0] if k else np.tile(
                 np.append(np.asarray(u[:M], dtype=float), 0.0), d)
-            queue = np.concatenate([queue[M + 1:], u])
+            sent = u if on is None or on(t) else np.append(u[:M], 0.0)
+            queue = np.concatenate([queue[M + 1:], sent])
         else:
             queue = np.zeros(0)
         return np.concatenate([queue, r, [x[H0 + M] + got]])
@@ -524,7 +572,9 @@ def message_counts(loop, x, samples):
         ``sent``: the messages the agents sent (one per agent with
         receivers and sample it sent at); ``possible``: what they would
         send at every sample; ``delivered``: the messages that reached a
-        receiver (one per edge and arrival); ``by_agent``: ``{agent:
+        receiver (one per edge and arrival; on a switching network only
+        on edges of the graph active at the arrival's sample, `edge_on`);
+        ``by_agent``: ``{agent:
         sent}`` (0 for an agent nobody reads); ``edges``: the edges that
         carry messages; ``samples``: the sample steps counted (samples 0 ..
         samples-1).
@@ -543,7 +593,12 @@ def message_counts(loop, x, samples):
     for agent, counted in senders.items():
         by_agent[agent] = int(round(x[loop.state_slice(
             agent, "sender")][-1])) if counted else int(samples)
-    if channels is None:
+    if channels is None and net.schedule is not None:
+        present = [sum(bool(g.A[i, j] > 0) for i, j in edges)
+                   for g in net.schedule.graphs]
+        delivered = sum(present[net.schedule.index_at(k * loop.h)]
+                        for k in range(int(samples)))
+    elif channels is None:
         delivered = len(edges) * int(samples)
     else:
         delivered = sum(int(round(x[loop.state_slice(

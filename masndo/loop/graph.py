@@ -321,6 +321,14 @@ class Topology:
         return sps.issparse(self.A)
 
     @property
+    def edge_count(self):
+        """The number of edges: the arcs (pairs with ``a_ij > 0``) of a
+        directed graph, half of them for an undirected one (each edge is
+        the two arcs ``a_ij = a_ji > 0``)."""
+        arcs = int((self.A > 0).sum())
+        return arcs if self.directed else arcs // 2
+
+    @property
     def degree(self):
         """``d_i = sum_j a_ij``."""
         return np.asarray(self.A.sum(axis=1)).ravel()

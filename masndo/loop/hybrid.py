@@ -93,6 +93,7 @@ from masndo import control_adapter as _ct
 from masndo.errors import DimensionError, SettingsError, SimulationError
 from masndo.events import (ChatterGuard, Event, begin_run, end_run,
                            event_iteration, event_sources)
+from masndo.loop.schedule import next_switch
 from masndo.loop.simulate import (SOLVER_METHODS, STEP_WINDOW,
                                   STEPS_PER_SECOND, _Stopped, _Watch,
                                   blown_error)
@@ -581,16 +582,12 @@ class _Run:
     def next_switch(self, t):
         """The first switch instant after `t` (``inf`` if none); one within
         rounding of `t` is passed, one within rounding of the end is the
-        end (as `masndo.loop.simulate.switch_segments` cuts a run)."""
+        end (`masndo.loop.schedule.next_switch`, the rule
+        `masndo.loop.simulate.switch_segments` cuts a run by)."""
         if self.active is None:
             return math.inf
-        end = float(self.T[-1])
-        tol = 64 * np.finfo(float).eps * max(1.0, abs(float(self.T[0])),
-                                             abs(end))
-        for ts in self.active.schedule.switch_times(t, end + 2 * tol):
-            if ts - t > tol:
-                return end if abs(ts - end) <= tol else float(ts)
-        return math.inf
+        return next_switch(self.active.schedule, t, float(self.T[0]),
+                           float(self.T[-1]))
 
     def go(self, x0, watch):
         T = self.T

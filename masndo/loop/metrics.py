@@ -4,7 +4,10 @@ Definitions (as the paper's figures read):
 
 - ``tracking_error_max_after``: max |e_il(t)| over agents i, components l
   and t >= t_after;
-- ``consensus_error_max_after``: the same for z^1;
+- ``consensus_error_max_after``: the same for z^1 (the protocol's own
+  consensus error: for ``leader_observer`` the local error x1 - yhat);
+- `output_disagreement`: max |y_i - y_j| over agent pairs, components and
+  t >= t_after (protocol-independent; not in `METRIC_KEYS`);
 - ``settling_time_1pct``: the earliest output time after which every
   |e_il| stays within 0.01 (``None`` if it never settles);
 - ``u_max_after``: max |u_ik(t)| for t >= t_after;
@@ -15,7 +18,8 @@ Definitions (as the paper's figures read):
 import numpy as np
 
 from masndo.errors import SettingsError
-__all__ = ["compute_metrics", "METRIC_KEYS", "SETTLING_BAND"]
+__all__ = ["compute_metrics", "output_disagreement", "METRIC_KEYS",
+           "SETTLING_BAND"]
 
 METRIC_KEYS = ("tracking_error_max_after", "consensus_error_max_after",
                "settling_time_1pct", "u_max_after", "ndo_error_rms_after")
@@ -64,3 +68,30 @@ def compute_metrics(t, signals, agents, t_after=3.0):
         "ndo_error_rms_after": float(np.sqrt(np.mean(err[:, after] ** 2))),
         "t_after": float(t_after),
     }
+
+
+def output_disagreement(t, e, t_after):
+    """max |y_i - y_j| over agents i, j, components l and t >= t_after.
+
+    Parameters
+    ----------
+    t : array (K,)
+        Output times.
+    e : array (N, m, K)
+        The agents' tracking errors ``e_i = y_i - y_r`` (or their outputs
+        y_i: the leader's y_r cancels in y_i - y_j).
+    t_after : float
+        Start of the window.
+
+    Returns
+    -------
+    float
+        ``max_{t >= t_after, l} (max_i e_il(t) - min_i e_il(t))``.
+    """
+    t = np.asarray(t)
+    after = t >= t_after
+    if not after.any():
+        raise SettingsError(f"`t_after` = {t_after} is beyond the horizon "
+                            f"t_end = {t[-1]}; choose t_after < t_end")
+    e = np.asarray(e, dtype=float)[..., after]
+    return float((e.max(axis=0) - e.min(axis=0)).max())

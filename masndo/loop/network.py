@@ -85,11 +85,14 @@ class Agent:
         the logged ``u`` see the applied input on every path; the bound is
         the python-control parameter ``A1_umax``.
     gains : dict, optional
-        ``{gain name: value}``: values of the protocol's gains that
-        replace (or add to) those `Protocol.gain_values` derives from the
-        fields above, such as the leader observer's ``mu``
-        (``{"mu": 5.0}``); each coerced and checked as a ``params`` value
-        of that name (python-control's ``A1_mu`` still overrides it).
+        ``{gain name: value}``: values of the protocol's gains that no
+        field above holds, such as the leader observer's ``mu``
+        (``{"mu": 5.0}``), replacing `Protocol.gain_values`' defaults;
+        each coerced and checked as a ``params`` value of that name
+        (python-control's ``A1_mu`` still overrides it).  A gain a field
+        holds (``C{q}``, ``tau{q}``, ``L{q}``, ``p{q}``, ``Dhat0{q}``,
+        ``umax``) is refused: set the field
+        (`masndo.protocols.params.field_gain`).
     """
 
     model: object
@@ -197,9 +200,10 @@ class Network:
     leader : sequence of m `SumOfSinusoids`
         The leader's output y_r, component by component.
     pinning : array_like (N,) or dict
-        Pinning weights h_i.
+        Pinning weights h_i (not with a `Topology` or `Schedule`, which
+        hold their own: refused).
     names : sequence of str, optional
-        Agent names (``A1 .. AN``).
+        Agent names (``A1 .. AN``; not with a `Topology` or `Schedule`).
     protocol : {'corrected', 'paper'}
         The control protocol (protocols.md); ``corrected`` by default.
     use_ndo : bool
@@ -209,7 +213,9 @@ class Network:
         python-control system), as `Agent.plant` does.
     directed : bool
         Whether `graph` (an array or a networkx graph) may be directed
-        (non-symmetric); False by default.
+        (non-symmetric); False by default.  A `Topology` or `Schedule`
+        says it itself (``directed=True`` with an undirected one is
+        refused).
 
     Attributes
     ----------
@@ -232,6 +238,23 @@ class Network:
                                 f"masndo.protocols.Protocol, got "
                                 f"{protocol!r}")
         from masndo.loop.schedule import Schedule
+        if isinstance(graph, (Schedule, Topology)):
+            # a built graph carries its pinning, names and kind
+            kind = "Schedule" if isinstance(graph, Schedule) else "Topology"
+            ignored = [k for k, v in (("pinning", pinning), ("names", names))
+                       if v is not None]
+            if directed and not graph.directed:
+                ignored.append("directed")
+            if ignored:
+                build = ("Schedule.from_graphs" if kind == "Schedule"
+                         else "Topology.from_graph")
+                raise SettingsError(
+                    f"`{'`, `'.join(ignored)}`: must not be given with a "
+                    f"{kind} as `graph` (the {kind} already holds its "
+                    f"pinning, names and whether it is directed, and would "
+                    f"be used instead); give "
+                    f"{'them' if len(ignored) > 1 else 'it'} to {build}, or "
+                    f"pass the adjacency itself as `graph`")
         self.schedule = graph if isinstance(graph, Schedule) else None
         if self.schedule is not None:
             self.topology = self.schedule.union

@@ -13,7 +13,7 @@ all the graphs (`Schedule.union`) is the network's structure: who may ever
 be a neighbour, who is ever pinned.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sps
@@ -22,7 +22,8 @@ from masndo.errors import GraphError
 from masndo.loop.graph import REACH_RULE, Topology, default_names, reached
 from masndo.problems import Found, Problems, is_number
 
-__all__ = ["Schedule", "KEYS"]
+__all__ = ["Schedule", "KEYS", "SWITCH_ULPS", "switch_tolerance",
+           "next_switch", "switch_cuts", "switch_settings"]
 
 #: What the messages of `Schedule.from_graphs` call its items (a scenario
 #: file passes its keys: ``graph.schedule``, ``graph.window``, ...).  Graph
@@ -75,18 +76,23 @@ class Schedule:
     times : tuple of float
         The switch instants: ``times[0] == 0``, strictly increasing.
     graphs : tuple of Topology
-        The graph of each segment (same names, same `directed`).
+        The graph of each segment (same names, the schedule's `directed`).
     period : float or None
         None: the last graph holds for ever; else the schedule repeats with
         this period (> every time).
     window : float or None
         The reachability window (s); None: the union of all the graphs.
+    directed : bool
+        Whether the graphs may be non-symmetric: the `directed` argument of
+        `from_graphs`, or True if one of the graphs is directed.  The
+        `union` has this kind.
     """
 
     times: tuple
     graphs: tuple
     period: object = None
     window: object = None
+    directed: bool = False
 
     @classmethod
     def from_graphs(cls, times, graphs, pinning=None, names=None,
@@ -101,7 +107,9 @@ class Schedule:
         graphs : sequence
             One graph per segment: adjacency arrays, networkx graphs (as
             `Topology.from_graph` takes them) or `Topology` objects (used
-            as they are, with their pinning).
+            as they are, with their pinning; an undirected one is taken as
+            directed in a directed schedule, a directed one is refused in an
+            undirected schedule).
         pinning : array_like (N,) or dict, or a list of them, optional
             The pinning weights of every graph, or a list (or an (S, N)
             array) with one entry per graph (an entry None: the graph has
@@ -111,7 +119,8 @@ class Schedule:
             Agent names (those of the first `Topology` given, else ``A1 ..
             AN``).
         directed : bool
-            Whether the graphs may be non-symmetric (`Topology.from_graph`).
+            Whether the graphs may be non-symmetric (`Topology.from_graph`);
+            the schedule, every graph and the `union` then have this kind.
         period : float, optional
             Repeat the schedule with this period (> ``times[-1]``).  None:
             the last graph holds for ever, so it must reach every agent on
@@ -225,8 +234,9 @@ class Schedule:
                     p.add(gkey, "must be undirected like the schedule",
                           Found("a directed Topology"),
                           "pass directed=True")
-                else:
-                    tops.append(g)
+                else:               # one kind for every graph
+                    tops.append(replace(g, directed=True) if directed
+                                and not g.directed else g)
                 continue
             if sizes[k] is not None and N is not None and sizes[k] != N:
                 p.add(f"{gkey}.adjacency", f"must be {N} x {N} like the "
@@ -243,7 +253,8 @@ class Schedule:
         p.raise_if_any(header="invalid schedule:")
 
         out = cls(times=tuple(good), graphs=tuple(tops), period=period,
-                  window=window)
+                  window=window, directed=bool(directed) or any(
+                      g.directed for g in tops))
         for (ta, tb), idx in out._windows():
             A, h = _union([tops[s] for s in idx])
             missed = [names[i] for i in np.flatnonzero(~reached(A, h))]
@@ -309,10 +320,6 @@ class Schedule:
         return self.graphs[0].N
 
     @property
-    def directed(self):
-        return self.graphs[0].directed
-
-    @property
     def union(self):
         """The `Topology` of every edge and pinning weight the schedule ever
         uses (elementwise maxima; its structure, not a graph that is ever
@@ -368,3 +375,53 @@ class Schedule:
         cuts = [float(t0)] + self.switch_times(t0, t1).tolist() + [float(t1)]
         return [(ta, tb, self.index_at(ta))
                 for ta, tb in zip(cuts[:-1], cuts[1:])]
+
+
+# -- cutting a run at the switch instants ----------------------------------------
+
+#: A switch instant within this many ulps (of the run's time scale) of a
+#: run's start or end, or of the current time, counts as at it
+#: (`switch_tolerance`).
+SWITCH_ULPS = 64
+
+
+def switch_tolerance(t0, t1):
+    """The rounding tolerance of a run over ``[t0, t1]``: `SWITCH_ULPS`
+    ulps of ``max(1, |t0|, |t1|)``."""
+    return SWITCH_ULPS * np.finfo(float).eps * max(1.0, abs(float(t0)),
+                                                   abs(float(t1)))
+
+
+def next_switch(schedule, t, t0, t1):
+    """The first switch instant of `schedule` after `t` in a run over
+    ``[t0, t1]`` (``inf`` if none): one within `switch_tolerance` of `t`
+    is passed, one within it of `t1` is `t1` (the run ends on the new
+    graph, ``schedule.index_at(t1)``).  The one rule the interconnect's
+    pieces (`switch_cuts`), the fused path's and the hybrid engine's
+    follow."""
+    tol = switch_tolerance(t0, t1)
+    for ts in schedule.switch_times(float(t), float(t1) + 2 * tol):
+        if ts - t > tol:
+            return float(t1) if abs(ts - t1) <= tol else float(ts)
+    return np.inf
+
+
+def switch_cuts(schedule, t0, t1):
+    """``[t0, s_1, .., t1]``: a run over ``[t0, t1]`` cut at the switch
+    instants (`next_switch`; none within rounding of either end)."""
+    cuts, t = [float(t0)], float(t0)
+    while True:
+        t = next_switch(schedule, t, t0, t1)
+        if t >= t1:
+            return cuts + [float(t1)]
+        cuts.append(t)
+
+
+def switch_settings(schedule, timepts):
+    """``{"switches": [t_s, ..]}``, the switch instants of `schedule`
+    inside a run at output times `timepts`, for a result's settings;
+    ``{}`` when `schedule` is None (a fixed graph)."""
+    if schedule is None:
+        return {}
+    return {"switches": schedule.switch_times(
+        float(timepts[0]), float(timepts[-1])).tolist()}

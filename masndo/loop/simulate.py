@@ -77,6 +77,8 @@ from masndo.events import end_run, event_sources
 from masndo.loop.metrics import compute_metrics
 from masndo.progress import Progress
 from masndo.loop.closed_loop import set_params
+from masndo.loop.schedule import switch_cuts, switch_settings, \
+    switch_tolerance
 
 __all__ = ["simulate", "SimulationResult", "SOLVER_METHODS",
            "SIMULATION_DEFAULTS", "check_settings", "STEP_WINDOW",
@@ -221,8 +223,8 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
                                           engine="interconnect",
                                           elapsed_s=elapsed,
                                           steps=watch.steps,
-                                          **switch_settings(loop,
-                                                            timepts)),
+                                          **switch_settings(
+                                              loop_schedule(loop), timepts)),
                             params=params)
 
 
@@ -233,14 +235,10 @@ def active_graph(loop):
     return getattr(getattr(loop, "network", loop), "active_graph", None)
 
 
-def switch_settings(loop, timepts):
-    """``{"switches": [t_s, ..]}``, the switch instants inside the run,
-    for a switching network's result settings; ``{}`` otherwise."""
-    active = active_graph(loop)
-    if active is None:
-        return {}
-    return {"switches": active.schedule.switch_times(
-        float(timepts[0]), float(timepts[-1])).tolist()}
+def loop_schedule(loop):
+    """The `masndo.loop.schedule.Schedule` of a loop's switching network
+    (None for a fixed graph or a system that is not a masndo loop)."""
+    return getattr(active_graph(loop), "schedule", None)
 
 
 def switch_segments(schedule, timepts):
@@ -256,9 +254,8 @@ def switch_segments(schedule, timepts):
     then the graph's at the end, ``schedule.index_at(timepts[-1])``, as
     at any switch instant)."""
     t0, t1 = float(timepts[0]), float(timepts[-1])
-    tol = 64 * np.finfo(float).eps * max(1.0, abs(t0), abs(t1))
-    cuts = [t0] + [float(ts) for ts in schedule.switch_times(t0, t1)
-                   if ts - t0 > tol and t1 - ts > tol] + [t1]
+    tol = switch_tolerance(t0, t1)
+    cuts = switch_cuts(schedule, t0, t1)
     segs = [(ta, tb, schedule.index_at(ta))
             for ta, tb in zip(cuts[:-1], cuts[1:])]
     out = []
@@ -398,7 +395,7 @@ def _simulate_hybrid(loop, timepts, U, X0, s):
     settings = dict(horizon=s["horizon"], dt=s["dt"], method=s["method"],
                     rtol=s["rtol"], atol=s["atol"], engine="hybrid",
                     elapsed_s=elapsed, steps=resp.steps,
-                    events=len(resp.events), **switch_settings(loop, timepts))
+                    events=len(resp.events), **switch_settings(loop_schedule(loop), timepts))
     if resp.terminated is not None:
         settings["terminated"] = termination_note(resp.terminated)
     return SimulationResult(resp, loop, t_after=s["t_after"],
@@ -533,7 +530,7 @@ def _simulate_sampled(loop, timepts, U, X0, s, params=None):
         title="Input/output response for " + sysm.name)
     settings = dict(horizon=float(horizon), dt=float(dt), method="sampled",
                     h=h, substeps=getattr(loop, "substeps", None),
-                    elapsed_s=elapsed, **switch_settings(loop, timepts))
+                    elapsed_s=elapsed, **switch_settings(loop_schedule(loop), timepts))
     if not sources:
         return SimulationResult(resp, loop, t_after=s["t_after"],
                                 settings=settings, messages=messages)

@@ -15,6 +15,7 @@ through `agent_values`, in the flat order of
 """
 
 import difflib
+import re
 
 import numpy as np
 
@@ -22,8 +23,42 @@ from masndo.blocks.gains import as_matrix, as_vector
 from masndo.errors import SettingsError
 
 __all__ = ["check_names", "default_values", "agent_values", "flat_values", "entry_value",
-           "check_params", "check_agent_gains",
-           "parameter_names", "coerce_gain"]
+           "check_params", "check_agent_gains", "FIELD_GAINS", "field_gain",
+           "field_gain_problem", "parameter_names", "coerce_gain"]
+
+#: The gains an `masndo.Agent` field holds (`Protocol.gain_values`,
+#: `DSCProtocol.gain_values` and `masndo.protocols.saturation` derive them
+#: from it): ``(name pattern, Agent field, scenario key)``.  `Agent.gains`
+#: may not hold them: one value in one place, so `masndo.monte_carlo`
+#: (which scales ``Agent.C``) and `masndo.check_design` (which reads the
+#: fields) see the gains the loop runs.
+FIELD_GAINS = ((r"C[0-9]+", "C", "C"), (r"tau[0-9]+", "tau", "tau"),
+               (r"[Lp][0-9]+", "ndo", "ndo"), (r"Dhat0[0-9]+", "Dhat0",
+                                               "Dhat0"),
+               (r"umax", "u_max", "u_max"))
+
+
+def field_gain(name):
+    """``(Agent field, scenario key)`` of the gain `name` when an
+    `masndo.Agent` field holds it (`FIELD_GAINS`), else None."""
+    for pattern, field_name, key in FIELD_GAINS:
+        if re.fullmatch(pattern, str(name)):
+            return field_name, key
+    return None
+
+
+def field_gain_problem(name):
+    """Why `Agent.gains` (the scenario's ``gains``) may not hold `name`,
+    with the fix, or None when it may."""
+    held = field_gain(name)
+    if held is None:
+        return None
+    field_name, key = held
+    return (f"the gain {name!r} is held by `Agent.{field_name}` (the "
+            f"scenario's `{key}`); `gains` holds only the gains no Agent "
+            f"field holds (such as the leader observer's 'mu'), so that "
+            f"one value sits in one place; set `Agent.{field_name}` (the "
+            f"scenario's `{key}`) instead")
 
 
 def default_values(protocol, agent, use_ndo=True, agent_name=None):
@@ -62,14 +97,19 @@ def default_values(protocol, agent, use_ndo=True, agent_name=None):
 
 def _agent_gains(definition, agent, agent_name=None):
     """``{name: value}`` of `Agent.gains`, coerced as the definition's
-    gains of those names (`coerce_gain`); every name the definition has no
-    gain of and every value refused is listed in one `SettingsError`."""
+    gains of those names (`coerce_gain`); every name an Agent field holds
+    (`field_gain_problem`), every name the definition has no gain of and
+    every value refused is listed in one `SettingsError`."""
     gains = getattr(agent, "gains", None) or {}
     who = f"agent {agent_name}" if agent_name else "an agent"
     out, problems = {}, []
     known = definition.gains()
     for name, value in gains.items():
         where = f"{who}: gains[{name!r}]"
+        held = field_gain_problem(name)
+        if held is not None:
+            problems.append(f"{where}: {held}")
+            continue
         if name not in known:
             problems.append(
                 f"{where}: protocol {definition.protocol.name!r} has no gain "
@@ -86,8 +126,9 @@ def _agent_gains(definition, agent, agent_name=None):
 
 def check_agent_gains(network):
     """Refuse, in one `SettingsError`, every `Agent.gains` entry of
-    `network` that names no gain of its agent's definition or whose value
-    the gain's shape and rule refuse."""
+    `network` that an Agent field holds (`field_gain_problem`), that names
+    no gain of its agent's definition or whose value the gain's shape and
+    rule refuse."""
     problems = []
     for i, (name, agent) in enumerate(zip(network.names, network.agents)):
         if not agent.gains:

@@ -15,7 +15,11 @@ probabilities p, of event-trigger thresholds and of input bounds
 
 The metrics are those of every masndo run (`masndo.loop.metrics`, one
 definition): ``tracking_error_max_after`` (max |y_i - y_r| over t >=
-t_after), ``consensus_error_max_after``, ``settling_time_1pct`` and
+t_after), ``output_disagreement_max_after`` (the consensus column: max
+|y_i - y_j| over t >= t_after, `masndo.loop.metrics.output_disagreement`,
+the same quantity for every protocol), ``consensus_error_max_after`` (the
+protocol's own consensus error z1: Eq. 2 for paper / corrected, the local
+error x1 - yhat for leader_observer), ``settling_time_1pct`` and
 ``u_max_after``; the messages are ``result.messages`` of the sampled loop
 (sent, possible, delivered) and ``continuous`` for a continuous run.  A
 run *tracks* when ``tracking_error_max_after <= TRACKING_BAND * max|y_r|``
@@ -54,14 +58,13 @@ import itertools
 import json
 import math
 import os
-import shutil
 import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from masndo.errors import MasndoError, SettingsError
-from masndo.loop.metrics import SETTLING_BAND
+from masndo.loop.metrics import SETTLING_BAND, output_disagreement
 from masndo.outputs import OutputDirectory
 from masndo.problems import Problems, close_matches, is_number
 from masndo.progress import Progress, say
@@ -71,8 +74,7 @@ __all__ = ["compare", "Variant", "make_variants", "parse_options",
            "run_variant", "tracks", "leader_peak", "largest_passing",
            "largest_passing_log", "TRACKING_BAND", "GENERATOR",
            "PARALLEL_FROM", "COLUMNS", "COMPARE_OPTIONS", "check_options",
-           "markdown", "plot_comparison", "plot_delay_margins",
-           "plot_trigger_savings"]
+           "markdown", "disagreement"]
 
 #: A run tracks if max |e| after t_after is within this fraction of the
 #: leader's peak max |y_r| (1 %, the paper's band).
@@ -94,8 +96,12 @@ MAX_DELAY = 64
 #: The largest ratio hi / lo at which the log-scale search stops.
 LOG_RATIO = 1.25
 
-_METRICS = ("tracking_error_max_after", "consensus_error_max_after",
-            "settling_time_1pct", "u_max_after")
+#: The metrics of each row: ``output_disagreement_max_after`` is the
+#: consensus column, max |y_i - y_j| (`masndo.loop.metrics.
+#: output_disagreement`, the same for every protocol);
+#: ``consensus_error_max_after`` the protocol's own consensus error z1.
+_METRICS = ("tracking_error_max_after", "output_disagreement_max_after",
+            "consensus_error_max_after", "settling_time_1pct", "u_max_after")
 
 #: The columns of ``compare.csv``.
 COLUMNS = ("variant", "protocol", "delay", "loss", "trigger", "u_max",
@@ -403,6 +409,14 @@ def leader_peak(result):
     return float(max(np.abs(result.signal(lab)).max() for lab in rows))
 
 
+def disagreement(result):
+    """max |y_i - y_j| over t >= t_after (`masndo.loop.metrics.
+    output_disagreement`) of a run."""
+    e = np.stack([result.agent_signal(a, "e")
+                  for a in result.loop.network.names])
+    return output_disagreement(result.time, e, result.metrics["t_after"])
+
+
 def tracks(result, band=TRACKING_BAND):
     """True if ``tracking_error_max_after <= band * max |y_r|``."""
     return result.metrics["tracking_error_max_after"] <= \
@@ -416,7 +430,9 @@ def _row(variant, sc, res=None, error=None, elapsed=None, curves=False):
                     else "continuous"),
            "message": "", "blew_up_at_s": None}
     if res is not None:
-        row.update({k: res.metrics[k] for k in _METRICS})
+        row.update({k: res.metrics[k] for k in _METRICS
+                    if k in res.metrics})
+        row["output_disagreement_max_after"] = disagreement(res)
         row["tracking_bound"] = TRACKING_BAND * leader_peak(res)
         row["status"] = "tracks" if res.metrics[
             "tracking_error_max_after"] <= row["tracking_bound"] \
@@ -556,18 +572,28 @@ def largest_passing_log(passes, lo, hi, ratio=LOG_RATIO):
     return lo, seen
 
 
+def _search_runs(variant, source, base_dir, name, step, substeps, horizon,
+                 seed, t_after):
+    """``(passes, rows)`` of a search: ``passes(x)`` runs the variant
+    ``variant(x)`` (`_run_job`, no curves), keeps its row in ``rows[x]``
+    and says whether it tracks."""
+    rows = {}
+
+    def passes(x):
+        rows[x] = _run_job(source, base_dir, name, variant(x), step,
+                           substeps, horizon, seed, t_after, curves=False)
+        return rows[x]["status"] == "tracks"
+
+    return passes, rows
+
+
 def _margin_job(source, base_dir, name, protocol, step, substeps, horizon,
                 seed, t_after, max_delay, u_max):
     """Worker: the delay margin of `protocol`; ``{"protocol", "margin",
     "bounded", "h", "rows"}``."""
-    rows = {}
-
-    def passes(d):
-        rows[d] = _run_job(source, base_dir, name,
-                           Variant(protocol, delay=d, u_max=u_max), step,
-                           substeps, horizon, seed, t_after, curves=False)
-        return rows[d]["status"] == "tracks"
-
+    passes, rows = _search_runs(
+        lambda d: Variant(protocol, delay=d, u_max=u_max), source, base_dir,
+        name, step, substeps, horizon, seed, t_after)
     d, bounded, _ = largest_passing(passes, 0, max_delay)
     return {"protocol": protocol, "margin": d, "bounded": bounded,
             "rows": [rows[k] for k in sorted(rows)]}
@@ -576,14 +602,9 @@ def _margin_job(source, base_dir, name, protocol, step, substeps, horizon,
 def _savings_job(source, base_dir, name, protocol, step, substeps, horizon,
                  seed, t_after, trigger_range, u_max):
     """Worker: the trigger savings of `protocol`."""
-    rows = {}
-
-    def passes(x):
-        rows[x] = _run_job(source, base_dir, name,
-                           Variant(protocol, trigger=x, u_max=u_max), step,
-                           substeps, horizon, seed, t_after, curves=False)
-        return rows[x]["status"] == "tracks"
-
+    passes, rows = _search_runs(
+        lambda x: Variant(protocol, trigger=x, u_max=u_max), source,
+        base_dir, name, step, substeps, horizon, seed, t_after)
     x, _ = largest_passing_log(passes, *trigger_range)
     out = {"protocol": protocol, "threshold": x,
            "rows": [rows[k] for k in sorted(rows)]}
@@ -732,13 +753,8 @@ def compare(scenario, protocols, out_dir, delays=None, loss=None,
                    "workers": workers if len(jobs) >= PARALLEL_FROM else 0,
                    "jobs": len(jobs)},
     }
-    tmp = target.partial()
-    try:
+    with target.writing() as tmp:
         _write(study, tmp)
-        target.move_into_place(tmp)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     say(progress, f"wrote {target.path} in "
                   f"{time.perf_counter() - t_start:.1f} s")
     return study
@@ -853,7 +869,9 @@ def _write(study, tmp):
                         for c in COLUMNS])
     with open(os.path.join(tmp, "compare.md"), "w") as f:
         f.write(markdown(study))
-    from masndo.io.plot import save_figure
+    from masndo.io.plot import (
+        plot_comparison, plot_delay_margins, plot_trigger_savings,
+        save_figure)
     save_figure(plot_comparison(study), os.path.join(tmp, "compare.png"))
     if study["delay_margins"]:
         save_figure(plot_delay_margins(study),
@@ -882,9 +900,10 @@ def markdown(study):
              f"after t = {study['t_after']:g} s; a run tracks when max |e| "
              f"after t_after <= {study['band']:.0%} of max |y_r|.", "",
              "| variant | status | tracking max abs(e) | consensus max "
-             "abs(z1) | settling 1 % (s) | max abs(u) after t_after | "
+             "abs(y_i - y_j) | protocol's consensus error max abs(z1) | "
+             "settling 1 % (s) | max abs(u) after t_after | "
              "messages sent | "
-             "delivered |", "|---|---|---|---|---|---|---|---|"]
+             "delivered |", "|---|---|---|---|---|---|---|---|---|"]
     for r in study["rows"]:
         status = r["status"]
         if r.get("blew_up_at_s") is not None:
@@ -897,6 +916,7 @@ def markdown(study):
             _fmt(r["settling_time_1pct"])
         lines.append(f"| {r['variant']} | {status} | " + " | ".join(
             _fmt(r[k]) for k in ("tracking_error_max_after",
+                                 "output_disagreement_max_after",
                                  "consensus_error_max_after")) +
             f" | {settle} | {_fmt(r['u_max_after'])} | {_fmt(sent)} | "
             f"{_fmt(r.get('messages_delivered'))} |")
@@ -935,127 +955,3 @@ def markdown(study):
     lines += ["", f"{study['timing']['jobs']} job(s) in "
                   f"{study['timing']['wall_time_s']:.1f} s.", ""]
     return "\n".join(lines)
-
-
-# -- figures (matplotlib through masndo.io.plot, imported when drawn) ---------
-
-def plot_comparison(study):
-    """max_i |e_i(t)| (log) and max_i |u_i(t)| of every variant that ran,
-    the tracking band dotted."""
-    from masndo.io.plot import plt
-    fig, (ax_e, ax_u) = plt.subplots(2, 1, figsize=(11.5, 7.0), sharex=True)
-    # one line style per protocol, one colour per communication and bound
-    styles = {}
-    colours = {}
-    cmap = plt.get_cmap("tab20" if len(study["rows"]) > 20 else "tab10")
-    for r in study["rows"]:
-        c = r.get("curves")
-        if not c:
-            continue
-        style = styles.setdefault(r["protocol"],
-                                  ("-", "--", ":", "-.")[len(styles) % 4])
-        which = (r["delay"], r["loss"], r["trigger"], r["u_max"])
-        colour = colours.setdefault(which, cmap(len(colours) % cmap.N))
-        ax_e.semilogy(c["t"], np.maximum(c["e"], 1e-12), lw=1.0, ls=style,
-                      color=colour, label=r["variant"])
-        ax_u.semilogy(c["t"], np.maximum(c["u"], 1e-12), lw=0.8, ls=style,
-                      color=colour)
-    bounds = [r["tracking_bound"] for r in study["rows"]
-              if r.get("tracking_bound") is not None]
-    if bounds:
-        ax_e.axhline(max(bounds), color="k", ls=":", lw=1.2,
-                     label=f"{study['band']:.0%} of max |y_r|")
-    ax_e.axvline(study["t_after"], color="0.6", ls="--", lw=0.8)
-    ax_e.set_ylabel("max_i |e_i(t)|")
-    ax_u.set_ylabel("max_i |u_i(t)|")
-    ax_u.set_xlabel("t (s)")
-    for ax in (ax_e, ax_u):
-        ax.grid(True, which="both", alpha=0.3)
-    ax_e.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    ax_e.set_title(f"scenario {study['scenario']!r}, {study['loop']}",
-                   fontsize=9)
-    fig.tight_layout()
-    return fig
-
-
-def plot_delay_margins(study):
-    """Tracking error against the delay d (samples) per protocol, the
-    band dotted, each margin marked."""
-    from masndo.io.plot import plt
-    fig, ax = plt.subplots(figsize=(9.5, 4.6))
-    top = 1.0
-    for m in study["delay_margins"]:
-        ran = [r for r in m["rows"] if r["tracking_error_max_after"]
-               is not None]
-        top = max([top] + [r["tracking_error_max_after"] for r in ran])
-    for m in study["delay_margins"]:
-        ran = sorted((r for r in m["rows"]
-                      if r["tracking_error_max_after"] is not None),
-                     key=lambda r: r["delay"])
-        line, = ax.semilogy([r["delay"] for r in ran],
-                            [r["tracking_error_max_after"] for r in ran],
-                            "o-", lw=1.2, label=m["protocol"])
-        bad = [r["delay"] for r in m["rows"] if r["status"] == "unstable"]
-        if bad:
-            ax.plot(bad, [top * 2] * len(bad), "x", color=line.get_color(),
-                    ms=9, mew=2, label=f"{m['protocol']}: unstable")
-        if m["margin"] is not None:
-            ax.axvline(m["margin"], color=line.get_color(), ls="--", lw=1.0,
-                       label=f"{m['protocol']}: margin d = {m['margin']}"
-                             f"{' or more' if m['bounded'] else ''}")
-    bounds = [r["tracking_bound"] for m in study["delay_margins"]
-              for r in m["rows"] if r.get("tracking_bound") is not None]
-    if bounds:
-        ax.axhline(max(bounds), color="k", ls=":", lw=1.2,
-                   label=f"{study['band']:.0%} of max |y_r|")
-    from matplotlib.ticker import MaxNLocator
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.set_xlabel(f"delay d (samples of h = {study['step']:g} s)")
-    ax.set_ylabel(f"max |e| over t >= {study['t_after']:g} s")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    ax.set_title(f"delay margins on scenario {study['scenario']!r}",
-                 fontsize=9)
-    fig.tight_layout()
-    return fig
-
-
-def plot_trigger_savings(study):
-    """Per protocol, against the trigger threshold (log): the tracking
-    error (left) and the fraction of messages sent (right)."""
-    from masndo.io.plot import plt
-    fig, (ax_e, ax_m) = plt.subplots(1, 2, figsize=(10.5, 4.4))
-    for s in study["trigger_savings"]:
-        ran = sorted((r for r in s["rows"]
-                      if r["tracking_error_max_after"] is not None),
-                     key=lambda r: r["trigger"])
-        line, = ax_e.loglog([r["trigger"] for r in ran],
-                            [r["tracking_error_max_after"] for r in ran],
-                            "o-", lw=1.0, label=s["protocol"])
-        sent = [r for r in ran if r.get("messages_possible")]
-        ax_m.semilogx([r["trigger"] for r in sent],
-                      [r["messages_sent"] / r["messages_possible"]
-                       for r in sent], "o-", lw=1.0, color=line.get_color(),
-                      label=s["protocol"])
-        if s["threshold"] is not None:
-            for ax in (ax_e, ax_m):
-                ax.axvline(s["threshold"], color=line.get_color(), ls="--",
-                           lw=1.0)
-    bounds = [r["tracking_bound"] for s in study["trigger_savings"]
-              for r in s["rows"] if r.get("tracking_bound") is not None]
-    if bounds:
-        ax_e.axhline(max(bounds), color="k", ls=":", lw=1.2,
-                     label=f"{study['band']:.0%} of max |y_r|")
-    ax_e.set_xlabel("trigger threshold")
-    ax_e.set_ylabel(f"max |e| over t >= {study['t_after']:g} s")
-    ax_m.set_xlabel("trigger threshold")
-    ax_m.set_ylabel("messages sent / possible")
-    ax_m.set_ylim(0, 1.05)
-    for ax in (ax_e, ax_m):
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.suptitle(f"event-triggered messages on scenario "
-                 f"{study['scenario']!r} (dashed: the largest threshold "
-                 f"that tracks)", fontsize=9)
-    fig.tight_layout()
-    return fig

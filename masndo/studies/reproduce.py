@@ -88,15 +88,7 @@ def reproduce(out_dir, progress=True, workers=2, scenario="paper"):
         # load the scenario here first, so a bad file fails before any work
         from masndo.io.scenario import load_scenario
         sc = load_scenario(scenario)
-        top = sc.network.topology
-        if top.directed or sc.network.schedule is not None:
-            from masndo.errors import SettingsError
-            raise SettingsError(
-                f"`scenario`: reproduce judges the paper's claims, which "
-                f"are for a fixed undirected graph; "
-                f"{sc.name!r} has a "
-                f"{'switching' if sc.network.schedule else 'directed'} "
-                f"graph; use masndo run and masndo check for it")
+        _refuse_outside_the_paper(sc)
         runs = _run_all(scenario, tmp, progress, workers)
         t_sim = time.perf_counter() - t_start
         figures = _figures(runs, tmp, progress)
@@ -114,6 +106,37 @@ def reproduce(out_dir, progress=True, workers=2, scenario="paper"):
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return report
+
+
+def _refuse_outside_the_paper(sc):
+    """Refuse (one `SettingsError` listing every item) a scenario the
+    paper's claims are not about: a directed or switching graph, input
+    saturation (``u_max``: claim 3, inputs within +-2, would hold by
+    clipping) or imperfect communication (``[communication]``)."""
+    from masndo.errors import SettingsError
+    rule = ("reproduce judges the paper's claims, which are for a fixed "
+            "undirected graph, unbounded inputs and ideal communication")
+    fix = "remove it, or use masndo run, masndo check or masndo compare"
+    found = []
+    if sc.network.schedule is not None:
+        found.append(("graph.schedule", "a switching graph"))
+    elif sc.network.topology.directed:
+        found.append(("graph.directed", "a directed graph"))
+    src = sc.source or {}
+    tables = [("defaults", src.get("defaults"))] + [
+        (f"agents[{i}]", a) for i, a in enumerate(src.get("agents") or [])]
+    for where, table in tables:
+        if isinstance(table, dict) and "u_max" in table:
+            found.append((f"{where}.u_max", f"an input bound u_max = "
+                          f"{table['u_max']!r} (saturation)"))
+    if sc.communication is not None or "communication" in src:
+        found.append(("[communication]", "imperfect communication"))
+    if found:
+        raise SettingsError(
+            [f"`{key}`: {rule}; {sc.name!r} has {what}; {fix}"
+             for key, what in found],
+            header=None if len(found) == 1 else
+            f"`scenario`: {len(found)} settings outside the paper:")
 
 
 # -- the runs -----------------------------------------------------------------

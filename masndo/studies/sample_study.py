@@ -31,7 +31,6 @@ import csv
 import json
 import math
 import os
-import shutil
 import time
 
 from masndo.blocks.discretize import _check_step, samples_per
@@ -123,17 +122,12 @@ def sample_study(scenario, steps, out_dir, plants=None, substeps=None,
                 f"multiple of {dt:g} s")
     target = OutputDirectory(out_dir, GENERATOR, "sample_study.json")
     jobs = [("continuous", None)] + [("sampled", h) for h in steps]
-    tmp = target.partial()
-    try:
+    with target.writing() as tmp:
         rows, reference = _run_all(sc, jobs, plants, substeps, tmp, workers,
                                    progress)
         study = _study(sc, rows, reference, substeps, plants, workers,
                        time.perf_counter() - t_start)
         _write(study, tmp)
-        target.move_into_place(tmp)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     say(progress, f"wrote {target.path} in "
                   f"{time.perf_counter() - t_start:.1f} s")
     return study

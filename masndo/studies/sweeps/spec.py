@@ -42,6 +42,11 @@ spaced, both ends), ``{start, stop, num, log = true}`` (geometric), or
 ``{start, stop, step}`` (``start, start + step, ...`` up to ``stop``,
 rounded to 12 digits; integers if start, stop and step are).  Paths must
 be quoted in TOML (``"defaults.C.0" = [...]``); a value may appear once.
+Any scenario value may be varied, ``defaults.u_max`` and the
+``communication.*`` keys (delay, loss, trigger, ...) included; a path
+``communication.<key>`` or ``defaults.<key>`` on a scenario without that
+table gives each run's scenario the table with that key (the scenario's
+own rules then apply: [communication] needs [sampling]).
 
 A path ``params.<name>`` sets a python-control parameter of the run's
 loop (`masndo.protocols.params`: a gain or model parameter by the loop's
@@ -95,6 +100,12 @@ _SWEEP = {"scenario", "seed", "draws", "engine", "batch", "name"}
 _DISTRIBUTIONS = {"uniform", "normal", "choice", "scale", "shift", "perturb"}
 _RANGE_KEYS = {"start", "stop", "num", "step", "log"}
 _ENGINES = ("auto", "interconnect", "fused")
+
+#: Scenario tables a path ``<table>.<key>`` may set although the base
+#: scenario has no such table (the run's scenario gets it, with that key;
+#: the scenario parser then checks it, e.g. [communication] needs
+#: [sampling]).
+_NEW_TABLES = ("communication", "defaults")
 
 
 class SweepError(ScenarioError):
@@ -819,12 +830,13 @@ def _split(path):
     return [p for p in str(path).split(".") if p != ""]
 
 
-def _select(doc, path, create=False, full=False):
+def _select(doc, path, create=False, full=False, make=False):
     """``[(container, key)]`` that `path` selects in `doc`; with
     `create`, a missing last key of a table is allowed (the scenario
-    parser then decides whether it is valid).  With `full`, ``[(container,
-    key, location)]``, the location the concrete path (a tuple of keys and
-    indices)."""
+    parser then decides whether it is valid), and so is a missing table
+    of `_NEW_TABLES` in ``<table>.<key>`` (an empty table, put into `doc`
+    with `make`).  With `full`, ``[(container, key, location)]``, the
+    location the concrete path (a tuple of keys and indices)."""
     parts = _split(path)
     if not parts:
         raise SweepError("is an empty path")
@@ -840,6 +852,12 @@ def _select(doc, path, create=False, full=False):
                     nxt.append((node, part, node[part], loc + (part,)))
                 elif last and create:
                     nxt.append((node, part, None, loc + (part,)))
+                elif create and depth == 0 and len(parts) == 2 and \
+                        part in _NEW_TABLES and parts[1] != "*":
+                    table = {}
+                    if make:
+                        node[part] = table
+                    nxt.append((node, part, table, loc + (part,)))
                 else:
                     sugg = close_matches(part, node)
                     raise SweepError(
@@ -889,7 +907,7 @@ def _select(doc, path, create=False, full=False):
 
 
 def _assign(doc, path, value):
-    for parent, key in _select(doc, path, create=True):
+    for parent, key in _select(doc, path, create=True, make=True):
         parent[key] = copy.deepcopy(value)
 
 
@@ -898,7 +916,7 @@ def _draw(doc, path, dist, rng):
     values set."""
     (kind, arg), = dist.items()
     out = []
-    for parent, key in _select(doc, path, create=True):
+    for parent, key in _select(doc, path, create=True, make=True):
         cur = parent[key] if (isinstance(parent, list) or key in parent) \
             else 0.0
         if kind == "uniform":
