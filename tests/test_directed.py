@@ -327,3 +327,25 @@ def test_sampled_loop_reads_the_directed_graph():
                                        for j in range(4))
         np.testing.assert_allclose(r.agent_signal(nm, "z1"), z1, rtol=0,
                                    atol=1e-12)
+
+
+def test_batch_and_monte_carlo_of_directed_networks():
+    """A fused batch of two copies of a directed network gives each run's
+    metrics of the network alone (the same steps: the RMS norm of two
+    equal halves is that of one); Monte Carlo draws of a directed
+    scenario stay directed."""
+    from pathlib import Path
+    from masndo.fast.batch import monte_carlo, simulate_batch
+    from masndo.fast.fused import FusedLoop
+    sc = masndo.load_scenario(Path(__file__).parents[1] / "examples" /
+                              "directed.toml")
+    net = sc.network
+    kw = dict(horizon=1.0, dt=0.01, t_after=0.5)
+    alone = FusedLoop(net).simulate(**kw).metrics
+    batch = simulate_batch([net, net], per_run_tolerance=False, **kw)
+    for m in batch.metrics:
+        for key in ("tracking_error_max_after", "u_max_after"):
+            assert m[key] == pytest.approx(alone[key], rel=1e-9), key
+    nets, _ = monte_carlo(sc, 2, seed=3, gain=0.1)
+    assert all(n.topology.directed for n in nets)
+    np.testing.assert_array_equal(nets[1].topology.A, net.topology.A)

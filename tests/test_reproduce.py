@@ -121,10 +121,14 @@ def test_scenarios_outside_the_paper_are_refused(tmp_path, monkeypatch,
         assert line.startswith(key) and rule in line
     assert "an input bound u_max = 2.0" in msg or case == "communication"
     assert not (tmp_path / "out").exists()
-    # the unmodified scenario is not refused (it reaches the runs)
-    src.write_text(_paper_text())
-    with pytest.raises(AssertionError, match="reproduce started its runs"):
-        reproduce(tmp_path / "out", progress=False, scenario=src)
+    # the unmodified scenario is not refused (it reaches the runs), nor
+    # one whose bound is inf (no bound)
+    for text in (_paper_text(), _paper_text().replace(
+            'tau = 0.02 ', 'u_max = inf\ntau = 0.02 ', 1)):
+        src.write_text(text)
+        with pytest.raises(AssertionError,
+                           match="reproduce started its runs"):
+            reproduce(tmp_path / "out", progress=False, scenario=src)
 
 
 def test_claim_values_are_formatted_for_the_report():

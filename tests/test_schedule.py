@@ -494,3 +494,30 @@ def test_check_design_of_an_undirected_schedule(paper):
     assert rep.lambda_max_delta == np.inf
     assert not any(c["holds"] for c in rep.conditions
                    if c["name"].startswith("Eq.11"))
+
+
+def test_a_schedule_built_directly_must_label_its_graphs():
+    """`Schedule(...)` without `from_graphs` refuses graphs of the other
+    kind (the union would be built with the wrong kind)."""
+    A = np.array([[0, 0, 0], [1, 0, 0], [1, 0, 0]], dtype=float)
+    g = Topology.from_graph(A, [1, 0, 0], directed=True)
+    with pytest.raises(GraphError, match=r"Schedule\(directed=False\) "
+                       r"holds directed graphs.*Schedule.from_graphs"):
+        Schedule(times=(0.0,), graphs=(g,))
+    assert Schedule(times=(0.0,), graphs=(g,), directed=True).union.directed
+
+
+def test_a_piece_starting_within_rounding_of_a_switch_has_the_new_graph():
+    """`next_switch` passes a switch within `switch_tolerance` after t; the
+    piece from t then runs on the new graph (`graph_from`), also where
+    `index_at`'s own rounding (8 ulps of t) still gives the old one."""
+    from masndo.loop.schedule import graph_from, next_switch, \
+        switch_tolerance
+    A = np.array([[0, 1], [1, 0]], dtype=float)
+    sch = Schedule.from_graphs([0.0, 0.1], [A, A],
+                               pinning=[[1, 0], [0, 1]])
+    t = 0.1 - 0.5 * switch_tolerance(0.0, 20.0)
+    assert sch.index_at(t) == 0                 # beyond index_at's rounding
+    assert next_switch(sch, t, 0.0, 20.0) == np.inf     # passed
+    assert graph_from(sch, t, 0.0, 20.0) == 1
+    assert graph_from(sch, 0.05, 0.0, 20.0) == 0

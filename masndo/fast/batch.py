@@ -86,7 +86,9 @@ def union_network(networks):
     if schedule is None:
         A, h = _block_diagonal([net.topology for net in networks])
         return Network(A, agents, first.leader, pinning=h, names=names,
-                       protocol=first.protocol_spec, use_ndo=first.use_ndo)
+                       protocol=first.protocol_spec, use_ndo=first.use_ndo,
+                       directed=any(net.topology.directed
+                                    for net in networks))
     from masndo.loop.schedule import Schedule
     graphs = [_block_diagonal([net.schedule.graphs[k] for net in networks])
               for k in range(len(schedule.graphs))]

@@ -93,7 +93,7 @@ from masndo import control_adapter as _ct
 from masndo.errors import DimensionError, SettingsError, SimulationError
 from masndo.events import (ChatterGuard, Event, begin_run, end_run,
                            event_iteration, event_sources)
-from masndo.loop.schedule import next_switch
+from masndo.loop.schedule import graph_from, next_switch
 from masndo.loop.simulate import (SOLVER_METHODS, STEP_WINDOW,
                                   STEPS_PER_SECOND, _Stopped, _Watch,
                                   blown_error)
@@ -576,7 +576,9 @@ class _Run:
     def switch(self, t):
         """Pin the graph of a switching network active from `t` on."""
         if self.active is not None:
-            self.active.pinned = self.active.schedule.index_at(t)
+            self.active.pinned = graph_from(self.active.schedule, t,
+                                            float(self.T[0]),
+                                            float(self.T[-1]))
             self._signals = None            # the last ones: the old graph
 
     def next_switch(self, t):

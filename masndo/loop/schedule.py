@@ -23,7 +23,7 @@ from masndo.loop.graph import REACH_RULE, Topology, default_names, reached
 from masndo.problems import Found, Problems, is_number
 
 __all__ = ["Schedule", "KEYS", "SWITCH_ULPS", "switch_tolerance",
-           "next_switch", "switch_cuts", "switch_settings"]
+           "next_switch", "switch_cuts", "switch_settings", "graph_from"]
 
 #: What the messages of `Schedule.from_graphs` call its items (a scenario
 #: file passes its keys: ``graph.schedule``, ``graph.window``, ...).  Graph
@@ -93,6 +93,17 @@ class Schedule:
     period: object = None
     window: object = None
     directed: bool = False
+
+    def __post_init__(self):
+        # `from_graphs` validates; a Schedule built directly must at least
+        # not mislabel its graphs (the union's kind follows `directed`)
+        kinds = {bool(getattr(g, "directed", False)) for g in self.graphs}
+        if kinds - {bool(self.directed)}:
+            raise GraphError(
+                f"Schedule(directed={self.directed}) holds "
+                f"{'directed' if True in kinds else 'undirected'} graphs: "
+                f"every graph must have the schedule's kind; build it with "
+                f"Schedule.from_graphs(times, graphs, directed=...)")
 
     @classmethod
     def from_graphs(cls, times, graphs, pinning=None, names=None,
@@ -404,6 +415,13 @@ def next_switch(schedule, t, t0, t1):
         if ts - t > tol:
             return float(t1) if abs(ts - t1) <= tol else float(ts)
     return np.inf
+
+
+def graph_from(schedule, t, t0, t1):
+    """The graph of the piece of a run over ``[t0, t1]`` that starts at
+    `t`: a switch within `switch_tolerance` after `t` counts as at `t`
+    (`next_switch` passes it), so its graph is the piece's."""
+    return schedule.index_at(float(t) + switch_tolerance(t0, t1))
 
 
 def switch_cuts(schedule, t0, t1):

@@ -77,8 +77,8 @@ from masndo.events import end_run, event_sources
 from masndo.loop.metrics import compute_metrics
 from masndo.progress import Progress
 from masndo.loop.closed_loop import set_params
-from masndo.loop.schedule import switch_cuts, switch_settings, \
-    switch_tolerance
+from masndo.loop.schedule import graph_from, switch_cuts, \
+    switch_settings, switch_tolerance
 
 __all__ = ["simulate", "SimulationResult", "SOLVER_METHODS",
            "SIMULATION_DEFAULTS", "check_settings", "STEP_WINDOW",
@@ -256,7 +256,7 @@ def switch_segments(schedule, timepts):
     t0, t1 = float(timepts[0]), float(timepts[-1])
     tol = switch_tolerance(t0, t1)
     cuts = switch_cuts(schedule, t0, t1)
-    segs = [(ta, tb, schedule.index_at(ta))
+    segs = [(ta, tb, graph_from(schedule, ta, t0, t1))
             for ta, tb in zip(cuts[:-1], cuts[1:])]
     out = []
     for k, (ta, tb, idx) in enumerate(segs):

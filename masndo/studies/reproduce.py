@@ -123,12 +123,22 @@ def _refuse_outside_the_paper(sc):
     elif sc.network.topology.directed:
         found.append(("graph.directed", "a directed graph"))
     src = sc.source or {}
-    tables = [("defaults", src.get("defaults"))] + [
-        (f"agents[{i}]", a) for i, a in enumerate(src.get("agents") or [])]
-    for where, table in tables:
-        if isinstance(table, dict) and "u_max" in table:
-            found.append((f"{where}.u_max", f"an input bound u_max = "
-                          f"{table['u_max']!r} (saturation)"))
+    for i, (name, ag) in enumerate(zip(sc.network.names,
+                                       sc.network.agents)):
+        bound = ag.u_max
+        if bound is None or not np.any(np.isfinite(bound)):
+            continue                    # no bound, or inf: unbounded
+        tables = src.get("agents") or []
+        raw = tables[i] if i < len(tables) and isinstance(tables[i], dict) \
+            else {}
+        defaults = src.get("defaults") or {}
+        where, value = (f"agents[{i}].u_max", raw["u_max"]) \
+            if "u_max" in raw else ("defaults.u_max", defaults["u_max"]) \
+            if "u_max" in defaults else (f"agent {name}: u_max",
+                                         np.asarray(bound).tolist())
+        if where not in [k for k, _ in found]:      # [defaults] once
+            found.append((where, f"an input bound u_max = {value!r} "
+                          f"(saturation)"))
     if sc.communication is not None or "communication" in src:
         found.append(("[communication]", "imperfect communication"))
     if found:
