@@ -236,8 +236,8 @@ class SwitchingStructure:
         union = sched.union
         self.active = active
         self.neighbours = union.neighbours(i)
-        names = list(sched.names)
-        cols = [names.index(nm) for nm in self.neighbours]
+        position = {nm: j for j, nm in enumerate(sched.names)}
+        cols = [position[nm] for nm in self.neighbours]
         rows = [structure_values({nm: g.A[i, j] for nm, j in
                                   zip(self.neighbours, cols)}, g.h[i])
                 for g in sched.graphs]

@@ -61,6 +61,7 @@ import control as ct
 
 from masndo.blocks.signals import LEADER_SIGNALS, block_name
 from masndo.errors import SettingsError
+from masndo.loop.graph import nonzeros
 from masndo.problems import Found, Problems, is_number
 
 __all__ = ["Communication", "attach_channels", "communication_problems",
@@ -181,18 +182,10 @@ class Communication:
 def _edges(top):
     """``(rows, cols)``: the edges (i, j), ``a_ij > 0`` and ``i != j``, of
     `top` (dense or sparse)."""
-    A = top.A
-    if getattr(top, "sparse", False):
-        A = A.tocoo()
-        rows, cols, w = A.row, A.col, A.data
-    else:
-        A = np.asarray(A)
-        rows, cols = np.nonzero(A)
-        w = A[rows, cols]
+    rows, cols, w = nonzeros(top.A)
     keep = (w > 0) & (rows != cols)
     return np.asarray(rows[keep], dtype=np.int64), np.asarray(
         cols[keep], dtype=np.int64)
-
 
 
 def communication_problems(p, c, topology=None, h=None, where=""):

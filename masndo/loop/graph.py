@@ -22,8 +22,8 @@ import scipy.sparse as sps
 from masndo.errors import GraphError
 from masndo.problems import Found, Problem, Problems, close_matches
 
-__all__ = ["Topology", "default_names", "is_agent_name", "reached", "KEYS",
-           "REACH_RULE"]
+__all__ = ["Topology", "default_names", "is_agent_name", "reached",
+           "nonzeros", "KEYS", "REACH_RULE"]
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9]*$")
 
@@ -81,7 +81,7 @@ def _problem(key, rule, found, fix=None):
     return Problem(key, rule, Found(found), fix)
 
 
-def _nonzeros(M):
+def nonzeros(M):
     """``(rows, cols, values)`` of the stored (sparse) or nonzero (dense,
     nan and inf included) entries of `M`."""
     if sps.issparse(M):
@@ -97,7 +97,7 @@ def _entry_problems(p, A, key, label, symmetric=True):
     >= 0, a zero diagonal, symmetric (if `symmetric`); each problem shows
     the first entry that breaks the rule, named by the agents (``a[A3, A4]
     = -0.5``)."""
-    rows, cols, vals = _nonzeros(A)
+    rows, cols, vals = nonzeros(A)
 
     def entry(k):
         return f"a[{label(rows[k])}, {label(cols[k])}] = {float(vals[k]):g}"
@@ -114,7 +114,7 @@ def _entry_problems(p, A, key, label, symmetric=True):
     if not symmetric:
         return
     scale = max(1.0, float(np.abs(vals).max()) if vals.size else 1.0)
-    drow, dcol, dval = _nonzeros(A - A.T)
+    drow, dcol, dval = nonzeros(A - A.T)
     k = np.flatnonzero(np.abs(dval) > 1e-12 * scale)
     if k.size:
         i, j = int(drow[k[0]]), int(dcol[k[0]])

@@ -28,6 +28,17 @@ METRIC_KEYS = ("tracking_error_max_after", "consensus_error_max_after",
 SETTLING_BAND = 0.01
 
 
+def _window(t, t_after):
+    """The mask of the output times `t` at or after `t_after` (the window
+    of the ``*_after`` metrics); refused if it is empty."""
+    t = np.asarray(t)
+    after = t >= t_after
+    if not after.any():
+        raise SettingsError(f"`t_after` = {t_after} is beyond the horizon "
+                            f"t_end = {t[-1]}; choose t_after < t_end")
+    return after
+
+
 def compute_metrics(t, signals, agents, t_after=3.0):
     """Metrics of one run.
 
@@ -43,11 +54,8 @@ def compute_metrics(t, signals, agents, t_after=3.0):
     t_after : float
         Start of the window of the ``*_after`` metrics.
     """
+    after = _window(t, t_after)
     t = np.asarray(t)
-    after = t >= t_after
-    if not after.any():
-        raise SettingsError(f"`t_after` = {t_after} is beyond the horizon "
-                            f"t_end = {t[-1]}; choose t_after < t_end")
     e = np.vstack([signals(a, "e") for a, _ in agents])
     z = np.vstack([signals(a, "z1") for a, _ in agents])
     u = np.vstack([signals(a, "u") for a, _ in agents])
@@ -88,10 +96,5 @@ def output_disagreement(t, e, t_after):
     float
         ``max_{t >= t_after, l} (max_i e_il(t) - min_i e_il(t))``.
     """
-    t = np.asarray(t)
-    after = t >= t_after
-    if not after.any():
-        raise SettingsError(f"`t_after` = {t_after} is beyond the horizon "
-                            f"t_end = {t[-1]}; choose t_after < t_end")
-    e = np.asarray(e, dtype=float)[..., after]
+    e = np.asarray(e, dtype=float)[..., _window(t, t_after)]
     return float((e.max(axis=0) - e.min(axis=0)).max())

@@ -13,6 +13,7 @@ all the graphs (`Schedule.union`) is the network's structure: who may ever
 be a neighbour, who is ever pinned.
 """
 
+import functools
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -330,7 +331,7 @@ class Schedule:
     def N(self):
         return self.graphs[0].N
 
-    @property
+    @functools.cached_property
     def union(self):
         """The `Topology` of every edge and pinning weight the schedule ever
         uses (elementwise maxima; its structure, not a graph that is ever
