@@ -220,68 +220,25 @@ class CompiledModel:
         self.model = model
         self.params = dict(values)
         self.n, self.m, self.s = model.n, model.m, model.s
-        sym = model.symbolic
-        hyb = model.hybrid
-        self.has_events = hyb is not None
-        self.n_indicators = hyb.n_indicators if hyb is not None else 0
-        x, u, d, p = model.symbols
-        subs = {p[k]: v for k, v in self.params.items()}
-        self._subs = subs
-        xflat = [xi for xq in x for xi in xq]
-        dflat = [di for dq in d for di in dq]
-        if hyb is not None:
-            self._init_hybrid(hyb, sym, xflat, list(u), dflat, subs)
-            return
-        self._F, self._G, self._dF, self._Ginv = [], [], [], []
-        for q in range(self.n):
-            xbar = xflat[:(q + 1) * self.m]
-            G = sym["G"][q].xreplace(subs)
-            self._F.append(_lambdify([xbar], sym["F"][q].xreplace(subs)))
-            self._G.append(_lambdify([xbar], G))
-            self._dF.append(_lambdify([xbar],
-                                      sym["DeltaF"][q].xreplace(subs)))
-            # A constant G^q (the common case) is inverted once, here.
-            self._Ginv.append(_right_inverse(np.array(G, dtype=float))
-                              if not G.free_symbols else None)
-        rhs = sym["rhs"].xreplace(subs)
-        self._rhs = _lambdify([xflat, list(u), dflat], rhs)
-        self._jac = _lambdify(
-            [xflat, list(u)],
-            sp.Matrix.hstack(rhs.jacobian(xflat), rhs.jacobian(list(u))))
-        dF = sp.Matrix.vstack(*[sym["DeltaF"][q].xreplace(subs)
-                                for q in range(self.n)])
-        self._dF_jac = _lambdify([xflat], dF.jacobian(xflat))
+        fns = _functions(model)
+        self.has_events = fns.has_events
+        self.n_indicators = fns.n_indicators
+        pv = tuple(float(self.params[k]) for k in fns.names)
 
-    def _init_hybrid(self, hyb, sym, xflat, u, dflat, subs):
-        """The functions of a model with events, from its hybrid form."""
-        modes = list(hyb.modes)
-        self._F, self._G, self._dF, self._Ginv = [], [], [], []
-        self._level_modes = []
-        z = sp.Matrix([zk.xreplace(subs) for zk in hyb.indicators])
-        for q in range(self.n):
-            xbar = xflat[:(q + 1) * self.m]
-            G = sym["G"][q].xreplace(subs)
-            dFq = hyb.DeltaF[q].xreplace(subs)
-            self._F.append(_lambdify([xbar], sym["F"][q].xreplace(subs)))
-            self._G.append(_lambdify([xbar], G))
-            self._dF.append(_lambdify([xbar, modes], dFq))
-            self._Ginv.append(_right_inverse(np.array(G, dtype=float))
-                              if not G.free_symbols else None)
-            # the indicators level q's DeltaF uses (functions of xbar^q;
-            # the others are not needed there and are left 0)
-            used = dFq.free_symbols
-            zq = sp.Matrix([z[k] if modes[k] in used else sp.S.Zero
-                            for k in range(len(modes))])
-            self._level_modes.append(_lambdify([xbar], zq))
-        rhs = hyb.rhs.xreplace(subs)
-        self._z = _lambdify([xflat], z)
-        self._rhs = _lambdify([xflat, u, dflat, modes], rhs)
-        self._jac = _lambdify(
-            [xflat, u, modes],
-            sp.Matrix.hstack(rhs.jacobian(xflat), rhs.jacobian(u)))
-        dF = sp.Matrix.vstack(*[hyb.DeltaF[q].xreplace(subs)
-                                for q in range(self.n)])
-        self._dF_jac = _lambdify([xflat, modes], dF.jacobian(xflat))
+        def bind(fn):
+            return functools.partial(_call_with, fn, pv)
+        self._F = [bind(f) for f in fns.F]
+        self._G = [bind(f) for f in fns.G]
+        self._dF = [bind(f) for f in fns.dF]
+        self._rhs, self._jac = bind(fns.rhs), bind(fns.jac)
+        self._dF_jac = bind(fns.dF_jac)
+        if fns.has_events:
+            self._z = bind(fns.z)
+            self._level_modes = [bind(f) for f in fns.level_modes]
+        # A G^q free of the states (the common case) is inverted once, here.
+        self._Ginv = [
+            _right_inverse(self._G[q](np.zeros((q + 1) * self.m)))
+            if const else None for q, const in enumerate(fns.G_constant)]
 
     # -- events ----------------------------------------------------------
 
@@ -365,6 +322,66 @@ def _sign(z):
 @functools.lru_cache(maxsize=256)
 def _compile(model, values):
     return CompiledModel(model, values)
+
+
+class _Functions:
+    """A model's numeric functions with its parameters as the last
+    argument (lambdified once per model; `CompiledModel` binds values)."""
+
+    def __init__(self, model):
+        sym = model.symbolic
+        hyb = model.hybrid
+        x, u, d, p = model.symbols
+        self.names = sorted(model.parameters)
+        psyms = [p[k] for k in self.names]
+        pset = set(psyms)
+        self.has_events = hyb is not None
+        self.n_indicators = hyb.n_indicators if hyb is not None else 0
+        xflat = [xi for xq in x for xi in xq]
+        dflat = [di for dq in d for di in dq]
+        u = list(u)
+        modes = list(hyb.modes) if hyb is not None else []
+        extra = [modes] if hyb is not None else []
+        self.F, self.G, self.dF, self.G_constant = [], [], [], []
+        self.level_modes = []
+        z = None
+        if hyb is not None:
+            z = sp.Matrix(list(hyb.indicators))
+            self.z = _lambdify([xflat, psyms], z)
+        for q in range(model.n):
+            xbar = xflat[:(q + 1) * model.m]
+            G = sym["G"][q]
+            self.F.append(_lambdify([xbar, psyms], sym["F"][q]))
+            self.G.append(_lambdify([xbar, psyms], G))
+            self.G_constant.append(G.free_symbols <= pset)
+            dFq = hyb.DeltaF[q] if hyb is not None else sym["DeltaF"][q]
+            self.dF.append(_lambdify([xbar] + extra + [psyms], dFq))
+            if hyb is not None:
+                # the indicators level q's DeltaF uses (functions of
+                # xbar^q; the others are not needed there and are left 0)
+                used = dFq.free_symbols
+                zq = sp.Matrix([z[k] if modes[k] in used else sp.S.Zero
+                                for k in range(len(modes))])
+                self.level_modes.append(_lambdify([xbar, psyms], zq))
+        rhs = hyb.rhs if hyb is not None else sym["rhs"]
+        self.rhs = _lambdify([xflat, u, dflat] + extra + [psyms], rhs)
+        self.jac = _lambdify(
+            [xflat, u] + extra + [psyms],
+            sp.Matrix.hstack(rhs.jacobian(xflat), rhs.jacobian(u)))
+        dF = sp.Matrix.vstack(*[(hyb.DeltaF[q] if hyb is not None
+                                 else sym["DeltaF"][q])
+                                for q in range(model.n)])
+        self.dF_jac = _lambdify([xflat] + extra + [psyms],
+                                dF.jacobian(xflat))
+
+
+@functools.lru_cache(maxsize=64)
+def _functions(model):
+    return _Functions(model)
+
+
+def _call_with(fn, params, *arrays):
+    return fn(*arrays, params)
 
 
 def _right_inverse(G):
