@@ -174,11 +174,13 @@ def discretize(sys, h, method="rk4", substeps=1):
 
 
 class SampledLinear(ct.NonlinearIOSystem):
-    """A generated linear block with parameters (the DSC filter) sampled
-    exactly: ``x_{k+1} = Ad x_k + Bd u_k``, ``y_k = C x_k + D u_k`` with
-    ``(Ad, Bd)`` the zero-order hold of its ``(A, B)``
-    (``control.sample_system(..., method='zoh')``) at the run's
-    python-control parameters (computed once per params dict).
+    """A generated linear block with parameters (the DSC filter, an
+    observer of a linear model) sampled exactly: ``x_{k+1} = Ad x_k + Bd
+    u_k + cd``, ``y_k = C x_k + D u_k + e`` with ``(Ad, [Bd cd])`` the
+    zero-order hold of its ``(A, [B c])`` (``control.sample_system(...,
+    method='zoh')``; the constant term ``c`` is an input held at 1) at
+    the run's python-control parameters (computed once per params dict;
+    `masndo.blocks.generated.linear_offsets` gives ``c`` and ``e``).
 
     Attributes
     ----------
@@ -189,19 +191,20 @@ class SampledLinear(ct.NonlinearIOSystem):
     """
 
     def __init__(self, sys, h):
-        from masndo.blocks.generated import linear_matrices
+        from masndo.blocks.generated import linear_matrices, linear_offsets
         self.continuous, self.h = sys, float(h)
-        self._lin = lambda params: linear_matrices(sys, params)
+        self._lin = lambda params: (linear_matrices(sys, params),
+                                    linear_offsets(sys, params))
         self._dict, self._mats = None, None
-        self.A, self.B, self.C, self.D = self._matrices(None)
+        self.A, self.B, self.C, self.D = self._matrices(None)[:4]
 
         def updfcn(t, x, u, params):
-            Ad, Bd, _, _ = self._matrices(params)
-            return Ad @ x + Bd @ u
+            Ad, Bd, _, _, cd, _ = self._matrices(params)
+            return Ad @ x + Bd @ u + cd
 
         def outfcn(t, x, u, params):
-            _, _, C, D = self._matrices(params)
-            return C @ x + D @ u
+            _, _, C, D, _, e = self._matrices(params)
+            return C @ x + D @ u + e
 
         super().__init__(updfcn, outfcn, inputs=list(sys.input_labels),
                          outputs=list(sys.output_labels),
@@ -211,10 +214,20 @@ class SampledLinear(ct.NonlinearIOSystem):
     def _matrices(self, params):
         if params is not None and params is self._dict:
             return self._mats
-        A, B, C, D = self._lin(params)
+        (A, B, C, D), (c, e) = self._lin(params)
+        A, B, C, D = (np.atleast_2d(np.asarray(M, dtype=float))
+                      for M in (A, B, C, D))
+        nu = B.shape[1]
+        c = np.asarray(c, dtype=float).reshape(-1)
+        if np.any(c):           # the constant term: an input held at 1
+            B = np.hstack([B, c.reshape(-1, 1)])
+            D = np.hstack([D, np.zeros((D.shape[0], 1))])
         d = ct.sample_system(ct.ss(A, B, C, D), self.h, method="zoh")
-        mats = (np.asarray(d.A), np.asarray(d.B), np.asarray(d.C),
-                np.asarray(d.D))
+        Bd = np.asarray(d.B)
+        cd = Bd[:, nu] if np.any(c) else np.zeros(A.shape[0])
+        mats = (np.asarray(d.A), Bd[:, :nu], np.asarray(d.C),
+                np.asarray(d.D)[:, :nu], cd,
+                np.asarray(e, dtype=float).reshape(-1))
         self._dict, self._mats = params, mats
         return mats
 

@@ -56,7 +56,7 @@ from masndo.blocks.signals import neighbour_signal
 
 __all__ = ["generate_block", "agent_controller", "initial_function",
            "standalone_block", "ndo_design", "structure_values",
-           "GeneratedBlock", "linear_matrices", "ActiveGraph",
+           "GeneratedBlock", "linear_matrices", "linear_offsets", "ActiveGraph",
            "SwitchingStructure"]
 
 
@@ -371,7 +371,14 @@ class GeneratedBlock:
                     if nx + ny else set()
                 # the structural constants are fixed per agent
                 self.linear = not (free & set(v))
-                self.constant = self.linear and not (free & set(psyms))
+                # an affine block (a constant term, e.g. an observer's
+                # -L p of a model with a constant F) is a StateSpace only
+                # if that term is zero for every parameter value
+                zero = {sym: sp.S.Zero for sym in v}
+                offset_free = all(sp.sympify(e).xreplace(zero).is_zero
+                                  for e in outs + ders)
+                self.constant = self.linear and offset_free and \
+                    not (free & set(psyms))
 
     def _jacobian_exprs(self):
         if getattr(self, "_J", None) is None:
@@ -526,6 +533,9 @@ def generate_block(definition, block, agent, neighbours, h, defaults,
         zx, zu = np.zeros(g.shape[0]), np.zeros(g.shape[1])
         _ct.facts(sys)["linear"] = lambda params: g.jacobian(
             zx, zu, res(params), st)
+        _ct.facts(sys)["offset"] = lambda params: (
+            g.derivative(zx, zu, res(params), st) if g.shape[0] else
+            np.zeros(0), g.output(zx, zu, res(params), st))
     return sys
 
 
@@ -582,11 +592,20 @@ def standalone_block(protocol, compiled_model, block, values,
 def linear_matrices(sys, params=None):
     """``(A, B, C, D)`` of a generated linear block (one with parameters:
     the DSC filter) at python-control parameters `params` (its defaults
-    if None), or None for any other block."""
+    if None), or None for any other block.  The block is affine:
+    ``dx/dt = A x + B u + c``, ``y = C x + D u + e`` (`linear_offsets`)."""
     fn = _ct.fact(sys, "linear")
     if not callable(fn):
         return None
     return fn(params)
+
+
+def linear_offsets(sys, params=None):
+    """``(c, e)``, the constant terms of a generated linear block's
+    derivative and output (`linear_matrices`) at `params`: zero unless
+    its equations have a constant term (e.g. an observer's ``-L p`` of a
+    model with a constant F^q)."""
+    return _ct.fact(sys, "offset")(params)
 
 
 def agent_controller(definition, agent, neighbours, h, defaults,

@@ -321,3 +321,40 @@ def test_paper_scenario_with_cs_fmu_plants(paper_scenario, paper_fmu,
     assert 0.5 * estimate <= error <= estimate
     # and it tracks as the continuous loop does
     assert r_cs.metrics["tracking_error_max_after"] <= 0.01
+
+
+def test_affine_linear_block_keeps_its_constant_term(network):
+    """An observer of a linear model level with a non-zero ``p`` is linear
+    in its state and inputs but has a constant term (``-L p``): sampled, it
+    is the exact hold of the affine block (against solve_ivp of the
+    continuous block with the inputs held), and its output keeps the
+    constant too."""
+    from scipy.integrate import solve_ivp
+    from masndo.blocks import LinearGain, Sinusoid, SumOfSinusoids
+    from masndo.blocks.discretize import SampledLinear
+    from masndo.blocks.generated import linear_matrices, linear_offsets
+    m = 2
+    dist = [[SumOfSinusoids([Sinusoid(0.1, 1.0, 0.0)]) for _ in range(m)]
+            for _ in range(2)]
+    ag = masndo.Agent("overactuated", x0=[0.1, -0.2, 0.05, 0.3],
+                      C=[4.0, 5.0], tau=[0.02],
+                      ndo=[LinearGain(np.eye(m), [0.3, -0.2]),
+                           LinearGain(1.5 * np.eye(m), [0.4, 0.7])],
+                      disturbance=dist)
+    net = masndo.Network([[0.0]], [ag], network.leader, pinning=[1.0])
+    blk = net.agent_blocks(0)["ndo2"]
+    assert linear_matrices(blk) is not None
+    c, e = linear_offsets(blk)
+    assert np.any(c) or np.any(e)           # the case of the bug
+    h = 0.004
+    d = discretize(blk, h)
+    assert isinstance(d, SampledLinear)
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=blk.nstates)
+    u = rng.normal(size=blk.ninputs)
+    ref = solve_ivp(lambda t, z: blk.dynamics(t, z, u), (0.0, h), x,
+                    method="DOP853", rtol=1e-13, atol=1e-14).y[:, -1]
+    np.testing.assert_allclose(d.dynamics(0.0, x, u), ref, rtol=0,
+                               atol=1e-12 * (1 + np.abs(ref).max()))
+    np.testing.assert_allclose(d.output(0.0, x, u), blk.output(0.0, x, u),
+                               rtol=1e-13, atol=1e-13)
