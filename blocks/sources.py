@@ -7,6 +7,8 @@ Signals are sums of sinusoids written as data (never code to evaluate)::
 with frequency in rad/s.  Their time derivatives are exact.
 """
 
+import functools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,13 +48,23 @@ class SumOfSinusoids:
     offset: float = 0.0
 
     def __post_init__(self):
-        object.__setattr__(self, "terms", tuple(self.terms))
-        a = np.array([[t.amplitude, t.frequency, t.phase] for t in self.terms],
-                     dtype=float).reshape(-1, 3)
-        if not np.all(np.isfinite(a)) or not np.isfinite(self.offset):
+        terms = tuple(self.terms)
+        object.__setattr__(self, "terms", terms)
+        try:        # per value, not an array per signal (10^5 agents)
+            ok = math.isfinite(self.offset) and all(
+                math.isfinite(v) for t in terms
+                for v in (t.amplitude, t.frequency, t.phase))
+        except TypeError:
+            ok = False
+        if not ok:
             raise DimensionError("sinusoid amplitudes, frequencies, phases "
-                                 "and offsets must be finite")
-        object.__setattr__(self, "_a", a)
+                                 "and offsets must be finite numbers")
+
+    @functools.cached_property
+    def _a(self):
+        """The terms as an array (terms, 3): amplitude, frequency, phase."""
+        return np.array([[t.amplitude, t.frequency, t.phase]
+                         for t in self.terms], dtype=float).reshape(-1, 3)
 
     def derivative(self, t, k=0):
         """The k-th time derivative at time ``t`` (scalar)."""

@@ -581,6 +581,9 @@ def _cmd_simulate(args):
     print(f"scenario {sc.name!r}: protocol {net.protocol!r}, NDO "
           f"{'on' if net.use_ndo else 'off'}, {loop}, horizon "
           f"{sc.simulation['horizon']:g} s")
+    built = _compile_note(res)
+    if built:
+        print(built)
     metrics = res.metrics
     width = max(map(len, metrics))
     for k, v in metrics.items():
@@ -1010,6 +1013,26 @@ def _cmd_sweep_report(args):
     path = write_report(args.dir, metric=args.metric, best=args.best)
     print(f"wrote {path}")
     return 0
+
+
+def _compile_note(res):
+    """What the fused engine's compiled kernels cost before the run: built
+    now for this structure (numba compiled them) or loaded from the
+    per-machine cache; None for other engines."""
+    if res.settings.get("engine") != "fused" or \
+            res.settings.get("backend") != "numba":
+        return None
+    comp = res.loop.compiled
+    misses = sum(sum(getattr(comp.module, f).stats.cache_misses.values())
+                 for f in ("rhs", "outputs_at", "integrate")
+                 if hasattr(getattr(comp.module, f, None), "stats"))
+    where = os.path.dirname(os.path.abspath(comp.module.__file__))
+    if misses:
+        return (f"compiled kernels: built for this structure in "
+                f"{comp.compile_s:.1f} s, cached in {where} (later runs "
+                f"load them)")
+    return (f"compiled kernels: loaded from the cache in "
+            f"{comp.compile_s:.2f} s ({where})")
 
 
 def _fmt(v):

@@ -6,6 +6,8 @@ rounding).  The kernels themselves are checked against the interconnect
 and the numpy backend in `test_fused.py`.
 """
 
+import re
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -18,6 +20,11 @@ from masndo.fast.fused import FusedLoop
 OFF = (1, 0.0, 0.0)
 
 _TEST_RHS = '''
+@nb.njit(cache=True)
+def workspace(args, n):
+    return args
+
+
 @nb.njit(cache=True)
 def rhs(t, x, out, args):
     kind, M = args
@@ -243,9 +250,11 @@ def test_generated_modules_are_named_by_their_source(tmp_path, monkeypatch,
     X = rng.normal(scale=0.3, size=fused.nstates)
     args = _compiled._pack(fused)
     lead = fused.leader_signals(0.7)
-    fixed.phase1_0(X, args[0], args[4], args[5], lead, args[10])
+    work = fixed.workspace(args, X.size)
+    fixed.evaluate(0.7, X, np.empty_like(X), np.empty(0), work)
+    msg = work[1]
     want, _ = fused._messages(X, lead)
-    np.testing.assert_allclose(args[0], want, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(msg, want, rtol=1e-14, atol=1e-15)
     net = paper_scenario.network
     pos = {lab: k for k, lab in enumerate(fused.state_labels)}
     for i, name in enumerate(net.names):
@@ -257,8 +266,8 @@ def test_generated_modules_are_named_by_their_source(tmp_path, monkeypatch,
         g = ag.ndo[0]
         Dhat = eta + g.L_matrix @ x[:2] + g.p
         v = cm.F(1, x[:2]) + cm.G(1, x[:2]) @ x[2:] + Dhat
-        np.testing.assert_allclose(args[0][:2, i], x[:2], rtol=0, atol=0)
-        np.testing.assert_allclose(args[0][2:, i], v, rtol=1e-13,
+        np.testing.assert_allclose(msg[:2, i], x[:2], rtol=0, atol=0)
+        np.testing.assert_allclose(msg[2:, i], v, rtol=1e-13,
                                    atol=1e-14)
 
 
@@ -395,3 +404,121 @@ def test_kernels_on_a_model_no_shipped_one_reaches(protocol, use_ndo):
             np.testing.assert_allclose(numba_loop.outputs(t, Xf), want,
                                        rtol=1e-10,
                                        atol=1e-12 * np.abs(want).max())
+
+
+@pytest.fixture(scope="module")
+def paper_compiled(paper_scenario):
+    """The paper loop on the compiled backend, and its 20 s run stored
+    (`integrate`) at the scenario's output times."""
+    fused = FusedLoop(paper_scenario.network, backend="numba")
+    comp = fused.compiled
+    t_eval = np.linspace(0.0, 20.0, 2001)
+    run = comp.integrate(fused.initial_state(), t_eval, 20.0, 1e-6, 1e-8,
+                         1e6, *OFF)
+    return fused, comp, t_eval, run
+
+
+def _accumulators_from_outputs(fused, t, Y, t_after, band):
+    """The metrics' accumulators per agent from the stored outputs, by the
+    output labels (``<agent>_e[l]`` ...), as `masndo.fast.batch` computes
+    them."""
+    labels = fused.output_labels()
+    names = fused.network.names
+    after = t >= t_after
+
+    def rows(name, base):
+        pattern = re.compile(rf"{name}_{base}\d*\[\d+\]$" if base[0] == "D"
+                             else rf"{name}_{base}\[\d+\]$")
+        return [k for k, lab in enumerate(labels) if pattern.match(lab)]
+    acc = {k: [] for k in ("e_max", "z_max", "u_max", "sq", "count",
+                           "last_out")}
+    for name in names:
+        e = np.abs(Y[rows(name, "e")]).max(axis=0)
+        late = np.nonzero(e > band)[0]
+        acc["last_out"].append(late.max() if late.size else -1)
+        acc["e_max"].append(e[after].max())
+        acc["z_max"].append(np.abs(Y[rows(name, "z1")][:, after]).max())
+        acc["u_max"].append(np.abs(Y[rows(name, "u")][:, after]).max())
+        err = Y[rows(name, "D")][:, after] - Y[rows(name, "Dhat")][:, after]
+        acc["sq"].append(np.sum(err ** 2))
+        acc["count"].append(err.size)
+    return {k: np.array(v) for k, v in acc.items()}
+
+
+def test_integrate_metrics_reduces_integrates_run(paper_compiled):
+    """`integrate_metrics` takes `integrate`'s steps bit for bit (nfev,
+    steps, final state) and its accumulators are those of the outputs of
+    the stored run (`outputs_at`), from the output labels: maxima and the
+    last index outside the band exactly, the sum of squares to
+    rounding."""
+    from masndo.fast.compiled import metric_rows
+    from masndo.loop.metrics import SETTLING_BAND
+    fused, comp, t_eval, run = paper_compiled
+    status, t_stop, Y, nfev, nsteps, _ = run
+    got = comp.integrate_metrics(fused.initial_state(), t_eval, 20.0, 1e-6,
+                                 1e-8, 1e6, *OFF, 3.0, metric_rows(fused))
+    assert got[:4] == (status, t_stop, nfev, nsteps) == (0, 20.0, nfev,
+                                                         nsteps)
+    np.testing.assert_array_equal(got[5], Y[:, -1])
+    want = _accumulators_from_outputs(fused, t_eval,
+                                      comp.outputs_at(t_eval, Y), 3.0,
+                                      SETTLING_BAND)
+    acc = got[6]
+    for k in ("e_max", "z_max", "u_max", "count", "last_out"):
+        np.testing.assert_array_equal(acc[k], want[k], err_msg=k)
+    assert acc["last_out"].dtype == np.int64
+    assert np.all(want["last_out"] > 0) and np.all(want["count"] > 0)
+    np.testing.assert_allclose(acc["sq"], want["sq"], rtol=1e-12, atol=0)
+    # two segments, the accumulators carried over, are the one run
+    half = 1001
+    first = comp.integrate_metrics(fused.initial_state(), t_eval[:half],
+                                   10.0, 1e-6, 1e-8, 1e6, *OFF, 3.0,
+                                   metric_rows(fused))
+    second = comp.integrate_metrics(first[5], t_eval[half - 1:], 20.0, 1e-6,
+                                    1e-8, 1e6, *OFF, 3.0, metric_rows(fused),
+                                    acc=first[6], k0=half - 1)
+    assert second[0] == 0 and second[6] is first[6]
+    np.testing.assert_array_equal(second[6]["last_out"], want["last_out"])
+    np.testing.assert_allclose(second[6]["e_max"], want["e_max"], rtol=1e-6)
+    # t = 10, the first segment's end and the second's start, counted
+    # in both: the stored run's accumulators plus that one time's
+    Y = comp.outputs_at(t_eval, run[2])
+    once = _accumulators_from_outputs(fused, t_eval[half - 1:half],
+                                      Y[:, half - 1:half], 3.0,
+                                      SETTLING_BAND)
+    np.testing.assert_array_equal(second[6]["count"],
+                                  want["count"] + once["count"])
+    # the restart at t = 10 takes other steps: the maxima after it agree
+    # to the solver's tolerance (measured: z_max 2e-7, u_max 1.1e-5, the
+    # gains times the states' error), the sum of squares to 4e-15
+    np.testing.assert_allclose(second[6]["z_max"], want["z_max"],
+                               rtol=1e-6, atol=0)
+    np.testing.assert_allclose(second[6]["u_max"], want["u_max"],
+                               rtol=1e-4, atol=0)
+    np.testing.assert_allclose(second[6]["sq"], want["sq"] + once["sq"],
+                               rtol=1e-10, atol=0)
+
+
+def test_scipy_methods_set_threads_once_per_run(paper_compiled,
+                                                monkeypatch):
+    """On the compiled right-hand side, scipy's methods choose and set
+    numba's threads once around `solve_ivp` (`CompiledLoop.run_threads`),
+    not per evaluation; `rhs` called alone still sets them, and the
+    derivative is the one computed without threads."""
+    from masndo.fast import threads
+    fused, comp, _, _ = paper_compiled
+    X = fused.initial_state()
+    ref = comp.rhs(0.3, X)
+    used = []
+    real = threads.numba_threads
+
+    def spy(n):
+        used.append(n)
+        return real(n)
+    monkeypatch.setattr(threads, "numba_threads", spy)
+    monkeypatch.setattr(comp, "parallel", True)   # as a threaded module
+    sol, calls, _ = fused.integrate(horizon=0.2, dt=0.1, method="RK23")
+    assert calls > 10 and used == [comp.threads]
+    used.clear()
+    np.testing.assert_array_equal(comp.rhs(0.3, X), ref)
+    assert used == [comp.threads] and not comp._held

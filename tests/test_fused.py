@@ -145,8 +145,6 @@ def test_engines_from_a_scenario(paper_scenario, tmp_path):
                                plain.response.outputs, rtol=1e-5, atol=1e-7)
     with pytest.raises(masndo.errors.ScenarioError, match="`engine`"):
         sc.run(engine="fast")
-    with pytest.raises(masndo.errors.ScenarioError, match="remove \\[sampling"):
-        sc.with_options(step=0.01).run(engine="fused")
     r = subprocess.run([sys.executable, "-m", "masndo", "simulate", "paper",
                         "--engine", "fused", "--out", str(tmp_path / "o"),
                         "--quiet"], capture_output=True, text=True,
@@ -294,14 +292,6 @@ def test_fused_simulate_refuses_bad_settings(paper_scenario):
         fused.simulate(horizon=1.0, method="Euler")
     with pytest.raises(DimensionError, match="fused layout"):
         fused.simulate(horizon=1.0, X0=np.zeros(3))
-
-
-def test_fused_result_is_not_linearised(paper_scenario):
-    from masndo.analysis.linearize import linearize_along
-    res = FusedLoop(paper_scenario.network).simulate(horizon=0.5,
-                                                     t_after=0.2)
-    with pytest.raises(ValueError, match="fused path.*interconnect"):
-        linearize_along(res.loop, res)
 
 
 def test_design_check_on_a_sparse_graph():

@@ -318,6 +318,14 @@ def test_perturbation_through_the_time_varying_model(paper_run,
     5 s (both at rtol 1e-10)."""
     loop, res = paper_run
     lin = linearize_along(loop, res)              # every 0.01 s
+    # between the points, the matrices are interpolated linearly
+    k, s = 37, 0.3
+    t = lin.times[k] + s * (lin.times[k + 1] - lin.times[k])
+    A, B, C, D = lin.matrices_at(t)
+    np.testing.assert_allclose(
+        A, (1 - s) * lin.A[k] + s * lin.A[k + 1], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(lin.matrices_at(t, "A")[0], A)
+    np.testing.assert_array_equal(lin.matrices_at(t, "CD")[1], D)
     rng = np.random.default_rng(11)
     dx0 = rng.normal(size=loop.system.nstates)
     dx0 *= 1e-4 / np.linalg.norm(dx0)
@@ -455,16 +463,20 @@ def test_floquet_multipliers_of_the_paper_loop(paper_scenario):
     """The corrected protocol's paper loop settles onto a stable periodic
     orbit: every Floquet multiplier over one period (20 pi s) lies inside
     the unit circle, and the slowest Floquet exponent matches the decay of
-    a small perturbation of the nonlinear loop."""
-    from masndo.analysis.trajectory import common_period, floquet, perturbation_decay
+    a small perturbation of the nonlinear loop.  On the fused path (its
+    run, generated Jacobians and compiled right-hand side; the block path
+    gives the same matrices, `test_floquet_of_a_fused_loop_is_the_
+    interconnects`)."""
+    from masndo.analysis.trajectory import (common_period, floquet,
+                                            perturbation_decay)
+    from masndo.fast.fused import FusedLoop
     net = paper_scenario.network
     T = common_period(net)
     t0 = 10.0
-    with net.closed_loop() as loop:
-        horizon = 0.01 * np.ceil((t0 + T) / 0.01)    # a multiple of dt
-        run = masndo.simulate(loop, horizon=horizon, dt=0.01)
-        fl = floquet(loop, run, T, t0)
-        rate, _, _ = perturbation_decay(loop, run, t0, t0 + 8.0)
+    horizon = 0.01 * np.ceil((t0 + T) / 0.01)        # a multiple of dt
+    run = FusedLoop(net).simulate(horizon=horizon, dt=0.01)
+    fl = floquet(run.loop, run, T, t0)
+    rate, _, _ = perturbation_decay(run.loop, run, t0, t0 + 8.0)
     print(f"largest |Floquet multiplier| {fl.max_modulus:.4g}, exponent "
           f"{fl.exponent:.4g} 1/s; perturbation decay {rate:.4g} 1/s")
     assert fl.stable and np.all(np.abs(fl.multipliers) < 1.0)
@@ -472,6 +484,27 @@ def test_floquet_multipliers_of_the_paper_loop(paper_scenario):
     # eigenvalues of the monodromy product, two computations that agree
     assert abs(fl.multipliers[0]) == pytest.approx(fl.max_modulus, rel=1e-3)
     assert fl.exponent == pytest.approx(rate, rel=0.1)
+
+
+def test_floquet_of_a_fused_loop_is_the_interconnects(paper_run,
+                                                      paper_scenario):
+    """`floquet` of the FusedLoop along the interconnect's run is that of
+    the ClosedLoop (over a stretch of the run standing in for a period):
+    the same linearisations to 1e-10, so the same monodromy to the
+    integration's tolerance (rtol 1e-9: a rounding-level change of A may
+    change its steps)."""
+    from masndo.analysis.trajectory import floquet
+    from masndo.fast.fused import FusedLoop
+    loop, res = paper_run
+    fused = FusedLoop(paper_scenario.network)
+    kw = dict(period=0.3, t0=1.0, step=0.05, segment=0.3, periods=2)
+    got, want = floquet(fused, res, **kw), floquet(loop, res, **kw)
+    scale = np.max(np.abs(want.monodromy))
+    assert np.max(np.abs(got.monodromy - want.monodromy)) <= 1e-6 * scale
+    # the leading exponents (the trailing ones of modes decaying by 1e-20
+    # and more are at the level of rounding)
+    np.testing.assert_allclose(got.exponents[:4], want.exponents[:4],
+                               rtol=1e-6)
 
 
 # ------------------------------------------------------ command line

@@ -87,21 +87,22 @@ def test_a_grid_over_C1_is_scenario_run_with_params(base, tmp_path):
 
 @pytest.mark.slow
 def test_a_grid_over_C1_on_a_fused_batch(base):
-    """Fused batch: the runs' metrics are those of a batch of the edited
-    documents' networks (to 1e-12), and of the fused run alone with
-    `params` (to the solver's tolerance)."""
+    """A fused task runs as an ensemble: the runs' metrics are those of
+    the fused run alone with `params` (to 1e-12: each run has its own
+    step control), and of a shared-step batch of the edited documents'
+    networks (to the solver's tolerance)."""
     sw = _sweep(engine="fused", grid={"params.C1": [50.0, 100.0]})
     rows = _rows(sw)
-    assert [r["engine"] for r in rows] == ["fused batch"] * 2
+    assert [r["engine"] for r in rows] == ["fused ensemble"] * 2
     nets = [_document_with_C1(sw, v).network for v in (50.0, 100.0)]
     edited = simulate_batch(nets, **SIM).metrics
     alone = [base[1].run(engine="fused", params={"C1": v}, **SIM).metrics
              for v in (50.0, 100.0)]
     for row, e, a in zip(rows, edited, alone):
         for k in KEYS:
-            assert row["metrics"][k] == pytest.approx(e[k], rel=1e-12,
+            assert row["metrics"][k] == pytest.approx(a[k], rel=1e-12,
                                                       abs=1e-14)
-            assert row["metrics"][k] == pytest.approx(a[k], rel=1e-4,
+            assert row["metrics"][k] == pytest.approx(e[k], rel=1e-4,
                                                       abs=1e-6)
 
 

@@ -593,9 +593,9 @@ def test_rows_are_the_runs_simulated_directly(tmp_path):
 
 
 def test_failed_runs_are_recorded_and_the_rest_done(tmp_path):
-    """A run starting beyond max_state fails (inside a fused batch, which
-    is then re-run one by one); it is a row with its error, the others
-    are done."""
+    """A run starting beyond max_state fails (inside a fused ensemble,
+    which reports each run's own error); it is a row with its error, the
+    others are done."""
     text = FAST.format(draws=1, engine="fused", batch=4, horizon=1.0) + \
         '\n[zip]\n"agents.A3.x0.1" = [0.2, 5e6]\n'
     sw = load_sweep(_write(tmp_path, text))
@@ -690,7 +690,7 @@ def test_embedded_and_real_cluster_give_bitwise_equal_results(tmp_path,
     a, b = _metrics_table(tmp_path / "local"), _metrics_table(
         tmp_path / "remote")
     assert len(a) == 20 and set(a["status"]) == {"done"}
-    assert set(a["engine"]) == {"fused batch"}         # the fast path batched
+    assert set(a["engine"]) == {"fused ensemble"}      # the fast path batched
     pd.testing.assert_frame_equal(a, b)                # every digit
 
 

@@ -14,7 +14,11 @@ agent with its neighbours' and the leader's signals as inputs); the
 operating point of a block or part is its states and the signals the loop
 feeds it at t_k.  A standalone system with its own
 ``control.input_output_response`` is linearised at that response's states
-and inputs.
+and inputs.  A `masndo.fast.fused.FusedLoop` (or the loop of a fused run)
+is linearised by its own exact Jacobian, generated from its programs
+(`masndo.fast.compiled.jacobian`), along a fused or an interconnect run
+of its network (states found by their labels), with the interconnect's
+names and order (`FusedSystem`).
 
 The closed loop's Jacobian is assembled from its blocks' Jacobians
 (`masndo.blocks.jacobian.block_jacobian`: exact, directional derivative,
@@ -42,6 +46,7 @@ from masndo.protocols.params import check_names
 from masndo.errors import (DimensionError, SettingsError, SimulationError,
                            UnknownNameError)
 from masndo import control_adapter as _ct
+from masndo.fast.threads import blas_threads
 
 __all__ = ["linearize_along", "linearize_at", "Linearization",
            "loop_jacobian"]
@@ -149,7 +154,7 @@ class Linearization(Sequence):
         self.A, self.B, self.C, self.D = map(np.asarray, (A, B, C, D))
         self.states, self.inputs, self.outputs = states, inputs, outputs
         self.methods = methods
-        self._cache = {}
+        self._cache, self._slopes = {}, {}
 
     def __len__(self):
         return len(self.times)
@@ -195,19 +200,47 @@ class Linearization(Sequence):
         order = np.argsort(-ev.real, axis=1)
         return np.take_along_axis(ev, order, axis=1)
 
-    def matrices_at(self, t):
-        """``(A, B, C, D)`` at time `t`, linear in t between the t_k (the
-        linear time-varying model `simulate` integrates)."""
+    def matrices_at(self, t, which="ABCD"):
+        """The matrices `which` at time `t`, linear in t between the t_k
+        (the linear time-varying model `simulate` integrates):
+        ``M_k + (t - t_k) dM_k``, the slopes ``dM_k`` of each interval
+        computed once.
+
+        Parameters
+        ----------
+        t : float
+            A time within `times`.
+        which : str
+            The matrices to return, in this order (``"A"``: A alone).
+
+        Returns
+        -------
+        tuple of arrays
+        """
+        if not which or set(which) - set("ABCD"):
+            raise SettingsError(f"`which` must name matrices among 'ABCD', "
+                                f"got {which!r}; e.g. which='A'")
         t = float(t)
         ts = self.times
         if not ts[0] - 1e-12 <= t <= ts[-1] + 1e-12:
             raise SettingsError(f"t = {t} is outside the linearised times "
                                 f"[{ts[0]}, {ts[-1]}]")
+        if len(ts) == 1:
+            return tuple(getattr(self, m)[0] for m in which)
         k = int(np.clip(np.searchsorted(ts, t, side="right") - 1, 0,
                         len(ts) - 2))
-        s = (t - ts[k]) / (ts[k + 1] - ts[k])
-        return tuple((1 - s) * M[k] + s * M[k + 1]
-                     for M in (self.A, self.B, self.C, self.D))
+        dt = t - ts[k]
+        return tuple(getattr(self, m)[k] + dt * self._slope(m)[k]
+                     for m in which)
+
+    def _slope(self, m):
+        """The slopes of matrix `m` on each interval ``[t_k, t_k+1]``,
+        shape (K - 1, ...) (kept)."""
+        if m not in self._slopes:
+            M = getattr(self, m)
+            self._slopes[m] = np.diff(M, axis=0) / np.diff(self.times)[
+                (slice(None),) + (None,) * (M.ndim - 1)]
+        return self._slopes[m]
 
     def simulate(self, dx0, du=None, timepts=None, rtol=1e-9, atol=1e-12):
         """Propagate a perturbation through the linear time-varying model
@@ -266,25 +299,30 @@ class Linearization(Sequence):
             title=f"Linear time-varying response of {self.system.name}")
 
 
+@blas_threads(1)        # small dense matrices at each point: one BLAS thread
 def linearize_along(sys, response, timepts=None, method="auto",
                     params=None):
     """Linearise `sys` at the times `timepts` of a simulated `response`.
 
     Parameters
     ----------
-    sys : ClosedLoop, control.InterconnectedSystem, control block or str
+    sys : ClosedLoop, InterconnectedSystem, block, str or FusedLoop
         The closed loop, one of its blocks (the system or its name, e.g.
         ``"A1_ndo1"``), or an interconnect of its blocks
-        (`ClosedLoop.agent_subsystem`).
+        (`ClosedLoop.agent_subsystem`); or a `FusedLoop` (or
+        ``result.loop`` of a fused run): the whole loop by its generated
+        Jacobian (module docstring; a block of a fused run is refused).
     response : SimulationResult or control.TimeResponseData
-        A run of the closed loop (`masndo.simulate`) for the loop and its
-        blocks, or a standalone system's own response.
+        A run of the closed loop (`masndo.simulate`, `FusedLoop.simulate`)
+        for the loop and its blocks, or a standalone system's own
+        response.
     timepts : array, optional
         The times t_k (each within the response; its output times by
         default).  The state and inputs are interpolated linearly between
         output times.
     method : {'auto', 'central-difference'}
-        As `masndo.blocks.jacobian.block_jacobian`.
+        As `masndo.blocks.jacobian.block_jacobian` (a `FusedLoop`:
+        ``'auto'`` only, its Jacobian is exact).
     params : dict, optional
         python-control parameters (``C1``, ``A1_C1``, `ClosedLoop.params`)
         to linearise at; by default those the `response` was run with
@@ -301,6 +339,9 @@ def linearize_along(sys, response, timepts=None, method="auto",
     graph active at t_k (`masndo.loop.schedule.Schedule.index_at`; at a
     switch instant, the new graph), as the run evaluated them.
     """
+    fused = _fused_of(sys, response)
+    if fused is not None:
+        return _linearize_fused(fused, response, timepts, method, params)
     loop, data = _loop_and_data(response)
     if params is None and loop is not None:
         params = getattr(response, "params", None) or {}
@@ -324,16 +365,7 @@ def linearize_along(sys, response, timepts=None, method="auto",
             " discrete (a sampled loop or a Co-Simulation block).  Linearise "
             "the continuous loop (network.closed_loop()) instead")
     t_all = np.asarray(data.time, float)
-    timepts = t_all if timepts is None else np.atleast_1d(
-        np.asarray(timepts, float))
-    if timepts.size == 0:
-        raise SettingsError("`timepts` is empty; give at least one time")
-    outside = timepts[(timepts < t_all[0] - 1e-12) |
-                      (timepts > t_all[-1] + 1e-12)]
-    if outside.size:
-        raise SettingsError(f"`timepts`: t = {outside[0]:g} is outside the "
-                            f"response [{t_all[0]:g}, {t_all[-1]:g}]; give "
-                            f"times within the run, or simulate longer")
+    timepts = _times(t_all, timepts)
     X = _interp(t_all, np.asarray(data.states), timepts)
     U = _interp(t_all, np.asarray(data.inputs).reshape(-1, len(t_all)),
                 timepts)
@@ -412,6 +444,141 @@ def linearize_along(sys, response, timepts=None, method="auto",
     A, B, C, D = (np.array([m[i] for m in mats]) for i in range(4))
     xs, us, ys = (np.array([o[i] for o in ops]) for i in range(3))
     return Linearization(sys, timepts, A, B, C, D, xs, us, ys, methods)
+
+
+def _times(t_all, timepts):
+    """The linearisation times (`timepts`, the response's `t_all` by
+    default), checked within the response."""
+    timepts = t_all if timepts is None else np.atleast_1d(
+        np.asarray(timepts, float))
+    if timepts.size == 0:
+        raise SettingsError("`timepts` is empty; give at least one time")
+    outside = timepts[(timepts < t_all[0] - 1e-12) |
+                      (timepts > t_all[-1] + 1e-12)]
+    if outside.size:
+        raise SettingsError(f"`timepts`: t = {outside[0]:g} is outside the "
+                            f"response [{t_all[0]:g}, {t_all[-1]:g}]; give "
+                            f"times within the run, or simulate longer")
+    return timepts
+
+
+# -- the fused loop -----------------------------------------------------------
+
+#: the most bytes the dense matrices of a fused linearisation may take;
+#: beyond, `linearize_along` refuses and points to the sparse Jacobians
+DENSE_BYTES = 2 * 1024 ** 3
+
+
+class FusedSystem:
+    """What a `Linearization` of a fused loop knows of its system: the
+    interconnect's names (``closed_loop``, its state, input and output
+    labels in its order), continuous time."""
+
+    name = "closed_loop"
+    dt = 0
+
+    def __init__(self, fused, jac):
+        self.fused = fused
+        self.state_labels = list(jac.state_labels)
+        self.input_labels = list(jac.input_labels)
+        self.output_labels = list(jac.output_labels)
+        self.nstates, self.ninputs = len(self.state_labels), len(
+            self.input_labels)
+        self.noutputs = len(self.output_labels)
+
+
+def _is_fused(obj):
+    from masndo.fast.fused import FusedLoop
+    return isinstance(obj, FusedLoop)
+
+
+def _fused_of(sys, response):
+    """The `FusedLoop` to linearise: `sys` itself, or the loop of a
+    fused run given as `sys`; None for the block path.  Anything else
+    with a fused run is refused (the fused path has no blocks)."""
+    if _is_fused(sys):
+        return sys
+    loop = getattr(response, "loop", None)
+    if not _is_fused(loop):
+        return None
+    if sys is loop or isinstance(sys, FusedSystem):
+        return loop
+    raise SettingsError(
+        f"this result comes from the fused path, which linearises the "
+        f"whole loop by its generated Jacobian: linearize_along(result."
+        f"loop, result); for {getattr(sys, 'name', sys)!r} (a block, a "
+        f"part of the loop or its interconnect) simulate the interconnect "
+        f"(engine='interconnect', network.closed_loop()) and linearise "
+        f"that")
+
+
+def _same_params(a, b):
+    a, b = dict(a or {}), dict(b or {})
+    return a.keys() == b.keys() and all(
+        np.array_equal(np.asarray(a[k], float), np.asarray(b[k], float))
+        for k in a)
+
+
+def _linearize_fused(fused, response, timepts, method, params):
+    """`linearize_along` of a `FusedLoop` (its exact generated Jacobians,
+    `masndo.fast.compiled.jacobian`) along `response`, whose states are
+    found by their labels (a fused or an interconnect run of the same
+    network); the result is named and ordered as the interconnect's."""
+    from masndo.fast.compiled.jacobian import fused_jacobian
+    if method not in ("auto", "exact"):
+        raise SettingsError(
+            f"`method` = {method!r}: the fused loop's Jacobian is exact "
+            f"(generated from its definition); use method='auto', or "
+            f"linearise the interconnect for {method!r} block Jacobians")
+    data = response.response if hasattr(response, "response") and \
+        hasattr(response, "loop") else response
+    if params is None:
+        params = getattr(response, "params", None) or {}
+    if not _same_params(params, fused._params):
+        from masndo.fast.fused import FusedLoop      # checks the names
+        fused = FusedLoop(fused.network, fused.backend, params)
+    jac = fused_jacobian(fused)
+    t_all = np.asarray(data.time, float)
+    timepts = _times(t_all, timepts)
+    labels = list(getattr(data, "state_labels", None) or [])
+    where = {lab: k for k, lab in enumerate(labels)}
+    missing = [lab for lab in fused.state_labels if lab not in where]
+    if missing or len(labels) != fused.nstates:
+        raise DimensionError(
+            f"the response's {len(labels)} states are not the {fused.nstates}"
+            f" states of this loop (missing {missing[:3]}"
+            f"{' ...' if len(missing) > 3 else ''}); give a run of this "
+            f"network (masndo.simulate, FusedLoop.simulate)")
+    states = np.asarray(data.states).reshape(len(labels), len(t_all))
+    X = _interp(t_all, states[[where[lab] for lab in fused.state_labels]],
+                timepts)
+    in_labels = list(getattr(data, "input_labels", None) or [])
+    inputs = np.asarray(data.inputs).reshape(-1, len(t_all))
+    extra = [lab for lab in in_labels if lab not in jac.input_labels]
+    if extra:
+        raise DimensionError(
+            f"the response has inputs {extra[:3]} that the loop does not "
+            f"have (its inputs are {jac.input_labels[:2]} ...)")
+    U = np.zeros((len(jac.input_labels), timepts.size))
+    if in_labels:
+        rows = [jac.input_labels.index(lab) for lab in in_labels]
+        U[rows] = _interp(t_all, inputs, timepts)
+    n, nu, ny = jac.nx, jac.nu, jac.ny
+    need = 8 * timepts.size * (n + ny) * (n + nu)
+    if need > DENSE_BYTES:
+        raise SettingsError(
+            f"the {timepts.size} dense linearisations of this "
+            f"{n}-state loop would take {need / 1e9:.1f} GB; give fewer "
+            f"`timepts`, or take the sparse Jacobians point by point: "
+            f"FusedLoop.jacobian(t, X, sparse=True)")
+    graph = None if fused.schedule is None else np.array(
+        [fused.schedule.index_at(t) for t in timepts])
+    A, B, C, D, Y = jac.matrices(timepts, X.T, U.T, order="interconnect",
+                                 sparse=False, graph=graph)
+    system = FusedSystem(fused, jac)
+    return Linearization(system, timepts, A, B, C, D,
+                         X[jac.permutation].T, U.T, Y,
+                         {system.name: "exact"})
 
 
 def _modal_blocks(system):

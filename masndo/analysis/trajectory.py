@@ -29,12 +29,14 @@ from scipy.integrate import solve_ivp
 from masndo.blocks.signals import closed_loop_label, vec
 from masndo.analysis.linearize import linearize_along
 from masndo.errors import SettingsError, SimulationError, UnknownNameError
+from masndo.fast.threads import blas_threads
 
 __all__ = ["frozen_eigenvalues", "disturbance_attenuation",
            "DisturbanceAttenuation", "common_period", "floquet",
            "FloquetResult", "qr_exponents", "perturbation_decay"]
 
 
+@blas_threads(1)        # small dense matrices: one BLAS thread
 def frozen_eigenvalues(lin):
     """``(times, eigenvalues)`` of a `Linearization`: the eigenvalues of
     each A(t_k), shape (K, n), sorted by decreasing real part."""
@@ -206,14 +208,17 @@ class FloquetResult:
     stable: bool = False
 
 
+@blas_threads(1)        # small dense matrices: one BLAS thread
 def floquet(loop, result, period, t0, step=0.05, segment=1.0, rtol=1e-9,
             atol=1e-12, periods=20):
     """The monodromy matrix over ``[t0, t0 + period]`` along `result`.
 
     The closed loop is linearised at ``t0, t0 + step, ...`` (exact
-    Jacobians from the blocks), and ``Phi' = A(t) Phi`` is integrated from
-    the identity over each `segment` seconds, A linear in t between the
-    linearisation times.  The monodromy matrix is the product of the
+    Jacobians: the blocks' for a `ClosedLoop`, the generated ones of a
+    `masndo.fast.fused.FusedLoop`, the same matrices to 1e-10), and
+    ``Phi' = A(t) Phi`` is integrated from the identity over each
+    `segment` seconds, A linear in t between the linearisation times
+    (`Linearization.matrices_at`).  The monodromy matrix is the product of the
     segments' transition matrices.  The exponents come from the QR method
     iterated over `periods` repetitions of the period (``Phi_j Q_{j-1} =
     Q_j R_j``; the average of log|diag R| per period over the second half
@@ -222,9 +227,10 @@ def floquet(loop, result, period, t0, step=0.05, segment=1.0, rtol=1e-9,
 
     Parameters
     ----------
-    loop : ClosedLoop
+    loop : ClosedLoop or FusedLoop
     result : SimulationResult
-        A run of `loop` covering ``[t0, t0 + period]``, settled by t0.
+        A run of `loop` (or of the same network on the other path)
+        covering ``[t0, t0 + period]``, settled by t0.
     period : float
         The orbit's period (`common_period`).
     t0 : float
@@ -245,7 +251,7 @@ def floquet(loop, result, period, t0, step=0.05, segment=1.0, rtol=1e-9,
         "the monodromy matrix is built from the linearisation between the "
         "switchings and has no jump (saltation) terms at them, so its "
         "multipliers would not be those of the orbit")
-    if ct.isdtime(loop.system, strict=True):
+    if hasattr(loop, "system") and ct.isdtime(loop.system, strict=True):
         raise SettingsError("floquet integrates a continuous-time loop; "
                             "this loop is sampled: use "
                             "network.closed_loop()")
@@ -258,8 +264,8 @@ def floquet(loop, result, period, t0, step=0.05, segment=1.0, rtol=1e-9,
     lin = linearize_along(loop, result, timepts=times)
     n = lin.A.shape[1]
 
-    def rhs(t, phi):
-        A = lin.matrices_at(t)[0]
+    def rhs(t, phi):            # A linear in t between the t_k
+        A, = lin.matrices_at(t, "A")
         return (A @ phi.reshape(n, n)).reshape(-1)
 
     J = max(1, int(math.ceil(period / segment)))
@@ -284,6 +290,7 @@ def floquet(loop, result, period, t0, step=0.05, segment=1.0, rtol=1e-9,
                          stable=bool(top < 0.0))
 
 
+@blas_threads(1)        # small dense matrices: one BLAS thread
 def qr_exponents(segments, period, periods=20):
     """Floquet exponents ``log|mu_i| / period`` (decreasing) of the
     periodic linear system whose transition matrices over the consecutive
@@ -311,11 +318,20 @@ def perturbation_decay(loop, result, t0, t1, size=1e-4, seed=0, rtol=1e-9,
     runs go on to t1, and the rate is the least-squares slope of
     ``log |dx(t)|`` over the second half of ``[t0, t1]``.
 
+    `loop` is a `ClosedLoop` (its runs through the interconnect) or a
+    `masndo.fast.fused.FusedLoop` (its runs: `method` on the compiled
+    right-hand side, from the state of `result` found by its labels; the
+    perturbation is drawn in the order of `result`'s states either way).
+
     Raises
     ------
     masndo.errors.SettingsError
-        If the loop has event sources that switch (`_refuse_switching`).
+        If the loop has event sources that switch (`_refuse_switching`),
+        or is a switching `FusedLoop`.
     """
+    if _is_fused(loop):
+        return _fused_decay(loop, result, t0, t1, size, seed, rtol, atol,
+                            method)
     _refuse_switching(
         "perturbation_decay", loop,
         "its runs evaluate the loop through a time-shifted copy that hides "
@@ -340,12 +356,60 @@ def perturbation_decay(loop, result, t0, t1, size=1e-4, seed=0, rtol=1e-9,
     return float(slope), times + t[k0], d
 
 
+def _is_fused(loop):
+    from masndo.fast.fused import FusedLoop
+    return isinstance(loop, FusedLoop)
+
+
+def _fused_decay(fused, result, t0, t1, size, seed, rtol, atol, method):
+    """`perturbation_decay` on a `FusedLoop`: both runs by `method` on its
+    right-hand side, from t_k0 (the rhs takes t: no shift needed)."""
+    from masndo.analysis.linearize import _same_params
+    from masndo.fast.fused import FusedLoop
+    from masndo.loop.simulate import output_times
+    params = getattr(result, "params", None) or {}
+    if not _same_params(params, fused._params):    # the run's, as
+        fused = FusedLoop(fused.network, fused.backend, params)  # linearize
+    if fused.schedule is not None:
+        raise SettingsError(
+            "perturbation_decay: a switching FusedLoop's runs would step "
+            "across its switches; give its ClosedLoop (network."
+            "closed_loop()), whose runs cut at them")
+    t = np.asarray(result.time)
+    k0 = int(np.argmin(np.abs(t - t0)))
+    labels = list(result.response.state_labels)
+    X0 = np.asarray(result.response.states[:, k0])
+    rng = np.random.default_rng(seed)
+    dx = rng.normal(size=X0.size)
+    dx *= size / np.linalg.norm(dx)
+    where = {lab: k for k, lab in enumerate(labels)}
+    order = [where[lab] for lab in fused.state_labels]
+    span = t1 - t[k0]
+    times = output_times(span, t[1] - t[0])
+    runs = []
+    for x in (X0, X0 + dx):
+        sol = solve_ivp(fused.rhs, (t[k0], t[k0] + times[-1]), x[order],
+                        method=method, t_eval=t[k0] + times, rtol=rtol,
+                        atol=atol)
+        if not sol.success:
+            raise SimulationError(f"perturbation_decay: the run from t = "
+                                  f"{t[k0]:g} s failed: {sol.message}",
+                                  time=float(sol.t[-1]))
+        runs.append(sol.y)
+    d = np.linalg.norm(runs[1] - runs[0], axis=0)
+    half = times >= span / 2
+    slope = np.polyfit(times[half], np.log(d[half]), 1)[0]
+    return float(slope), times + t[k0], d
+
+
 def _refuse_switching(what, loop, why):
     """Refuse `loop` for analysis `what` if it has event sources that
     switch (`masndo.events.switches`), naming them and their agents, with
     `why` the analysis cannot handle them."""
     from masndo.events import event_sources, switches
     from masndo.loop.simulate import agent_lookup
+    if _is_fused(loop):         # the fused path refuses models with events
+        return
     system = getattr(loop, "system", loop)
     blocks = [b for _, b in event_sources(system) if switches(b)]
     if not blocks:

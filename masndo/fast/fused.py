@@ -14,7 +14,10 @@ agent's aggregates ``sum_j a_ij msg_j`` (the graph coupling, a sparse
 operator outside the generated code) and its straight-line code.  It
 integrates with scipy's `solve_ivp` (or the compiled RK45) and returns a
 `SimulationResult` with the interconnect's signal names (``A1_y[0]``
-...), so metrics, plots, reports and saving work on either path.
+...), so metrics, plots, reports and saving work on either path;
+`FusedLoop.simulate_metrics` runs the same steps and keeps only the
+metrics (a `MetricsResult`, its memory a few states whatever the
+horizon: for large networks).
 
 Gains and model parameters are numbers per agent, a flat array in
 `masndo.protocols.parameter_entries` order, set by python-control's
@@ -40,6 +43,7 @@ agents on.
 """
 
 import contextlib
+import functools
 import time as _time
 import types
 import warnings
@@ -55,8 +59,10 @@ from masndo.blocks.signals import closed_loop_label, vec
 from masndo.errors import DimensionError, SettingsError, SimulationError
 from masndo.progress import Progress
 from masndo.loop.schedule import switch_settings
+from masndo.loop.simulate import SimulationResult
 
-__all__ = ["FusedLoop", "BACKENDS", "agent_outputs"]
+__all__ = ["FusedLoop", "FusedResult", "MetricsResult", "BACKENDS",
+           "agent_outputs"]
 
 BACKENDS = ("auto", "numba", "numpy")
 STATUS_OK = "The solver successfully reached the end of the integration " \
@@ -140,13 +146,94 @@ def _numpy_module(prog):
 
 # -- one group of agents of the same model --------------------------------------
 
+def _flat_parameters(network, index, definition, params, k):
+    """The flat parameters (N, k) of agents `index` (one `definition`):
+    each row `masndo.protocols.params.flat_values` of the agent's
+    `Network.parameter_values`, read with the definition's
+    `parameter_entries` layout worked out once (a gain's entries are its
+    value's, row-major: one ravel per gain) rather than per entry."""
+    from masndo.protocols.base import parameter_entries
+    from masndo.protocols.params import flat_values
+    entries = parameter_entries(definition)
+    plan, pos = [], 0                 # (gain name or None, its size)
+    while pos < len(entries):
+        name = entries[pos][0]
+        if name == "model":
+            plan.append((None, entries[pos][1]))
+            pos += 1
+            continue
+        size = sum(1 for e in entries[pos:] if e[0] == name)
+        plan.append((name, size))
+        pos += size
+    P = np.empty((len(index), k))
+    model_cols = [c for c, e in enumerate(entries) if e[0] == "model"]
+    model_names = [entries[c][1] for c in model_cols]
+    same_gains = {}                  # `_gain_key` -> a row with those gains
+    shortcut = not params and _shipped_gains(network.protocol_spec) and \
+        not set(model_names) & set(definition.gains())
+    for j, i in enumerate(index):
+        agent = network.agents[i]
+        key = _gain_key(agent) if shortcut else None
+        if key is not None and key in same_gains:
+            P[j] = same_gains[key]
+            mv = agent.model.parameter_values(agent.params)
+            P[j, model_cols] = [float(mv[nm]) for nm in model_names]
+            continue
+        values = network.parameter_values(i, params)
+        row = []
+        for name, size in plan:
+            if name is None:
+                row.append(float(values[size]))
+                continue
+            v = np.asarray(values[name], dtype=float).reshape(-1)
+            if v.size == size:
+                row.extend(v.tolist())
+            elif v.size == 1:              # a scalar for every entry
+                row.extend([float(v[0])] * size)
+            else:                          # not a ravel: entry by entry
+                row = None
+                break
+        P[j] = row if row is not None else flat_values(definition, values)
+        if key is not None:
+            same_gains[key] = P[j].copy()
+    return P
+
+
+def _shipped_gains(protocol):
+    """Whether `protocol`'s gains come from a shipped `gain_values`
+    (`masndo.protocols`), which reads an agent's ``C``, ``tau``, ``ndo``
+    and ``Dhat0`` only (with ``u_max`` and ``gains``, `_gain_key`)."""
+    return type(protocol).gain_values.__module__.startswith(
+        "masndo.protocols.")
+
+
+def _gain_key(agent):
+    """What a shipped protocol's gain values of resolved `agent` are read
+    from, hashable (values as bytes); None for an agent with `Agent.gains`
+    or an observer gain that is not linear (read per agent)."""
+    if agent.gains:
+        return None
+    ndo = []
+    for g in agent.ndo or []:
+        if not hasattr(g, "L_matrix"):
+            return None
+        ndo.append((np.asarray(g.L_matrix, float).tobytes(),
+                    np.asarray(g.p, float).tobytes()))
+
+    def raw(v):
+        return None if v is None else np.asarray(v, float).tobytes()
+    return (id(agent.model), tuple(raw(c) for c in agent.C),
+            tuple(raw(t) for t in agent.tau), tuple(ndo), raw(agent.Dhat0),
+            raw(agent.u_max))
+
+
+
 class _Group:
     """Agents of one model: their generated program, flat parameters (N,
     k), disturbances and the rows of their state block."""
 
     def __init__(self, network, index, messages, params):
         from masndo.fast.compiled.program import GroupProgram
-        from masndo.protocols.params import flat_values
         self.index = np.asarray(index)            # agent indices in network
         self.N = len(index)
         agents = [network.agents[i] for i in index]
@@ -156,27 +243,33 @@ class _Group:
         n, m, s = self.model.n, self.model.m, self.model.s
         self.n, self.m, self.s = n, m, s
         self.use_ndo = network.use_ndo
-        self.P = np.array([flat_values(definition,
-                                       network.parameter_values(i, params))
-                           for i in index], dtype=float).reshape(
-                                           self.N, self.program.nparams)
+        self.P = _flat_parameters(network, index, definition, params,
+                                  self.program.nparams)
         self.PT = np.ascontiguousarray(self.P.T)
         self._numpy = None
-        # the disturbances: sums of sinusoids, padded to one term count
+        # the disturbances: sums of sinusoids, padded to one term count;
+        # gathered into flat lists and scattered once (one agent's Python
+        # is a few attribute reads)
         terms = [[sig for lv in a.disturbance for sig in lv] for a in agents]
         K = max([len(sig.terms) for ts in terms for sig in ts] + [1])
         nm = n * m
         self.d_amp = np.zeros((nm, K, self.N))
         self.d_freq = np.zeros((nm, K, self.N))
         self.d_phase = np.zeros((nm, K, self.N))
-        self.d_offset = np.zeros((nm, self.N))
+        self.d_offset = np.array([[sig.offset for sig in ts] for ts in terms],
+                                 dtype=float).reshape(self.N, nm).T.copy()
+        where, vals = [], []
         for i, ts in enumerate(terms):
             for r, sig in enumerate(ts):
                 for k, t in enumerate(sig.terms):
-                    self.d_amp[r, k, i] = t.amplitude
-                    self.d_freq[r, k, i] = t.frequency
-                    self.d_phase[r, k, i] = t.phase
-                self.d_offset[r, i] = sig.offset
+                    where.append((r, k, i))
+                    vals.append((t.amplitude, t.frequency, t.phase))
+        if where:
+            r_, k_, i_ = np.array(where, dtype=np.int64).T
+            vals = np.array(vals, dtype=float)
+            self.d_amp[r_, k_, i_] = vals[:, 0]
+            self.d_freq[r_, k_, i_] = vals[:, 1]
+            self.d_phase[r_, k_, i_] = vals[:, 2]
         self.rows = ([f"plant_x{q}[{l}]" for q in range(1, n + 1)
                       for l in range(m)] +
                      [f"{b}_{st}[{l}]" for b, st, l, _ in
@@ -259,8 +352,9 @@ class FusedLoop:
                                 "numba) or use backend='numpy'")
         self.backend = backend
         self._compiled = None
-        check_params(network.names, [network.definition(i) for i in
-                                     range(len(network.agents))], params)
+        if params:                  # (no definition list per agent else)
+            check_params(network.names, [network.definition(i) for i in
+                                         range(len(network.agents))], params)
         problems = []
         for nm, ag in zip(network.names, network.agents):
             if ag.plant is not None or is_sampled_plant(ag.plant):
@@ -318,8 +412,10 @@ class FusedLoop:
         offset = 0
         self._offsets = []
         messages = None
+        from masndo.loop.network import gc_paused
         for name, idx in groups.items():
-            g = _Group(network, idx, messages, self._params)
+            with gc_paused():
+                g = _Group(network, idx, messages, self._params)
             messages = g.program.messages
             self.groups.append(g)
             self._offsets.append(offset)
@@ -464,6 +560,25 @@ class FusedLoop:
             return self.compiled.rhs(t, X)
         return self._numpy_eval(t, X)[0]
 
+    def jacobian(self, t, X, sparse=None):
+        """The exact ``d rhs / dX`` at ``(t, X)``, (nstates, nstates) in
+        the fused layout (`state_labels`), generated from the same
+        programs as `rhs` (`masndo.fast.compiled.jacobian`; a switching
+        loop with the graph active at `t`).  `sparse`: a scipy CSR matrix
+        (default from `masndo.fast.compiled.jacobian.SPARSE_FROM_AGENTS`
+        agents)."""
+        from masndo.fast.compiled.jacobian import fused_jacobian
+        return fused_jacobian(self).matrices(t, X, sparse=sparse,
+                                             which="A")[0][0]
+
+    def output_jacobian(self, t, X, sparse=None):
+        """The exact ``d outputs / dX`` at ``(t, X)``, (outputs, nstates):
+        rows in `output_labels` order, columns in the fused layout (as
+        `jacobian`)."""
+        from masndo.fast.compiled.jacobian import fused_jacobian
+        return fused_jacobian(self).matrices(t, X, sparse=sparse,
+                                             which="C")[2][0]
+
     # -- states and outputs in the interconnect's names ---------------------
 
     @property
@@ -477,18 +592,22 @@ class FusedLoop:
                     labels[o + r * N + j] = f"{names[j]}_{row}"
         return labels
 
-    def initial_state(self):
+    def initial_state(self, x0=None):
         """The interconnect's consistent initial state, in this layout:
         plants at x0, every block state at its `Block.initial` value
         (``eta(0) = Dhat0 - P(x0)``, filters at ``abar^q(0) =
         alpha^q(0)``), evaluated in block order: the definition's initial
         values are evaluated again until no state changes (one pass per
-        state that starts at a value depending on another)."""
+        state that starts at a value depending on another).  `x0` (one
+        array per agent, in agent order; each its `Agent.x0`'s shape)
+        replaces the agents' plant states (an ensemble's run,
+        `masndo.fast.compiled.ensemble`)."""
         X = np.zeros(self.nstates)
         self._select(0.0)
+        if x0 is None:
+            x0 = [a.x0 for a in self.network.agents]
         for g, o in zip(self.groups, self._offsets):
-            ags = [self.network.agents[i] for i in g.index]
-            plant = np.stack([a.x0 for a in ags]).T            # (nm, N)
+            plant = np.stack([x0[i] for i in g.index]).T       # (nm, N)
             X[o:o + g.program.nplant * g.N] = plant.reshape(-1)
         lead = self.leader_signals(0.0)
         passes = 2 + max(len(g.program.initial_sinks) for g in self.groups)
@@ -525,21 +644,17 @@ class FusedLoop:
         the per-agent order of `output_labels`."""
         if getattr(self, "_positions", None) is not None:
             return self._positions
-        net = self.network
-
-        def size(ag):
-            return sum(k for _, k in agent_outputs(
-                ag.model.n, ag.model.m, ag.model.s, self.protocol_spec))
-        start, k = {}, 0
-        for i, ag in enumerate(net.agents):
-            start[i] = k
-            k += size(ag)
-        self._positions = [np.array([[start[i] + r for i in g.index]
-                                     for r in range(size(
-                                         net.agents[g.index[0]]))],
-                                    dtype=np.int64)
-                           for g in self.groups]
-        self._yr_position = k
+        sizes = np.zeros(self.N, dtype=np.int64)
+        width = {}
+        for g in self.groups:       # every agent of a group: one layout
+            width[id(g)] = sum(k for _, k in agent_outputs(
+                g.model.n, g.model.m, g.model.s, self.protocol_spec))
+            sizes[g.index] = width[id(g)]
+        start = np.concatenate([[0], np.cumsum(sizes)])
+        self._positions = [
+            np.arange(width[id(g)], dtype=np.int64)[:, None] +
+            start[np.asarray(g.index)][None, :] for g in self.groups]
+        self._yr_position = int(start[-1])
         return self._positions
 
     def outputs(self, t, X):
@@ -581,26 +696,18 @@ class FusedLoop:
 
     # -- simulation --------------------------------------------------------
 
-    def integrate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
-                  atol=1e-8, X0=None, max_state=1e6, max_steps=None,
-                  progress=False, what="the closed loop"):
-        """Integrate at the output times ``0, dt, ..., horizon``; returns
-        ``(solution, rhs evaluations, seconds)``, the solution with
-        ``t`` and ``y`` as `solve_ivp`'s.  RK45 on the numba backend is the
-        compiled integrator (`masndo.fast.compiled.dopri`); every other case is
-        scipy's `solve_ivp` (with the compiled right-hand side on numba).
-        The settings are `masndo.loop.simulate.check_settings`'s; a state
-        beyond `max_state`, a step size that collapses (the watchdog of
-        `masndo.loop.simulate`) or a solver failure raises
-        `SimulationError` with the time (`what` names the system).  The
-        compiled integrator draws its progress bar when it ends."""
+    def _run_settings(self, horizon, dt, method, rtol, atol, X0,
+                      max_state, max_steps, progress, what):
+        """A run's checked settings (`masndo.loop.simulate.check_settings`),
+        output times, initial state (`X0` checked, or `initial_state`)
+        and `rtol` (at least 100 eps, as scipy's): ``(settings, timepts,
+        X0, rtol)``; refused before the first step."""
         from masndo.loop.simulate import check_settings, output_times
         s = check_settings(horizon=horizon, dt=dt, method=method, rtol=rtol,
                            atol=atol, max_state=max_state,
                            max_steps=max_steps, progress=progress)
-        horizon, rtol, atol = s["horizon"], s["rtol"], s["atol"]
-        max_state = s["max_state"]
-        timepts = output_times(horizon, s["dt"])
+        rtol, max_state = s["rtol"], s["max_state"]
+        timepts = output_times(s["horizon"], s["dt"])
         if X0 is None:
             X0 = self.initial_state()
         else:
@@ -618,8 +725,27 @@ class FusedLoop:
                 f"raise max_state", time=0.0)
         if rtol < 100 * np.finfo(float).eps:          # as scipy's solve_ivp
             warnings.warn(f"`rtol` = {rtol:g} is below 100 * eps; using "
-                          f"{100 * np.finfo(float).eps:g}", stacklevel=2)
+                          f"{100 * np.finfo(float).eps:g}", stacklevel=3)
             rtol = 100 * np.finfo(float).eps
+        return s, timepts, X0, rtol
+
+    def integrate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
+                  atol=1e-8, X0=None, max_state=1e6, max_steps=None,
+                  progress=False, what="the closed loop"):
+        """Integrate at the output times ``0, dt, ..., horizon``; returns
+        ``(solution, rhs evaluations, seconds)``, the solution with
+        ``t`` and ``y`` as `solve_ivp`'s.  RK45 on the numba backend is the
+        compiled integrator (`masndo.fast.compiled.dopri`); every other case is
+        scipy's `solve_ivp` (with the compiled right-hand side on numba).
+        The settings are `masndo.loop.simulate.check_settings`'s; a state
+        beyond `max_state`, a step size that collapses (the watchdog of
+        `masndo.loop.simulate`) or a solver failure raises
+        `SimulationError` with the time (`what` names the system).  The
+        compiled integrator draws its progress bar when it ends."""
+        s, timepts, X0, rtol = self._run_settings(
+            horizon, dt, method, rtol, atol, X0, max_state, max_steps,
+            progress, what)
+        horizon, atol, max_state = s["horizon"], s["atol"], s["max_state"]
         if self.schedule is not None:
             return self._integrate_segments(timepts, method, rtol, atol, X0,
                                             max_state, s, what)
@@ -676,11 +802,15 @@ class FusedLoop:
         # the watchdog and progress bar (its own max_state test is off:
         # `blown` locates the crossing)
         watch = _Watch(horizon, np.inf, s["max_steps"], s["progress"])
+        # numba's threads chosen and set once for the run, not per call
+        held = contextlib.nullcontext() if self.backend == "numpy" else \
+            self.compiled.run_threads()
         t0 = _time.perf_counter()
         try:
-            sol = solve_ivp(f, (float(timepts[0]), t_end), X0,
-                            method=method, t_eval=timepts, rtol=rtol,
-                            atol=atol, events=[blown, watch.event])
+            with held:
+                sol = solve_ivp(f, (float(timepts[0]), t_end), X0,
+                                method=method, t_eval=timepts, rtol=rtol,
+                                atol=atol, events=[blown, watch.event])
         except _Stopped as stop:
             raise stop.error(what, method) from None
         finally:
@@ -709,16 +839,9 @@ class FusedLoop:
                 min_span, ulps)
             elapsed = _time.perf_counter() - t0
             bar.update_to(t_stop)
-        if status == 1:
-            raise _blown(what, t_stop, max_state)
-        if status == 2:
-            raise _sim.pace_error(what, t_stop, value, min_span / window,
-                                  s["max_steps"])
-        if status == 3:
-            raise _sim.collapse_error(what, t_stop, value)
         if status != 0:
-            from masndo.fast.compiled.dopri import STATUS
-            raise _failed(what, t_stop, STATUS.get(status, status))
+            raise status_error(status, what, t_stop, value, max_state,
+                               horizon, s["max_steps"])
         sol = types.SimpleNamespace(t=timepts, y=Y, nfev=nfev, status=0,
                                     success=True, message=STATUS_OK,
                                     steps=nsteps)
@@ -736,8 +859,7 @@ class FusedLoop:
         `params` (python-control's names, as the constructor's) runs this
         loop with those gains and model parameters instead of its own; the
         compiled code is the same, only its arguments change."""
-        from masndo.loop.simulate import (SimulationResult, check_settings,
-                                          refuse_settings)
+        from masndo.loop.simulate import check_settings, refuse_settings
         if params:
             merged = {**self._params, **params}
             return FusedLoop(self.network, self.backend, merged).simulate(
@@ -765,7 +887,7 @@ class FusedLoop:
             output_labels=self.output_labels(),
             state_labels=self.state_labels, sysname="closed_loop",
             title="Fused closed loop")
-        result = SimulationResult(
+        result = FusedResult(
             resp, self, t_after=t_after,
             settings=dict(horizon=horizon, dt=dt, method=method, rtol=rtol,
                           atol=atol, engine="fused", backend=self.backend,
@@ -774,6 +896,175 @@ class FusedLoop:
                           **switch_settings(self.schedule, sol.t)))
         result.params = dict(self._params) or None     # as the interconnect's
         return result
+
+
+    def simulate_metrics(self, horizon=20.0, dt=0.01, method="RK45",
+                         rtol=1e-6, atol=1e-8, t_after=3.0, X0=None,
+                         max_state=1e6, max_steps=None, progress=False,
+                         params=None):
+        """`simulate`'s run reduced to its metrics: a `MetricsResult`,
+        without the states and outputs at the output times.
+
+        The keywords are `simulate`'s.  On the numba backend with RK45 and
+        a fixed graph the compiled integrator accumulates the metrics at
+        each output time (`masndo.fast.compiled.CompiledLoop.
+        integrate_metrics`: the steps and states of `integrate`), so the
+        memory is a few copies of the state, whatever the horizon; the
+        metrics are `simulate`'s (`masndo.fast.batch.
+        metrics_from_accumulators` of the same maxima and sums).  Other
+        runs (numpy backend, other methods, a switching graph) integrate
+        as `integrate` does and reduce the solution in chunks of output
+        times (`masndo.fast.batch`), never holding the outputs."""
+        from masndo.fast import batch
+        if params:
+            merged = {**self._params, **params}
+            return FusedLoop(self.network, self.backend,
+                             merged).simulate_metrics(
+                horizon, dt, method, rtol, atol, t_after, X0, max_state,
+                max_steps, progress)
+        from masndo.loop.simulate import check_settings
+        check_settings(horizon=horizon, dt=dt, method=method, rtol=rtol,
+                       atol=atol, t_after=t_after, max_state=max_state,
+                       max_steps=max_steps, progress=progress)
+        what = "the closed loop"
+        run_of = np.zeros(self.N, dtype=np.int64)
+        if self.backend != "numba" or method != "RK45" or \
+                self.schedule is not None:
+            sol, calls, elapsed = self.integrate(
+                horizon, dt, method, rtol, atol, X0, max_state, max_steps,
+                progress)
+            metrics = batch._metrics(self, sol, run_of, 1, t_after)[0]
+            t_stop, x_end, steps = float(sol.t[-1]), sol.y[:, -1].copy(), \
+                sol.steps
+            timepts = sol.t
+        else:
+            metrics, x_end, t_stop, calls, steps, elapsed, timepts = \
+                self._metrics_compiled(horizon, dt, rtol, atol, t_after, X0,
+                                       max_state, max_steps, progress, what,
+                                       run_of)
+        bad = [k for k in ("tracking_error_max_after",
+                           "consensus_error_max_after", "u_max_after",
+                           "ndo_error_rms_after") if not np.isfinite(
+                               metrics[k])]
+        if bad:
+            raise SimulationError(f"the closed loop has non-finite outputs "
+                                  f"({', '.join(bad)} is not finite)",
+                                  time=t_stop)
+        return MetricsResult(metrics, x_end, timepts, dict(
+            horizon=horizon, dt=dt, method=method, rtol=rtol, atol=atol,
+            engine="fused", backend=self.backend, elapsed_s=elapsed,
+            rhs_evaluations=calls, steps=steps, kept="metrics",
+            **switch_settings(self.schedule, timepts)),
+            dict(self._params) or None)
+
+    def _metrics_compiled(self, horizon, dt, rtol, atol, t_after, X0,
+                          max_state, max_steps, progress, what, run_of):
+        """`simulate_metrics` on the compiled integrator (fixed graph)."""
+        from masndo.fast.batch import metrics_from_accumulators
+        from masndo.fast.compiled import metric_rows
+        from masndo.loop import simulate as _sim
+        from masndo.loop.metrics import _window
+        s, timepts, X0, rtol = self._run_settings(
+            horizon, dt, "RK45", rtol, atol, X0, max_state, max_steps,
+            progress, what)
+        _window(timepts, t_after)             # refused before the run
+        comp = self.compiled
+        window, min_span, ulps = _sim.watchdog_limits(s["horizon"],
+                                                      s["max_steps"])
+        # `integrate_metrics` chooses and sets the run's threads
+        with Progress(total=s["horizon"], desc="simulating", unit="s",
+                      enabled=s["progress"]) as bar:
+            t0 = _time.perf_counter()
+            status, t_stop, nfev, nsteps, value, x_end, acc = \
+                comp.integrate_metrics(X0, timepts, s["horizon"], rtol,
+                                       s["atol"], s["max_state"], window,
+                                       min_span, ulps, t_after,
+                                       metric_rows(self))
+            elapsed = _time.perf_counter() - t0
+            bar.update_to(t_stop)
+        if status != 0:
+            raise status_error(status, what, t_stop, value, s["max_state"],
+                               s["horizon"], s["max_steps"])
+        metrics = metrics_from_accumulators(acc, run_of, 1, timepts,
+                                            t_after)[0]
+        return metrics, x_end, t_stop, nfev, nsteps, elapsed, timepts
+
+
+class FusedResult(SimulationResult):
+    """A `SimulationResult` of the fused loop: its `metrics` reduced from
+    the outputs by index (rows of `masndo.fast.compiled.metric_rows`),
+    vectorised over the agents rather than read agent by agent by label,
+    through the per-agent accumulators `simulate_metrics` and the
+    ensembles reduce (`masndo.loop.metrics.accumulate`, `masndo.fast.
+    batch.metrics_from_accumulators`); the same values."""
+
+    @functools.cached_property
+    def metrics(self):
+        """The metrics of `masndo.loop.metrics` for this run."""
+        chunk = 64                     # output times reduced at a time
+        from masndo.fast.batch import metrics_from_accumulators
+        from masndo.fast.compiled import metric_rows
+        from masndo.loop.metrics import _window, accumulate, accumulators
+        t = np.asarray(self.time)
+        after = _window(t, self.t_after)
+        rows = metric_rows(self.loop)
+        acc = accumulators(self.loop.N)
+        Y = self.response.y            # not ``outputs`` (a copy per access)
+        for k0 in range(0, t.size, chunk):
+            ks = np.arange(k0, min(k0 + chunk, t.size))
+            accumulate(Y[:, ks], rows, ks, after[ks], acc)
+        return metrics_from_accumulators(acc, np.zeros(self.loop.N, int), 1,
+                                         t, self.t_after)[0]
+
+
+class MetricsResult:
+    """The metrics of a fused run without its time series
+    (`FusedLoop.simulate_metrics`).
+
+    Attributes
+    ----------
+    metrics : dict
+        `masndo.loop.metrics.METRIC_KEYS` and ``t_after``, as
+        `SimulationResult.metrics` of the same run.
+    x_end : ndarray (nstates,)
+        The state at the horizon, in the fused layout (`FusedLoop.
+        state_labels`).
+    time : ndarray (K,)
+        The output times the metrics were taken at.
+    settings : dict
+        As `SimulationResult.settings`, with ``kept="metrics"``.
+    params : dict or None
+        The ``params`` of the run.
+    """
+
+    def __init__(self, metrics, x_end, time, settings, params=None):
+        self.metrics, self.x_end, self.time = metrics, x_end, time
+        self.settings, self.params = settings, params
+
+    def __repr__(self):
+        return (f"<MetricsResult {self.settings.get('horizon')} s, "
+                f"{self.x_end.size} states: {self.metrics}>")
+
+
+def status_error(status, what, t_stop, value, max_state, horizon,
+                 max_steps):
+    """The `SimulationError` of a compiled run of `what` that stopped with
+    `status` (a key of `masndo.fast.compiled.dopri.STATUS`, not 0) at
+    `t_stop`, `value` as the integrator returned it, under the checked
+    settings `max_state`, `horizon` and `max_steps` (the watchdog's,
+    `masndo.loop.simulate.watchdog_limits`).  One message per cause for
+    a single run and for each run of an ensemble."""
+    from masndo.loop import simulate as _sim
+    if status == 1:
+        return _blown(what, t_stop, max_state)
+    window, min_span, _ = _sim.watchdog_limits(horizon, max_steps)
+    if status == 2:
+        return _sim.pace_error(what, t_stop, value, min_span / window,
+                               max_steps)
+    if status == 3:
+        return _sim.collapse_error(what, t_stop, value)
+    from masndo.fast.compiled.dopri import STATUS
+    return _failed(what, t_stop, STATUS.get(status, status))
 
 
 def _blown(what, t, max_state):

@@ -15,6 +15,7 @@ network.
 """
 
 import numpy as np
+import scipy.sparse as sps
 
 from masndo.blocks import LinearGain, Sinusoid, SumOfSinusoids
 from masndo.errors import GraphError
@@ -91,7 +92,7 @@ def draw_agents(N, model="paper", seed=0, spread=0.2, C=None,
     component a sinusoid of amplitude `disturbance`, frequency 0.5 rad/s
     and a random phase."""
     from masndo.models import get_model
-    from masndo.loop.network import Agent
+    from masndo.loop.network import Agent, gc_paused
     mdl = get_model(model)
     n, m = mdl.n, mdl.m
     rng = np.random.default_rng(seed)
@@ -104,17 +105,29 @@ def draw_agents(N, model="paper", seed=0, spread=0.2, C=None,
     if len(C) != n:
         raise GraphError(f"`C` must give one gain or n = {n} gains C^1..C^{n}"
                          f" for model {model!r}, got {len(C)}")
+    # every draw at once, in the order the agents take them one by one
+    # (parameters, then each level's and component's phase, then x0): a
+    # uniform draw on [lo, hi) is ``lo + (hi - lo) * random()``, so these
+    # are the numbers of N calls in turn (tests/test_large.py checks it)
+    names = list(defaults)
+    k, nm = len(names), n * m
+    U = rng.random((N, k + 2 * nm)) if N > 0 else np.zeros((0, k + 2 * nm))
+    scale = 1.0 + spread * (-1.0 + (1.0 - -1.0) * U[:, :k])
+    phase = 0.0 + (2 * np.pi - 0.0) * U[:, k:k + nm]
+    x0 = -x0_scale + (x0_scale - -x0_scale) * U[:, k + nm:]
+    values = np.array([defaults[nm_] for nm_ in names], dtype=float)
+    P = (values * scale).tolist()
+    ndo = [LinearGain(L, m=m)] * n         # one value: shared by the agents
     agents = []
-    for _ in range(N):
-        params = {k: v * (1.0 + spread * rng.uniform(-1.0, 1.0))
-                  for k, v in defaults.items()}
-        dist = [[SumOfSinusoids([Sinusoid(disturbance, 0.5,
-                                          rng.uniform(0, 2 * np.pi))])
-                 for _ in range(m)] for _ in range(n)]
-        agents.append(Agent(model, x0=rng.uniform(-x0_scale, x0_scale,
-                                                  n * m),
-                            C=C, tau=tau, params=params,
-                            ndo=[LinearGain(L, m=m)] * n, disturbance=dist))
+    with gc_paused():
+        for i in range(N):
+            ph = phase[i].tolist()
+            dist = [[SumOfSinusoids([Sinusoid(disturbance, 0.5,
+                                              ph[q * m + l])])
+                     for l in range(m)] for q in range(n)]
+            agents.append(Agent(model, x0=x0[i].copy(), C=C, tau=tau,
+                                params=dict(zip(names, P[i])), ndo=ndo,
+                                disturbance=dist))
     return agents
 
 
@@ -124,9 +137,17 @@ def large_network(N, graph="ring", pinned_agents=None, seed=0,
     (as square as N allows), ``"geometric"``; ``pinned_agents`` defaults to
     ``max(1, N // 100)``, placed as `pinned` places them (`spacing`);
     keywords go to `draw_agents`."""
-    from masndo.loop.network import Network
-    if graph == "ring":
-        g = ring_graph(N)
+    from masndo.loop.network import Network, gc_paused
+    if graph == "ring":          # `ring_graph`'s adjacency, without networkx
+        if N < 3:
+            ring_graph(N)                     # its refusal
+        i = np.arange(N)
+        g = sps.csr_array((np.ones(2 * N), (np.repeat(i, 2), np.stack(
+            [(i - 1) % N, (i + 1) % N], axis=1).ravel())), shape=(N, N))
+        g.sort_indices()
+        from masndo.loop.graph import SPARSE_FROM
+        if N < SPARSE_FROM:                   # held dense, as networkx's
+            g = g.toarray()
     elif graph == "grid":
         rows = int(np.floor(np.sqrt(N)))
         while N % rows:
@@ -143,5 +164,6 @@ def large_network(N, graph="ring", pinned_agents=None, seed=0,
     ags = draw_agents(N, seed=seed, **agents)
     m = ags[0].resolved("A1").model.m
     leader = (leader * m)[:m]
-    return Network(g, ags, leader, pinning=pinned(N, k, seed,
-                                                 spacing=spacing))
+    with gc_paused():
+        return Network(g, ags, leader, pinning=pinned(N, k, seed,
+                                                     spacing=spacing))

@@ -174,10 +174,14 @@ class Scenario:
 
         `engine` is ``"interconnect"`` (the python-control blocks),
         ``"fused"`` (`masndo.fast.fused.FusedLoop`, one compiled right-hand
-        side and integrator; native plants and linear NDO gains,
-        continuous loops, no inputs `U`) or
+        side and integrator; native plants and linear NDO gains, no
+        inputs `U`) or
         ``"auto"``: fused for networks of `FUSED_FROM_AGENTS` agents or
-        more when it applies, the interconnect otherwise.  `X0` is in the
+        more when it applies, the interconnect otherwise.  A scenario with
+        ``[sampling]`` runs its sampled loop with that ``engine``
+        (`masndo.loop.sampled.sampled_engine`: ``"fused"`` is the compiled
+        sampled loop, refused with its reasons where it does not apply;
+        ``"auto"`` compiles long runs where it applies).  `X0` is in the
         layout of the engine's states (their ``state_labels``), so it
         needs an engine named explicitly.  `params` sets gains and model
         parameters by python-control's names (``A1_C1``, or ``C1`` for
@@ -196,6 +200,13 @@ class Scenario:
             raise SettingsError("Scenario.run: `X0` is in the layout of the "
                                 "engine's states; give engine='interconnect'"
                                 " or engine='fused' with it")
+        if self.sampling:
+            # the sampled loop picks its engine itself (compiled where it
+            # applies on "auto"; `masndo.loop.sampled.sampled_engine`)
+            sim = {**self.simulation, **settings, "progress": progress}
+            with self.closed_loop() as loop:
+                loop.engine = engine
+                return simulate(loop, params=params, **sim)
         if engine == "auto":
             engine = "fused" if (self.network.topology.N >= FUSED_FROM_AGENTS
                                  and not self.sampling
@@ -204,10 +215,6 @@ class Scenario:
                 else "interconnect"
         sim = {**self.simulation, **settings, "progress": progress}
         if engine == "fused":
-            if self.sampling:
-                raise ScenarioError("the fused engine runs the continuous "
-                                    "loop; remove [sampling] or use "
-                                    "engine='interconnect'")
             from masndo.fast.fused import FusedLoop
             try:
                 fused = FusedLoop(self.network, params=params)

@@ -18,8 +18,8 @@ Definitions (as the paper's figures read):
 import numpy as np
 
 from masndo.errors import SettingsError
-__all__ = ["compute_metrics", "output_disagreement", "METRIC_KEYS",
-           "SETTLING_BAND"]
+__all__ = ["compute_metrics", "accumulators", "accumulate",
+           "output_disagreement", "METRIC_KEYS", "SETTLING_BAND"]
 
 METRIC_KEYS = ("tracking_error_max_after", "consensus_error_max_after",
                "settling_time_1pct", "u_max_after", "ndo_error_rms_after")
@@ -76,6 +76,66 @@ def compute_metrics(t, signals, agents, t_after=3.0):
         "ndo_error_rms_after": float(np.sqrt(np.mean(err[:, after] ** 2))),
         "t_after": float(t_after),
     }
+
+
+def accumulators(N):
+    """Zeroed per-agent accumulators of `accumulate` for `N` agents: a
+    dict of arrays (N,) ``e_max``, ``z_max``, ``u_max``, ``sq``,
+    ``count`` and ``last_out`` (int64, -1)."""
+    acc = {k: np.zeros(N) for k in ("e_max", "z_max", "u_max", "sq",
+                                    "count")}
+    acc["last_out"] = np.full(N, -1, dtype=np.int64)
+    return acc
+
+
+def accumulate(Y, rows, ks, after, acc):
+    """Add output times of a run to its per-agent accumulators (those of
+    `masndo.fast.batch.metrics_from_accumulators`, which turns them into
+    `compute_metrics`' values), vectorised over the agents.
+
+    Parameters
+    ----------
+    Y : array (outputs, T)
+        The run's outputs at T of its output times.
+    rows : dict of int array (N, k)
+        For ``e``, ``z1``, ``u``, ``D`` and ``Dhat``: each agent's rows of
+        `Y` (`masndo.fast.compiled.metric_rows`; -1 where an agent has
+        fewer components; ``D`` and ``Dhat`` paired column by column).
+    ks : int array (T,)
+        The indices of those times among the run's output times.
+    after : bool array (T,)
+        Which of them are in the window ``t >= t_after``.
+    acc : dict of array (N,)
+        `accumulators`, updated in place: ``e_max``, ``z_max``, ``u_max``
+        (max over components and window times of |e|, |z1|, |u|; NaN
+        wins), ``sq`` and ``count`` (the sum of (D - Dhat)^2 over the
+        window and its number of terms), ``last_out`` (the last index in
+        `ks` at which some |e_il| > `SETTLING_BAND`, over every time).
+    """
+    def magnitude(key, cols):           # |Y| per (agent, column, time)
+        R = np.asarray(rows[key])
+        valid = R >= 0
+        A = np.abs(Y[np.where(valid, R, 0)][..., cols])
+        A[~valid] = 0.0
+        return A
+    late = (magnitude("e", slice(None)) > SETTLING_BAND).any(axis=1)
+    has = late.any(axis=1)
+    last = np.asarray(ks)[late.shape[1] - 1 - np.argmax(late[:, ::-1],
+                                                         axis=1)]
+    acc["last_out"][has] = np.maximum(acc["last_out"][has], last[has])
+    if not np.any(after):
+        return acc
+    for key, name in (("e", "e_max"), ("z1", "z_max"), ("u", "u_max")):
+        np.maximum(acc[name], magnitude(key, after).max(axis=(1, 2)),
+                   out=acc[name])
+    D, Dh = np.asarray(rows["D"]), np.asarray(rows["Dhat"])
+    valid = D >= 0
+    err = Y[np.where(valid, D, 0)][..., after] - \
+        Y[np.where(valid, Dh, 0)][..., after]
+    err[~valid] = 0.0
+    acc["sq"] += np.sum(err ** 2, axis=(1, 2))
+    acc["count"] += valid.sum(axis=1) * int(np.count_nonzero(after))
+    return acc
 
 
 def output_disagreement(t, e, t_after):

@@ -23,6 +23,9 @@ rebuilding (``params=`` of `masndo.simulate`,
 ``control.input_output_response``, ``control.linearize``).
 """
 
+import contextlib
+import functools
+import gc
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,7 +47,52 @@ from masndo.loop.graph import Topology
 from masndo.loop.sampled import sampled_loop
 from masndo.models import get_model
 
-__all__ = ["Agent", "Network", "ClosedLoop"]
+__all__ = ["Agent", "Network", "ClosedLoop", "gc_paused"]
+
+
+@contextlib.contextmanager
+def gc_paused():
+    """Python's cyclic garbage collector off for the ``with`` block (and
+    back as it was after): building a network of 10^5 agents allocates
+    millions of small objects, none of them garbage, and each collection
+    would walk all of them again (docs/performance.md, "Large
+    networks")."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
+@functools.lru_cache(maxsize=256)
+def _scalar_gain(coerce, value, m):
+    """`coerce` (`as_matrix` or `as_vector` with ``positive=True``) of the
+    scalar `value`, read-only: the agents of a large network mostly share
+    their scalar gains, and the checks (symmetry, eigenvalues) need not
+    run once per agent."""
+    if coerce is as_matrix:
+        out = as_matrix(value, m, "gain")
+    else:
+        out = as_vector(value, m, "gain", positive=True)
+    out.setflags(write=False)
+    return out
+
+
+def _coerced(coerce, value, m, name):
+    """`coerce` of `value` as `Agent.resolved` checks it (named `name`),
+    a scalar's through `_scalar_gain`; a value it refuses goes through
+    `coerce` itself, whose error names `name`."""
+    if isinstance(value, (int, float, np.integer, np.floating)) and \
+            not isinstance(value, (bool, np.bool_)):
+        try:
+            return _scalar_gain(coerce, float(value), m).copy()
+        except DimensionError:
+            pass
+    if coerce is as_matrix:
+        return as_matrix(value, m, name)
+    return as_vector(value, m, name, positive=True)
 
 @dataclass
 class Agent:
@@ -121,7 +169,7 @@ class Agent:
             raise DimensionError(
                 f"agent {name}: `x0` must have n*m = {n * m} entries for "
                 f"model {model.name!r} (n={n}, m={m}), got {x0.size}")
-        if not np.all(np.isfinite(x0)):
+        if not np.isfinite(x0).all():
             raise DimensionError(f"agent {name}: `x0` must be finite")
         try:
             C = list(self.C)
@@ -132,7 +180,7 @@ class Agent:
                 f"agent {name}: `C` must be a list of n = {n} gains "
                 f"C^1..C^{n} (each a scalar, length-{m} vector or "
                 f"({m}, {m}) matrix)")
-        C = [as_matrix(c, m, f"agent {name}: C^{q + 1}")
+        C = [_coerced(as_matrix, c, m, f"agent {name}: C^{q + 1}")
              for q, c in enumerate(C)]
         tau = [self.tau] * (n - 1) if np.ndim(self.tau) == 0 \
             else list(self.tau)
@@ -141,8 +189,9 @@ class Agent:
                 f"agent {name}: `tau` must be a scalar or a list of n-1 = "
                 f"{n - 1} time constants (each a scalar or length-{m} "
                 f"vector), got {len(tau)}")
-        tau = [as_vector(t, m, f"agent {name}: tau (level {q + 1})",
-                         positive=True) for q, t in enumerate(tau)]
+        tau = [_coerced(as_vector, t, m, f"agent {name}: tau (level "
+                                         f"{q + 1})")
+               for q, t in enumerate(tau)]
         params = dict(self.params)
         model.parameter_values(params)      # refuses unknown names now
         ndo = self.ndo
@@ -275,7 +324,9 @@ class Network:
         if len(agents) != top.N:
             raise GraphError(f"`agents`: {len(agents)} agents given for a "
                              f"graph of {top.N} nodes")
-        self.agents = [a.resolved(nm) for a, nm in zip(agents, top.names)]
+        with gc_paused():
+            self.agents = [a.resolved(nm) for a, nm in zip(agents,
+                                                           top.names)]
         unknown = sorted(set(plants or {}) - set(top.names))
         if unknown:
             raise GraphError(f"`plants`: no agent(s) {unknown}; the agents "
@@ -325,10 +376,11 @@ class Network:
         (python-control's names, `masndo.protocols.params`): ``{name:
         value}`` for every name its definition uses."""
         from masndo.protocols import params as _params
+        name = self.topology.names[i]        # not `names`: a list copy
         defaults = _params.default_values(self.protocol_spec, self.agents[i],
-                                          self.use_ndo, self.names[i])
-        return _params.agent_values(self.definition(i), self.names[i],
-                                    defaults, params)
+                                          self.use_ndo, name)
+        return _params.agent_values(self.definition(i), name, defaults,
+                                    params)
 
     @property
     def names(self):

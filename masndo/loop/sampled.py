@@ -45,6 +45,18 @@ event-triggers the messages between agents: sender and channel blocks of
 step h are added between the senders' message signals and the receivers'
 neighbour inputs (docs/communication.md).  Every sampled run counts the
 messages (`SimulationResult.messages`).
+
+Engines.  `masndo.simulate` runs a sampled loop by its ``engine``
+attribute (``loop.engine = "interconnect"`` before the run; "auto" as
+built): on its blocks (``"interconnect"``) or compiled (``"fused"``:
+`masndo.fast.compiled.sampled.CompiledSampledLoop`, the same samples as
+generated numba code, for native plants with linear observer gains on a
+fixed graph, with or without imperfect communication; anything else is
+refused by name).
+``engine="auto"`` (the default) runs it compiled where that applies and
+the run has at least `COMPILED_FROM` agent-samples (agents times samples:
+below, the first build of a structure's kernels costs more than the
+blocks' run), on the blocks otherwise (`sampled_engine`).
 """
 
 from dataclasses import dataclass, field, replace
@@ -61,9 +73,18 @@ from masndo.loop.closed_loop import (
     ClosedLoop, check_interconnect_memory, close_blocks)
 from masndo.loop.communication import Communication, attach_channels
 
-__all__ = ["CoSimulationPlant", "sampled_loop", "is_sampled_plant"]
+__all__ = ["CoSimulationPlant", "sampled_loop", "is_sampled_plant",
+           "sampled_engine", "ENGINES", "COMPILED_FROM"]
 
 _X0_TOL = 1e-12     # a discrete plant's initial x against the agent's x0
+
+#: The engines of `masndo.simulate` for a sampled loop (module docstring).
+ENGINES = ("auto", "interconnect", "fused")
+
+#: ``engine="auto"`` compiles a sampled run of this many agent-samples or
+#: more (agents times samples; a 20 s run of the paper's 4 agents at
+#: h = 1 ms is 80,004).
+COMPILED_FROM = 40_000
 
 
 @dataclass(frozen=True)
@@ -131,8 +152,10 @@ def sampled_loop(network, h, substeps=1, communication=None):
         Its `system` is discrete (``dt = h``) with the continuous loop's
         inputs, outputs and state names; `ClosedLoop.initial_state` is
         consistent as for the continuous loop (a Co-Simulation plant's
-        state is the slave's `initial_state`).  Close it (or use it as a
-        context manager) to release FMU plants.
+        state is the slave's `initial_state`).  Its ``engine`` (``"auto"``;
+        set ``"interconnect"`` or ``"fused"`` to choose) is the engine
+        `masndo.simulate` runs it on (module docstring).  Close it (or use
+        it as a context manager) to release FMU plants.
     """
     h, substeps = _check_step(h, substeps)
     check_interconnect_memory(network)
@@ -172,9 +195,73 @@ def sampled_loop(network, h, substeps=1, communication=None):
         close_blocks(blocks)
         raise
     loop.h, loop.substeps = h, substeps
+    loop.engine = "auto"            # masndo.simulate's (`sampled_engine`)
     loop.communication = communication
     loop.channels = channels        # what `message_counts` reads
     return loop
+
+
+def sampled_engine(loop, engine="auto", horizon=None, params=None):
+    """The compiled sampled loop (a
+    `masndo.fast.compiled.sampled.CompiledSampledLoop`) that runs `loop`
+    (a sampled `ClosedLoop`) for `masndo.simulate`'s `engine`, or None to
+    run its blocks.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        Built by `sampled_loop` (its ``h``, ``substeps`` and
+        ``communication``).
+    engine : {'auto', 'interconnect', 'fused'}
+        The loop's ``engine`` (module docstring).
+    horizon : float, optional
+        The run's horizon, for ``auto``'s `COMPILED_FROM` rule (None: no
+        rule).
+    params : dict, optional
+        The run's python-control parameters.
+
+    Raises
+    ------
+    SettingsError
+        An unknown `engine`, or ``engine="fused"`` for a loop the compiled
+        engine does not run (every reason named).
+    """
+    if engine not in ENGINES:
+        raise SettingsError(f"the sampled loop's `engine` must be one of "
+                            f"{list(ENGINES)}, got {engine!r}; e.g. "
+                            f"loop.engine = 'interconnect'")
+    if engine == "interconnect":
+        return None
+    network = getattr(loop, "network", None)
+    if network is None or getattr(loop, "h", None) is None:
+        if engine == "fused":
+            raise SettingsError("engine 'fused' runs a sampled loop built "
+                                "by Network.sampled_loop(h); this system "
+                                "is not one (use 'interconnect')")
+        return None
+    from masndo.fast.compiled.sampled import (CompiledSampledLoop,
+                                              unsupported)
+    comm = getattr(loop, "communication", None)
+    if engine == "auto":
+        if horizon is not None and (horizon / loop.h + 1) * len(
+                network.names) < COMPILED_FROM:
+            return None
+        if unsupported(network, comm):
+            return None
+    cached = getattr(loop, "_compiled", None)
+    if cached is not None and cached.params == (dict(params) if params
+                                                else None):
+        return cached
+    from masndo.errors import ProtocolError
+    try:
+        compiled = CompiledSampledLoop(network, loop.h, loop.substeps, comm,
+                                       params=params)
+    except ProtocolError:       # a protocol the printer cannot step
+        if engine == "fused":
+            raise
+        return None
+    loop._compiled = compiled
+    return compiled
 
 
 def _discrete_plant(source, agent, name, h):

@@ -10,7 +10,8 @@ ever returned or saved.
 A sampled loop (`Network.sampled_loop`, ``loop.system.dt = h``) is run
 sample by sample at every ``t_k = k h`` (as python-control's discrete-time
 `input_output_response` does, with the state checked at each sample) and
-its result kept at the output step `dt`, a multiple of h.
+its result kept at the output step `dt`, a multiple of h, on its blocks
+or compiled (the loop's ``engine``; `masndo.loop.sampled.sampled_engine`).
 
 A continuous loop that holds event sources (`masndo.events`: an FMU
 block with events, a native plant of a model with ``sign``/``Piecewise``
@@ -168,6 +169,12 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
         with loop.closed_loop() as closed:     # releases FMU plants after
             return simulate(closed, X0=X0, U=U, params=params, **s)
     sysm = loop.system
+    if ct.isdtime(sysm, strict=True):           # compiled, if it applies
+        from masndo.loop.sampled import sampled_engine
+        fast = sampled_engine(loop, getattr(loop, "engine", "auto"),
+                              s["horizon"], params)
+        if fast is not None:
+            return fast.simulate(X0=X0, U=U, params=params, loop=loop, **s)
     if X0 is None:
         X0 = loop.initial_state(params=params) if params else \
             loop.initial_state()
@@ -463,15 +470,11 @@ def watchdog_limits(horizon, max_steps):
     return STEP_WINDOW, STEP_WINDOW * horizon / max_steps, COLLAPSE_ULPS
 
 
-def _simulate_sampled(loop, timepts, U, X0, s, params=None):
-    """`simulate` for a discrete loop, sample by sample as
-    `control.input_output_response` does for a discrete system (outputs at
-    ``(t_k, x_k, u_k)``, then ``x_{k+1}`` from the update), but the state is
-    checked before each sample is evaluated: the run stops at the first
-    sample whose state is non-finite or above `max_state` (python-control
-    would go on with NaN and fail in the interconnect's static I/O loop)."""
-    sysm = loop.system
-    h = float(sysm.dt)
+def sample_grid(timepts, h):
+    """``(every, K, tk)`` of a sampled run at the output times `timepts`:
+    samples per output step, the number of steps K and the sample times
+    ``t_k = k h`` (the last one the horizon); a `dt` that is not a multiple
+    of `h`, or a grid too large, is refused."""
     dt, horizon = timepts[1] - timepts[0], timepts[-1]
     _check_step(h, 1, horizon=horizon)      # refuses a grid too large
     every = samples_per(dt, h)
@@ -483,6 +486,19 @@ def _simulate_sampled(loop, timepts, U, X0, s, params=None):
     K = (len(timepts) - 1) * every
     tk = np.arange(K + 1) * h
     tk[-1] = horizon
+    return every, K, tk
+
+
+def _simulate_sampled(loop, timepts, U, X0, s, params=None):
+    """`simulate` for a discrete loop, sample by sample as
+    `control.input_output_response` does for a discrete system (outputs at
+    ``(t_k, x_k, u_k)``, then ``x_{k+1}`` from the update), but the state is
+    checked before each sample is evaluated: the run stops at the first
+    sample whose state is non-finite or above `max_state` (python-control
+    would go on with NaN and fail in the interconnect's static I/O loop)."""
+    sysm = loop.system
+    h = float(sysm.dt)
+    every, K, tk = sample_grid(timepts, h)
     u = _sampled_inputs(U, timepts, tk, sysm.ninputs)
     y = np.empty((sysm.noutputs, K + 1))
     xs = np.empty((sysm.nstates, K + 1))
@@ -528,7 +544,8 @@ def _simulate_sampled(loop, timepts, U, X0, s, params=None):
         output_labels=sysm.output_labels, input_labels=sysm.input_labels,
         state_labels=sysm.state_labels, sysname=sysm.name,
         title="Input/output response for " + sysm.name)
-    settings = dict(horizon=float(horizon), dt=float(dt), method="sampled",
+    settings = dict(horizon=float(timepts[-1]),
+                    dt=float(timepts[1] - timepts[0]), method="sampled",
                     h=h, substeps=getattr(loop, "substeps", None),
                     elapsed_s=elapsed, **switch_settings(loop_schedule(loop), timepts))
     if not sources:

@@ -12,10 +12,14 @@ Cases, each run in its own worker process so its peak memory is its own
    cost, the floor for any right-hand side run through `solve_ivp`);
 2. rings of N paper followers (every tenth agent pinned, parameters drawn
    20 % around the defaults; output step 0.1 s), fused, for each N:
-   ``simulate`` is `FusedLoop.simulate` (integration, outputs, metrics),
-   ``wall`` adds generating the network and loading the compiled code;
+   ``simulate`` is `FusedLoop.simulate_metrics` (integration with the
+   metrics accumulated at the output times, no time series kept),
+   ``wall`` adds generating the network and loading the compiled code
+   (`benchmarks/bench_large.py` sets it beside the full response);
 3. a Monte Carlo of the paper scenario (disturbance amplitudes and phases,
-   initial states), all runs as one fused batch.
+   initial states), all runs as one fused batch (one shared step size)
+   and as an ensemble (`masndo.fast.batch.run_monte_carlo`: each run
+   alone, with its own steps, on numba's threads), with their ratio.
 
 For each: wall time, right-hand-side evaluations, time per evaluation,
 peak memory; then the ratios and the growth exponent of the cost per
@@ -105,10 +109,14 @@ def _case_ring(N, horizon):
     fused = FusedLoop(net)
     t_build = time.perf_counter() - t0
     fused.compiled                      # generated, compiled or loaded
+    # and the metrics' integrator, which numba compiles on its first call
+    fused.simulate_metrics(horizon=1e-3, dt=1e-3, t_after=0.0)
     t_compile = time.perf_counter() - t0 - t_build
     t1 = time.perf_counter()
-    res = fused.simulate(horizon=horizon, dt=0.1, t_after=min(3.0,
-                                                              horizon / 2))
+    # the metrics only (`FusedLoop.simulate_metrics`): the run's steps,
+    # without the states and outputs at every output time
+    res = fused.simulate_metrics(horizon=horizon, dt=0.1,
+                                 t_after=min(3.0, horizon / 2))
     t_sim = time.perf_counter() - t1
     return {"wall": time.perf_counter() - t0, "build": t_build,
             "compile": t_compile, "simulate": t_sim,
@@ -117,17 +125,33 @@ def _case_ring(N, horizon):
             "tracking": res.metrics["tracking_error_max_after"]}
 
 
-def _case_monte_carlo(runs, horizon):
+def _case_monte_carlo(runs, horizon, way="batch"):
+    """The Monte Carlo as one fused batch (``way="batch"``: `monte_carlo`'s
+    networks, `simulate_batch`) or as an ensemble (``"ensemble"``:
+    `run_monte_carlo`, each run alone on numba's threads; its compiled
+    code loaded before the clock starts)."""
     import masndo
-    from masndo.fast.batch import monte_carlo, simulate_batch
-    t0 = time.perf_counter()
+    from masndo.fast.batch import monte_carlo, run_monte_carlo, simulate_batch
     sc = masndo.load_scenario("paper")
-    nets, draws = monte_carlo(sc, runs, seed=0)
-    res = simulate_batch(nets, horizon=horizon, draws=draws,
-                         t_after=min(3.0, horizon / 2))
+    t_after = min(3.0, horizon / 2)
+    compile_s = 0.0
+    if way == "ensemble":
+        t0 = time.perf_counter()
+        run_monte_carlo(sc, 2, seed=0, horizon=0.1, t_after=0.05)
+        compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    if way == "ensemble":
+        res = run_monte_carlo(sc, runs, seed=0, horizon=horizon,
+                              t_after=t_after)
+    else:
+        nets, draws = monte_carlo(sc, runs, seed=0)
+        res = simulate_batch(nets, horizon=horizon, draws=draws,
+                             t_after=t_after)
     track = res.column("tracking_error_max_after")
-    return {"wall": time.perf_counter() - t0,
+    return {"wall": time.perf_counter() - t0, "compile": compile_s,
             "evals": res.settings["rhs_evaluations"], "peak_mb": _peak_mb(),
+            "threads": res.settings.get("threads"),
+            "failed": len(res.failed()),
             "tracking": float(np.nanmax(track)),
             "tracking_median": float(np.nanmedian(track))}
 
@@ -196,19 +220,30 @@ def run_bench(sizes=(10, 100, 1000, 10000), mc_runs=1000, horizon=20.0,
         slope = float(np.polyfit(np.log(N), np.log(per), 1)[0])
         results["growth_exponent"] = slope
         say(f"growth exponent of the cost per evaluation in N: {slope:.2f}")
-        if 1000 in rings and 10000 in rings:
-            say(f"time(10,000) / time(1,000): simulate "
-                f"{rings[10000]['simulate'] / rings[1000]['simulate']:.1f}"
-                f", wall {rings[10000]['wall'] / rings[1000]['wall']:.1f}")
+        for small, big in ((1000, 10000), (10000, 100000)):
+            if small in rings and big in rings:
+                say(f"time({big:,}) / time({small:,}): simulate "
+                    f"{rings[big]['simulate'] / rings[small]['simulate']:.1f}"
+                    f", wall {rings[big]['wall'] / rings[small]['wall']:.1f}")
     if mc_runs:
-        r = _run(_case_monte_carlo, mc_runs, horizon)
+        r = _run(_case_monte_carlo, mc_runs, horizon, "batch")
+        e = _run(_case_monte_carlo, mc_runs, horizon, "ensemble")
         results["monte_carlo"] = r
-        if "error" in r:
-            say(f"\nMonte Carlo of {mc_runs} runs: {r['error']}")
-            return results
-        say(f"\nMonte Carlo of the paper scenario, {mc_runs} runs as one "
-            f"fused batch, {horizon:g} s: {r['wall']:.1f} s, "
-            f"{r['evals']} evaluations, peak {r['peak_mb']:.0f} MB; "
-            f"tracking error median {r['tracking_median']:.4g}, worst "
-            f"{r['tracking']:.4g}")
+        results["monte_carlo_ensemble"] = e
+        say(f"\nMonte Carlo of the paper scenario, {mc_runs} runs, "
+            f"{horizon:g} s")
+        for label, x in ((f"{mc_runs} runs as one fused batch", r),
+                         (f"{mc_runs} runs as an ensemble", e)):
+            if "error" in x:
+                say(f"{label}: {x['error']}")
+                continue
+            extra = f", {x['threads']} threads, {x['failed']} failed" if \
+                x["threads"] else ""
+            say(f"{label}: {x['wall']:.1f} s, {x['evals']} evaluations, "
+                f"peak {x['peak_mb']:.0f} MB{extra}; tracking error median "
+                f"{x['tracking_median']:.4g}, worst {x['tracking']:.4g}")
+        if "error" not in r and "error" not in e:
+            say(f"ensemble vs fused batch: {r['wall'] / e['wall']:.1f}x "
+                f"faster (each run with its own steps; the ensemble's code "
+                f"loaded in {e['compile']:.2f} s, not in its wall time)")
     return results

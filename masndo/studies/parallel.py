@@ -16,6 +16,13 @@ work through it::
             print(done.name, done.result())      # re-raises a job's error
             print(cluster.running())             # the jobs still running
 
+Each job runs on one thread of its own: the embedded cluster's workers
+start with numba, OpenMP and the BLAS on one thread each
+(`masndo.fast.threads.worker_environment`), and on any cluster a job runs
+inside `masndo.fast.threads.limited` (1) and `blas_threads` (1), so that a
+compiled kernel in a job stays serial and the workers do not add threads
+on top of each other (`one_thread`).
+
 The embedded cluster runs with `QUIET` worker settings, so that the event
 loops of its workers and nannies leave the cores to the jobs, and its
 workers ignore SIGINT: a Ctrl-C reaches the client alone, which closes the
@@ -31,9 +38,10 @@ import threading
 from collections import namedtuple
 
 from masndo.errors import ClusterError, SettingsError
+from masndo.fast import threads as _threads
 
 __all__ = ["Cluster", "Job", "Finished", "QUIET", "CHECKED",
-           "check_workers", "check_scheduler"]
+           "check_workers", "check_scheduler", "one_thread"]
 
 #: A job: ``name`` (for progress and messages), ``fn`` (a module-level
 #: function, so that it pickles by reference), ``args`` and an optional
@@ -67,13 +75,17 @@ class Finished(namedtuple("Finished", "name value error")):
 #: warm workers take many more page faults and kernel time
 #: (benchmarks/bench_sweep.py prints both).  A value the user exported is
 #: still inherited.  Each worker loads this module as a preload, which
-#: makes it ignore SIGINT (`dask_setup`).  A cluster given by
-#: ``scheduler`` keeps its own settings.
+#: makes it ignore SIGINT (`dask_setup`).  The workers start with one
+#: thread for numba, OpenMP and the BLAS libraries
+#: (`masndo.fast.threads.worker_environment`; Dask sets OpenMP's and two
+#: BLAS's only).  A cluster given by ``scheduler`` keeps its own settings.
 QUIET = {"distributed.worker.profile.enabled": False,
          "distributed.admin.tick.interval": "1s",
          "distributed.worker.memory.monitor-interval": "1s",
          "distributed.admin.system-monitor.interval": "5s",
          "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+         **{f"distributed.nanny.pre-spawn-environ.{k}": v
+            for k, v in _threads.worker_environment().items()},
          "distributed.worker.preload": [__name__]}
 
 #: the packages whose versions decide a run's numbers
@@ -85,6 +97,16 @@ def dask_setup(worker):
     that a Ctrl-C in the terminal interrupts the client only (which then
     closes the cluster) and no worker prints a KeyboardInterrupt."""
     _ignore_sigint()
+
+
+def one_thread(fn, *args):
+    """``fn(*args)`` on one thread: `masndo.fast.threads.limited` (1) (a
+    compiled kernel chooses serial code) and `blas_threads` (1).  Every
+    job of `Cluster.run` runs through it."""
+    import importlib
+    importlib.import_module("numpy")        # its BLAS loaded: limited too
+    with _threads.limited(1), _threads.blas_threads(1):
+        return fn(*args)
 
 
 def _ignore_sigint():
@@ -234,8 +256,8 @@ class Cluster:
             job = next(pending, None)
             if job is None:
                 return False
-            fut = self.client.submit(job.fn, *job.args, key=job.key,
-                                     pure=False)
+            fut = self.client.submit(one_thread, job.fn, *job.args,
+                                     key=job.key, pure=False)
             inflight[fut] = job.name
             flow.add(fut)
             return True

@@ -25,6 +25,11 @@ has no continuous form).  Runs go to the worker processes of an embedded
 Dask cluster (`masndo.studies.parallel.Cluster`), longest (smallest h)
 first; the output directory is written whole at the end or not at all
 (`masndo.outputs`).
+
+A sampled run of native plants with linear observer gains (no swapped
+plant) runs compiled (`masndo.fast.compiled.sampled`: the same samples as
+the blocks, to rounding); any other on the python-control blocks.  The
+table's ``engine`` column says which (``compiled`` or ``interconnect``).
 """
 
 import csv
@@ -52,7 +57,7 @@ GENERATOR = "masndo sample-study"
 STATUSES = ("tracks", "does not track", "unstable", "refused")
 
 _COLUMNS = ("h", "status") + METRIC_KEYS + ("blew_up_at_s", "dt",
-                                            "elapsed_s", "message")
+                                            "elapsed_s", "engine", "message")
 
 
 def sample_study(scenario, steps, out_dir, plants=None, substeps=None,
@@ -192,8 +197,8 @@ def _run_one(source, base_dir, name, kind, h, plants, substeps, run_dir):
         else:
             sim["dt"] = _output_step(h, sim["dt"])
             net = sc.network.with_plants(plants) if plants else sc.network
-            with net.sampled_loop(h, substeps) as loop:
-                res = simulate(loop, **sim)
+            res = _sampled_run(net, h, substeps, sim)
+        row["engine"] = res.settings.get("engine", "interconnect")
         res.save(run_dir)
         row.update({k: res.metrics[k] for k in METRIC_KEYS})
         ok = res.metrics["tracking_error_max_after"] <= TRACKING_BAND
@@ -208,6 +213,20 @@ def _run_one(source, base_dir, name, kind, h, plants, substeps, run_dir):
     row["dt"] = sim.get("dt")
     row["elapsed_s"] = round(time.perf_counter() - t0, 3)
     return kind, row
+
+
+def _sampled_run(net, h, substeps, sim):
+    """One sampled run: compiled where that engine applies
+    (`masndo.loop.sampled.sampled_engine` on ``auto``, whatever the
+    horizon), else on the blocks."""
+    from masndo.loop.sampled import sampled_engine
+    from masndo.loop.simulate import simulate
+    with net.sampled_loop(h, substeps) as loop:
+        compiled = sampled_engine(loop, "auto", horizon=None)
+        if compiled is not None:
+            return compiled.simulate(**sim)
+        loop.engine = "interconnect"        # not asked again
+        return simulate(loop, **sim)
 
 
 def _output_step(h, dt):

@@ -3,16 +3,19 @@ definition, and the module that joins the groups of a loop.
 
 `module_source` prints, for a loop's groups (one
 `masndo.fast.compiled.program.GroupProgram` each, in `FusedLoop.groups`
-order), two numba kernels per group: ``phase1_k`` (every agent's
-messages, `Protocol.messages`) and ``phase2_k`` (the neighbours'
-aggregates ``sum_j a_ij msg_j`` from the CSR adjacency, the disturbances,
-then the agent's straight-line code: controller, plant, derivatives and,
-when asked, outputs), and ``evaluate(t, X, out, Y, args)``, ``rhs(t, X,
-out, args)``, ``outputs(t, X, Y, yr_at, args)``, ``outputs_at`` and the
-compiled integrator (`integrator_source`).  Only the loops over agents,
-over a row's neighbours and over the disturbance terms are written here,
-as a template; n, m and s are known when the module is printed, so
-everything per agent is straight-line code.
+order), ``evaluate(t, X, out, Y, work)``: the leader's signals, every
+agent's messages (`Protocol.messages`), then per agent the neighbours'
+aggregates ``sum_j a_ij msg_j`` from the CSR adjacency, the disturbances
+and the agent's straight-line code (controller, plant, derivatives and,
+when asked, outputs); around it ``rhs(t, X, out, args)``, ``outputs(t,
+X, Y, yr_at, args)``, ``outputs_at``, the compiled integrator
+(`integrator_source`) and its metrics variant (`metrics_source`).  Only
+the loops over agents, over a row's neighbours and over the sinusoids'
+terms are loops; message rows, plant rows and the leader's signals are
+known when the module is printed, so everything per agent is
+straight-line code on scalars.  A serial module is one function per
+evaluation; a parallel one runs ``phase1_k`` / ``phase2_k`` per group
+over chunks of agents on numba's threads (`kernel_source`).
 
 Generated modules are written to a cache folder (`cache_dir`) under a
 name that hashes their text and the runtime's and integrator's sources,
@@ -38,178 +41,407 @@ __all__ = ["module_source", "load_module", "cache_dir", "kernel_source"]
 _HERE = Path(__file__).parent
 
 
+#: chunks of agents in a parallel module (several per thread, to balance)
+PARALLEL_CHUNKS = 64
+
+#: what each input kind of `GroupProgram.decode_inputs` loads, for agent
+#: ``j`` (global index ``i``) of group ``{k}``; aggregates, disturbances
+#: and (in a serial module) the leader's signals are computed, not loaded
+_LOADS = {"state": "X[off_{k} + {0} * N_{k} + j]", "param": "P_{k}[j, {0}]",
+          "lead": "lead[{0}, {1}]", "deg": "deg[i]", "h": "h[i]"}
+
+#: the names a group's tuple unpacks to (`masndo.fast.compiled._pack`)
+_GROUP = ("index", "off", "P", "damp", "dfreq", "dphase", "doff", "pos")
+
+#: the common part of the arguments tuple (`masndo.fast.compiled._pack`)
+_COMMON = "_msg, indptr, indices, data, deg, h, lr, lw, lp, lo"
+
+
 def _code(expr):
     """A float expression in Python (``math`` functions), numba-ready."""
     return pycode(sp.sympify(expr).evalf(17) if expr.is_number else expr,
                   fully_qualified_modules=True)
 
 
-#: chunks of agents in a parallel module (several per thread, to balance)
-PARALLEL_CHUNKS = 64
-
-
-def _loads(prog, used, indent):
-    """Lines loading the input symbols `used` of one agent ``j`` (global
-    index ``i``) of a group (`GroupProgram.decode_inputs`)."""
-    pad = " " * indent
-    src = {"state": "X[off + {} * N + j]", "param": "P[j, {}]",
-           "nbr": "agg[{}]", "lead": "lead[{}, {}]", "deg": "deg[i]",
-           "h": "h[i]", "dist": "dist[{}]"}
-    out = []
+def _inputs(prog, used):
+    """`used` decoded (`GroupProgram.decode_inputs`), by kind."""
+    out = {}
     for name, kind, idx in prog.decode_inputs(used):
-        args = idx if isinstance(idx, tuple) else (idx,)
-        out.append(f"{pad}{name} = {src[kind].format(*args)}")
+        out.setdefault(kind, []).append((name, idx))
     return out
 
 
-def _body(lines, indent):
-    pad = " " * indent
+def _loads(prog, k, used, pad, lead_computed):
+    """Lines loading the input symbols `used` that are loaded (states,
+    parameters, graph weights and, unless `lead_computed`, the leader's
+    signals) for agent j of group `k`."""
+    out = []
+    for name, kind, idx in prog.decode_inputs(used):
+        if kind in ("nbr", "dist") or (kind == "lead" and lead_computed):
+            continue
+        idx = idx if isinstance(idx, tuple) else (idx,)
+        out.append(f"{pad}{name} = {_LOADS[kind].format(*idx, k=k)}")
+    return out
+
+
+def _body(lines, pad):
     return [f"{pad}{name} = {_code(e)}" for name, e in lines]
 
 
-def kernel_source(prog, k, parallel=False):
-    """The two numba kernels of group `k` (`module_source`)."""
-    deco = "@nb.njit(cache=True, parallel=True)" if parallel else \
-        "@nb.njit(cache=True)"
-    nm = prog.nplant
-    # phase 1: messages
-    l1 = prog.lines(prog.message_sinks)
-    used1 = prog.reads(l1, [prog.nodes[s_] for s_ in prog.message_sinks])
-    src = [deco,
-           f"def phase1_{k}(X, msg, deg, h, lead, g):",
-           f'    """Group {k}: every agent\'s messages into msg[:, i]."""',
-           "    index, off, P = g[0], g[1], g[2]",
-           "    N = index.size",
-           "    nch = min(NCHUNK, N) if N > 0 else 1",
-           "    for ch in nb.prange(nch):          # agents in chunks",
-           "        j0 = ch * N // nch",
-           "        j1 = (ch + 1) * N // nch",
-           "        for j in range(j0, j1):",
-           "            i = index[j]"]
-    src += _loads(prog, used1, 12) + _body(l1, 12)
-    for r, s_ in enumerate(prog.message_sinks):
-        src.append(f"            msg[{r}, i] = {_code(prog.nodes[s_])}")
-    src += ["", ""]
-    # phase 2: aggregates, straight-line code, derivatives, outputs
+def _unpack(k, pad):
+    return [f"{pad}{', '.join(f'{v}_{k}' for v in _GROUP)} = g{k}",
+            f"{pad}N_{k} = index_{k}.size",
+            f"{pad}K_{k} = damp_{k}.shape[2]"]
+
+
+def _phase1(prog, k, pad, lead_computed):
+    """Agent j's messages into ``msg[:, i]``."""
+    lines = prog.lines(prog.message_sinks)
+    used = prog.reads(lines, [prog.nodes[s_] for s_ in prog.message_sinks])
+    src = [f"{pad}i = index_{k}[j]"]
+    src += _loads(prog, k, used, pad, lead_computed) + _body(lines, pad)
+    src += [f"{pad}msg[{r}, i] = {s_}"
+            for r, s_ in enumerate(prog.message_sinks)]
+    return src
+
+
+def _phase2(prog, k, pad, lead_computed):
+    """Agent j's aggregates ``sum_j a_ij msg_j``, disturbances,
+    derivatives into `out` and, with ``want_y``, outputs into ``Y``."""
     done = set()
     l2 = prog.lines(prog.derivative, done)
     l3 = prog.lines(prog.output_sinks, done)
     used2 = prog.reads(l2, [prog.nodes[s_] for s_ in prog.derivative])
     used3 = prog.reads(l3, [prog.nodes[s_] for s_ in prog.output_sinks]) \
         - used2 - {n_ for n_, _ in l2}
-    src += [deco,
-            f"def phase2_{k}(t, X, out, Y, msg, indptr, indices, data, deg, "
-            f"h, lead, g):",
-            f'    """Group {k}: the derivatives into out and, if Y is not '
-            f'empty, the outputs into Y[pos[j]]."""',
-            "    index, off, P, damp, dfreq, dphase, doff, pos = (",
-            "        g[0], g[1], g[2], g[3], g[4], g[5], g[6], g[7])",
-            "    N = index.size",
-            "    K = damp.shape[2]",
-            "    R = msg.shape[0]",
-            "    want_y = Y.size > 0",
-            "    nch = min(NCHUNK, N) if N > 0 else 1",
-            "    for ch in nb.prange(nch):          # agents in chunks",
-            "        j0 = ch * N // nch",
-            "        j1 = (ch + 1) * N // nch",
-            "        agg = np.empty(max(R, 1))",
-            f"        dist = np.empty({max(nm, 1)})",
-            "        for j in range(j0, j1):",
-            "            i = index[j]",
-            "            # sum_j a_ij msg_j over the row's neighbours",
-            "            for r in range(R):",
-            "                agg[r] = 0.0",
-            "            for kk in range(indptr[i], indptr[i + 1]):",
-            "                wt = data[kk]",
-            "                nbr = indices[kk]",
-            "                for r in range(R):",
-            "                    agg[r] += wt * msg[r, nbr]",
-            "            # the disturbances: sums of sinusoids",
-            f"            for r in range({nm}):",
-            "                acc = doff[j, r]",
-            "                for kk in range(K):",
-            "                    acc += damp[j, r, kk] * np.sin(",
-            "                        dfreq[j, r, kk] * t + dphase[j, r, kk])",
-            "                dist[r] = acc"]
-    src += _loads(prog, used2, 12) + _body(l2, 12)
-    for r, s_ in enumerate(prog.derivative):
-        src.append(f"            out[off + {r} * N + j] = "
-                   f"{_code(prog.nodes[s_])}")
-    src += ["            if not want_y:", "                continue"]
-    src += _loads(prog, used3, 12) + _body(l3, 12)
-    for r, s_ in enumerate(prog.output_sinks):
-        src.append(f"            Y[pos[j, {r}]] = {_code(prog.nodes[s_])}")
+    kinds = _inputs(prog, used2 | used3)
+    src = [f"{pad}i = index_{k}[j]"]
+    nbrs = kinds.get("nbr", [])
+    if nbrs:                            # sum_j a_ij msg_j, row by row
+        src += [f"{pad}{name} = 0.0" for name, _ in nbrs]
+        src += [f"{pad}for kk in range(indptr[i], indptr[i + 1]):",
+                f"{pad}    wt = data[kk]",
+                f"{pad}    nbr = indices[kk]"]
+        src += [f"{pad}    {name} += wt * msg[{r}, nbr]" for name, r in nbrs]
+    dists = kinds.get("dist", [])
+    if dists:                           # the disturbances: sums of sinusoids
+        src += [f"{pad}{name} = doff_{k}[j, {r}]" for name, r in dists]
+        src += [f"{pad}for kk in range(K_{k}):"]
+        src += [f"{pad}    {name} += damp_{k}[j, {r}, kk] * math.sin("
+                f"dfreq_{k}[j, {r}, kk] * t + dphase_{k}[j, {r}, kk])"
+                for name, r in dists]
+    src += _loads(prog, k, used2, pad, lead_computed) + _body(l2, pad)
+    src += [f"{pad}out[off_{k} + {r} * N_{k} + j] = {s_}"
+            for r, s_ in enumerate(prog.derivative)]
+    tail = _loads(prog, k, used3, pad + "    ", lead_computed) + \
+        _body(l3, pad + "    ") + \
+        [f"{pad}    Y[pos_{k}[j, {r}]] = {s_}"
+         for r, s_ in enumerate(prog.output_sinks)]
+    return src + [f"{pad}if want_y:"] + tail
+
+
+def _leader(programs, pad, y_r=False, skip=()):
+    """Lines computing the leader's signals the groups read (``ld_k_l``,
+    the sums of sinusoids of `masndo.fast.compiled.runtime.leader`, in its
+    order of operations) or, with `y_r`, ``ld_0_l`` (y_r) for l < m;
+    names in `skip` are not computed.  Returns the lines and ``{name:
+    (row, column)}`` of what they compute."""
+    want = {}
+    for prog in programs if not y_r else ():
+        used = prog.reads(prog.lines(prog.message_sinks + prog.derivative +
+                                     prog.output_sinks))
+        for name, idx in _inputs(prog, used).get("lead", []):
+            want[name] = idx
+    for l in range(programs[0].m if y_r and programs else 0):
+        want[f"ld_0_{l}"] = (0, l)
+    want = {n_: v for n_, v in want.items() if n_ not in skip}
+    if not want:
+        return [], want
+    src = [f"{pad}{name} = 0.0" for name in want]
+    src += [f"{pad}for kk in range(lw.shape[1]):"]
+    src += [f"{pad}    {name} += lr[{a}, {b}, kk] * math.sin(lw[{b}, kk] * t "
+            f"+ lp[{a}, {b}, kk])" for name, (a, b) in want.items()]
+    src += [f"{pad}{name} += lo[{b}]" for name, (a, b) in want.items()
+            if a == 0]
+    return src, want
+
+
+def kernel_source(prog, k, parallel=False):
+    """Group `k`'s two kernels of a parallel module, ``phase1_k`` (every
+    agent's messages) and ``phase2_k`` (the rest), over chunks of agents
+    on numba's threads (`module_source`)."""
+    deco = "@nb.njit(cache=True, parallel=True)" if parallel else \
+        "@nb.njit(cache=True)"
+    chunks = ["    nch = min(NCHUNK, N_{k}) if N_{k} > 0 else 1",
+              "    for ch in nb.prange(nch):          # agents in chunks",
+              "        j0 = ch * N_{k} // nch",
+              "        j1 = (ch + 1) * N_{k} // nch",
+              "        for j in range(j0, j1):"]
+    chunks = [c.format(k=k) for c in chunks]
+    src = [deco, f"def phase1_{k}(X, msg, deg, h, lead, g{k}):",
+           f'    """Group {k}: every agent\'s messages into msg[:, i]."""']
+    src += _unpack(k, "    ") + chunks + _phase1(prog, k, " " * 12, False)
+    src += ["", "", deco,
+            f"def phase2_{k}(t, X, out, Y, want_y, msg, indptr, indices, "
+            f"data, deg, h, lead, g{k}):",
+            f'    """Group {k}: the derivatives into out and, if want_y, '
+            f'the outputs into Y[pos[j]]."""']
+    src += _unpack(k, "    ") + chunks + _phase2(prog, k, " " * 12, False)
     return "\n".join(src) + "\n"
+
+
+_EVALUATE_DOC = '''    """dX/dt into out and, if Y is not empty, the agents' outputs into Y
+    and the leader's y_r into work[4]; work is workspace's (the arguments
+    and the scratch)."""'''
+
+
+def _serial_evaluate(programs):
+    """``evaluate``: every group's agents in one function, the leader's
+    signals computed once."""
+    G = len(programs)
+    groups = ", ".join(f"g{k}" for k in range(G))
+    src = [_NO_NRT,
+           "def evaluate(t, X, out, Y, work):",
+           _EVALUATE_DOC,
+           "    args, msg, y_r = work[0], work[1], work[4]",
+           "    want_y = Y.size > 0",
+           f"    {_COMMON}, {groups}{',' if G == 1 else ''} = args"]
+    lead, have = _leader(programs, "    ")
+    src += lead
+    for k in range(G):
+        src += _unpack(k, "    ")
+    for k, prog in enumerate(programs):
+        src += [f"    for j in range(N_{k}):              # group {k}: "
+                f"messages"] + _phase1(prog, k, " " * 8, True)
+    for k, prog in enumerate(programs):
+        src += [f"    for j in range(N_{k}):              # group {k}: "
+                f"derivatives, outputs"] + _phase2(prog, k, " " * 8, True)
+    late, _ = _leader(programs, "        ", y_r=True, skip=have)
+    src += ["    if want_y:"] + late
+    src += [f"        y_r[{l}] = ld_0_{l}"
+            for l in range(programs[0].m if programs else 0)]
+    return src
+
+
+def _parallel_evaluate(programs):
+    """``evaluate`` calling each group's threaded kernels."""
+    G = len(programs)
+    groups = ", ".join(f"g{k}" for k in range(G))
+    src = [kernel_source(prog, k, parallel=True)
+           for k, prog in enumerate(programs)]
+    src += ["", "@nb.njit(cache=True)",
+            "def evaluate(t, X, out, Y, work):",
+            _EVALUATE_DOC,
+            "    args, msg, y_r = work[0], work[1], work[4]",
+            "    want_y = Y.size > 0",
+            f"    {_COMMON}, {groups}{',' if G == 1 else ''} = args",
+            "    lead = leader(t, lr, lw, lp, lo)"]
+    src += [f"    phase1_{k}(X, msg, deg, h, lead, g{k})" for k in range(G)]
+    src += [f"    phase2_{k}(t, X, out, Y, want_y, msg, indptr, indices, "
+            f"data, deg, h, lead, g{k})" for k in range(G)]
+    src += ["    if want_y:",
+            "        for l in range(y_r.size):",
+            "            y_r[l] = lead[0, l]"]
+    return src
 
 
 def module_source(programs, parallel=False):
     """The module for a loop whose groups have `programs` (`GroupProgram`,
     in order); with `parallel`, the kernels run over chunks of agents on
-    numba's threads."""
+    numba's threads.
+
+    Its functions (``args`` is `masndo.fast.compiled._pack`'s tuple):
+
+    * ``evaluate(t, X, out, Y, work)``: the derivatives and, if `Y` is
+      not empty, the agents' outputs (and y_r into ``work[4]``); in a
+      serial module every group's agents in one function, straight-line
+      per agent, without numba's reference counting (it allocates
+      nothing);
+    * ``rhs(t, X, out, args)``, ``outputs(t, X, Y, yr_at, args)``,
+      ``outputs_at(ts, Xs, ny, yr_at, args) -> Y (ny, T)``;
+    * ``workspace(args, n) -> (args, msg, dx, no_y, y_r)``: one
+      integration's scratch (its own message array, so runs on several
+      threads share nothing but `args`); every call of ``evaluate`` has
+      the same argument types, so numba compiles it once;
+    * ``integrate`` (`integrator_source`) and ``integrate_metrics``
+      (`metrics_source`);
+    * what `_extensions` adds (the ensemble integrator).
+
+    numba compiles a function on its first call only.
+    """
+    nmsg = programs[0].nmsg if programs else 0
     parts = ['"""Generated by masndo.fast.compiled.codegen: do not edit."""',
              "import math", "", "import numpy as np", "import numba as nb",
-             "", "from masndo.fast.compiled.runtime import leader",
+             "", "from masndo.fast.compiled.runtime import leader, nanmax, "
+             "reduced",
              INTEGRATOR_IMPORTS, "",
-             f"NCHUNK = {PARALLEL_CHUNKS if parallel else 1}", "", ""]
-    for k, prog in enumerate(programs):
-        parts += [kernel_source(prog, k, parallel=parallel), ""]
-    G = len(programs)
-    groups = ", ".join(f"g{k}" for k in range(G))
-    body = ["@nb.njit(cache=True)",
-            "def evaluate(t, X, out, Y, args):",
-            f"    msg, indptr, indices, data, deg, h, lr, lw, lp, lo, "
-            f"{groups}{',' if G == 1 else ''} = args",
-            "    lead = leader(t, lr, lw, lp, lo)"]
-    body += [f"    phase1_{k}(X, msg, deg, h, lead, g{k})" for k in range(G)]
-    body += [f"    phase2_{k}(t, X, out, Y, msg, indptr, indices, data, deg, "
-             f"h, lead, g{k})" for k in range(G)]
-    body += ["    return lead", "", "",
-             "@nb.njit(cache=True)",
-             "def rhs(t, X, out, args):",
-             "    evaluate(t, X, out, np.empty(0), args)", "", "",
-             "@nb.njit(cache=True)",
-             "def outputs(t, X, Y, yr_at, args):",
-             "    lead = evaluate(t, X, np.empty(X.size), Y, args)",
-             "    for l in range(Y.size - yr_at):      # y_r (not v0)",
-             "        Y[yr_at + l] = lead[0, l]", "", "",
-             "@nb.njit(cache=True)",
-             "def outputs_at(ts, Xs, ny, yr_at, args):",
-             "    Y = np.empty((ny, ts.size))",
-             "    y = np.empty(ny)",
-             "    for k in range(ts.size):",
-             "        outputs(ts[k], Xs[:, k].copy(), y, yr_at, args)",
-             "        Y[:, k] = y",
-             "    return Y", "", "", integrator_source()]
+             f"NCHUNK = {PARALLEL_CHUNKS if parallel else 1}",
+             f"NMSG = {nmsg}", f"NLEAD = {programs[0].m if programs else 0}",
+             "", ""]
+    body = _parallel_evaluate(programs) if parallel else \
+        _serial_evaluate(programs)
+    body += [_WRAPPERS, integrator_source("_rhs_w"), "", metrics_source()]
+    body += ["", ""] + _extensions()
     return "\n".join(parts + body) + "\n"
 
 
-def _specialise(template, k, param="level", name=None, parallel=False):
-    """The text of a template (`dopri.dopri5`) with its first
-    parameter `param` bound to the function ``{param}_{k}``, compiled as
-    `name` (``<template>_{k}``), with numba threads if `parallel`."""
+#: a function that allocates nothing: no reference counting (numba's
+#: increments and decrements of every array unpacked from the arguments
+#: would cost more than the arithmetic)
+_NO_NRT = "@nb.njit(cache=True, _nrt=False)"
+
+_WRAPPERS = '''
+
+@nb.njit(cache=True)
+def workspace(args, n):
+    """One integration's scratch: (args, messages, derivatives, an empty
+    Y (no outputs), y_r)."""
+    return (args, np.empty((NMSG, args[4].size)), np.empty(n), np.empty(0),
+            np.empty(NLEAD))
+
+
+@nb.njit(inline="always")
+def _rhs_w(t, X, out, work):
+    evaluate(t, X, out, work[3], work)
+
+
+@nb.njit(inline="always")
+def _outputs_w(t, X, Y, ny, work):
+    evaluate(t, X, work[2], Y, work)
+
+
+@nb.njit(cache=True)
+def _with_y_r(Y, yr_at, work):
+    for l in range(min(Y.size - yr_at, work[4].size)):
+        Y[yr_at + l] = work[4][l]
+
+
+@nb.njit(cache=True)
+def rhs(t, X, out, args):
+    evaluate(t, X, out, np.empty(0), workspace(args, X.size))
+
+
+@nb.njit(cache=True)
+def outputs(t, X, Y, yr_at, args):
+    work = workspace(args, X.size)
+    evaluate(t, X, work[2], Y, work)
+    _with_y_r(Y, yr_at, work)
+
+
+@nb.njit(cache=True)
+def outputs_at(ts, Xs, ny, yr_at, args):
+    n = Xs.shape[0]
+    Y = np.empty((ny, ts.size))
+    y = np.empty(ny)
+    x = np.empty(n)
+    work = workspace(args, n)
+    for k in range(ts.size):
+        for r in range(n):
+            x[r] = Xs[r, k]
+        evaluate(ts[k], x, work[2], y, work)
+        _with_y_r(y, yr_at, work)
+        for r in range(ny):
+            Y[r, k] = y[r]
+    return Y
+
+'''
+
+
+def _specialise(template, name, deco="@nb.njit(cache=True)", params=None,
+                prologue=(), **bound):
+    """The text of a template function (`dopri.dopri5`,
+    `runtime.accumulate`) compiled as `name` (decorator `deco`): its
+    leading parameters `bound` (``param=function name``) removed and
+    their calls bound to the named functions; with `params`, its last two
+    parameters replaced by `params` (text: ``", a, b"`` or ``""``) and
+    the lines `prologue` run first."""
     src = inspect.getsource(template)
-    head = f"def {template.__name__}({param}, "
-    assert src.startswith(head) and src.count(f"{param}(") >= 1
-    name = name or f"{template.__name__}_{k}"
-    src = src.replace(head, f"def {name}(", 1)
-    bound = f"{param}_{k}" if k is not None else param
-    deco = "@nb.njit(cache=True, parallel=True)\n" if parallel else \
-        "@nb.njit(cache=True)\n"
-    return deco + src.replace(f" {param}(", f" {bound}(")
+    head = f"def {template.__name__}({', '.join(bound)}, "
+    assert src.startswith(head), (template, bound)
+    src = f"def {name}(" + src[len(head):]
+    for param, target in bound.items():
+        assert f" {param}(" in src, (template, param)
+        src = src.replace(f" {param}(", f" {target}(")
+    if params is not None:
+        tail = ", sink, x_end):\n"
+        assert src.count(tail) == 1, template
+        src = src.replace(tail, f"{params}):\n")
+        doc_end = src.index('"""', src.index('"""') + 3) + 4
+        src = src[:doc_end] + "".join(f"    {line}\n" for line in prologue) \
+            + src[doc_end:]
+    return f"{deco}\n" + src
+
+
+#: the templates compiled into their callers only (numba inlines them), so
+#: each entry point is one compilation unit
+_INLINE = '@nb.njit(inline="always")'
 
 
 def integrator_source(rhs="rhs"):
     """`dopri.dopri5` compiled as ``integrate(args, y0, t_eval, t_end,
-    rtol, atol, max_state, window, min_span, ulps)`` for the module's
-    function `rhs` (the last three are the watchdog's,
-    `masndo.loop.simulate.watchdog_limits`)."""
+    rtol, atol, max_state, window, min_span, ulps) -> (status, t_stop, Y,
+    nfev, nsteps, value)`` (the last three arguments are the watchdog's,
+    `masndo.loop.simulate.watchdog_limits`; `Y` (n, len(t_eval)) the
+    states at the output times, NaN past t_stop), evaluating ``rhs(t, X,
+    out, work)`` with ``work = workspace(args, n)`` (functions of the
+    module)."""
     from masndo.fast.compiled import dopri
-    src = _specialise(dopri.dopri5, None, param="rhs", name="integrate")
-    return src.replace(" rhs(", f" {rhs}(")
+    return _specialise(
+        dopri.dopri5, "integrate", params="",
+        prologue=["sink = np.full((y0.size, t_eval.size), np.nan)",
+                  "x_end = np.empty(y0.size)"],
+        rhs=rhs, emit="store", finish="stored", workspace="workspace")
+
+
+def metrics_source():
+    """``integrate_metrics``: the module's `integrate` (`dopri.dopri5`, the
+    same steps and states) reducing the outputs at the output times to
+    the metrics' accumulators (`runtime.accumulate`) instead of storing
+    the states::
+
+        integrate_metrics(args, y0, t_eval, t_end, rtol, atol, max_state,
+                          window, min_span, ulps, t_after, band, ny, k0,
+                          rows, acc, x_end) -> (status, t_stop, nfev,
+                                                nsteps, value)
+
+    `rows` and `acc` are `runtime.accumulate`'s tuples (`acc` updated in
+    place, so segments of one run chain), `ny` the number of agents'
+    outputs (the leader's y_r position), `k0` the index of ``t_eval[0]``
+    in the run's output times, `x_end` (n,) receives the state at
+    t_stop.  It allocates only its own scratch, so another compiled
+    function of the module may call it from numba threads (one run
+    each)."""
+    from masndo.fast.compiled import dopri, runtime
+    return "\n".join([
+        _specialise(runtime.accumulate, "_accumulate", _INLINE,
+                    outputs="_outputs_w"), "",
+        _specialise(
+            dopri.dopri5, "integrate_metrics",
+            params=", t_after, band, ny, k0,\n        rows, acc, x_end",
+            prologue=["sink = (np.empty(ny), ny, t_after, band, k0, rows, "
+                      "acc)"],
+            rhs="_rhs_w", emit="_accumulate", finish="reduced",
+            workspace="workspace")])
+
+
+def _extensions():
+    """Text other modules of `masndo.fast.compiled` add to every generated
+    module: the ensemble integrator (`ensemble.ensemble_source`), when
+    present."""
+    try:
+        from masndo.fast.compiled import ensemble
+    except ImportError:
+        return []
+    source = getattr(ensemble, "ensemble_source", None)
+    return [] if source is None else [source()]
 
 
 INTEGRATOR_IMPORTS = ("from masndo.fast.compiled.dopri import _A, _B, _C, _E, "
-                      "_P, _dense, _maxabs, _rms")
+                      "_P, _copy, _dense, _maxabs, _rms, store, stored")
+
+#: the files whose text a generated module holds or imports (its cache key)
+_SOURCES = ("runtime.py", "dopri.py", "codegen.py", "program.py",
+            "ensemble.py")
 
 
 def cache_dir():
@@ -250,8 +482,9 @@ def load_module(source):
     import numba
     key = hashlib.sha256()
     key.update(source.encode())
-    for f in ("runtime.py", "dopri.py", "codegen.py", "program.py"):
-        key.update((_HERE / f).read_bytes())
+    for f in _SOURCES:
+        if (_HERE / f).exists():
+            key.update((_HERE / f).read_bytes())
     key.update(numba.__version__.encode())
     name = f"masndo_kernel_{key.hexdigest()[:20]}"
     if name in sys.modules:

@@ -21,7 +21,7 @@ of t (status 3), stops the run; neither changes a run it does not stop.
 import numpy as np
 import numba as nb
 
-__all__ = ["dopri5", "STATUS", "TABLEAU"]
+__all__ = ["dopri5", "store", "stored", "STATUS", "TABLEAU"]
 
 STATUS = {0: "success", 1: "a state exceeded max_state",
           2: "the mean step of the last steps fell below the budget's",
@@ -79,6 +79,13 @@ def _dense(Q, y_old, h, x, out):
 
 
 @nb.njit(cache=True)
+def _copy(a, out):
+    """``out[:] = a`` for vectors of one size (no broadcasting code)."""
+    for i in range(a.size):
+        out[i] = a[i]
+
+
+@nb.njit(cache=True)
 def _maxabs(y):
     m = 0.0
     for v in y:
@@ -88,28 +95,36 @@ def _maxabs(y):
     return m
 
 
-def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state, window,
-           min_span, ulps):
-    """Integrate ``y' = rhs(t, y, out, args)`` from ``t_eval[0]`` (the
-    start; 0 if `t_eval` is empty) to `t_end`.
+def dopri5(rhs, emit, finish, workspace, args, y0, t_eval, t_end, rtol,
+           atol, max_state, window, min_span, ulps, sink, x_end):
+    """Integrate ``y' = rhs(t, y, out, work)`` from ``t_eval[0]`` (the
+    start; 0 if `t_eval` is empty) to `t_end`, with ``work =
+    workspace(args, n)``, handing the solution at each output time to
+    ``emit(sink, k, t_eval[k], y, work)``.
 
-    A template, as the kernels' phases: `masndo.fast.compiled.codegen` compiles
-    its text with ``rhs`` bound to a generated right-hand side
-    (`codegen.integrator_source`), since numba's cache cannot key a
-    function on another passed in as a value.
+    A template, as the kernels' phases: `masndo.fast.compiled.codegen`
+    compiles its text with ``rhs``, ``emit``, ``finish`` and
+    ``workspace`` bound to module functions (`codegen.integrator_source`),
+    since numba's cache cannot key a function on another passed in as a
+    value, and its last parameters, `sink` and `x_end`, replaced by the
+    entry point's own (one compiled function per entry point).  Every
+    specialisation runs the same arithmetic, so the steps and states do
+    not depend on `emit`: ``integrate`` stores the states (`store`,
+    `stored`), ``integrate_metrics`` reduces the outputs to the metrics'
+    accumulators (`masndo.fast.compiled.runtime.accumulate`, `reduced`).
 
     `window`, `min_span` and `ulps` are the watchdog's (module
     docstring; ``min_span = 0`` and ``ulps = 0`` turn its rules off).
 
-    Returns ``(status, t_stop, Y, nfev, nsteps, value)``: `Y` (n,
-    len(t_eval)) the solution at the output times reached (those past
-    ``t_stop`` stay NaN), `status` a key of `STATUS`, `value` the mean
-    step of the last `window` steps (status 2) or the step that collapsed
-    (status 3), else 0.
+    Returns ``finish(sink, status, t_stop, nfev, nsteps, value)`` and
+    writes the state at ``t_stop`` into `x_end` (n,): `status` a key of
+    `STATUS`, `value` the mean step of the last `window` steps (status 2)
+    or the step that collapsed (status 3), else 0.  Output times past
+    ``t_stop`` are not emitted.
     """
     n = y0.size
     T = t_eval.size
-    Y = np.full((n, T), np.nan)
+    work = workspace(args, n)
     A, B, Cc, E, P = _A, _B, _C, _E, _P
     K = np.empty((7, n))
     y = y0.copy()
@@ -122,26 +137,29 @@ def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state, window,
     ke = 0
     ring = np.zeros(max(window, 1))            # ends of the last steps
     while ke < T and t_eval[ke] <= t:          # output times at the start
-        Y[:, ke] = y
+        emit(sink, ke, t_eval[ke], y, work)
         ke += 1
-    rhs(t, y, K[0], args)
-    nfev += 1
-    # scipy's select_initial_step, order 4
-    for i in range(n):
-        tmp[i] = y[i] / (atol + abs(y[i]) * rtol)
-    d0 = _rms(tmp)
-    for i in range(n):
-        tmp[i] = K[0, i] / (atol + abs(y[i]) * rtol)
-    d1 = _rms(tmp)
-    if d0 < 1e-5 or d1 < 1e-5:
-        h0 = 1e-6
-    else:
-        h0 = 0.01 * d0 / d1
-    h0 = min(h0, t_end - t)
-    for i in range(n):
-        ynew[i] = y[i] + h0 * K[0, i]
-    rhs(t + h0, ynew, K[1], args)
-    nfev += 1
+    # scipy's select_initial_step, order 4: f(t, y), then f at t + h0
+    # (one call of rhs in the text, so that its inlined code is not
+    # repeated)
+    h0 = d0 = d1 = 0.0
+    for st in range(2):
+        if st == 1:
+            for i in range(n):
+                tmp[i] = y[i] / (atol + abs(y[i]) * rtol)
+            d0 = _rms(tmp)
+            for i in range(n):
+                tmp[i] = K[0, i] / (atol + abs(y[i]) * rtol)
+            d1 = _rms(tmp)
+            if d0 < 1e-5 or d1 < 1e-5:
+                h0 = 1e-6
+            else:
+                h0 = 0.01 * d0 / d1
+            h0 = min(h0, t_end - t)
+            for i in range(n):
+                ynew[i] = y[i] + h0 * K[0, i]
+        rhs(t + h0 if st == 1 else t, ynew if st == 1 else y, K[st], work)
+        nfev += 1
     for i in range(n):
         tmp[i] = (K[1, i] - K[0, i]) / (atol + abs(y[i]) * rtol)
     d2 = _rms(tmp) / h0
@@ -158,27 +176,29 @@ def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state, window,
         rejected = False
         while not accepted:
             if h_abs < min_step:
-                return -1, t, Y, nfev, nsteps, 0.0
+                _copy(y, x_end)
+                return finish(sink, -1, t, nfev, nsteps, 0.0)
             t_new = t + h_abs
             if t_new > t_end:
                 t_new = t_end
             h = t_new - t
             h_abs = abs(h)
-            for s in range(1, 6):
-                for i in range(n):
-                    acc = 0.0
-                    for k in range(s):
-                        acc += K[k, i] * A[s, k]
-                    tmp[i] = y[i] + acc * h
-                rhs(t + Cc[s] * h, tmp, K[s], args)
+            for s in range(1, 7):       # the stages, then f(t + h, y_new)
+                if s < 6:
+                    for i in range(n):
+                        acc = 0.0
+                        for k in range(s):
+                            acc += K[k, i] * A[s, k]
+                        tmp[i] = y[i] + acc * h
+                else:
+                    for i in range(n):
+                        acc = 0.0
+                        for k in range(6):
+                            acc += K[k, i] * B[k]
+                        ynew[i] = y[i] + h * acc
+                rhs(t + Cc[s] * h if s < 6 else t + h, tmp if s < 6 else ynew,
+                    K[s], work)
                 nfev += 1
-            for i in range(n):
-                acc = 0.0
-                for k in range(6):
-                    acc += K[k, i] * B[k]
-                ynew[i] = y[i] + h * acc
-            rhs(t + h, ynew, K[6], args)
-            nfev += 1
             for i in range(n):
                 acc = 0.0
                 for k in range(7):
@@ -222,21 +242,38 @@ def dopri5(rhs, args, y0, t_eval, t_end, rtol, atol, max_state, window,
                     lo = mid
             t_stop = t_old + hi * h
         while ke < T and t_eval[ke] <= t_stop:
-            if t_eval[ke] == t:
-                Y[:, ke] = ynew
-            else:
+            if t_eval[ke] != t:
                 _dense(Q, y, h, (t_eval[ke] - t_old) / h, tmp)
-                Y[:, ke] = tmp
+            emit(sink, ke, t_eval[ke], ynew if t_eval[ke] == t else tmp,
+                 work)
             ke += 1
         if blown:
-            return 1, t_stop, Y, nfev, nsteps, 0.0
+            _dense(Q, y, h, hi, x_end)
+            return finish(sink, 1, t_stop, nfev, nsteps, 0.0)
         if t < t_end:                   # the watchdog, on accepted steps
             if h < ulps * (np.nextafter(t, np.inf) - t):
-                return 3, t, Y, nfev, nsteps, h
+                _copy(ynew, x_end)
+                return finish(sink, 3, t, nfev, nsteps, h)
             slot = nsteps % ring.size
             if nsteps >= window and t - ring[slot] < min_span:
-                return 2, t, Y, nfev, nsteps, (t - ring[slot]) / window
+                _copy(ynew, x_end)
+                return finish(sink, 2, t, nfev, nsteps,
+                              (t - ring[slot]) / window)
             ring[slot] = t
-        y[:] = ynew
-        K[0] = K[6]
-    return 0, t, Y, nfev, nsteps, 0.0
+        _copy(ynew, y)
+        _copy(K[6], K[0])
+    _copy(y, x_end)
+    return finish(sink, 0, t, nfev, nsteps, 0.0)
+
+
+@nb.njit(cache=True)
+def stored(Y, status, t_stop, nfev, nsteps, value):
+    """`dopri5`'s ``finish`` of ``integrate``: its result with `Y`."""
+    return status, t_stop, Y, nfev, nsteps, value
+
+
+@nb.njit(cache=True)
+def store(Y, k, t, y, work):
+    """`dopri5`'s ``emit`` of ``integrate``: the state into ``Y[:, k]``."""
+    for i in range(y.size):
+        Y[i, k] = y[i]

@@ -13,15 +13,20 @@ runner of every study).  A Ctrl-C closes the cluster quietly and says how
 many runs are recorded; running the same sweep again resumes.
 
 A run's loop parameters (the sweep's ``params.`` paths) are passed as
-``params=`` to `masndo.Scenario.run`, or to
+``params=`` to `masndo.Scenario.run` or to the run's
+`masndo.fast.fused.FusedLoop` (an ensemble), or to
 `masndo.fast.batch.simulate_batch` under its per-run names
 (`masndo.fast.batch.batch_params`).
 
-A task (`run_tasks`, on a worker) runs its runs as one fused batch
-(`masndo.fast.batch.simulate_batch`) when they run on the fused path (engine
-``fused``, or ``auto`` where the fused path applies) and can share a
-batch, else one by one; a batch that fails is
-re-run one by one so each failure is recorded against its own run.  A
+A task (`run_tasks`, on a worker) runs its runs together when they run
+on the fused path (engine ``fused``, or ``auto`` where the fused path
+applies) with the same simulation settings: as an ensemble
+(`masndo.fast.compiled.ensemble`: each run alone, with its own steps, so
+its row is the row it has run alone, failures included), or as one fused
+batch (`masndo.fast.batch.simulate_batch`) where an ensemble does not
+apply (a switching graph, a method other than RK45); else one by one.  A
+batch that fails is re-run one by one so each failure is recorded
+against its own run.  A
 run that fails (bad parameters, solver failure, blow-up) becomes a row
 with status ``failed`` and its error; the sweep goes on.  When a worker
 dies, Dask re-runs its tasks elsewhere; rows are keyed by run, so each
@@ -112,17 +117,44 @@ def _one(spec):
 
 
 def _as_batch(specs):
-    """The runs as one fused batch, or None if they cannot share one."""
+    """The runs together, or None if they cannot share a batch (another
+    engine than the fused path, a ``[sampling]`` or ``[communication]``
+    scenario, other simulation settings).
+
+    As an ensemble (`masndo.fast.compiled.ensemble.simulate_ensemble`:
+    each run integrated alone with its own steps, on numba's threads),
+    so each row is the run's row alone, a failed run's error included;
+    where an ensemble cannot run them (a switching graph, a method other
+    than RK45, numba absent), as one fused batch
+    (`masndo.fast.batch.simulate_batch`)."""
     from masndo.fast.batch import batch_params, simulate_batch
+    from masndo.fast.compiled import ensemble
+    from masndo.fast.fused import FusedLoop
     from masndo.io.scenario import parse_scenario
     t0 = time.perf_counter()
     scs = [parse_scenario(s["doc"], origin=s["origin"],
                           base_dir=s["base_dir"]) for s in specs]
     sims = [sc.simulation for sc in scs]
-    if any(sim != sims[0] for sim in sims) or any(
+    # a sampled or communicating loop runs on its own engine, one by one
+    if any(sc.sampling or sc.communication for sc in scs) or any(
+            sim != sims[0] for sim in sims) or any(
             _engine(sc, s["engine"]) != "fused" for sc, s in zip(scs, specs)):
         return None
     sim = dict(sims[0])
+    loops = [FusedLoop(sc.network, params=s.get("loop_params") or None)
+             for sc, s in zip(scs, specs)]
+    if sim.get("method", "RK45") == "RK45" and not any(
+            ensemble.ensemble_problems(f) for f in loops):
+        # errors named as the run alone names them (`_one`'s rows)
+        res = ensemble.simulate_ensemble(
+            loops, names=["the closed loop"] * len(loops), **sim)
+        each = (time.perf_counter() - t0) / len(specs)
+        return [_row(s, "done", "fused ensemble", each, len(specs),
+                     metrics=m) if st == "done" else
+                _row(s, "failed", "fused ensemble", each, len(specs),
+                     error=_message(err))
+                for s, m, st, err in zip(specs, res.metrics, res.status,
+                                         res.errors)]
     nets = [sc.network for sc in scs]
     params = batch_params(nets, [s.get("loop_params") for s in specs])
     res = simulate_batch(nets, params=params or None, **sim)

@@ -1,0 +1,248 @@
+"""The compiled kernels against issue 16's, side by side in one run.
+
+1. The paper scenario (the shipped ``paper.toml``: 4 followers, 20 s,
+   RK45 rtol 1e-6, output step 0.01 s), warm: `FusedLoop.simulate`
+   (integration, outputs at the 2,001 output times, metrics) and the
+   compiled integration alone (``CompiledLoop.integrate``), each the
+   median of ``--repeats`` runs, repeats interleaved (new, old, new,
+   ...); wall and CPU time (the process's, `time.process_time`: on a
+   loaded machine the wall time includes other processes' time slices),
+   the time per right-hand-side evaluation, the ratio old / new; and the
+   right-hand side's floating-point operations per evaluation, counted
+   on the generated straight-line code (`flops`).
+2. A ring of ``--agents`` paper followers (default 10,000; every tenth
+   pinned) over a short horizon (``--horizon``, default 0.2 s) on the
+   threaded module (the kernels over chunks of agents on numba's
+   threads), the integration alone, both ways.
+3. With ``--compile``: the cold build of the paper structure (a fresh
+   process, empty ``MASNDO_CACHE_DIR`` and ``NUMBA_CACHE_DIR``: code
+   generation and numba's compilation of ``integrate`` and
+   ``outputs_at``, and of ``integrate_metrics`` for the new kernels),
+   each way, wall and CPU time.
+
+"old" is masndo's compiled code as issue 16 left it, kept in
+``benchmarks/kernels_issue16`` (its codegen, integrator and
+`CompiledLoop`, printing the same programs); both give the same steps
+and the same states bit for bit (checked here).
+
+    python benchmarks/bench_kernel.py [--repeats 5] [--agents 10000]
+    python benchmarks/bench_kernel.py --compile      # adds the cold builds
+"""
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent / "tests"))
+
+
+def flops(fused):
+    """Floating-point operations of one right-hand-side evaluation of
+    `fused`, counted on the straight-line code (sympy's `count_ops` of the
+    program's lines: every +, -, *, / and power with an integer exponent
+    counted as one) plus the loops the template prints (per neighbour and
+    message row a multiply-add, per disturbance and leader term a
+    multiply-add inside and out of the sine): ``(flops, sines)``, the
+    sines and cosines apart."""
+    import sympy as sp
+    total = sines = 0
+    for g in fused.groups:
+        prog = g.program
+        done = set()
+        lines = prog.lines(prog.message_sinks, set())
+        lines += prog.lines(prog.derivative, done)
+        ops = sp.Add(*[sp.count_ops(e, visual=True) for _, e in lines])
+        counts = {str(k): int(v) for k, v in ops.as_coefficients_dict().items()}
+        trig = counts.pop("SIN", 0) + counts.pop("COS", 0)
+        N = len(g.index)
+        total += N * sum(counts.values())
+        sines += N * trig
+        terms = g.d_amp.size                # (rows, terms, agents)
+        total += 4 * terms                  # a sin(w t + p) + ...
+        sines += terms
+    total += 2 * fused.A.nnz * fused.nmsg   # sum_j a_ij msg_j
+    from masndo.fast.compiled.codegen import _leader
+    _, read = _leader([g.program for g in fused.groups], "")
+    lead = len(read) * fused._lw.shape[1]   # the leader's signals read
+    total += 4 * lead
+    sines += lead
+    return total, sines
+
+
+def _median_runs(fns, repeats):
+    """Each of `fns` run `repeats` times, interleaved: medians of (wall,
+    cpu) per function."""
+    times = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            w, c = time.perf_counter(), time.process_time()
+            fn()
+            times[k].append((time.perf_counter() - w,
+                             time.process_time() - c))
+    return {k: (statistics.median(a for a, _ in v),
+                statistics.median(b for _, b in v)) for k, v in times.items()}
+
+
+def paper(repeats):
+    import masndo
+    from masndo.fast.fused import FusedLoop
+    from kernels_issue16.compiled import CompiledLoop as OldLoop
+    sc = masndo.load_scenario("paper")
+    kw = dict(sc.simulation)
+    new = FusedLoop(sc.network)
+    old = FusedLoop(sc.network)
+    new.compiled
+    old._compiled = OldLoop(old, parallel=False)
+    X0 = new.initial_state()
+    t_eval = np.arange(0.0, kw["horizon"] + kw["dt"] / 2, kw["dt"])
+    args = (X0, t_eval, kw["horizon"], kw["rtol"], kw["atol"], 1e6)
+    a = new.compiled.integrate(*args)
+    b = old.compiled.integrate(*args)
+    same = a[3] == b[3] and np.array_equal(a[2], b[2])
+    ya = new.compiled.outputs_at(t_eval, a[2])
+    same = same and np.array_equal(ya, old.compiled.outputs_at(t_eval, b[2]))
+    for loop in (new, old):                 # warm-up
+        loop.simulate(**kw)
+    t = _median_runs({"simulate new": lambda: new.simulate(**kw),
+                      "simulate old": lambda: old.simulate(**kw),
+                      "integrate new": lambda: new.compiled.integrate(*args),
+                      "integrate old": lambda: old.compiled.integrate(*args)},
+                     repeats)
+    nfev = a[3]
+    f, s = flops(new)
+    print(f"paper loop ({new.N} agents, {new.nstates} states, "
+          f"{kw['horizon']} s, rtol {kw['rtol']}): {nfev} evaluations, "
+          f"{a[4]} steps; same steps and states as the old kernels: "
+          f"{same}")
+    print(f"  right-hand side: {f} flops and {s} sines/cosines per "
+          f"evaluation (counted on the generated code)")
+    print(f"  {'':22s} {'new wall':>9s} {'new cpu':>9s} {'old wall':>9s} "
+          f"{'old cpu':>9s} {'ratio (cpu)':>11s}")
+    out = {"evaluations": nfev, "flops": f, "sines": s, "same": bool(same)}
+    for what in ("simulate", "integrate"):
+        (nw, nc), (ow, oc) = t[f"{what} new"], t[f"{what} old"]
+        print(f"  {what + ' [ms]':22s} {nw * 1e3:9.2f} {nc * 1e3:9.2f} "
+              f"{ow * 1e3:9.2f} {oc * 1e3:9.2f} {oc / nc:10.2f}x")
+        out[what] = {"new": [nw, nc], "old": [ow, oc]}
+    (nw, nc), (ow, oc) = t["integrate new"], t["integrate old"]
+    print(f"  {'integrate [us/eval]':22s} {nw / nfev * 1e6:9.3f} "
+          f"{nc / nfev * 1e6:9.3f} {ow / nfev * 1e6:9.3f} "
+          f"{oc / nfev * 1e6:9.3f} {oc / nc:10.2f}x")
+    print(f"  new: {nc / nfev * 1e9 / (f + s):.2f} ns per operation (a sine "
+          f"counted as one), {f / (nc / nfev) / 1e9:.2f} GFlop/s (cpu)")
+    return out
+
+
+def ring(N, horizon, repeats):
+    from masndo.fast.fused import FusedLoop
+    from masndo.fast.compiled import CompiledLoop
+    from kernels_issue16.compiled import CompiledLoop as OldLoop
+    from helpers import ring_network
+    net = ring_network("paper", N=N, seed=4, disturbance=True)
+    fused = FusedLoop(net)
+    t0 = time.perf_counter()
+    new = CompiledLoop(fused, parallel=True)
+    t1 = time.perf_counter()
+    old = OldLoop(fused, parallel=True)
+    t2 = time.perf_counter()
+    X0 = fused.initial_state()
+    t_eval = np.linspace(0.0, horizon, 11)
+    args = (X0, t_eval, horizon, 1e-6, 1e-8, 1e6)
+    a, b = new.integrate(*args), old.integrate(*args)
+    same = a[3] == b[3] and np.array_equal(a[2], b[2])
+    t = _median_runs({"new": lambda: new.integrate(*args),
+                      "old": lambda: old.integrate(*args)}, repeats)
+    nfev = a[3]
+    print(f"ring of {N} ({fused.nstates} states, {horizon} s, threaded "
+          f"module, {getattr(new, 'threads', '?')} threads): {nfev} "
+          f"evaluations; same steps and states: {same}; build (or cache "
+          f"load) new {t1 - t0:.1f} s, old {t2 - t1:.1f} s")
+    (nw, nc), (ow, oc) = t["new"], t["old"]
+    print(f"  integrate [s]          new {nw:.3f} wall {nc:.3f} cpu, old "
+          f"{ow:.3f} wall {oc:.3f} cpu: {ow / nw:.2f}x (wall)")
+    print(f"  per evaluation [ms]    new {nw / nfev * 1e3:.3f}, old "
+          f"{ow / nfev * 1e3:.3f}")
+    return {"N": N, "evaluations": nfev, "same": bool(same),
+            "new": [nw, nc], "old": [ow, oc]}
+
+
+_COLD = r"""
+import json, sys, time
+sys.path.insert(0, {here!r})
+w, c = time.perf_counter(), time.process_time()
+import numpy as np
+import masndo
+from masndo.fast.fused import FusedLoop
+fused = FusedLoop(masndo.load_scenario("paper").network)
+w1, c1 = time.perf_counter(), time.process_time()
+if {old!r}:
+    from kernels_issue16.compiled import CompiledLoop
+else:
+    from masndo.fast.compiled import CompiledLoop
+loop = CompiledLoop(fused, parallel=False)
+w2, c2 = time.perf_counter(), time.process_time()
+metrics = None
+if not {old!r}:
+    from masndo.fast.compiled import metric_rows
+    X0 = fused.initial_state()
+    loop.integrate_metrics(X0, np.zeros(1), 1e-9, 1e-3, 1e-6, np.inf, 1,
+                           0.0, 0.0, 0.0, metric_rows(fused))
+    metrics = [time.perf_counter() - w2, time.process_time() - c2]
+print(json.dumps({{"build": [w2 - w1, c2 - c1], "metrics": metrics}}))
+"""
+
+
+def cold_build(old):
+    with tempfile.TemporaryDirectory() as d:
+        env = dict(os.environ, MASNDO_CACHE_DIR=os.path.join(d, "m"),
+                   NUMBA_CACHE_DIR=os.path.join(d, "n"))
+        out = subprocess.run(
+            [sys.executable, "-c", _COLD.format(here=str(HERE), old=old)],
+            env=env, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def compile_times():
+    res = {"new": cold_build(False), "old": cold_build(True)}
+    n, o = res["new"]["build"], res["old"]["build"]
+    print("cold build of the paper structure (integrate and outputs_at; "
+          "empty caches):")
+    print(f"  new {n[0]:.1f} s wall {n[1]:.1f} s cpu, old {o[0]:.1f} s wall "
+          f"{o[1]:.1f} s cpu: new / old {n[1] / o[1]:.2f} (cpu)")
+    m = res["new"]["metrics"]
+    print(f"  new integrate_metrics on first use: {m[0]:.1f} s wall "
+          f"{m[1]:.1f} s cpu")
+    return res
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--agents", type=int, default=10000)
+    ap.add_argument("--horizon", type=float, default=0.2)
+    ap.add_argument("--compile", action="store_true",
+                    help="also time the cold builds (fresh processes)")
+    ap.add_argument("--json", help="write the figures to this file")
+    a = ap.parse_args(argv)
+    res = {"paper": paper(a.repeats)}
+    if a.agents:
+        res["ring"] = ring(a.agents, a.horizon, min(a.repeats, 3))
+    if a.compile:
+        res["compile"] = compile_times()
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
