@@ -187,13 +187,15 @@ def test_blas_threads_limits_and_restores():
 
 
 def test_blas_threads_without_threadpoolctl_is_a_no_op(monkeypatch):
+    # a cache of its own, so the module's (with its controller) is back
+    # untouched after the test
+    monkeypatch.setattr(threads, "_blas", {"key": None, "controller": None})
     monkeypatch.setitem(sys.modules, "threadpoolctl", None)
-    monkeypatch.setitem(threads._blas, "key", None)
     ran = []
     with threads.blas_threads(1):
         ran.append(True)
     assert ran == [True]
-    monkeypatch.setitem(threads._blas, "key", None)
+    assert threads._blas["controller"] is None
 
 
 def test_linearize_along_runs_on_one_blas_thread(paper_scenario,
