@@ -20,10 +20,11 @@
    ``outputs_at``, and of ``integrate_metrics`` for the new kernels),
    each way, wall and CPU time.
 
-"old" is masndo's compiled code as issue 16 left it, kept in
-``benchmarks/kernels_issue16`` (its codegen, integrator and
-`CompiledLoop`, printing the same programs); both give the same steps
-and the same states bit for bit (checked here).
+"old" is masndo's compiled code as issue 16 left it (commit
+`ISSUE16`: its codegen, integrator and `CompiledLoop`, printing the same
+programs), taken from the repository's history by `old_kernels` into a
+temporary package ``kernels_issue16`` (so it needs a git clone); both
+give the same steps and the same states bit for bit (checked here).
 
     python benchmarks/bench_kernel.py [--repeats 5] [--agents 10000]
     python benchmarks/bench_kernel.py --compile      # adds the cold builds
@@ -44,6 +45,61 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent / "tests"))
+
+#: the commit whose compiled kernels are "old" (the end of issue 16)
+ISSUE16 = "6e13d79"
+
+#: (file in masndo/fast/compiled at `ISSUE16`, module of the package,
+#: its imports of masndo's compiled modules, renamed to the package's)
+_OLD_FILES = (("codegen.py", "codegen"), ("dopri.py", "dopri"),
+              ("runtime.py", "runtime"), ("__init__.py", "compiled"))
+_OLD_RENAMES = (
+    ("from masndo.fast.compiled.runtime import", "from kernels_issue16."
+     "runtime import"),
+    ("from masndo.fast.compiled import dopri", "from kernels_issue16 import "
+     "dopri"),
+    ("from masndo.fast.compiled.dopri import", "from kernels_issue16.dopri "
+     "import"),
+    ("from masndo.fast.compiled import codegen", "from kernels_issue16 "
+     "import codegen"),
+    # its own generated modules, apart from today's in the cache
+    ('for f in ("runtime.py", "dopri.py", "codegen.py", "program.py"):',
+     'for f in ("runtime.py", "dopri.py", "codegen.py"):'),
+    ('name = f"masndo_kernel_{', 'name = f"masndo_kernel16_{'),
+)
+_old_root = []
+
+
+def old_kernels():
+    """The folder holding the package ``kernels_issue16`` (issue 16's
+    compiled kernels, written from ``git show ISSUE16:...`` with their
+    imports renamed), put on ``sys.path``; made once per process."""
+    if _old_root:
+        return _old_root[0]
+    import atexit
+    import shutil
+    root = Path(tempfile.mkdtemp(prefix="masndo-bench-"))
+    atexit.register(shutil.rmtree, root, ignore_errors=True)
+    pkg = root / "kernels_issue16"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text(
+        f'"""masndo.fast.compiled at {ISSUE16} (bench_kernel.py)."""\n')
+    for name, module in _OLD_FILES:
+        try:
+            text = subprocess.run(
+                ["git", "-C", str(HERE.parent), "show",
+                 f"{ISSUE16}:masndo/fast/compiled/{name}"],
+                capture_output=True, text=True, check=True).stdout
+        except (OSError, subprocess.CalledProcessError) as exc:
+            sys.exit(f"bench_kernel.py: the old kernels come from commit "
+                     f"{ISSUE16} of the repository's history, which git "
+                     f"could not read here ({exc}); run it in a git clone")
+        for a, b in _OLD_RENAMES:
+            text = text.replace(a, b)
+        (pkg / f"{module}.py").write_text(text)
+    sys.path.insert(0, str(root))
+    _old_root.append(root)
+    return root
 
 
 def flops(fused):
@@ -96,6 +152,7 @@ def _median_runs(fns, repeats):
 def paper(repeats):
     import masndo
     from masndo.fast.fused import FusedLoop
+    old_kernels()
     from kernels_issue16.compiled import CompiledLoop as OldLoop
     sc = masndo.load_scenario("paper")
     kw = dict(sc.simulation)
@@ -146,6 +203,7 @@ def paper(repeats):
 def ring(N, horizon, repeats):
     from masndo.fast.fused import FusedLoop
     from masndo.fast.compiled import CompiledLoop
+    old_kernels()
     from kernels_issue16.compiled import CompiledLoop as OldLoop
     from helpers import ring_network
     net = ring_network("paper", N=N, seed=4, disturbance=True)
@@ -207,7 +265,8 @@ def cold_build(old):
         env = dict(os.environ, MASNDO_CACHE_DIR=os.path.join(d, "m"),
                    NUMBA_CACHE_DIR=os.path.join(d, "n"))
         out = subprocess.run(
-            [sys.executable, "-c", _COLD.format(here=str(HERE), old=old)],
+            [sys.executable, "-c", _COLD.format(here=str(old_kernels()),
+                                                old=old)],
             env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
