@@ -31,6 +31,22 @@ def ring_network(model, N=3, protocol="corrected", seed=0, C=10.0,
                           protocol=protocol, use_ndo=use_ndo)
 
 
+def undirected_edges(*pairs, N=4):
+    """The (N, N) adjacency with weight 1 on each undirected pair."""
+    A = np.zeros((N, N))
+    for i, j in pairs:
+        A[i, j] = A[j, i] = 1.0
+    return A
+
+
+#: a schedule's three graphs of 4 agents, each leaving a pair unreached
+#: (A3-A4, A1-A4, A2-A4), and each graph's pinning
+SWITCH_GRAPHS = [undirected_edges((0, 1), (2, 3)),
+                 undirected_edges((1, 2), (0, 3)),
+                 undirected_edges((0, 2), (1, 3))]
+SWITCH_PINNING = [[0, 1, 0, 0], [0, 1, 0, 0], [1, 0, 0, 0]]
+
+
 def reached_oracle(A, h):
     """The indices of the agents reached from the leader (``a_ij > 0``: i
     receives from j; h the pinning weights), by iterating the rule to its

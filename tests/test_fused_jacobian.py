@@ -31,7 +31,7 @@ from masndo.fast.fused import FusedLoop
 from masndo.loop.graph import Topology
 from masndo.loop.schedule import Schedule
 
-from helpers import ring_network
+from helpers import SWITCH_GRAPHS, SWITCH_PINNING, ring_network
 
 #: relative agreement with the block-assembled Jacobian (issue 17)
 TOL = 1e-10
@@ -256,16 +256,7 @@ def test_leader_observer_on_a_directed_chain():
     assert max(worst.values()) <= TOL, worst
 
 
-def _edges(*pairs, N=4):
-    A = np.zeros((N, N))
-    for i, j in pairs:
-        A[i, j] = A[j, i] = 1.0
-    return A
-
-
-GRAPHS = [_edges((0, 1), (2, 3)), _edges((1, 2), (0, 3)),
-          _edges((0, 2), (1, 3))]
-PINNING = [[0, 1, 0, 0], [0, 1, 0, 0], [1, 0, 0, 0]]
+GRAPHS, PINNING = SWITCH_GRAPHS, SWITCH_PINNING
 
 
 def test_switching_uses_the_graph_at_each_time(paper_scenario):

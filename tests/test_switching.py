@@ -20,23 +20,16 @@ from masndo.fast.fused import FusedLoop
 from masndo.loop.graph import Topology
 from masndo.loop.schedule import Schedule
 
+from helpers import SWITCH_GRAPHS, SWITCH_PINNING
+
 #: the switch instants within a period and the period (s)
 TIMES, PERIOD = [0.0, 0.05, 0.1], 0.15
 #: the solver tolerances of the runs compared with each other
 RTOL, ATOL = 1e-8, 1e-10
 
 
-def _edges(*pairs, N=4):
-    A = np.zeros((N, N))
-    for i, j in pairs:
-        A[i, j] = A[j, i] = 1.0
-    return A
-
-
 #: each graph leaves a pair of agents unreached (A3-A4, A1-A4, A2-A4)
-GRAPHS = [_edges((0, 1), (2, 3)), _edges((1, 2), (0, 3)),
-          _edges((0, 2), (1, 3))]
-PINNING = [[0, 1, 0, 0], [0, 1, 0, 0], [1, 0, 0, 0]]
+GRAPHS, PINNING = SWITCH_GRAPHS, SWITCH_PINNING
 
 
 def _index(t):

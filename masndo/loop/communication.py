@@ -64,7 +64,8 @@ from masndo.errors import SettingsError
 from masndo.loop.graph import nonzeros
 from masndo.problems import Found, Problems, is_number
 
-__all__ = ["Communication", "attach_channels", "communication_problems",
+__all__ = ["Communication", "checked_communication", "attach_channels",
+           "communication_problems",
            "message_edges", "message_counts", "noise_sequence",
            "loss_draws"]
 
@@ -177,6 +178,20 @@ class Communication:
             out[rows, cols] = int(D)
             return out
         return D.astype(np.int64)
+
+
+def checked_communication(communication, network, h):
+    """`communication` (a `Communication`, or None for ideal messages)
+    checked for `network` at the sample step `h` (`Communication.check`);
+    anything else is refused."""
+    if communication is None:
+        return None
+    if not isinstance(communication, Communication):
+        raise SettingsError(
+            f"`communication` must be a masndo.Communication (or None for "
+            f"ideal messages), got {communication!r}")
+    communication.check(network, h=h)
+    return communication
 
 
 def _edges(top):

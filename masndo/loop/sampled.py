@@ -71,7 +71,7 @@ from masndo.blocks.signals import block_name
 from masndo.errors import DimensionError, SettingsError
 from masndo.loop.closed_loop import (
     ClosedLoop, check_interconnect_memory, close_blocks)
-from masndo.loop.communication import Communication, attach_channels
+from masndo.loop.communication import attach_channels, checked_communication
 
 __all__ = ["CoSimulationPlant", "sampled_loop", "is_sampled_plant",
            "sampled_engine", "ENGINES", "COMPILED_FROM"]
@@ -159,12 +159,7 @@ def sampled_loop(network, h, substeps=1, communication=None):
     """
     h, substeps = _check_step(h, substeps)
     check_interconnect_memory(network)
-    if communication is not None:
-        if not isinstance(communication, Communication):
-            raise SettingsError(
-                f"`communication` must be a masndo.Communication (or None "
-                f"for ideal messages), got {communication!r}")
-        communication.check(network, h=h)
+    checked_communication(communication, network, h)
     discrete = {nm: ag.plant for nm, ag in zip(network.names, network.agents)
                 if is_sampled_plant(ag.plant)}
     native = network

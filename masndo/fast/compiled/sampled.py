@@ -767,13 +767,8 @@ class CompiledSampledLoop:
                 "NDO gains on a fixed graph: " +
                 "; ".join(problems) + ".  Use the block path "
                 "(loop.engine = 'interconnect', or 'auto')")
-        if communication is not None:
-            from masndo.loop.communication import Communication
-            if not isinstance(communication, Communication):
-                raise SettingsError(
-                    f"`communication` must be a masndo.Communication (or "
-                    f"None for ideal messages), got {communication!r}")
-            communication.check(network, h=h)
+        from masndo.loop.communication import checked_communication
+        checked_communication(communication, network, h)
         t0 = _time.perf_counter()
         self.network, self.h, self.substeps = network, h, substeps
         self.communication = communication
