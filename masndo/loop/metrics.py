@@ -78,12 +78,16 @@ def compute_metrics(t, signals, agents, t_after=3.0):
     }
 
 
+#: The per-agent accumulators of `accumulate` (and of the compiled
+#: integrator's reduction, `masndo.fast.compiled`), in its order.
+ACCUMULATORS = ("e_max", "z_max", "u_max", "sq", "count", "last_out")
+
+
 def accumulators(N):
     """Zeroed per-agent accumulators of `accumulate` for `N` agents: a
-    dict of arrays (N,) ``e_max``, ``z_max``, ``u_max``, ``sq``,
-    ``count`` and ``last_out`` (int64, -1)."""
-    acc = {k: np.zeros(N) for k in ("e_max", "z_max", "u_max", "sq",
-                                    "count")}
+    dict of arrays (N,), `ACCUMULATORS`: ``e_max``, ``z_max``, ``u_max``,
+    ``sq``, ``count`` and ``last_out`` (int64, -1)."""
+    acc = {k: np.zeros(N) for k in ACCUMULATORS[:-1]}
     acc["last_out"] = np.full(N, -1, dtype=np.int64)
     return acc
 

@@ -19,6 +19,9 @@ import time as _time
 
 import numpy as np
 
+# the accumulators of ``integrate_metrics``, in the order of its `acc`
+from masndo.loop.metrics import ACCUMULATORS
+
 __all__ = ["CompiledLoop", "available", "metric_rows",
            "PARALLEL_FROM_AGENTS"]
 
@@ -76,8 +79,6 @@ def _pack(fused, extra=None):
 #: ``integrate_metrics``'s `rows`
 METRIC_OUTPUTS = ("e", "z1", "u", "D", "Dhat")
 
-#: the accumulators of ``integrate_metrics``, in the order of its `acc`
-ACCUMULATORS = ("e_max", "z_max", "u_max", "sq", "count", "last_out")
 
 
 def metric_rows(fused):
