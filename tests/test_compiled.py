@@ -522,3 +522,38 @@ def test_scipy_methods_set_threads_once_per_run(paper_compiled,
     used.clear()
     np.testing.assert_array_equal(comp.rhs(0.3, X), ref)
     assert used == [comp.threads] and not comp._held
+
+
+def test_compiled_kernels_divide_as_ieee_754_does():
+    """A division by zero in a model gives inf in the compiled right-hand
+    side, as in the numpy one (numba's ``error_model="numpy"``: no test
+    and branch per division), not a ZeroDivisionError from inside the
+    kernel."""
+    import sympy as sp
+    from masndo.blocks.sources import Sinusoid, SumOfSinusoids
+    from masndo.models import StrictFeedbackModel
+
+    class Reciprocal(StrictFeedbackModel):
+        name = "reciprocal_test"
+        n, m, s = 2, 1, 1
+        description = "test model: F^1 = a / x^1"
+        citation = "none"
+        parameters = {"a": 0.1}
+
+        def equations(self, x, p):
+            return ([sp.Matrix([p["a"] / x[0][0]]), sp.Matrix([0])],
+                    [sp.eye(1), sp.eye(1)], [sp.zeros(1, 1), sp.zeros(1, 1)])
+
+    agents = [masndo.Agent(Reciprocal(), C=[2.0, 2.0], tau=[0.02],
+                           x0=[0.5, 0.0]) for _ in range(2)]
+    net = masndo.Network(np.array([[0, 1.0], [1.0, 0]]), agents,
+                         [SumOfSinusoids([Sinusoid(1.0, 0.5, 0.0)])],
+                         pinning=[1.0, 0])
+    compiled = FusedLoop(net, backend="numba")
+    X = compiled.initial_state()
+    X[compiled.state_labels.index("A1_plant_x1[0]")] = 0.0
+    got = compiled.rhs(0.3, X)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        want = FusedLoop(net, backend="numpy").rhs(0.3, X)
+    assert np.isinf(got).any()
+    np.testing.assert_array_equal(got, want)

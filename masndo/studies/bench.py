@@ -6,8 +6,9 @@ Cases, each run in its own worker process so its peak memory is its own
 1. the paper scenario, 20 s, RK45 rtol 1e-6: the plain interconnect
    (python-control's sweeps), the interconnect as masndo runs it (one
    pass per evaluation) and the fused loop on both backends (numpy with
-   scipy's `solve_ivp`; compiled, whose compilation or cache load is timed
-   apart); and scipy's RK45 alone on a
+   scipy's `solve_ivp`; compiled, warm: its compilation or cache load
+   and its first run timed apart, then the median of `WARM` runs); and
+   scipy's RK45 alone on a
    trivial right-hand side making as many evaluations (the solver's own
    cost, the floor for any right-hand side run through `solve_ivp`);
 2. rings of N paper followers (every tenth agent pinned, parameters drawn
@@ -40,6 +41,10 @@ def _peak_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+#: warm runs of the compiled paper loop, of which the median is reported
+WARM = 5
+
+
 def _case_paper(kind, horizon):
     import masndo
     from masndo.fast.fused import FusedLoop
@@ -51,9 +56,23 @@ def _case_paper(kind, horizon):
     if kind in ("fused", "fused_numpy"):
         fused = FusedLoop(sc.network, backend="numba" if kind == "fused"
                           else "numpy")
+        first = None
         if fused.compiled is not None:        # generated and compiled (or
             compile_s = fused.compiled.compile_s  # loaded from the cache)
+            # warm: the first run also loads the entry points numba
+            # compiles on their first call; then the median of WARM runs
             t0 = time.perf_counter()
+            fused.simulate(**settings)
+            first = time.perf_counter() - t0
+            walls = []
+            for _ in range(WARM):
+                t0 = time.perf_counter()
+                res = fused.simulate(**settings)
+                walls.append(time.perf_counter() - t0)
+            return {"wall": float(np.median(walls)), "first": first,
+                    "evals": res.settings["rhs_evaluations"],
+                    "peak_mb": _peak_mb(), "compile": compile_s,
+                    "tracking": res.metrics["tracking_error_max_after"]}
         res = fused.simulate(**settings)
         n = res.settings["rhs_evaluations"]
     else:
@@ -186,9 +205,11 @@ def run_bench(sizes=(10, 100, 1000, 10000), mc_runs=1000, horizon=20.0,
         results["paper"][kind] = r
         say(f"{label:<38}{r['wall']:>9.3f}{r['evals']:>8d}"
             f"{1e6 * r['wall'] / r['evals']:>9.1f}{r['peak_mb']:>9.0f}")
-    say(f"  (compiled: code generation and numba compilation or cache "
-        f"load before the run, {results['paper']['fused']['compile']:.2f} "
-        f"s, not in its wall time)")
+    say(f"  (compiled: the median of {WARM} warm runs; code generation "
+        f"and numba compilation or cache load before them, "
+        f"{results['paper']['fused']['compile']:.2f} s, and the first run, "
+        f"{results['paper']['fused']['first']:.3f} s, not in its wall "
+        f"time)")
     p = results["paper"]
     r = _run(_case_solver_overhead, p["fused"]["evals"], horizon)
     results["solver_overhead"] = r

@@ -170,8 +170,8 @@ def kernel_source(prog, k, parallel=False):
     """Group `k`'s two kernels of a parallel module, ``phase1_k`` (every
     agent's messages) and ``phase2_k`` (the rest), over chunks of agents
     on numba's threads (`module_source`)."""
-    deco = "@nb.njit(cache=True, parallel=True)" if parallel else \
-        "@nb.njit(cache=True)"
+    deco = f"@nb.njit(cache=True, parallel=True, {_IEEE})" if parallel \
+        else f"@nb.njit(cache=True, {_IEEE})"
     chunks = ["    nch = min(NCHUNK, N_{k}) if N_{k} > 0 else 1",
               "    for ch in nb.prange(nch):          # agents in chunks",
               "        j0 = ch * N_{k} // nch",
@@ -189,6 +189,13 @@ def kernel_source(prog, k, parallel=False):
     src += _unpack(k, "    ") + chunks + _phase2(prog, k, " " * 12, False)
     return "\n".join(src) + "\n"
 
+
+#: the kernels divide as IEEE 754 does (numba's ``error_model="numpy"``):
+#: no test and branch per division (python's model raises
+#: ZeroDivisionError); a division by zero gives inf or NaN, which the
+#: integrator meets as a rejected step (its error norm is NaN) and the
+#: watchdog reports as a step size that collapsed, at its time
+_IEEE = 'error_model="numpy"'
 
 _EVALUATE_DOC = '''    """dX/dt into out and, if Y is not empty, the agents' outputs into Y
     and the leader's y_r into work[4]; work is workspace's (the arguments
@@ -229,7 +236,7 @@ def _parallel_evaluate(programs):
     groups = ", ".join(f"g{k}" for k in range(G))
     src = [kernel_source(prog, k, parallel=True)
            for k, prog in enumerate(programs)]
-    src += ["", "@nb.njit(cache=True)",
+    src += ["", f"@nb.njit(cache=True, {_IEEE})",
             "def evaluate(t, X, out, Y, work):",
             _EVALUATE_DOC,
             "    args, msg, y_r = work[0], work[1], work[4]",
@@ -288,7 +295,7 @@ def module_source(programs, parallel=False):
 #: a function that allocates nothing: no reference counting (numba's
 #: increments and decrements of every array unpacked from the arguments
 #: would cost more than the arithmetic)
-_NO_NRT = "@nb.njit(cache=True, _nrt=False)"
+_NO_NRT = f"@nb.njit(cache=True, _nrt=False, {_IEEE})"
 
 _WRAPPERS = '''
 
