@@ -21,7 +21,7 @@ of t (status 3), stops the run; neither changes a run it does not stop.
 import numpy as np
 import numba as nb
 
-__all__ = ["dopri5", "store", "stored", "STATUS", "TABLEAU"]
+__all__ = ["dopri5", "scratch", "store", "STATUS", "TABLEAU"]
 
 STATUS = {0: "success", 1: "a state exceeded max_state",
           2: "the mean step of the last steps fell below the budget's",
@@ -57,7 +57,7 @@ _P = np.array([
 TABLEAU = {"A": _A, "B": _B, "C": _C, "E": _E, "P": _P}
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _rms(x):
     acc = 0.0
     for v in x:
@@ -65,27 +65,121 @@ def _rms(x):
     return np.sqrt(acc / x.size)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _dense(Q, y_old, h, x, out):
-    """The quartic interpolant at ``x = (t - t_old)/h``: ``Q = K^T P``."""
+    """The quartic interpolant at ``x = (t - t_old)/h``: ``Q = (K^T P)^T``
+    (4, n), `_interpolant`."""
     n = y_old.size
     p0 = x
     p1 = p0 * x
     p2 = p1 * x
     p3 = p2 * x
     for i in range(n):
-        out[i] = y_old[i] + h * (Q[i, 0] * p0 + Q[i, 1] * p1 +
-                                 Q[i, 2] * p2 + Q[i, 3] * p3)
+        out[i] = y_old[i] + h * (Q[0, i] * p0 + Q[1, i] * p1 +
+                                 Q[2, i] * p2 + Q[3, i] * p3)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _copy(a, out):
     """``out[:] = a`` for vectors of one size (no broadcasting code)."""
     for i in range(a.size):
         out[i] = a[i]
 
 
-@nb.njit(cache=True)
+# The vector work of a step, written out per stage with the tableau's
+# numbers as constants: each loop over the elements is straight-line code
+# (no inner loop over k), which the compiler vectorises.  Every sum starts
+# from 0.0 and adds the rows of K in order of k, as a loop over k per
+# element does (the arithmetic of scipy's RK45, bit for bit that of the
+# loops these replace).
+
+@nb.njit(cache=True, _nrt=False)
+def _stage(s, K, y, h, out):
+    """Stage s's argument ``out = y + (sum_{k<s} K[k] A[s, k]) h`` (1 <= s
+    <= 5) or, with s = 6, ``y_new = y + h sum_{k<6} K[k] B[k]``."""
+    n = y.size
+    if s == 1:
+        a0 = _A[1, 0]
+        for i in range(n):
+            acc = 0.0 + K[0, i] * a0
+            out[i] = y[i] + acc * h
+    elif s == 2:
+        a0, a1 = _A[2, 0], _A[2, 1]
+        for i in range(n):
+            acc = 0.0 + K[0, i] * a0
+            acc += K[1, i] * a1
+            out[i] = y[i] + acc * h
+    elif s == 3:
+        a0, a1, a2 = _A[3, 0], _A[3, 1], _A[3, 2]
+        for i in range(n):
+            acc = 0.0 + K[0, i] * a0
+            acc += K[1, i] * a1
+            acc += K[2, i] * a2
+            out[i] = y[i] + acc * h
+    elif s == 4:
+        a0, a1, a2, a3 = _A[4, 0], _A[4, 1], _A[4, 2], _A[4, 3]
+        for i in range(n):
+            acc = 0.0 + K[0, i] * a0
+            acc += K[1, i] * a1
+            acc += K[2, i] * a2
+            acc += K[3, i] * a3
+            out[i] = y[i] + acc * h
+    elif s == 5:
+        a0, a1, a2, a3, a4 = _A[5, 0], _A[5, 1], _A[5, 2], _A[5, 3], _A[5, 4]
+        for i in range(n):
+            acc = 0.0 + K[0, i] * a0
+            acc += K[1, i] * a1
+            acc += K[2, i] * a2
+            acc += K[3, i] * a3
+            acc += K[4, i] * a4
+            out[i] = y[i] + acc * h
+    else:
+        b0, b1, b2, b3, b4, b5 = _B[0], _B[1], _B[2], _B[3], _B[4], _B[5]
+        for i in range(n):
+            acc = 0.0 + K[0, i] * b0
+            acc += K[1, i] * b1
+            acc += K[2, i] * b2
+            acc += K[3, i] * b3
+            acc += K[4, i] * b4
+            acc += K[5, i] * b5
+            out[i] = y[i] + h * acc
+
+
+@nb.njit(cache=True, _nrt=False)
+def _scaled_error(K, y, ynew, h, atol, rtol, out):
+    """``out = h (sum_k K[k] E[k]) / (atol + rtol max(|y|, |y_new|))``,
+    the error estimate scaled as scipy's norm scales it."""
+    e0, e1, e2, e3, e4, e5, e6 = _E[0], _E[1], _E[2], _E[3], _E[4], _E[5], \
+        _E[6]
+    for i in range(y.size):
+        acc = 0.0 + K[0, i] * e0
+        acc += K[1, i] * e1
+        acc += K[2, i] * e2
+        acc += K[3, i] * e3
+        acc += K[4, i] * e4
+        acc += K[5, i] * e5
+        acc += K[6, i] * e6
+        out[i] = acc * h / (atol + max(abs(y[i]), abs(ynew[i])) * rtol)
+
+
+@nb.njit(cache=True, _nrt=False)
+def _interpolant(K, Q):
+    """The dense output's coefficients ``Q = (K^T P)^T`` (4, n)."""
+    for c in range(4):
+        p0, p1, p2, p3, p4, p5, p6 = _P[0, c], _P[1, c], _P[2, c], \
+            _P[3, c], _P[4, c], _P[5, c], _P[6, c]
+        for i in range(K.shape[1]):
+            acc = 0.0 + K[0, i] * p0
+            acc += K[1, i] * p1
+            acc += K[2, i] * p2
+            acc += K[3, i] * p3
+            acc += K[4, i] * p4
+            acc += K[5, i] * p5
+            acc += K[6, i] * p6
+            Q[c, i] = acc
+
+
+@nb.njit(cache=True, _nrt=False)
 def _maxabs(y):
     m = 0.0
     for v in y:
@@ -95,47 +189,55 @@ def _maxabs(y):
     return m
 
 
-def dopri5(rhs, emit, finish, workspace, args, y0, t_eval, t_end, rtol,
-           atol, max_state, window, min_span, ulps, sink, x_end):
+@nb.njit(cache=True)
+def scratch(y0, window):
+    """`dopri5`'s vectors for a run from `y0`: ``(K (7, n), y (a copy of
+    y0), y_new, tmp, Q (4, n), ring (max(window, 1),) of zeros)``."""
+    n = y0.size
+    return (np.empty((7, n)), y0.copy(), np.empty(n), np.empty(n),
+            np.empty((4, n)), np.zeros(max(window, 1)))
+
+
+def dopri5(rhs, emit, args, t_eval, t_end, rtol, atol, max_state, window,
+           min_span, ulps, sink, x_end, work, K, y, ynew, tmp, Q, ring):
     """Integrate ``y' = rhs(t, y, out, work)`` from ``t_eval[0]`` (the
-    start; 0 if `t_eval` is empty) to `t_end`, with ``work =
-    workspace(args, n)``, handing the solution at each output time to
-    ``emit(sink, k, t_eval[k], y, work)``.
+    start; 0 if `t_eval` is empty) to `t_end`, from the state in `y`,
+    handing the solution at each output time to ``emit(sink, k,
+    t_eval[k], y, work)``.
 
     A template, as the kernels' phases: `masndo.fast.compiled.codegen`
-    compiles its text with ``rhs``, ``emit``, ``finish`` and
-    ``workspace`` bound to module functions (`codegen.integrator_source`),
-    since numba's cache cannot key a function on another passed in as a
-    value, and its last parameters, `sink` and `x_end`, replaced by the
-    entry point's own (one compiled function per entry point).  Every
-    specialisation runs the same arithmetic, so the steps and states do
-    not depend on `emit`: ``integrate`` stores the states (`store`,
-    `stored`), ``integrate_metrics`` reduces the outputs to the metrics'
-    accumulators (`masndo.fast.compiled.runtime.accumulate`, `reduced`).
+    compiles its text with ``rhs`` and ``emit`` bound to module functions
+    (`codegen.integrator_source`), since numba's cache cannot key a
+    function on another passed in as a value (one compiled function per
+    entry point).  Every specialisation runs the same arithmetic, so the
+    steps and states do not depend on `emit`: ``integrate`` stores the
+    states (`store`), ``integrate_metrics`` reduces the outputs to the
+    metrics' accumulators (`masndo.fast.compiled.runtime.accumulate`).
+
+    It allocates nothing: the entry point passes the workspace `work`
+    (the module's ``workspace(args, n)``) and the vectors of `scratch`
+    (`y` holding the initial state), so the template compiles without
+    numba's reference counting, whose atomic increments and decrements
+    of every array it hands down would cost more than the step's
+    arithmetic on a small loop.
 
     `window`, `min_span` and `ulps` are the watchdog's (module
     docstring; ``min_span = 0`` and ``ulps = 0`` turn its rules off).
 
-    Returns ``finish(sink, status, t_stop, nfev, nsteps, value)`` and
-    writes the state at ``t_stop`` into `x_end` (n,): `status` a key of
-    `STATUS`, `value` the mean step of the last `window` steps (status 2)
-    or the step that collapsed (status 3), else 0.  Output times past
-    ``t_stop`` are not emitted.
+    Returns ``(status, t_stop, nfev, nsteps, value)`` and writes the
+    state at ``t_stop`` into `x_end` (n,): `status` a key of `STATUS`,
+    `value` the mean step of the last `window` steps (status 2) or the
+    step that collapsed (status 3), else 0.  Output times past ``t_stop``
+    are not emitted.
     """
-    n = y0.size
+    n = y.size
     T = t_eval.size
-    work = workspace(args, n)
-    A, B, Cc, E, P = _A, _B, _C, _E, _P
-    K = np.empty((7, n))
-    y = y0.copy()
-    ynew = np.empty(n)
-    tmp = np.empty(n)
-    Q = np.empty((n, 4))
+    Cc = _C
     t = t_eval[0] if T else 0.0
     nfev = 0
     nsteps = 0
     ke = 0
-    ring = np.zeros(max(window, 1))            # ends of the last steps
+    # ring: the ends of the last steps
     while ke < T and t_eval[ke] <= t:          # output times at the start
         emit(sink, ke, t_eval[ke], y, work)
         ke += 1
@@ -177,34 +279,18 @@ def dopri5(rhs, emit, finish, workspace, args, y0, t_eval, t_end, rtol,
         while not accepted:
             if h_abs < min_step:
                 _copy(y, x_end)
-                return finish(sink, -1, t, nfev, nsteps, 0.0)
+                return -1, t, nfev, nsteps, 0.0
             t_new = t + h_abs
             if t_new > t_end:
                 t_new = t_end
             h = t_new - t
             h_abs = abs(h)
             for s in range(1, 7):       # the stages, then f(t + h, y_new)
-                if s < 6:
-                    for i in range(n):
-                        acc = 0.0
-                        for k in range(s):
-                            acc += K[k, i] * A[s, k]
-                        tmp[i] = y[i] + acc * h
-                else:
-                    for i in range(n):
-                        acc = 0.0
-                        for k in range(6):
-                            acc += K[k, i] * B[k]
-                        ynew[i] = y[i] + h * acc
+                _stage(s, K, y, h, tmp if s < 6 else ynew)
                 rhs(t + Cc[s] * h if s < 6 else t + h, tmp if s < 6 else ynew,
                     K[s], work)
                 nfev += 1
-            for i in range(n):
-                acc = 0.0
-                for k in range(7):
-                    acc += K[k, i] * E[k]
-                tmp[i] = acc * h / (atol + max(abs(y[i]), abs(ynew[i])) *
-                                    rtol)
+            _scaled_error(K, y, ynew, h, atol, rtol, tmp)
             err = _rms(tmp)
             if err < 1:
                 if err == 0:
@@ -221,12 +307,7 @@ def dopri5(rhs, emit, finish, workspace, args, y0, t_eval, t_end, rtol,
                 h_abs *= f if f > 0.2 else 0.2
                 rejected = True
         nsteps += 1
-        for i in range(n):
-            for c in range(4):
-                acc = 0.0
-                for k in range(7):
-                    acc += K[k, i] * P[k, c]
-                Q[i, c] = acc
+        _interpolant(K, Q)
         t_old = t
         t = t_new
         blown = _maxabs(ynew) >= max_state
@@ -249,30 +330,23 @@ def dopri5(rhs, emit, finish, workspace, args, y0, t_eval, t_end, rtol,
             ke += 1
         if blown:
             _dense(Q, y, h, hi, x_end)
-            return finish(sink, 1, t_stop, nfev, nsteps, 0.0)
+            return 1, t_stop, nfev, nsteps, 0.0
         if t < t_end:                   # the watchdog, on accepted steps
             if h < ulps * (np.nextafter(t, np.inf) - t):
                 _copy(ynew, x_end)
-                return finish(sink, 3, t, nfev, nsteps, h)
+                return 3, t, nfev, nsteps, h
             slot = nsteps % ring.size
             if nsteps >= window and t - ring[slot] < min_span:
                 _copy(ynew, x_end)
-                return finish(sink, 2, t, nfev, nsteps,
-                              (t - ring[slot]) / window)
+                return 2, t, nfev, nsteps, (t - ring[slot]) / window
             ring[slot] = t
         _copy(ynew, y)
         _copy(K[6], K[0])
     _copy(y, x_end)
-    return finish(sink, 0, t, nfev, nsteps, 0.0)
+    return 0, t, nfev, nsteps, 0.0
 
 
-@nb.njit(cache=True)
-def stored(Y, status, t_stop, nfev, nsteps, value):
-    """`dopri5`'s ``finish`` of ``integrate``: its result with `Y`."""
-    return status, t_stop, Y, nfev, nsteps, value
-
-
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def store(Y, k, t, y, work):
     """`dopri5`'s ``emit`` of ``integrate``: the state into ``Y[:, k]``."""
     for i in range(y.size):

@@ -7,7 +7,7 @@ metrics' reducer `accumulate`, a template printed into each module."""
 import numpy as np
 import numba as nb
 
-__all__ = ["leader", "nanmax", "accumulate", "reduced"]
+__all__ = ["leader", "nanmax", "accumulate"]
 
 
 @nb.njit(cache=True)
@@ -32,13 +32,6 @@ def leader(t, lr, lw, lp, lo):
 def nanmax(a, b):
     """``np.maximum(a, b)`` of two floats: NaN if either is NaN."""
     return b if b > a or b != b else a
-
-
-@nb.njit(cache=True)
-def reduced(sink, status, t_stop, nfev, nsteps, value):
-    """The ``finish`` of ``integrate_metrics``
-    (`masndo.fast.compiled.dopri.dopri5`): its result."""
-    return status, t_stop, nfev, nsteps, value
 
 
 def accumulate(outputs, sink, k, t, x, work):
