@@ -144,7 +144,7 @@ class CompiledLoop:
         # kernels' own; rhs and outputs compile on their first call (numba
         # compiles each entry point with its own copy of the kernels)
         X = fused.initial_state()
-        self.module.outputs_at(np.zeros(1), X[:, None].copy(), self.ny,
+        self.module.outputs_at(np.zeros(1), X[None, :].copy(), self.ny,
                                fused._yr_position, self.args)
         self.module.integrate(self.args, X, np.zeros(1), 1e-9, 1e-3, 1e-6,
                               np.inf, 1, 0.0, 0.0)
@@ -211,18 +211,22 @@ class CompiledLoop:
         return Y
 
     def outputs_at(self, ts, Xs):
-        """Outputs at many times: ``Xs`` (nstates, T) -> (ny, T)."""
+        """Outputs at many times: ``Xs`` (nstates, T) -> (ny, T) (the
+        transpose of a (T, ny) array: the compiled loop reads one time's
+        states and writes its outputs contiguously; `integrate`'s states
+        are such a transpose, read without a copy)."""
+        XsT = np.ascontiguousarray(np.asarray(Xs, dtype=float).T)
         with self._threaded():
             return self.module.outputs_at(
-                np.ascontiguousarray(ts, dtype=float),
-                np.ascontiguousarray(Xs, dtype=float), self.ny,
-                self.fused._yr_position, self.args)
+                np.ascontiguousarray(ts, dtype=float), XsT, self.ny,
+                self.fused._yr_position, self.args).T
 
     def integrate(self, X0, t_eval, t_end, rtol, atol, max_state,
                   window=1, min_span=0.0, ulps=0.0):
         """Compiled RK45 (`dopri.dopri5`) with the watchdog's `window`,
         `min_span` and `ulps` (off by default): ``(status, t_stop, Y,
-        nfev, nsteps, value)``."""
+        nfev, nsteps, value)``, `Y` (nstates, T) the transpose of the
+        (T, nstates) array the run stored (one output time contiguous)."""
         self._choose_threads()                  # once per run
         with self._threaded():
             status, t_stop, Y, nfev, nsteps, value = self.module.integrate(

@@ -265,7 +265,7 @@ def module_source(programs, parallel=False):
       per agent, without numba's reference counting (it allocates
       nothing);
     * ``rhs(t, X, out, args)``, ``outputs(t, X, Y, yr_at, args)``,
-      ``outputs_at(ts, Xs, ny, yr_at, args) -> Y (ny, T)``;
+      ``outputs_at(ts, XsT, ny, yr_at, args) -> Y (T, ny)`` (XsT (T, n));
     * ``workspace(args, n) -> (args, msg, dx, no_y, y_r)``: one
       integration's scratch (its own message array, so runs on several
       threads share nothing but `args`); every call of ``evaluate`` has
@@ -335,22 +335,18 @@ def outputs(t, X, Y, yr_at, args):
 
 
 @nb.njit(cache=True, _nrt=False)
-def _outputs_core(ts, Xs, Y, y, x, yr_at, work):
+def _outputs_core(ts, XsT, Y, yr_at, work):
     for k in range(ts.size):
-        for r in range(x.size):
-            x[r] = Xs[r, k]
-        evaluate(ts[k], x, work[2], y, work)
-        _with_y_r(y, yr_at, work)
-        for r in range(y.size):
-            Y[r, k] = y[r]
+        evaluate(ts[k], XsT[k], work[2], Y[k], work)
+        _with_y_r(Y[k], yr_at, work)
 
 
 @nb.njit(cache=True)
-def outputs_at(ts, Xs, ny, yr_at, args):
-    n = Xs.shape[0]
-    Y = np.empty((ny, ts.size))
-    _outputs_core(ts, Xs, Y, np.empty(ny), np.empty(n), yr_at,
-                  workspace(args, n))
+def outputs_at(ts, XsT, ny, yr_at, args):
+    """The outputs (T, ny) at the times ts of the states XsT (T, n): one
+    time's states and outputs contiguous."""
+    Y = np.empty((ts.size, ny))
+    _outputs_core(ts, XsT, Y, yr_at, workspace(args, XsT.shape[1]))
     return Y
 
 '''
@@ -386,14 +382,15 @@ _INTEGRATE = '''
 def integrate(args, y0, t_eval, t_end, rtol, atol, max_state, window,
               min_span, ulps):
     """`_integrate_core` (`dopri.dopri5`) from y0 with a run's scratch:
-    (status, t_stop, Y, nfev, nsteps, value)."""
-    sink = np.full((y0.size, t_eval.size), np.nan)
+    (status, t_stop, Y, nfev, nsteps, value), Y (n, T) the transpose of
+    the (T, n) array the states are stored in."""
+    sink = np.full((t_eval.size, y0.size), np.nan)
     x_end = np.empty(y0.size)
     K, y, ynew, tmp, Q, ring = scratch(y0, window)
     status, t_stop, nfev, nsteps, value = _integrate_core(
         args, t_eval, t_end, rtol, atol, max_state, window, min_span, ulps,
         sink, x_end, workspace(args, y0.size), K, y, ynew, tmp, Q, ring)
-    return status, t_stop, sink, nfev, nsteps, value
+    return status, t_stop, sink.T, nfev, nsteps, value
 '''
 
 _INTEGRATE_METRICS = '''

@@ -348,6 +348,7 @@ def dopri5(rhs, emit, args, t_eval, t_end, rtol, atol, max_state, window,
 
 @nb.njit(cache=True, _nrt=False)
 def store(Y, k, t, y, work):
-    """`dopri5`'s ``emit`` of ``integrate``: the state into ``Y[:, k]``."""
+    """`dopri5`'s ``emit`` of ``integrate``: the state into ``Y[k]`` (Y
+    is (T, n): one output time's states contiguous)."""
     for i in range(y.size):
-        Y[i, k] = y[i]
+        Y[k, i] = y[i]
