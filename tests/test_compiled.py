@@ -557,3 +557,35 @@ def test_compiled_kernels_divide_as_ieee_754_does():
         want = FusedLoop(net, backend="numpy").rhs(0.3, X)
     assert np.isinf(got).any()
     np.testing.assert_array_equal(got, want)
+
+
+def test_threaded_vector_work_is_the_serial_one_bit_for_bit():
+    """The step's vector work of a threaded module (`dopri._stage_wide`
+    and the others, on numba's threads from `dopri.THREADED_FROM`
+    elements, in blocks) computes each element as the serial helpers do:
+    the same numbers exactly, on a vector past the threshold with a
+    ragged last block."""
+    from masndo.fast.compiled import dopri
+    rng = np.random.default_rng(21)
+    n = dopri.THREADED_FROM + dopri.BLOCK // 3
+    K = rng.normal(size=(7, n))
+    y, ynew = rng.normal(size=n), rng.normal(size=n)
+    for s in range(1, 7):
+        a, b = np.empty(n), np.empty(n)
+        dopri._stage_wide(s, K, y, 0.013, a)
+        dopri._stage(s, K, y, 0.013, b)
+        np.testing.assert_array_equal(a, b)
+        # against the tableau directly, as scipy's step combines it
+        coef = dopri._A[s, :s] if s < 6 else dopri._B
+        want = y + (K[:s].T @ coef) * 0.013
+        np.testing.assert_allclose(a, want, rtol=1e-13, atol=1e-15)
+    a, b = np.empty(n), np.empty(n)
+    dopri._error_wide(K, y, ynew, 0.013, 1e-8, 1e-6, a)
+    dopri._scaled_error(K, y, ynew, 0.013, 1e-8, 1e-6, b)
+    np.testing.assert_array_equal(a, b)
+    Qa, Qb = np.empty((4, n)), np.empty((4, n))
+    dopri._interpolant_wide(K, Qa)
+    dopri._interpolant(K, Qb)
+    np.testing.assert_array_equal(Qa, Qb)
+    np.testing.assert_allclose(Qa, (K.T @ dopri._P).T, rtol=1e-12,
+                               atol=1e-13)

@@ -286,7 +286,8 @@ def module_source(programs, parallel=False):
              "", ""]
     body = _parallel_evaluate(programs) if parallel else \
         _serial_evaluate(programs)
-    body += [_WRAPPERS, integrator_source("_rhs_w"), "", metrics_source()]
+    body += [_WRAPPERS, integrator_source("_rhs_w", parallel), "",
+             metrics_source(parallel)]
     body += ["", ""] + _extensions()
     return "\n".join(parts + body) + "\n"
 
@@ -409,7 +410,15 @@ def integrate_metrics(args, y0, t_eval, t_end, rtol, atol, max_state,
 '''
 
 
-def integrator_source(rhs="rhs"):
+#: the step's vector work (`dopri.dopri5`'s ``stage``, ``scaled_error``,
+#: ``interpolant``) in a serial and in a threaded module
+_VECTOR = {False: dict(stage="_stage", scaled_error="_scaled_error",
+                       interpolant="_interpolant"),
+           True: dict(stage="_stage_wide", scaled_error="_error_wide",
+                      interpolant="_interpolant_wide")}
+
+
+def integrator_source(rhs="rhs", parallel=False):
     """`dopri.dopri5` compiled as ``_integrate_core`` and its entry point
     ``integrate(args, y0, t_eval, t_end, rtol, atol, max_state, window,
     min_span, ulps) -> (status, t_stop, Y, nfev, nsteps, value)`` (the
@@ -419,13 +428,14 @@ def integrator_source(rhs="rhs"):
     out, work)`` with ``work = workspace(args, n)`` (functions of the
     module).  The entry point allocates the run's scratch
     (`dopri.scratch`, the workspace) and the core runs the steps without
-    reference counting."""
+    reference counting; with `parallel`, its vector work runs on numba's
+    threads for large states (`dopri.THREADED_FROM`)."""
     from masndo.fast.compiled import dopri
     return _specialise(dopri.dopri5, "_integrate_core", _CORE, rhs=rhs,
-                       emit="store") + _INTEGRATE
+                       emit="store", **_VECTOR[parallel]) + _INTEGRATE
 
 
-def metrics_source():
+def metrics_source(parallel=False):
     """``integrate_metrics``: the module's `integrate` (`dopri.dopri5`, the
     same steps and states) reducing the outputs at the output times to
     the metrics' accumulators (`runtime.accumulate`) instead of storing
@@ -448,7 +458,8 @@ def metrics_source():
         _specialise(runtime.accumulate, "_accumulate", _INLINE,
                     outputs="_outputs_w"), "",
         _specialise(dopri.dopri5, "_metrics_core", _CORE, rhs="_rhs_w",
-                    emit="_accumulate") + _INTEGRATE_METRICS])
+                    emit="_accumulate", **_VECTOR[parallel]) +
+        _INTEGRATE_METRICS])
 
 
 def _extensions():
@@ -464,8 +475,9 @@ def _extensions():
 
 
 INTEGRATOR_IMPORTS = ("from masndo.fast.compiled.dopri import _A, _B, _C, _E, "
-                      "_P, _copy, _dense, _interpolant, _maxabs, _rms, "
-                      "_scaled_error, _stage, scratch, store")
+                      "_P, _copy, _dense, _error_wide, _interpolant, "
+                      "_interpolant_wide, _maxabs, _rms, _scaled_error, "
+                      "_stage, _stage_wide, scratch, store")
 
 #: the files whose text a generated module holds or imports (its cache key)
 _SOURCES = ("runtime.py", "dopri.py", "codegen.py", "program.py",

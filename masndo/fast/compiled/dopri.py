@@ -94,31 +94,31 @@ def _copy(a, out):
 # loops these replace).
 
 @nb.njit(cache=True, _nrt=False)
-def _stage(s, K, y, h, out):
+def _stage_span(s, K, y, h, out, i0, i1):
     """Stage s's argument ``out = y + (sum_{k<s} K[k] A[s, k]) h`` (1 <= s
-    <= 5) or, with s = 6, ``y_new = y + h sum_{k<6} K[k] B[k]``."""
-    n = y.size
+    <= 5) or, with s = 6, ``y_new = y + h sum_{k<6} K[k] B[k]``, for the
+    elements ``i0 <= i < i1``."""
     if s == 1:
         a0 = _A[1, 0]
-        for i in range(n):
+        for i in range(i0, i1):
             acc = 0.0 + K[0, i] * a0
             out[i] = y[i] + acc * h
     elif s == 2:
         a0, a1 = _A[2, 0], _A[2, 1]
-        for i in range(n):
+        for i in range(i0, i1):
             acc = 0.0 + K[0, i] * a0
             acc += K[1, i] * a1
             out[i] = y[i] + acc * h
     elif s == 3:
         a0, a1, a2 = _A[3, 0], _A[3, 1], _A[3, 2]
-        for i in range(n):
+        for i in range(i0, i1):
             acc = 0.0 + K[0, i] * a0
             acc += K[1, i] * a1
             acc += K[2, i] * a2
             out[i] = y[i] + acc * h
     elif s == 4:
         a0, a1, a2, a3 = _A[4, 0], _A[4, 1], _A[4, 2], _A[4, 3]
-        for i in range(n):
+        for i in range(i0, i1):
             acc = 0.0 + K[0, i] * a0
             acc += K[1, i] * a1
             acc += K[2, i] * a2
@@ -126,7 +126,7 @@ def _stage(s, K, y, h, out):
             out[i] = y[i] + acc * h
     elif s == 5:
         a0, a1, a2, a3, a4 = _A[5, 0], _A[5, 1], _A[5, 2], _A[5, 3], _A[5, 4]
-        for i in range(n):
+        for i in range(i0, i1):
             acc = 0.0 + K[0, i] * a0
             acc += K[1, i] * a1
             acc += K[2, i] * a2
@@ -135,7 +135,7 @@ def _stage(s, K, y, h, out):
             out[i] = y[i] + acc * h
     else:
         b0, b1, b2, b3, b4, b5 = _B[0], _B[1], _B[2], _B[3], _B[4], _B[5]
-        for i in range(n):
+        for i in range(i0, i1):
             acc = 0.0 + K[0, i] * b0
             acc += K[1, i] * b1
             acc += K[2, i] * b2
@@ -146,12 +146,13 @@ def _stage(s, K, y, h, out):
 
 
 @nb.njit(cache=True, _nrt=False)
-def _scaled_error(K, y, ynew, h, atol, rtol, out):
+def _error_span(K, y, ynew, h, atol, rtol, out, i0, i1):
     """``out = h (sum_k K[k] E[k]) / (atol + rtol max(|y|, |y_new|))``,
-    the error estimate scaled as scipy's norm scales it."""
+    the error estimate scaled as scipy's norm scales it, for ``i0 <= i <
+    i1``."""
     e0, e1, e2, e3, e4, e5, e6 = _E[0], _E[1], _E[2], _E[3], _E[4], _E[5], \
         _E[6]
-    for i in range(y.size):
+    for i in range(i0, i1):
         acc = 0.0 + K[0, i] * e0
         acc += K[1, i] * e1
         acc += K[2, i] * e2
@@ -163,12 +164,13 @@ def _scaled_error(K, y, ynew, h, atol, rtol, out):
 
 
 @nb.njit(cache=True, _nrt=False)
-def _interpolant(K, Q):
-    """The dense output's coefficients ``Q = (K^T P)^T`` (4, n)."""
+def _interpolant_span(K, Q, i0, i1):
+    """The dense output's coefficients ``Q = (K^T P)^T`` (4, n), for ``i0
+    <= i < i1``."""
     for c in range(4):
         p0, p1, p2, p3, p4, p5, p6 = _P[0, c], _P[1, c], _P[2, c], \
             _P[3, c], _P[4, c], _P[5, c], _P[6, c]
-        for i in range(K.shape[1]):
+        for i in range(i0, i1):
             acc = 0.0 + K[0, i] * p0
             acc += K[1, i] * p1
             acc += K[2, i] * p2
@@ -177,6 +179,87 @@ def _interpolant(K, Q):
             acc += K[5, i] * p5
             acc += K[6, i] * p6
             Q[c, i] = acc
+
+
+# The step's vector work over all elements: in one thread (`_stage`,
+# `_scaled_error`, `_interpolant`: every serial module's, and the runs of
+# an ensemble, which are its threads), or, in a threaded module, over
+# blocks of `BLOCK` elements on numba's threads from `THREADED_FROM`
+# elements (`_stage_wide` ...; each element's arithmetic the same, so the
+# numbers are the same bit for bit).
+
+#: elements of a block of the threaded vector work
+BLOCK = 4096
+
+#: the threaded module's vector work runs on numba's threads from this
+#: many elements; measured on the project's 2-core machine (rings of
+#: paper followers, 10 states each, the same run with the vector work on
+#: one thread and on two): two threads were 10 % slower at 100,000 and 8 %
+#: slower at 300,000 states, 7 % faster at 1,000,000 (where the vectors
+#: no longer fit the 32 MB cache and two cores draw more of the memory's
+#: bandwidth than one)
+THREADED_FROM = 600_000
+
+
+@nb.njit(cache=True, _nrt=False)
+def _stage(s, K, y, h, out):
+    _stage_span(s, K, y, h, out, 0, y.size)
+
+
+@nb.njit(cache=True, _nrt=False)
+def _scaled_error(K, y, ynew, h, atol, rtol, out):
+    _error_span(K, y, ynew, h, atol, rtol, out, 0, y.size)
+
+
+@nb.njit(cache=True, _nrt=False)
+def _interpolant(K, Q):
+    _interpolant_span(K, Q, 0, K.shape[1])
+
+
+@nb.njit(cache=True, parallel=True)
+def _stage_threads(s, K, y, h, out):
+    n = y.size
+    for b in nb.prange((n + BLOCK - 1) // BLOCK):
+        _stage_span(s, K, y, h, out, b * BLOCK, min((b + 1) * BLOCK, n))
+
+
+@nb.njit(cache=True, parallel=True)
+def _error_threads(K, y, ynew, h, atol, rtol, out):
+    n = y.size
+    for b in nb.prange((n + BLOCK - 1) // BLOCK):
+        _error_span(K, y, ynew, h, atol, rtol, out, b * BLOCK,
+                    min((b + 1) * BLOCK, n))
+
+
+@nb.njit(cache=True, parallel=True)
+def _interpolant_threads(K, Q):
+    n = K.shape[1]
+    for b in nb.prange((n + BLOCK - 1) // BLOCK):
+        _interpolant_span(K, Q, b * BLOCK, min((b + 1) * BLOCK, n))
+
+
+@nb.njit(cache=True)
+def _stage_wide(s, K, y, h, out):
+    if y.size >= THREADED_FROM:
+        _stage_threads(s, K, y, h, out)
+    else:
+        _stage_span(s, K, y, h, out, 0, y.size)
+
+
+@nb.njit(cache=True)
+def _error_wide(K, y, ynew, h, atol, rtol, out):
+    if y.size >= THREADED_FROM:
+        _error_threads(K, y, ynew, h, atol, rtol, out)
+    else:
+        _error_span(K, y, ynew, h, atol, rtol, out, 0, y.size)
+
+
+@nb.njit(cache=True)
+def _interpolant_wide(K, Q):
+    if K.shape[1] >= THREADED_FROM:
+        _interpolant_threads(K, Q)
+    else:
+        _interpolant_span(K, Q, 0, K.shape[1])
 
 
 @nb.njit(cache=True, _nrt=False)
@@ -198,8 +281,9 @@ def scratch(y0, window):
             np.empty((4, n)), np.zeros(max(window, 1)))
 
 
-def dopri5(rhs, emit, args, t_eval, t_end, rtol, atol, max_state, window,
-           min_span, ulps, sink, x_end, work, K, y, ynew, tmp, Q, ring):
+def dopri5(rhs, emit, stage, scaled_error, interpolant, args, t_eval, t_end,
+           rtol, atol, max_state, window, min_span, ulps, sink, x_end, work,
+           K, y, ynew, tmp, Q, ring):
     """Integrate ``y' = rhs(t, y, out, work)`` from ``t_eval[0]`` (the
     start; 0 if `t_eval` is empty) to `t_end`, from the state in `y`,
     handing the solution at each output time to ``emit(sink, k,
@@ -207,9 +291,10 @@ def dopri5(rhs, emit, args, t_eval, t_end, rtol, atol, max_state, window,
 
     A template, as the kernels' phases: `masndo.fast.compiled.codegen`
     compiles its text with ``rhs`` and ``emit`` bound to module functions
-    (`codegen.integrator_source`), since numba's cache cannot key a
-    function on another passed in as a value (one compiled function per
-    entry point).  Every specialisation runs the same arithmetic, so the
+    and the vector work (``stage``, ``scaled_error``, ``interpolant``) to
+    this module's serial or threaded helpers (`codegen.integrator_source`),
+    since numba's cache cannot key a function on another passed in as a
+    value (one compiled function per entry point).  Every specialisation runs the same arithmetic, so the
     steps and states do not depend on `emit`: ``integrate`` stores the
     states (`store`), ``integrate_metrics`` reduces the outputs to the
     metrics' accumulators (`masndo.fast.compiled.runtime.accumulate`).
@@ -286,11 +371,11 @@ def dopri5(rhs, emit, args, t_eval, t_end, rtol, atol, max_state, window,
             h = t_new - t
             h_abs = abs(h)
             for s in range(1, 7):       # the stages, then f(t + h, y_new)
-                _stage(s, K, y, h, tmp if s < 6 else ynew)
+                stage(s, K, y, h, tmp if s < 6 else ynew)
                 rhs(t + Cc[s] * h if s < 6 else t + h, tmp if s < 6 else ynew,
                     K[s], work)
                 nfev += 1
-            _scaled_error(K, y, ynew, h, atol, rtol, tmp)
+            scaled_error(K, y, ynew, h, atol, rtol, tmp)
             err = _rms(tmp)
             if err < 1:
                 if err == 0:
@@ -307,7 +392,7 @@ def dopri5(rhs, emit, args, t_eval, t_end, rtol, atol, max_state, window,
                 h_abs *= f if f > 0.2 else 0.2
                 rejected = True
         nsteps += 1
-        _interpolant(K, Q)
+        interpolant(K, Q)
         t_old = t
         t = t_new
         blown = _maxabs(ynew) >= max_state
@@ -340,7 +425,7 @@ def dopri5(rhs, emit, args, t_eval, t_end, rtol, atol, max_state, window,
                 _copy(ynew, x_end)
                 return 2, t, nfev, nsteps, (t - ring[slot]) / window
             ring[slot] = t
-        _copy(ynew, y)
+        y, ynew = ynew, y               # the new state is the step's start
         _copy(K[6], K[0])
     _copy(y, x_end)
     return 0, t, nfev, nsteps, 0.0
