@@ -286,7 +286,8 @@ def module_source(programs, parallel=False):
              "", ""]
     body = _parallel_evaluate(programs) if parallel else \
         _serial_evaluate(programs)
-    body += [_WRAPPERS, integrator_source("_rhs_w", parallel), "",
+    body += [_WRAPPERS.replace("\nCORE\n", f"\n{_CORE[parallel]}\n"),
+             integrator_source("_rhs_w", parallel), "",
              metrics_source(parallel)]
     body += ["", ""] + _extensions()
     return "\n".join(parts + body) + "\n"
@@ -335,7 +336,7 @@ def outputs(t, X, Y, yr_at, args):
     _with_y_r(Y, yr_at, work)
 
 
-@nb.njit(cache=True, _nrt=False)
+CORE
 def _outputs_core(ts, XsT, Y, yr_at, work):
     for k in range(ts.size):
         evaluate(ts[k], XsT[k], work[2], Y[k], work)
@@ -373,9 +374,13 @@ def _specialise(template, name, deco="@nb.njit(cache=True)", **bound):
 _INLINE = '@nb.njit(inline="always")'
 
 
-#: the integrator's core (`dopri.dopri5`), which allocates nothing:
-#: compiled without numba's reference counting (`_NO_NRT`)
-_CORE = "@nb.njit(cache=True, _nrt=False)"
+#: the integrator's core (`dopri.dopri5`) and the outputs' loop, which
+#: allocate nothing: in a serial module compiled without numba's reference
+#: counting (their callees too, and the serial ``evaluate`` allocates
+#: nothing either); a threaded module's ``evaluate`` calls numba's threads
+#: and the leader's sums (`runtime.leader`), which need it
+_CORE = {False: "@nb.njit(cache=True, _nrt=False)",
+         True: "@nb.njit(cache=True)"}
 
 _INTEGRATE = '''
 
@@ -431,8 +436,9 @@ def integrator_source(rhs="rhs", parallel=False):
     reference counting; with `parallel`, its vector work runs on numba's
     threads for large states (`dopri.THREADED_FROM`)."""
     from masndo.fast.compiled import dopri
-    return _specialise(dopri.dopri5, "_integrate_core", _CORE, rhs=rhs,
-                       emit="store", **_VECTOR[parallel]) + _INTEGRATE
+    return _specialise(dopri.dopri5, "_integrate_core", _CORE[parallel],
+                       rhs=rhs, emit="store", **_VECTOR[parallel]) + \
+        _INTEGRATE
 
 
 def metrics_source(parallel=False):
@@ -457,8 +463,8 @@ def metrics_source(parallel=False):
     return "\n".join([
         _specialise(runtime.accumulate, "_accumulate", _INLINE,
                     outputs="_outputs_w"), "",
-        _specialise(dopri.dopri5, "_metrics_core", _CORE, rhs="_rhs_w",
-                    emit="_accumulate", **_VECTOR[parallel]) +
+        _specialise(dopri.dopri5, "_metrics_core", _CORE[parallel],
+                    rhs="_rhs_w", emit="_accumulate", **_VECTOR[parallel]) +
         _INTEGRATE_METRICS])
 
 
