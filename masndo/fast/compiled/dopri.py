@@ -145,22 +145,29 @@ def _stage_span(s, K, y, h, out, i0, i1):
             out[i] = y[i] + h * acc
 
 
+@nb.njit(inline="always")
+def _sum7(K, i, c):
+    """``sum_k K[k, i] c[k]`` over the seven stages, from 0.0 in order of
+    k (`c` a tuple of the seven coefficients)."""
+    acc = 0.0 + K[0, i] * c[0]
+    acc += K[1, i] * c[1]
+    acc += K[2, i] * c[2]
+    acc += K[3, i] * c[3]
+    acc += K[4, i] * c[4]
+    acc += K[5, i] * c[5]
+    acc += K[6, i] * c[6]
+    return acc
+
+
 @nb.njit(cache=True, _nrt=False)
 def _error_span(K, y, ynew, h, atol, rtol, out, i0, i1):
     """``out = h (sum_k K[k] E[k]) / (atol + rtol max(|y|, |y_new|))``,
     the error estimate scaled as scipy's norm scales it, for ``i0 <= i <
     i1``."""
-    e0, e1, e2, e3, e4, e5, e6 = _E[0], _E[1], _E[2], _E[3], _E[4], _E[5], \
-        _E[6]
+    e = (_E[0], _E[1], _E[2], _E[3], _E[4], _E[5], _E[6])
     for i in range(i0, i1):
-        acc = 0.0 + K[0, i] * e0
-        acc += K[1, i] * e1
-        acc += K[2, i] * e2
-        acc += K[3, i] * e3
-        acc += K[4, i] * e4
-        acc += K[5, i] * e5
-        acc += K[6, i] * e6
-        out[i] = acc * h / (atol + max(abs(y[i]), abs(ynew[i])) * rtol)
+        out[i] = _sum7(K, i, e) * h / (
+            atol + max(abs(y[i]), abs(ynew[i])) * rtol)
 
 
 @nb.njit(cache=True, _nrt=False)
@@ -168,17 +175,10 @@ def _interpolant_span(K, Q, i0, i1):
     """The dense output's coefficients ``Q = (K^T P)^T`` (4, n), for ``i0
     <= i < i1``."""
     for c in range(4):
-        p0, p1, p2, p3, p4, p5, p6 = _P[0, c], _P[1, c], _P[2, c], \
-            _P[3, c], _P[4, c], _P[5, c], _P[6, c]
+        p = (_P[0, c], _P[1, c], _P[2, c], _P[3, c], _P[4, c], _P[5, c],
+             _P[6, c])
         for i in range(i0, i1):
-            acc = 0.0 + K[0, i] * p0
-            acc += K[1, i] * p1
-            acc += K[2, i] * p2
-            acc += K[3, i] * p3
-            acc += K[4, i] * p4
-            acc += K[5, i] * p5
-            acc += K[6, i] * p6
-            Q[c, i] = acc
+            Q[c, i] = _sum7(K, i, p)
 
 
 # The step's vector work over all elements: in one thread (`_stage`,
