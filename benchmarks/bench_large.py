@@ -9,8 +9,8 @@ metrics-only run beside the full response, each case in a fresh process
   label (`masndo.loop.metrics.compute_metrics` through
   `SimulationResult.agent_signal`, the interconnect's way).
 
-Both build the network and the loop the same way (`large_network`,
-`FusedLoop`), timed apart as ``build``; ``compile`` is the compiled
+Both build the network and the loop the same way
+(`masndo.studies.bench.bench_ring`, `FusedLoop`), timed apart as ``build``; ``compile`` is the compiled
 code's generation, compilation or cache load.  The full response of
 10^5 agents over 20 s would hold (10 + 24) x 10^5 x 201 numbers twice
 (about 11 GB), so at 10^5 the response is run over a short horizon only
@@ -26,16 +26,14 @@ time(10^5) / time(10^4) of the metrics-only runs.
 import argparse
 import time
 
-from masndo.studies.bench import _peak_mb, _run
+from masndo.studies.bench import _peak_mb, _run, bench_ring
 
 
 def _case(N, horizon, kind):
     from masndo.fast.fused import FusedLoop
-    from masndo.fast.generators import large_network
     from masndo.loop.simulate import SimulationResult
     t0 = time.perf_counter()
-    net = large_network(N, graph="ring", seed=0,
-                        pinned_agents=max(1, N // 10), spacing="even")
+    net = bench_ring(N)
     fused = FusedLoop(net)
     build = time.perf_counter() - t0
     fused.compiled                       # generated, compiled or loaded

@@ -241,7 +241,7 @@ def main(argv=None):
         _compile_worker(args.compile_worker)
         return 0
     import masndo
-    from masndo.fast.generators import large_network
+    from masndo.studies.bench import bench_ring
     agents = 300 if args.quick else args.agents
     repeats = 1 if args.quick else args.repeats
     horizon = 2.0 if args.quick else 20.0
@@ -252,8 +252,7 @@ def main(argv=None):
            "progress": False}
     _report_runs(f"1a. paper scenario ({horizon:g} s, RK45 rtol 1e-6)",
                  *_side_by_side(sc.network, repeats, sim))
-    net = large_network(agents, graph="ring", seed=0,
-                        pinned_agents=max(1, agents // 10), spacing="even")
+    net = bench_ring(agents)
     _report_runs(f"1b. ring of {agents} paper agents ({horizon:g} s, "
                  f"dt 0.1, every tenth pinned)",
                  *_side_by_side(net, repeats,

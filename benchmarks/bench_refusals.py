@@ -36,9 +36,8 @@ def blow_up_scenario():
 
 
 def refuse_interconnect(N):
-    from masndo.fast.generators import large_network
-    net = large_network(N, graph="ring", seed=0, pinned_agents=max(1, N // 10),
-                        spacing="even")
+    from masndo.studies.bench import bench_ring
+    net = bench_ring(N)
     t0 = time.perf_counter()
     try:
         net.closed_loop().close()

@@ -79,9 +79,8 @@ def _case_paper(horizon, runs):
 
 def _case_ring(horizon, runs):
     from masndo.fast.fused import FusedLoop
-    from masndo.fast.generators import large_network
-    net = large_network(1000, graph="ring", seed=0, pinned_agents=100,
-                        spacing="even")
+    from masndo.studies.bench import bench_ring
+    net = bench_ring(1000)
     fused = FusedLoop(net)
     fused.simulate(horizon=0.1, dt=0.1, t_after=0.0)           # warm
     t0 = time.perf_counter()
@@ -169,7 +168,7 @@ def _crossover(sizes, horizon):
     from masndo.fast import threads
     from masndo.fast.compiled import CompiledLoop
     from masndo.fast.fused import FusedLoop
-    from masndo.fast.generators import large_network
+    from masndo.studies.bench import bench_ring
     cores = threads.usable_cores()
     print(f"\nserial against threaded kernels ({cores} threads), rings of "
           f"N paper followers, {horizon:g} s runs (best of 5)")
@@ -177,8 +176,7 @@ def _crossover(sizes, horizon):
           f"{'1 thread':>9} {'run serial':>11} {'threaded':>9} "
           f"{'ratio':>6}")
     for N in sizes:
-        net = large_network(N, graph="ring", seed=0,
-                            pinned_agents=max(1, N // 10), spacing="even")
+        net = bench_ring(N)
         fused = FusedLoop(net)
         ser = CompiledLoop(fused, parallel=False)
         par = CompiledLoop(fused, parallel=True)

@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-__all__ = ["run_bench"]
+__all__ = ["run_bench", "bench_ring"]
 
 
 def _peak_mb():
@@ -119,12 +119,19 @@ def _case_solver_overhead(evals, horizon, n=40):
             "peak_mb": _peak_mb()}
 
 
+def bench_ring(N):
+    """The benchmarks' ring: N paper followers on a ring, every tenth
+    pinned (evenly spaced), parameters drawn 20 % around the defaults with
+    seed 0 (`masndo.fast.generators.large_network`)."""
+    from masndo.fast.generators import large_network
+    return large_network(N, graph="ring", seed=0,
+                         pinned_agents=max(1, N // 10), spacing="even")
+
+
 def _case_ring(N, horizon):
     from masndo.fast.fused import FusedLoop
-    from masndo.fast.generators import large_network
     t0 = time.perf_counter()
-    net = large_network(N, graph="ring", seed=0,
-                        pinned_agents=max(1, N // 10), spacing="even")
+    net = bench_ring(N)
     fused = FusedLoop(net)
     t_build = time.perf_counter() - t0
     fused.compiled                      # generated, compiled or loaded
