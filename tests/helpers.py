@@ -221,3 +221,17 @@ def controller_fmu_point(me, sub, agent, t, x, u, other=None):
         assert len(src) == 1, (name, src)
         pairs[name] = (val, y_ref[src[0]])
     return relative_error(dx, dx_ref), pairs
+
+
+def spy_numba_threads(monkeypatch):
+    """Record the thread counts `masndo.fast.threads.numba_threads` is
+    called with (it still sets them); returns the list it appends to."""
+    from masndo.fast import threads
+    used = []
+    real = threads.numba_threads
+
+    def spy(n):
+        used.append(n)
+        return real(n)
+    monkeypatch.setattr(threads, "numba_threads", spy)
+    return used

@@ -505,17 +505,11 @@ def test_scipy_methods_set_threads_once_per_run(paper_compiled,
     numba's threads once around `solve_ivp` (`CompiledLoop.run_threads`),
     not per evaluation; `rhs` called alone still sets them, and the
     derivative is the one computed without threads."""
-    from masndo.fast import threads
+    from helpers import spy_numba_threads
     fused, comp, _, _ = paper_compiled
     X = fused.initial_state()
     ref = comp.rhs(0.3, X)
-    used = []
-    real = threads.numba_threads
-
-    def spy(n):
-        used.append(n)
-        return real(n)
-    monkeypatch.setattr(threads, "numba_threads", spy)
+    used = spy_numba_threads(monkeypatch)
     monkeypatch.setattr(comp, "parallel", True)   # as a threaded module
     sol, calls, _ = fused.integrate(horizon=0.2, dt=0.1, method="RK23")
     assert calls > 10 and used == [comp.threads]

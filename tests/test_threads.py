@@ -239,13 +239,8 @@ def test_threaded_kernels_on_the_threads_chosen_are_the_serial_ones(
     pytest.importorskip("numba")
     from masndo.fast.compiled import CompiledLoop
     monkeypatch.setattr(threads, "free_cores", lambda: free)
-    used = []
-    real = threads.numba_threads
-
-    def spy(n):
-        used.append(n)
-        return real(n)
-    monkeypatch.setattr(threads, "numba_threads", spy)
+    from helpers import spy_numba_threads
+    used = spy_numba_threads(monkeypatch)
     serial = CompiledLoop(ring130, parallel=False)
     threaded = CompiledLoop(ring130, parallel=True)
     X0 = ring130.initial_state()
