@@ -14,7 +14,14 @@
    pinned) over a short horizon (``--horizon``, default 0.2 s) on the
    threaded module (the kernels over chunks of agents on numba's
    threads), the integration alone, both ways.
-3. With ``--compile``: the cold build of the paper structure (a fresh
+3. With ``--vector``: the step's vector work (`dopri`'s stage sums,
+   scaled error and interpolant: one step's worth) on one thread
+   (``_stage`` ...) and on numba's threads (``_stage_threads`` ...),
+   side by side, for vectors of ``--sizes`` elements, four sets of
+   vectors taken in turn (as a run's stages read vectors the previous
+   ones wrote, the largest do not stay in the cache): the crossover
+   that sets `dopri.THREADED_FROM`.
+4. With ``--compile``: the cold build of the paper structure (a fresh
    process, empty ``MASNDO_CACHE_DIR`` and ``NUMBA_CACHE_DIR``: code
    generation and numba's compilation of ``integrate`` and
    ``outputs_at``, and of ``integrate_metrics`` for the new kernels),
@@ -28,6 +35,7 @@ give the same steps and the same states bit for bit (checked here).
 
     python benchmarks/bench_kernel.py [--repeats 5] [--agents 10000]
     python benchmarks/bench_kernel.py --compile      # adds the cold builds
+    python benchmarks/bench_kernel.py --vector       # the crossover only
 """
 
 import argparse
@@ -284,6 +292,46 @@ def compile_times():
     return res
 
 
+def _vector_step(dopri, threaded, K, y, ynew, out, Q):
+    """One step's vector work (six stage sums, the scaled error, the
+    interpolant) on one thread or on numba's threads."""
+    stage = dopri._stage_threads if threaded else dopri._stage
+    for s in range(1, 7):
+        stage(s, K, y, 1e-3, out)
+    (dopri._error_threads if threaded else dopri._scaled_error)(
+        K, y, ynew, 1e-3, 1e-8, 1e-6, out)
+    (dopri._interpolant_threads if threaded else dopri._interpolant)(K, Q)
+
+
+def vector_work(sizes, repeats):
+    from masndo.fast.compiled import dopri
+    rng = np.random.default_rng(0)
+    print(f"the step's vector work, one thread against numba's threads "
+          f"({os.cpu_count()} cores; THREADED_FROM = "
+          f"{dopri.THREADED_FROM:,}):")
+    print(f"  {'elements':>10s} {'1 thread [ms]':>14s} {'threads [ms]':>13s}"
+          f" {'1 thread / threads':>19s}")
+    out = []
+    for n in sizes:
+        sets = [(rng.normal(size=(7, n)), rng.normal(size=n),
+                 rng.normal(size=n), np.empty(n), np.empty((4, n)))
+                for _ in range(4)]
+        inner = max(1, int(2e6 // n))       # steps per timing
+        fns = {}
+        for threaded in (False, True):
+            def run(threaded=threaded):
+                for k in range(inner):
+                    _vector_step(dopri, threaded, *sets[k % 4])
+            run()                                   # compile, warm
+            fns[threaded] = run
+        t = _median_runs(fns, repeats)
+        one, many = t[False][0] / inner, t[True][0] / inner
+        print(f"  {n:10,d} {one * 1e3:14.3f} {many * 1e3:13.3f} "
+              f"{one / many:18.2f}x")
+        out.append({"n": n, "serial": one, "threads": many})
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -291,8 +339,19 @@ def main(argv=None):
     ap.add_argument("--horizon", type=float, default=0.2)
     ap.add_argument("--compile", action="store_true",
                     help="also time the cold builds (fresh processes)")
+    ap.add_argument("--vector", action="store_true",
+                    help="the step's vector work on one thread and on "
+                    "numba's threads (no paper loop)")
+    ap.add_argument("--sizes", default="10000,30000,100000,300000,1000000",
+                    help="--vector's vector sizes, comma-separated")
     ap.add_argument("--json", help="write the figures to this file")
     a = ap.parse_args(argv)
+    if a.vector:
+        sizes = [int(v) for v in a.sizes.split(",")]
+        res = {"vector": vector_work(sizes, a.repeats)}
+        if a.json:
+            Path(a.json).write_text(json.dumps(res, indent=1))
+        return 0
     res = {"paper": paper(a.repeats)}
     if a.agents:
         res["ring"] = ring(a.agents, a.horizon, min(a.repeats, 3))

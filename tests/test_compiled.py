@@ -556,12 +556,12 @@ def test_compiled_kernels_divide_as_ieee_754_does():
 def test_threaded_vector_work_is_the_serial_one_bit_for_bit():
     """The step's vector work of a threaded module (`dopri._stage_wide`
     and the others, on numba's threads from `dopri.THREADED_FROM`
-    elements, in blocks) computes each element as the serial helpers do:
-    the same numbers exactly, on a vector past the threshold with a
-    ragged last block."""
+    elements) computes each element as the serial helpers do: the same
+    numbers exactly, on a vector past the threshold of an odd size (the
+    threads' shares unequal)."""
     from masndo.fast.compiled import dopri
     rng = np.random.default_rng(21)
-    n = dopri.THREADED_FROM + dopri.BLOCK // 3
+    n = dopri.THREADED_FROM + 1001
     K = rng.normal(size=(7, n))
     y, ynew = rng.normal(size=n), rng.normal(size=n)
     for s in range(1, 7):

@@ -86,63 +86,50 @@ def _copy(a, out):
         out[i] = a[i]
 
 
-# The vector work of a step, written out per stage with the tableau's
-# numbers as constants: each loop over the elements is straight-line code
-# (no inner loop over k), which the compiler vectorises.  Every sum starts
-# from 0.0 and adds the rows of K in order of k, as a loop over k per
-# element does (the arithmetic of scipy's RK45, bit for bit that of the
-# loops these replace).
+# The vector work of a step, written out per element with the tableau's
+# numbers as constants (`_stage_at`, `_error_at`, `_interpolant_at`, inlined
+# into their loops): straight-line code per element, no inner loop over k.
+# Every sum starts from 0.0 and adds the rows of K in order of k, as a loop
+# over k per element does (the arithmetic of scipy's RK45, bit for bit that
+# of the loops these replace).
 
-@nb.njit(cache=True, _nrt=False)
-def _stage_span(s, K, y, h, out, i0, i1):
-    """Stage s's argument ``out = y + (sum_{k<s} K[k] A[s, k]) h`` (1 <= s
-    <= 5) or, with s = 6, ``y_new = y + h sum_{k<6} K[k] B[k]``, for the
-    elements ``i0 <= i < i1``."""
+@nb.njit(inline="always")
+def _stage_at(s, K, y, h, i):
+    """Element i of stage s's argument ``y + (sum_{k<s} K[k] A[s, k]) h``
+    (1 <= s <= 5) or, with s = 6, of ``y_new = y + h sum_{k<6} K[k]
+    B[k]``."""
     if s == 1:
-        a0 = _A[1, 0]
-        for i in range(i0, i1):
-            acc = 0.0 + K[0, i] * a0
-            out[i] = y[i] + acc * h
-    elif s == 2:
-        a0, a1 = _A[2, 0], _A[2, 1]
-        for i in range(i0, i1):
-            acc = 0.0 + K[0, i] * a0
-            acc += K[1, i] * a1
-            out[i] = y[i] + acc * h
-    elif s == 3:
-        a0, a1, a2 = _A[3, 0], _A[3, 1], _A[3, 2]
-        for i in range(i0, i1):
-            acc = 0.0 + K[0, i] * a0
-            acc += K[1, i] * a1
-            acc += K[2, i] * a2
-            out[i] = y[i] + acc * h
-    elif s == 4:
-        a0, a1, a2, a3 = _A[4, 0], _A[4, 1], _A[4, 2], _A[4, 3]
-        for i in range(i0, i1):
-            acc = 0.0 + K[0, i] * a0
-            acc += K[1, i] * a1
-            acc += K[2, i] * a2
-            acc += K[3, i] * a3
-            out[i] = y[i] + acc * h
-    elif s == 5:
-        a0, a1, a2, a3, a4 = _A[5, 0], _A[5, 1], _A[5, 2], _A[5, 3], _A[5, 4]
-        for i in range(i0, i1):
-            acc = 0.0 + K[0, i] * a0
-            acc += K[1, i] * a1
-            acc += K[2, i] * a2
-            acc += K[3, i] * a3
-            acc += K[4, i] * a4
-            out[i] = y[i] + acc * h
-    else:
-        b0, b1, b2, b3, b4, b5 = _B[0], _B[1], _B[2], _B[3], _B[4], _B[5]
-        for i in range(i0, i1):
-            acc = 0.0 + K[0, i] * b0
-            acc += K[1, i] * b1
-            acc += K[2, i] * b2
-            acc += K[3, i] * b3
-            acc += K[4, i] * b4
-            acc += K[5, i] * b5
-            out[i] = y[i] + h * acc
+        acc = 0.0 + K[0, i] * _A[1, 0]
+        return y[i] + acc * h
+    if s == 2:
+        acc = 0.0 + K[0, i] * _A[2, 0]
+        acc += K[1, i] * _A[2, 1]
+        return y[i] + acc * h
+    if s == 3:
+        acc = 0.0 + K[0, i] * _A[3, 0]
+        acc += K[1, i] * _A[3, 1]
+        acc += K[2, i] * _A[3, 2]
+        return y[i] + acc * h
+    if s == 4:
+        acc = 0.0 + K[0, i] * _A[4, 0]
+        acc += K[1, i] * _A[4, 1]
+        acc += K[2, i] * _A[4, 2]
+        acc += K[3, i] * _A[4, 3]
+        return y[i] + acc * h
+    if s == 5:
+        acc = 0.0 + K[0, i] * _A[5, 0]
+        acc += K[1, i] * _A[5, 1]
+        acc += K[2, i] * _A[5, 2]
+        acc += K[3, i] * _A[5, 3]
+        acc += K[4, i] * _A[5, 4]
+        return y[i] + acc * h
+    acc = 0.0 + K[0, i] * _B[0]
+    acc += K[1, i] * _B[1]
+    acc += K[2, i] * _B[2]
+    acc += K[3, i] * _B[3]
+    acc += K[4, i] * _B[4]
+    acc += K[5, i] * _B[5]
+    return y[i] + h * acc
 
 
 @nb.njit(inline="always")
@@ -159,83 +146,94 @@ def _sum7(K, i, c):
     return acc
 
 
-@nb.njit(cache=True, _nrt=False)
-def _error_span(K, y, ynew, h, atol, rtol, out, i0, i1):
-    """``out = h (sum_k K[k] E[k]) / (atol + rtol max(|y|, |y_new|))``,
-    the error estimate scaled as scipy's norm scales it, for ``i0 <= i <
-    i1``."""
+@nb.njit(inline="always")
+def _error_at(K, y, ynew, h, atol, rtol, i):
+    """Element i of ``h (sum_k K[k] E[k]) / (atol + rtol max(|y|,
+    |y_new|))``, the error estimate scaled as scipy's norm scales it."""
     e = (_E[0], _E[1], _E[2], _E[3], _E[4], _E[5], _E[6])
-    for i in range(i0, i1):
-        out[i] = _sum7(K, i, e) * h / (
-            atol + max(abs(y[i]), abs(ynew[i])) * rtol)
+    return _sum7(K, i, e) * h / (atol + max(abs(y[i]), abs(ynew[i])) * rtol)
 
 
-@nb.njit(cache=True, _nrt=False)
-def _interpolant_span(K, Q, i0, i1):
-    """The dense output's coefficients ``Q = (K^T P)^T`` (4, n), for ``i0
-    <= i < i1``."""
+@nb.njit(inline="always")
+def _interpolant_at(K, Q, i):
+    """Column i of the dense output's coefficients ``Q = (K^T P)^T`` (4,
+    n): the seven stages read once for the four coefficients."""
     for c in range(4):
-        p = (_P[0, c], _P[1, c], _P[2, c], _P[3, c], _P[4, c], _P[5, c],
-             _P[6, c])
-        for i in range(i0, i1):
-            Q[c, i] = _sum7(K, i, p)
+        Q[c, i] = _sum7(K, i, (_P[0, c], _P[1, c], _P[2, c], _P[3, c],
+                               _P[4, c], _P[5, c], _P[6, c]))
 
 
 # The step's vector work over all elements: in one thread (`_stage`,
 # `_scaled_error`, `_interpolant`: every serial module's, and the runs of
-# an ensemble, which are its threads), or, in a threaded module, over
-# blocks of `BLOCK` elements on numba's threads from `THREADED_FROM`
-# elements (`_stage_wide` ...; each element's arithmetic the same, so the
-# numbers are the same bit for bit).
-
-#: elements of a block of the threaded vector work
-BLOCK = 4096
+# an ensemble, which are its threads), or, in a threaded module, over the
+# elements on numba's threads from `THREADED_FROM` elements (`_stage_wide`
+# ...; each element's arithmetic the same, so the numbers are the same bit
+# for bit).  The serial stage loops over the elements once per stage, s a
+# constant in each loop (so the compiler vectorises it); the threaded one
+# is one ``prange`` over the elements (a ``prange`` over blocks, each a
+# loop over its elements, was measured slower than one thread).
 
 #: the threaded module's vector work runs on numba's threads from this
-#: many elements; measured on the project's 2-core machine (rings of
-#: paper followers, 10 states each, the same run with the vector work on
-#: one thread and on two): two threads were 10 % slower at 100,000 and 8 %
-#: slower at 300,000 states, 7 % faster at 1,000,000 (where the vectors
-#: no longer fit the 32 MB cache and two cores draw more of the memory's
-#: bandwidth than one)
-THREADED_FROM = 600_000
+#: many elements; measured on the project's 2-core machine
+#: (`benchmarks/bench_kernel.py --vector`: a step's vector work on one
+#: thread and on two, side by side): one thread's time over two threads'
+#: was 0.92 at 3,000 elements, 1.69 at 10,000, 2.2 at 100,000 and 1.25 at
+#: 1,000,000 (where memory's bandwidth bounds both)
+THREADED_FROM = 10_000
 
 
 @nb.njit(cache=True, _nrt=False)
 def _stage(s, K, y, h, out):
-    _stage_span(s, K, y, h, out, 0, y.size)
+    """Stage s's argument (`_stage_at`) into `out`, in one thread."""
+    n = y.size
+    if s == 1:
+        for i in range(n):
+            out[i] = _stage_at(1, K, y, h, i)
+    elif s == 2:
+        for i in range(n):
+            out[i] = _stage_at(2, K, y, h, i)
+    elif s == 3:
+        for i in range(n):
+            out[i] = _stage_at(3, K, y, h, i)
+    elif s == 4:
+        for i in range(n):
+            out[i] = _stage_at(4, K, y, h, i)
+    elif s == 5:
+        for i in range(n):
+            out[i] = _stage_at(5, K, y, h, i)
+    else:
+        for i in range(n):
+            out[i] = _stage_at(6, K, y, h, i)
 
 
 @nb.njit(cache=True, _nrt=False)
 def _scaled_error(K, y, ynew, h, atol, rtol, out):
-    _error_span(K, y, ynew, h, atol, rtol, out, 0, y.size)
+    for i in range(y.size):
+        out[i] = _error_at(K, y, ynew, h, atol, rtol, i)
 
 
 @nb.njit(cache=True, _nrt=False)
 def _interpolant(K, Q):
-    _interpolant_span(K, Q, 0, K.shape[1])
+    for i in range(K.shape[1]):
+        _interpolant_at(K, Q, i)
 
 
 @nb.njit(cache=True, parallel=True)
 def _stage_threads(s, K, y, h, out):
-    n = y.size
-    for b in nb.prange((n + BLOCK - 1) // BLOCK):
-        _stage_span(s, K, y, h, out, b * BLOCK, min((b + 1) * BLOCK, n))
+    for i in nb.prange(y.size):
+        out[i] = _stage_at(s, K, y, h, i)
 
 
 @nb.njit(cache=True, parallel=True)
 def _error_threads(K, y, ynew, h, atol, rtol, out):
-    n = y.size
-    for b in nb.prange((n + BLOCK - 1) // BLOCK):
-        _error_span(K, y, ynew, h, atol, rtol, out, b * BLOCK,
-                    min((b + 1) * BLOCK, n))
+    for i in nb.prange(y.size):
+        out[i] = _error_at(K, y, ynew, h, atol, rtol, i)
 
 
 @nb.njit(cache=True, parallel=True)
 def _interpolant_threads(K, Q):
-    n = K.shape[1]
-    for b in nb.prange((n + BLOCK - 1) // BLOCK):
-        _interpolant_span(K, Q, b * BLOCK, min((b + 1) * BLOCK, n))
+    for i in nb.prange(K.shape[1]):
+        _interpolant_at(K, Q, i)
 
 
 @nb.njit(cache=True)
@@ -243,7 +241,7 @@ def _stage_wide(s, K, y, h, out):
     if y.size >= THREADED_FROM:
         _stage_threads(s, K, y, h, out)
     else:
-        _stage_span(s, K, y, h, out, 0, y.size)
+        _stage(s, K, y, h, out)
 
 
 @nb.njit(cache=True)
@@ -251,7 +249,7 @@ def _error_wide(K, y, ynew, h, atol, rtol, out):
     if y.size >= THREADED_FROM:
         _error_threads(K, y, ynew, h, atol, rtol, out)
     else:
-        _error_span(K, y, ynew, h, atol, rtol, out, 0, y.size)
+        _scaled_error(K, y, ynew, h, atol, rtol, out)
 
 
 @nb.njit(cache=True)
@@ -259,7 +257,7 @@ def _interpolant_wide(K, Q):
     if K.shape[1] >= THREADED_FROM:
         _interpolant_threads(K, Q)
     else:
-        _interpolant_span(K, Q, 0, K.shape[1])
+        _interpolant(K, Q)
 
 
 @nb.njit(cache=True, _nrt=False)
@@ -392,11 +390,14 @@ def dopri5(rhs, emit, stage, scaled_error, interpolant, args, t_eval, t_end,
                 h_abs *= f if f > 0.2 else 0.2
                 rejected = True
         nsteps += 1
-        interpolant(K, Q)
         t_old = t
         t = t_new
         blown = _maxabs(ynew) >= max_state
         t_stop = t
+        if blown or (ke < T and t_eval[ke] < t):
+            # the dense output is needed: an output time inside the step,
+            # or the crossing (steps without either skip it)
+            interpolant(K, Q)
         if blown:                       # the crossing, on the interpolant
             lo, hi = 0.0, 1.0
             for _ in range(60):
