@@ -26,6 +26,18 @@ def workspace(args, n):
 
 
 @nb.njit(cache=True)
+def to_kernel(X, Z, args):              # one layout: the integrator's
+    for i in range(X.size):             # entry points convert nothing
+        Z[i] = X[i]
+
+
+@nb.njit(cache=True)
+def to_fused(Z, X, args):
+    for i in range(Z.size):
+        X[i] = Z[i]
+
+
+@nb.njit(cache=True)
 def rhs(t, x, out, args):
     kind, M = args
     n = x.size
@@ -251,8 +263,13 @@ def test_generated_modules_are_named_by_their_source(tmp_path, monkeypatch,
     args = _compiled._pack(fused)
     lead = fused.leader_signals(0.7)
     work = fixed.workspace(args, X.size)
-    fixed.evaluate(0.7, X, np.empty_like(X), np.empty(0), work)
-    msg = work[1]
+    Z = np.empty_like(X)                    # the kernels' layout
+    fixed.to_kernel(X, Z, args)
+    back = np.empty_like(X)
+    fixed.to_fused(Z, back, args)
+    np.testing.assert_array_equal(back, X)
+    fixed.evaluate(0.7, Z, np.empty_like(X), np.empty(0), work)
+    msg = work[1].T                          # msg[i, :]: agent i's
     want, _ = fused._messages(X, lead)
     np.testing.assert_allclose(msg, want, rtol=1e-14, atol=1e-15)
     net = paper_scenario.network

@@ -13,7 +13,20 @@ X, Y, yr_at, args)``, ``outputs_at``, the compiled integrator
 the loops over agents, over a row's neighbours and over the sinusoids'
 terms are loops; message rows, plant rows and the leader's signals are
 known when the module is printed, so everything per agent is
-straight-line code on scalars.  A serial module is one function per
+straight-line code on scalars.
+
+The kernels read and write the states agent by agent: agent j's S rows
+(plant, then controller) contiguous at ``off + j S + r`` in its group's
+block, and the messages ``msg[i, :]``, so an agent's evaluation touches
+a few contiguous streams (on a ring of 100,000 agents, whose vectors do
+not fit the cache, the evaluation took half the time of the fused
+layout's 30 streams; `docs/performance.md`).  The module's entry points
+(``rhs``, ``outputs``, ``outputs_at``, ``integrate``,
+``integrate_metrics``) take and give the fused layout
+(`masndo.fast.fused.FusedLoop`: row r of a group's agents contiguous) and
+convert at their ends (``to_kernel``, ``to_fused``), so the integrator's
+steps run in the kernels' layout and the states it stores are the fused
+loop's.  A serial module is one function per
 evaluation; a parallel one runs ``phase1_k`` / ``phase2_k`` per group
 over chunks of agents on numba's threads (`kernel_source`).
 
@@ -47,7 +60,7 @@ PARALLEL_CHUNKS = 64
 #: what each input kind of `GroupProgram.decode_inputs` loads, for agent
 #: ``j`` (global index ``i``) of group ``{k}``; aggregates, disturbances
 #: and (in a serial module) the leader's signals are computed, not loaded
-_LOADS = {"state": "X[off_{k} + {0} * N_{k} + j]", "param": "P_{k}[j, {0}]",
+_LOADS = {"state": "X[off_{k} + j * {S} + {0}]", "param": "P_{k}[j, {0}]",
           "lead": "lead[{0}, {1}]", "deg": "deg[i]", "h": "h[i]"}
 
 #: the names a group's tuple unpacks to (`masndo.fast.compiled._pack`)
@@ -80,7 +93,8 @@ def _loads(prog, k, used, pad, lead_computed):
         if kind in ("nbr", "dist") or (kind == "lead" and lead_computed):
             continue
         idx = idx if isinstance(idx, tuple) else (idx,)
-        out.append(f"{pad}{name} = {_LOADS[kind].format(*idx, k=k)}")
+        out.append(f"{pad}{name} = "
+                   f"{_LOADS[kind].format(*idx, k=k, S=prog.nstates)}")
     return out
 
 
@@ -95,12 +109,12 @@ def _unpack(k, pad):
 
 
 def _phase1(prog, k, pad, lead_computed):
-    """Agent j's messages into ``msg[:, i]``."""
+    """Agent j's messages into ``msg[i, :]``."""
     lines = prog.lines(prog.message_sinks)
     used = prog.reads(lines, [prog.nodes[s_] for s_ in prog.message_sinks])
     src = [f"{pad}i = index_{k}[j]"]
     src += _loads(prog, k, used, pad, lead_computed) + _body(lines, pad)
-    src += [f"{pad}msg[{r}, i] = {s_}"
+    src += [f"{pad}msg[i, {r}] = {s_}"
             for r, s_ in enumerate(prog.message_sinks)]
     return src
 
@@ -122,7 +136,7 @@ def _phase2(prog, k, pad, lead_computed):
         src += [f"{pad}for kk in range(indptr[i], indptr[i + 1]):",
                 f"{pad}    wt = data[kk]",
                 f"{pad}    nbr = indices[kk]"]
-        src += [f"{pad}    {name} += wt * msg[{r}, nbr]" for name, r in nbrs]
+        src += [f"{pad}    {name} += wt * msg[nbr, {r}]" for name, r in nbrs]
     dists = kinds.get("dist", [])
     if dists:                           # the disturbances: sums of sinusoids
         src += [f"{pad}{name} = doff_{k}[j, {r}]" for name, r in dists]
@@ -131,7 +145,7 @@ def _phase2(prog, k, pad, lead_computed):
                 f"dfreq_{k}[j, {r}, kk] * t + dphase_{k}[j, {r}, kk])"
                 for name, r in dists]
     src += _loads(prog, k, used2, pad, lead_computed) + _body(l2, pad)
-    src += [f"{pad}out[off_{k} + {r} * N_{k} + j] = {s_}"
+    src += [f"{pad}out[off_{k} + j * {prog.nstates} + {r}] = {s_}"
             for r, s_ in enumerate(prog.derivative)]
     tail = _loads(prog, k, used3, pad + "    ", lead_computed) + \
         _body(l3, pad + "    ") + \
@@ -179,7 +193,7 @@ def kernel_source(prog, k, parallel=False):
               "        for j in range(j0, j1):"]
     chunks = [c.format(k=k) for c in chunks]
     src = [deco, f"def phase1_{k}(X, msg, deg, h, lead, g{k}):",
-           f'    """Group {k}: every agent\'s messages into msg[:, i]."""']
+           f'    """Group {k}: every agent\'s messages into msg[i, :]."""']
     src += _unpack(k, "    ") + chunks + _phase1(prog, k, " " * 12, False)
     src += ["", "", deco,
             f"def phase2_{k}(t, X, out, Y, want_y, msg, indptr, indices, "
@@ -252,6 +266,35 @@ def _parallel_evaluate(programs):
     return src
 
 
+def _layout(programs):
+    """``to_kernel(X, Z, args)`` and ``to_fused(Z, X, args)``: a state
+    vector from the fused layout (`masndo.fast.fused.FusedLoop`: state
+    row r of a group's agents contiguous, ``X[off + r N + j]``) into the
+    kernels' (agent j's rows contiguous, ``Z[off + j S + r]``, S the
+    group's rows), and back (module docstring)."""
+    G = len(programs)
+    groups = ", ".join(f"g{k}" for k in range(G))
+    src = []
+    for name, doc, dst, srcx in (
+            ("to_kernel", "X (the fused layout) into Z (the kernels')",
+             "Z[off_{k} + j * {S} + r]", "X[off_{k} + r * N_{k} + j]"),
+            ("to_fused", "Z (the kernels' layout) into X (the fused one)",
+             "X[off_{k} + r * N_{k} + j]", "Z[off_{k} + j * {S} + r]")):
+        args = "(X, Z, args)" if name == "to_kernel" else "(Z, X, args)"
+        src += ["@nb.njit(cache=True, _nrt=False)", f"def {name}{args}:",
+                f'    """{doc}."""',
+                f"    {_COMMON}, {groups}{',' if G == 1 else ''} = args"]
+        for k, prog in enumerate(programs):
+            S = prog.nstates
+            src += _unpack(k, "    ")
+            src += [f"    for j in range(N_{k}):",
+                    f"        for r in range({S}):",
+                    f"            {dst.format(k=k, S=S)} = "
+                    f"{srcx.format(k=k, S=S)}"]
+        src += ["", ""]
+    return src
+
+
 def module_source(programs, parallel=False):
     """The module for a loop whose groups have `programs` (`GroupProgram`,
     in order); with `parallel`, the kernels run over chunks of agents on
@@ -286,6 +329,7 @@ def module_source(programs, parallel=False):
              "", ""]
     body = _parallel_evaluate(programs) if parallel else \
         _serial_evaluate(programs)
+    body += ["", ""] + _layout(programs)
     body += [_WRAPPERS.replace("\nCORE\n", f"\n{_CORE[parallel]}\n"),
              integrator_source("_rhs_w", parallel), "",
              metrics_source(parallel)]
@@ -304,7 +348,7 @@ _WRAPPERS = '''
 def workspace(args, n):
     """One integration's scratch: (args, messages, derivatives, an empty
     Y (no outputs), y_r)."""
-    return (args, np.empty((NMSG, args[4].size)), np.empty(n), np.empty(0),
+    return (args, np.empty((args[4].size, NMSG)), np.empty(n), np.empty(0),
             np.empty(NLEAD))
 
 
@@ -326,29 +370,38 @@ def _with_y_r(Y, yr_at, work):
 
 @nb.njit(cache=True)
 def rhs(t, X, out, args):
-    evaluate(t, X, out, np.empty(0), workspace(args, X.size))
+    """dX/dt into out, both in the fused layout."""
+    Z, dZ = np.empty(X.size), np.empty(X.size)
+    to_kernel(X, Z, args)
+    evaluate(t, Z, dZ, np.empty(0), workspace(args, X.size))
+    to_fused(dZ, out, args)
 
 
 @nb.njit(cache=True)
 def outputs(t, X, Y, yr_at, args):
+    """The outputs into Y at (t, X), X in the fused layout."""
     work = workspace(args, X.size)
-    evaluate(t, X, work[2], Y, work)
+    Z = np.empty(X.size)
+    to_kernel(X, Z, args)
+    evaluate(t, Z, work[2], Y, work)
     _with_y_r(Y, yr_at, work)
 
 
 CORE
-def _outputs_core(ts, XsT, Y, yr_at, work):
+def _outputs_core(ts, XsT, Y, yr_at, Z, work):
     for k in range(ts.size):
-        evaluate(ts[k], XsT[k], work[2], Y[k], work)
+        to_kernel(XsT[k], Z, work[0])
+        evaluate(ts[k], Z, work[2], Y[k], work)
         _with_y_r(Y[k], yr_at, work)
 
 
 @nb.njit(cache=True)
 def outputs_at(ts, XsT, ny, yr_at, args):
-    """The outputs (T, ny) at the times ts of the states XsT (T, n): one
-    time's states and outputs contiguous."""
+    """The outputs (T, ny) at the times ts of the states XsT (T, n, the
+    fused layout): one time's states and outputs contiguous."""
     Y = np.empty((ts.size, ny))
-    _outputs_core(ts, XsT, Y, yr_at, workspace(args, XsT.shape[1]))
+    n = XsT.shape[1]
+    _outputs_core(ts, XsT, Y, yr_at, np.empty(n), workspace(args, n))
     return Y
 
 '''
@@ -389,14 +442,24 @@ def integrate(args, y0, t_eval, t_end, rtol, atol, max_state, window,
               min_span, ulps):
     """`_integrate_core` (`dopri.dopri5`) from y0 with a run's scratch:
     (status, t_stop, Y, nfev, nsteps, value), Y (n, T) the transpose of
-    the (T, n) array the states are stored in."""
+    the (T, n) array the states are stored in (y0 and Y in the fused
+    layout; the steps run in the kernels', `to_kernel`)."""
     sink = np.full((t_eval.size, y0.size), np.nan)
     x_end = np.empty(y0.size)
     K, y, ynew, tmp, Q, ring = scratch(y0, window)
+    to_kernel(y0, y, args)
     status, t_stop, nfev, nsteps, value = _integrate_core(
         args, t_eval, t_end, rtol, atol, max_state, window, min_span, ulps,
         sink, x_end, workspace(args, y0.size), K, y, ynew, tmp, Q, ring)
     return status, t_stop, sink.T, nfev, nsteps, value
+
+
+@nb.njit(cache=True, _nrt=False)
+def _store(Y, k, t, y, work):
+    """`dopri.dopri5`'s ``emit`` of ``integrate``: the state into ``Y[k]``
+    in the fused layout (`to_fused`; Y (T, n): one output time's states
+    contiguous)."""
+    to_fused(y, Y[k], work[0])
 '''
 
 _INTEGRATE_METRICS = '''
@@ -406,12 +469,17 @@ def integrate_metrics(args, y0, t_eval, t_end, rtol, atol, max_state,
                       window, min_span, ulps, t_after, band, ny, k0, rows,
                       acc, x_end):
     """`_metrics_core` (`dopri.dopri5`) from y0 with a run's scratch:
-    (status, t_stop, nfev, nsteps, value)."""
+    (status, t_stop, nfev, nsteps, value); y0 and x_end in the fused
+    layout."""
     sink = (np.empty(ny), ny, t_after, band, k0, rows, acc)
     K, y, ynew, tmp, Q, ring = scratch(y0, window)
-    return _metrics_core(
+    to_kernel(y0, y, args)
+    z_end = np.empty(y0.size)
+    res = _metrics_core(
         args, t_eval, t_end, rtol, atol, max_state, window, min_span, ulps,
-        sink, x_end, workspace(args, y0.size), K, y, ynew, tmp, Q, ring)
+        sink, z_end, workspace(args, y0.size), K, y, ynew, tmp, Q, ring)
+    to_fused(z_end, x_end, args)
+    return res
 '''
 
 
@@ -430,14 +498,15 @@ def integrator_source(rhs="rhs", parallel=False):
     last three arguments are the watchdog's,
     `masndo.loop.simulate.watchdog_limits`; `Y` (n, len(t_eval)) the
     states at the output times, NaN past t_stop), evaluating ``rhs(t, X,
-    out, work)`` with ``work = workspace(args, n)`` (functions of the
-    module).  The entry point allocates the run's scratch
+    out, work)`` with ``work = workspace(args, n)`` and converting the
+    states with ``to_kernel`` and ``to_fused`` (functions of the module,
+    `_layout`).  The entry point allocates the run's scratch
     (`dopri.scratch`, the workspace) and the core runs the steps without
     reference counting; with `parallel`, its vector work runs on numba's
     threads for large states (`dopri.THREADED_FROM`)."""
     from masndo.fast.compiled import dopri
     return _specialise(dopri.dopri5, "_integrate_core", _CORE[parallel],
-                       rhs=rhs, emit="store", **_VECTOR[parallel]) + \
+                       rhs=rhs, emit="_store", **_VECTOR[parallel]) + \
         _INTEGRATE
 
 
@@ -483,7 +552,7 @@ def _extensions():
 INTEGRATOR_IMPORTS = ("from masndo.fast.compiled.dopri import _A, _B, _C, _E, "
                       "_P, _copy, _dense, _error_wide, _interpolant, "
                       "_interpolant_wide, _maxabs, _rms, _scaled_error, "
-                      "_stage, _stage_wide, scratch, store")
+                      "_stage, _stage_wide, scratch")
 
 #: the files whose text a generated module holds or imports (its cache key)
 _SOURCES = ("runtime.py", "dopri.py", "codegen.py", "program.py",

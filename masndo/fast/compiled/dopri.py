@@ -21,7 +21,7 @@ of t (status 3), stops the run; neither changes a run it does not stop.
 import numpy as np
 import numba as nb
 
-__all__ = ["dopri5", "scratch", "store", "STATUS", "TABLEAU"]
+__all__ = ["dopri5", "scratch", "STATUS", "TABLEAU"]
 
 STATUS = {0: "success", 1: "a state exceeded max_state",
           2: "the mean step of the last steps fell below the budget's",
@@ -294,7 +294,7 @@ def dopri5(rhs, emit, stage, scaled_error, interpolant, args, t_eval, t_end,
     since numba's cache cannot key a function on another passed in as a
     value (one compiled function per entry point).  Every specialisation runs the same arithmetic, so the
     steps and states do not depend on `emit`: ``integrate`` stores the
-    states (`store`), ``integrate_metrics`` reduces the outputs to the
+    states (its ``_store``), ``integrate_metrics`` reduces the outputs to the
     metrics' accumulators (`masndo.fast.compiled.runtime.accumulate`).
 
     It allocates nothing: the entry point passes the workspace `work`
@@ -431,10 +431,3 @@ def dopri5(rhs, emit, stage, scaled_error, interpolant, args, t_eval, t_end,
     _copy(y, x_end)
     return 0, t, nfev, nsteps, 0.0
 
-
-@nb.njit(cache=True, _nrt=False)
-def store(Y, k, t, y, work):
-    """`dopri5`'s ``emit`` of ``integrate``: the state into ``Y[k]`` (Y
-    is (T, n): one output time's states contiguous)."""
-    for i in range(y.size):
-        Y[k, i] = y[i]
