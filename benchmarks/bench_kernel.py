@@ -10,10 +10,13 @@
    the time per right-hand-side evaluation, the ratio old / new; and the
    right-hand side's floating-point operations per evaluation, counted
    on the generated straight-line code (`flops`).
-2. A ring of ``--agents`` paper followers (default 10,000; every tenth
-   pinned) over a short horizon (``--horizon``, default 0.2 s) on the
+2. The benchmarks' ring of ``--agents`` paper followers
+   (`masndo.studies.bench.bench_ring`, default 10,000) over a short horizon (``--horizon``, default 0.2 s) on the
    threaded module (the kernels over chunks of agents on numba's
-   threads), the integration alone, both ways.
+   threads), the integration alone, both ways; and the new kernels'
+   evaluation alone (``evaluate`` called from Python on six states in
+   turn), so the integration's time per evaluation splits into the
+   evaluation and the rest of the step (its vector work).
 3. With ``--vector``: the step's vector work (`dopri`'s stage sums,
    scaled error and interpolant: one step's worth) on one thread
    (``_stage`` ...) and on numba's threads (``_stage_threads`` ...),
@@ -30,8 +33,12 @@
 "old" is masndo's compiled code as issue 16 left it (commit
 `ISSUE16`: its codegen, integrator and `CompiledLoop`, printing the same
 programs), taken from the repository's history by `old_kernels` into a
-temporary package ``kernels_issue16`` (so it needs a git clone); both
-give the same steps and the same states bit for bit (checked here).
+temporary package ``kernels_issue16`` (so it needs a git clone).  Both
+run the same arithmetic per element; the new kernels hold the states
+agent by agent (`masndo.fast.compiled.codegen`), so the error norm sums
+the same squares in another order and a long run's steps may part in the
+last bits: the evaluation counts and the largest difference of the
+states at the output times (relative to the largest state) are printed.
 
     python benchmarks/bench_kernel.py [--repeats 5] [--agents 10000]
     python benchmarks/bench_kernel.py --compile      # adds the cold builds
@@ -52,7 +59,6 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(HERE.parent / "tests"))
 
 #: the commit whose compiled kernels are "old" (the end of issue 16)
 ISSUE16 = "6e13d79"
@@ -157,6 +163,15 @@ def _median_runs(fns, repeats):
                 statistics.median(b for _, b in v)) for k, v in times.items()}
 
 
+def _agree(a, b):
+    """How two `integrate` results agree: the largest state difference at
+    the output times relative to the largest state, and a phrase."""
+    diff = float(np.max(np.abs(a[2] - b[2])) / np.max(np.abs(b[2])))
+    return diff, (f"evaluations {a[3]} and {b[3]}, states equal to "
+                  f"{diff:.1e} of the largest" if diff else
+                  f"evaluations {a[3]} and {b[3]}, states equal bit for bit")
+
+
 def paper(repeats):
     import masndo
     from masndo.fast.fused import FusedLoop
@@ -173,9 +188,7 @@ def paper(repeats):
     args = (X0, t_eval, kw["horizon"], kw["rtol"], kw["atol"], 1e6)
     a = new.compiled.integrate(*args)
     b = old.compiled.integrate(*args)
-    same = a[3] == b[3] and np.array_equal(a[2], b[2])
-    ya = new.compiled.outputs_at(t_eval, a[2])
-    same = same and np.array_equal(ya, old.compiled.outputs_at(t_eval, b[2]))
+    same = _agree(a, b)
     for loop in (new, old):                 # warm-up
         loop.simulate(**kw)
     t = _median_runs({"simulate new": lambda: new.simulate(**kw),
@@ -187,13 +200,13 @@ def paper(repeats):
     f, s = flops(new)
     print(f"paper loop ({new.N} agents, {new.nstates} states, "
           f"{kw['horizon']} s, rtol {kw['rtol']}): {nfev} evaluations, "
-          f"{a[4]} steps; same steps and states as the old kernels: "
-          f"{same}")
+          f"{a[4]} steps; against the old kernels: {same[1]}")
     print(f"  right-hand side: {f} flops and {s} sines/cosines per "
           f"evaluation (counted on the generated code)")
     print(f"  {'':22s} {'new wall':>9s} {'new cpu':>9s} {'old wall':>9s} "
           f"{'old cpu':>9s} {'ratio (cpu)':>11s}")
-    out = {"evaluations": nfev, "flops": f, "sines": s, "same": bool(same)}
+    out = {"evaluations": nfev, "flops": f, "sines": s,
+           "state_difference": same[0]}
     for what in ("simulate", "integrate"):
         (nw, nc), (ow, oc) = t[f"{what} new"], t[f"{what} old"]
         print(f"  {what + ' [ms]':22s} {nw * 1e3:9.2f} {nc * 1e3:9.2f} "
@@ -213,9 +226,8 @@ def ring(N, horizon, repeats):
     from masndo.fast.compiled import CompiledLoop
     old_kernels()
     from kernels_issue16.compiled import CompiledLoop as OldLoop
-    from helpers import ring_network
-    net = ring_network("paper", N=N, seed=4, disturbance=True)
-    fused = FusedLoop(net)
+    from masndo.studies.bench import bench_ring
+    fused = FusedLoop(bench_ring(N))
     t0 = time.perf_counter()
     new = CompiledLoop(fused, parallel=True)
     t1 = time.perf_counter()
@@ -225,21 +237,51 @@ def ring(N, horizon, repeats):
     t_eval = np.linspace(0.0, horizon, 11)
     args = (X0, t_eval, horizon, 1e-6, 1e-8, 1e6)
     a, b = new.integrate(*args), old.integrate(*args)
-    same = a[3] == b[3] and np.array_equal(a[2], b[2])
+    same = _agree(a, b)
     t = _median_runs({"new": lambda: new.integrate(*args),
                       "old": lambda: old.integrate(*args)}, repeats)
     nfev = a[3]
     print(f"ring of {N} ({fused.nstates} states, {horizon} s, threaded "
           f"module, {getattr(new, 'threads', '?')} threads): {nfev} "
-          f"evaluations; same steps and states: {same}; build (or cache "
+          f"evaluations; against the old kernels: {same[1]}; build (or cache "
           f"load) new {t1 - t0:.1f} s, old {t2 - t1:.1f} s")
     (nw, nc), (ow, oc) = t["new"], t["old"]
+    alone = _evaluate_alone(new, X0, repeats)
     print(f"  integrate [s]          new {nw:.3f} wall {nc:.3f} cpu, old "
           f"{ow:.3f} wall {oc:.3f} cpu: {ow / nw:.2f}x (wall)")
     print(f"  per evaluation [ms]    new {nw / nfev * 1e3:.3f}, old "
-          f"{ow / nfev * 1e3:.3f}")
-    return {"N": N, "evaluations": nfev, "same": bool(same),
-            "new": [nw, nc], "old": [ow, oc]}
+          f"{ow / nfev * 1e3:.3f}; the new evaluation alone "
+          f"{alone * 1e3:.3f} ({alone / N * 1e9:.1f} ns per agent), the "
+          f"rest of a step's work {(nw / nfev - alone) * 1e3:.3f} per "
+          f"evaluation")
+    return {"N": N, "evaluations": nfev, "state_difference": same[0],
+            "new": [nw, nc], "old": [ow, oc], "evaluate": alone}
+
+
+def _evaluate_alone(loop, X0, repeats):
+    """Wall time of one call of the module's ``evaluate`` (the kernels
+    alone, no integrator) on six states taken in turn (so a large
+    network's do not stay in the cache), on the loop's threads: the
+    best of `repeats` rounds."""
+    from masndo.fast import threads
+    m, n = loop.module, X0.size
+    rng = np.random.default_rng(0)
+    states = []
+    for _ in range(6):
+        Z = np.empty(n)
+        m.to_kernel(X0 + 0.01 * rng.normal(size=n), Z, loop.args)
+        states.append((Z, np.empty(n)))
+    work, no_y = m.workspace(loop.args, n), np.empty(0)
+    calls = max(6, int(1e6 // loop.fused.N))
+    best = np.inf
+    with threads.numba_threads(loop.threads):
+        m.evaluate(0.0, *states[0], no_y, work)
+        for _ in range(max(repeats, 1)):
+            t0 = time.perf_counter()
+            for k in range(calls):
+                m.evaluate(0.01 * k, *states[k % 6], no_y, work)
+            best = min(best, (time.perf_counter() - t0) / calls)
+    return best
 
 
 _COLD = r"""

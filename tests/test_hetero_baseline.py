@@ -190,3 +190,36 @@ def test_fused_run(hetero, networks, protocol, ndo, backend):
     b = entries(hetero, protocol, ndo)
     fused = FusedLoop(networks[(protocol, ndo)], backend=backend)
     _check_run(fused.simulate(horizon=0.5, **RUN), b)
+
+
+@pytest.mark.skipif(not _compiled.available(), reason="numba")
+def test_compiled_kernels_layout_is_agent_by_agent(networks):
+    """The compiled module's conversion of the states (`to_kernel`) puts
+    row r of agent j of each group at ``off + j S + r`` (the oracle: each
+    group's block of the fused layout, rows x agents, transposed with
+    numpy), and `to_fused` undoes it, on the four groups of this network
+    (the paper group holds two agents); the integration, run
+    in the kernels' layout, hands out the fused layout's states (its
+    first output time is the initial state, exactly)."""
+    fused = FusedLoop(networks[("corrected", True)], backend="numba")
+    assert len(fused.groups) == 4
+    c = fused.compiled
+    X = np.random.default_rng(3).normal(size=fused.nstates)
+    Z = np.empty_like(X)
+    c.module.to_kernel(X, Z, c.args)
+    want = np.empty_like(X)
+    for g, off in zip(fused.groups, fused._offsets):
+        N, S = len(g.index), g.nstates // len(g.index)
+        block = X[off:off + N * S].reshape(S, N)       # rows x agents
+        want[off:off + N * S] = block.T.ravel()          # agents x rows
+    np.testing.assert_array_equal(Z, want)
+    back = np.empty_like(X)
+    c.module.to_fused(Z, back, c.args)
+    np.testing.assert_array_equal(back, X)
+    X0 = fused.initial_state()
+    _, _, Y, _, _, _ = c.integrate(X0, np.array([0.0, 0.01]), 0.01, 1e-8,
+                                   1e-10, 1e6)
+    np.testing.assert_array_equal(Y[:, 0], X0)
+    ref = FusedLoop(networks[("corrected", True)], backend="numpy")
+    np.testing.assert_allclose(c.rhs(0.3, X), ref.rhs(0.3, X), rtol=1e-12,
+                               atol=1e-12 * np.abs(ref.rhs(0.3, X)).max())
