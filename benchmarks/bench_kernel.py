@@ -11,7 +11,8 @@
    right-hand side's floating-point operations per evaluation, counted
    on the generated straight-line code (`flops`).
 2. The benchmarks' ring of ``--agents`` paper followers
-   (`masndo.studies.bench.bench_ring`, default 10,000) over a short horizon (``--horizon``, default 0.2 s) on the
+   (`masndo.studies.bench.bench_ring`, default 10,000; several sizes,
+   comma-separated, are run one after another) over a short horizon (``--horizon``, default 0.2 s) on the
    threaded module (the kernels over chunks of agents on numba's
    threads), the integration alone, both ways; and the new kernels'
    evaluation alone (``evaluate`` called from Python on six states in
@@ -40,7 +41,7 @@ the same squares in another order and a long run's steps may part in the
 last bits: the evaluation counts and the largest difference of the
 states at the output times (relative to the largest state) are printed.
 
-    python benchmarks/bench_kernel.py [--repeats 5] [--agents 10000]
+    python benchmarks/bench_kernel.py [--repeats 5] [--agents 10000,100000]
     python benchmarks/bench_kernel.py --compile      # adds the cold builds
     python benchmarks/bench_kernel.py --vector       # the crossover only
 """
@@ -377,7 +378,8 @@ def vector_work(sizes, repeats):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--agents", type=int, default=10000)
+    ap.add_argument("--agents", default="10000",
+                    help="ring sizes, comma-separated (0: no ring)")
     ap.add_argument("--horizon", type=float, default=0.2)
     ap.add_argument("--compile", action="store_true",
                     help="also time the cold builds (fresh processes)")
@@ -395,8 +397,9 @@ def main(argv=None):
             Path(a.json).write_text(json.dumps(res, indent=1))
         return 0
     res = {"paper": paper(a.repeats)}
-    if a.agents:
-        res["ring"] = ring(a.agents, a.horizon, min(a.repeats, 3))
+    sizes = [int(v) for v in a.agents.split(",") if int(v) > 0]
+    if sizes:
+        res["ring"] = [ring(N, a.horizon, min(a.repeats, 3)) for N in sizes]
     if a.compile:
         res["compile"] = compile_times()
     if a.json:
