@@ -18,9 +18,8 @@ straight-line code on scalars.
 The kernels read and write the states agent by agent: agent j's S rows
 (plant, then controller) contiguous at ``off + j S + r`` in its group's
 block, and the messages ``msg[i, :]``, so an agent's evaluation touches
-a few contiguous streams (on a ring of 100,000 agents, whose vectors do
-not fit the cache, the evaluation took half the time of the fused
-layout's 30 streams; `docs/performance.md`).  The module's entry points
+a few contiguous streams where the fused layout's rows made about 30
+(`docs/performance.md`, "Kernels").  The module's entry points
 (``rhs``, ``outputs``, ``outputs_at``, ``integrate``,
 ``integrate_metrics``) take and give the fused layout
 (`masndo.fast.fused.FusedLoop`: row r of a group's agents contiguous) and

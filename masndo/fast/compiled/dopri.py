@@ -174,11 +174,9 @@ def _interpolant_at(K, Q, i):
 # loop over its elements, was measured slower than one thread).
 
 #: the threaded module's vector work runs on numba's threads from this
-#: many elements; measured on the project's 2-core machine
-#: (`benchmarks/bench_kernel.py --vector`: a step's vector work on one
-#: thread and on two, side by side): one thread's time over two threads'
-#: was 0.92 at 3,000 elements, 1.69 at 10,000, 2.2 at 100,000 and 1.25 at
-#: 1,000,000 (where memory's bandwidth bounds both)
+#: many elements: the smallest size at which two threads beat one on the
+#: project's 2-core machine (`benchmarks/bench_kernel.py --vector`, a
+#: step's vector work both ways side by side; `docs/performance.md`)
 THREADED_FROM = 10_000
 
 
