@@ -174,7 +174,7 @@ def _interpolant_at(K, Q, i):
 # loop over its elements, was measured slower than one thread).
 
 #: the threaded module's vector work runs on numba's threads from this
-#: many elements: the smallest size at which two threads beat one on the
+#: many elements: the first size measured at which two threads beat one on the
 #: project's 2-core machine (`benchmarks/bench_kernel.py --vector`, a
 #: step's vector work both ways side by side; `docs/performance.md`)
 THREADED_FROM = 10_000
