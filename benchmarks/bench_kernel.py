@@ -12,9 +12,10 @@
    on the generated straight-line code (`flops`).
 2. The benchmarks' ring of ``--agents`` paper followers
    (`masndo.studies.bench.bench_ring`, default 10,000; several sizes,
-   comma-separated, are run one after another) over a short horizon (``--horizon``, default 0.2 s) on the
-   threaded module (the kernels over chunks of agents on numba's
-   threads), the integration alone, both ways; and the new kernels'
+   comma-separated, are run one after another) over a short horizon
+   (``--horizon``, default 0.2 s) on the threaded module (the kernels
+   over chunks of agents on numba's threads), the integration alone, both
+   ways; and the new kernels'
    evaluation alone (``evaluate`` called from Python on six states in
    turn), so the integration's time per evaluation splits into the
    evaluation and the rest of the step (its vector work).
