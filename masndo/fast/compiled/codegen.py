@@ -370,10 +370,11 @@ def _with_y_r(Y, yr_at, work):
 @nb.njit(cache=True)
 def rhs(t, X, out, args):
     """dX/dt into out, both in the fused layout."""
-    Z, dZ = np.empty(X.size), np.empty(X.size)
+    work = workspace(args, X.size)
+    Z = np.empty(X.size)
     to_kernel(X, Z, args)
-    evaluate(t, Z, dZ, np.empty(0), workspace(args, X.size))
-    to_fused(dZ, out, args)
+    evaluate(t, Z, work[2], work[3], work)
+    to_fused(work[2], out, args)
 
 
 @nb.njit(cache=True)
@@ -445,7 +446,7 @@ def integrate(args, y0, t_eval, t_end, rtol, atol, max_state, window,
     layout; the steps run in the kernels', `to_kernel`)."""
     sink = np.full((t_eval.size, y0.size), np.nan)
     x_end = np.empty(y0.size)
-    K, y, ynew, tmp, Q, ring = scratch(y0, window)
+    K, y, ynew, tmp, Q, ring = scratch(y0.size, window)
     to_kernel(y0, y, args)
     status, t_stop, nfev, nsteps, value = _integrate_core(
         args, t_eval, t_end, rtol, atol, max_state, window, min_span, ulps,
@@ -471,7 +472,7 @@ def integrate_metrics(args, y0, t_eval, t_end, rtol, atol, max_state,
     (status, t_stop, nfev, nsteps, value); y0 and x_end in the fused
     layout."""
     sink = (np.empty(ny), ny, t_after, band, k0, rows, acc)
-    K, y, ynew, tmp, Q, ring = scratch(y0, window)
+    K, y, ynew, tmp, Q, ring = scratch(y0.size, window)
     to_kernel(y0, y, args)
     z_end = np.empty(y0.size)
     res = _metrics_core(

@@ -269,11 +269,11 @@ def _maxabs(y):
 
 
 @nb.njit(cache=True)
-def scratch(y0, window):
-    """`dopri5`'s vectors for a run from `y0`: ``(K (7, n), y (a copy of
-    y0), y_new, tmp, Q (4, n), ring (max(window, 1),) of zeros)``."""
-    n = y0.size
-    return (np.empty((7, n)), y0.copy(), np.empty(n), np.empty(n),
+def scratch(n, window):
+    """`dopri5`'s vectors for a run of `n` states: ``(K (7, n), y, y_new,
+    tmp, Q (4, n), ring (max(window, 1),) of zeros)``; the caller writes
+    the initial state into `y`."""
+    return (np.empty((7, n)), np.empty(n), np.empty(n), np.empty(n),
             np.empty((4, n)), np.zeros(max(window, 1)))
 
 
