@@ -21,23 +21,6 @@ OFF = (1, 0.0, 0.0)
 
 _TEST_RHS = '''
 @nb.njit(cache=True)
-def workspace(args, n):
-    return args
-
-
-@nb.njit(cache=True)
-def to_kernel(X, Z, args):              # one layout: the integrator's
-    for i in range(X.size):             # entry points convert nothing
-        Z[i] = X[i]
-
-
-@nb.njit(cache=True)
-def to_fused(Z, X, args):
-    for i in range(Z.size):
-        X[i] = Z[i]
-
-
-@nb.njit(cache=True)
 def rhs(t, x, out, args):
     kind, M = args
     n = x.size
@@ -58,7 +41,8 @@ def rhs(t, x, out, args):
 def test_module(tmp_path_factory):
     src = "\n".join(['import math', 'import numpy as np',
                      'import numba as nb', codegen.INTEGRATOR_IMPORTS,
-                     _TEST_RHS, '', codegen.integrator_source()])
+                     codegen.ONE_LAYOUT, _TEST_RHS, '',
+                     codegen.integrator_source()])
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MASNDO_CACHE_DIR", str(tmp_path_factory.mktemp("nb")))
         return codegen.load_module(src)

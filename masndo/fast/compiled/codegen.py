@@ -48,7 +48,8 @@ from sympy.printing.pycode import pycode
 
 from masndo.outputs import atomic_file, check_writable
 
-__all__ = ["module_source", "load_module", "cache_dir", "kernel_source"]
+__all__ = ["module_source", "load_module", "cache_dir", "kernel_source",
+           "integrator_source", "INTEGRATOR_IMPORTS", "ONE_LAYOUT"]
 
 _HERE = Path(__file__).parent
 
@@ -483,6 +484,29 @@ def integrate_metrics(args, y0, t_eval, t_end, rtol, atol, max_state,
 '''
 
 
+#: what `integrator_source` asks of a module besides its ``rhs``, for a
+#: module of one layout whose arguments are its workspace (``rhs(t, X,
+#: out, args)`` allocating its own scratch): ``workspace``, ``to_kernel``
+#: and ``to_fused`` that convert nothing
+ONE_LAYOUT = '''
+@nb.njit(cache=True)
+def workspace(args, n):
+    return args
+
+
+@nb.njit(cache=True)
+def to_kernel(X, Z, args):
+    for i in range(X.size):
+        Z[i] = X[i]
+
+
+@nb.njit(cache=True)
+def to_fused(Z, X, args):
+    for i in range(Z.size):
+        X[i] = Z[i]
+'''
+
+
 #: the step's vector work (`dopri.dopri5`'s ``stage``, ``scaled_error``,
 #: ``interpolant``) in a serial and in a threaded module
 _VECTOR = {False: dict(stage="_stage", scaled_error="_scaled_error",
@@ -499,8 +523,8 @@ def integrator_source(rhs="rhs", parallel=False):
     `masndo.loop.simulate.watchdog_limits`; `Y` (n, len(t_eval)) the
     states at the output times, NaN past t_stop), evaluating ``rhs(t, X,
     out, work)`` with ``work = workspace(args, n)`` and converting the
-    states with ``to_kernel`` and ``to_fused`` (functions of the module,
-    `_layout`).  The entry point allocates the run's scratch
+    states with ``to_kernel`` and ``to_fused`` (functions of the module:
+    `_layout`'s, or `ONE_LAYOUT`'s for a module of one layout).  The entry point allocates the run's scratch
     (`dopri.scratch`, the workspace) and the core runs the steps without
     reference counting; with `parallel`, its vector work runs on numba's
     threads for large states (`dopri.THREADED_FROM`)."""
