@@ -195,8 +195,10 @@ def exosystem_states(components):
 
 
 def disturbance_block(levels, name="disturbance"):
-    """External disturbances ``d1[l] .. dn[l]``: ``levels[q-1][l]`` is the
-    `SumOfSinusoids` of component l at level q."""
+    """External disturbances ``d1[l]`` to ``dn[l]``.
+
+    ``levels[q-1][l]`` is the `SumOfSinusoids` of component l at level
+    q."""
     m = len(levels[0])
     if any(len(lv) != m for lv in levels):
         raise DimensionError("every disturbance level must have the same "

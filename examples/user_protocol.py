@@ -1,5 +1,16 @@
-"""A user protocol: the corrected one with C^1 z^1 in alpha^1 saturated to
-C^1 k tanh(z^1 / k), run on every path masndo generates (docs/protocols.md)."""
+"""
+A user-defined protocol
+=======================
+
+The corrected protocol with the term C^1 z^1 of alpha^1 saturated to
+C^1 k tanh(z^1 / k), defined once in SymPy and run on every path masndo
+generates from that one definition: the interconnect of python-control
+blocks, the fused path, an exported network FMU (simulated by fmpy) and
+the fused loop's linearisation. The guide's page on defining a protocol
+explains each call.
+
+Run on its own: ``python examples/user_protocol.py``.
+"""
 import os
 import tempfile
 import numpy as np
@@ -25,13 +36,17 @@ class Saturated(Corrected):
         alpha = a.solve_G(1, -a.F(1) - Dhat + (nbr + a.h*dyr - C*sat) / a.b)
         return Block("law1", [a.x(1), Dhat, z1, nbr, dyr],
                      {"alpha1": alpha, "c1": a.b * a.G(1).T * z1},
-                     equations="corrected law (protocols.md), saturated")
+                     equations="corrected law (theory page), saturated")
 
     def gain_values(self, agent):
         return {**super().gain_values(agent), "k": np.full(agent.model.m, 0.2)}
 
 
 register(Saturated)
+
+# %%
+# The paper's scenario with the new protocol, run on the interconnect, the
+# fused path and as an FMU; each path's error against the interconnect.
 if __name__ == "__main__":
     paper = load_scenario(shipped_scenario("paper"))
     sc = paper.with_options(protocol="saturated")

@@ -52,8 +52,8 @@ parameters ``leader.yr[l].offset``, ``...amplitude[k]`` ...
     agents' code: for such a network the frequencies, and the offset and
     w = 0 amplitudes of a component without a constant state, are
     constants (causality local, variability constant; not settable), the
-    other leader parameters stay fixed parameters (docs/protocols.md, "The
-    leader observer").
+    other leader parameters stay fixed parameters
+    (docs/guide/defining-protocols.md, "The leader observer").
 ``cs_step``
     The Co-Simulation RK4 sub-step (s).
 

@@ -10,7 +10,7 @@ High-Order MIMO Nonlinear Multi-Agent Systems", J. Shanghai Jiao Tong Univ.
 
 The first component of F^2 is garbled in the OCR'd text ("0.1 x x / x + 1");
 ``c x^1_1 x^2_1 / ((x^1_1)^2 + 1)`` with ``c = 0.1`` is this project's smooth
-reading (see ``shared/design/protocols.md``).  The paper's compound
+reading (see ``docs/theory.md``).  The paper's compound
 disturbances of Table 1 are functions of time only, so the model has no
 uncertainty (DeltaF = 0) and they enter as external disturbances d^q(t).
 """

@@ -1,7 +1,7 @@
 """Each block against an independent oracle.
 
 The oracles are analytic solutions (the NDO's error equation, the filter's
-first-order lag), identities of protocols.md checked at random points (the
+first-order lag), identities of docs/theory.md checked at random points (the
 corrected law's dz^1/dt, the paper law's Eqs. 11, 16, 26), the
 pseudo-inverse identity of the s > m final law, and finite differences
 (the leader's derivatives).

@@ -202,7 +202,7 @@ def test_simulate_options_protocol_and_no_ndo(tmp_path):
         if ".Dhat" in h:
             assert np.all(col[h] == 0.0), h
     # the printed protocol drives the outputs to zero, not to y_r
-    # (protocols.md, the documented defect): y_r[1](1 s) = cos 0.5 = 0.88
+    # (docs/theory.md, the documented defect): y_r[1](1 s) = cos 0.5 = 0.88
     assert abs(col["A2.y[1]"][-1]) < 0.05
     assert col["yr[1]"][-1] == pytest.approx(np.cos(0.5), abs=1e-9)
 

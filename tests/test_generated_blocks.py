@@ -44,7 +44,7 @@ def test_exact_jacobians_are_the_blocks_derivatives(case):
 def test_blocks_equal_the_closed_forms(case):
     """The NDO, the message, the first law, a filter and the last law of
     agent A2 (unpinned, two neighbours) against the protocol's equations
-    written with the compiled model (protocols.md)."""
+    written with the compiled model (docs/theory.md)."""
     net, blocks = case
     ag, b = net.agents[1], blocks[1]
     cm = ag.model.compile(ag.params)

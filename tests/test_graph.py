@@ -166,7 +166,7 @@ def test_matrices_against_an_independent_computation():
 
 
 def test_lambda_max_delta_of_the_paper_graph():
-    """protocols.md, claim 1: 5.783 with H = diag(0, 1, 0, 0); the paper's
+    """docs/theory.md, claim 1: 5.783 with H = diag(0, 1, 0, 0); the paper's
     4.414 is lambda_max(L + I)."""
     top = Topology.from_graph(PATH, H_PAPER)
     assert round(top.lambda_max_delta, 3) == 5.783

@@ -201,8 +201,8 @@ def _three_agents():
 
 
 def _numpy_reference(A, h, x0s, mus, dist, horizon, dt):
-    """The leader-observer loop of docs/protocols.md written out: per
-    agent x1, x2, eta1, eta2, vhat, abar1 (paper model, G = I, c = 0.1)."""
+    """The leader-observer loop of docs/guide/defining-protocols.md written
+    out: per agent x1, x2, eta1, eta2, vhat, abar1 (paper model, G = I, c = 0.1)."""
     S, Q, v0 = exosystem(LEADER)
     k, N, c, tau = S.shape[0], 3, 0.1, 0.05
     C1, C2 = 4.0 * np.eye(2), np.diag([3.0, 5.0])

@@ -1,6 +1,6 @@
 """The interconnect against an independent, fused numpy implementation.
 
-`FusedPaperLoop` is written from shared/design/protocols.md and Table 1 of
+`FusedPaperLoop` is written from docs/theory.md and Table 1 of
 the paper alone (it uses no masndo code, and not paper.toml): it
 hand-writes F, G, the disturbances, the NDOs, the DSC filter and both
 protocols' laws as one right-hand side over the stacked state
@@ -30,7 +30,7 @@ from scipy.integrate import solve_ivp
 
 import masndo
 
-# -- the paper's scenario, from protocols.md / Table 1 (not from paper.toml) -
+# -- the paper's scenario, from docs/theory.md and Table 1 (not paper.toml) --
 
 N, M = 4, 2
 A_ADJ = np.array([[0, 1, 0, 0], [1, 0, 1, 0], [0, 1, 0, 1], [0, 0, 1, 0]],

@@ -1,6 +1,6 @@
 """The symbolic protocol definition (masndo/protocols): what a definition
 holds and what it refuses, checked against the equations of
-../shared/design/protocols.md written out again here."""
+docs/theory.md written out again here."""
 
 import numpy as np
 import pytest
@@ -25,7 +25,7 @@ def _numbers(expr, values):
                                    "flexible_joint"])
 def test_the_corrected_first_law_is_the_page_s(model):
     """alpha^1 of the definition, at random numbers for every symbol,
-    against protocols.md's formula evaluated with numpy."""
+    against docs/theory.md's formula evaluated with numpy."""
     mdl = get_model(model)
     d = get_protocol("corrected").definition(mdl)
     a, m = d.symbols, mdl.m

@@ -1,4 +1,4 @@
-"""What the two protocols do on the paper's scenario (protocols.md).
+"""What the two protocols do on the paper's scenario (docs/theory.md).
 
 All numbers come from the session's 20 s runs (conftest.py: tau = 0.02,
 RK45 at rtol 1e-6).  Errors are computed here from the output signals,

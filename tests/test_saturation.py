@@ -2,8 +2,8 @@
 `masndo.protocols.saturation`).
 
 Oracle: `ClippedLoop`, a numpy closed-loop right-hand side written here
-from the corrected protocol's equations (``docs/protocols.md``) and the
-``paper`` model's F, G (no masndo code), for two agents (A1 pinned, A1 --
+from the corrected protocol's equations
+(``docs/guide/defining-protocols.md``) and the ``paper`` model's F, G (no masndo code), for two agents (A1 pinned, A1 --
 A2), with the plant input ``u = clip(u_raw, -u_max, u_max)`` per channel;
 the last observer reads the clipped u.  A1 saturates channel 0 at 1.0 and
 leaves channel 1 unbounded (inf); A2 has no saturation (another group in

@@ -31,7 +31,7 @@ def refused(data, mutate):
 # -- the shipped scenario -----------------------------------------------------
 
 def test_paper_toml_is_table_1(paper_scenario):
-    """Values from protocols.md (Section 3, Table 1), spot-checked."""
+    """Values from docs/theory.md (Section 3, Table 1), spot-checked."""
     sc = paper_scenario
     net = sc.network
     assert net.names == ["A1", "A2", "A3", "A4"]

@@ -1,5 +1,5 @@
-"""The user-defined protocol of examples/user_protocol.py (docs/protocols.md):
-the corrected protocol with a saturated first-level consensus term
+"""The user-defined protocol of examples/user_protocol.py
+(docs/guide/defining-protocols.md): the corrected protocol with a saturated first-level consensus term
 ``C^1 k tanh(z^1 / k)``, defined once, run on every generated path.
 
 Oracles and tolerances:

@@ -8,8 +8,11 @@ __all__ = ["corrected_first_law", "paper_first_law", "velocity_message"]
 
 
 def velocity_message(compiled_model, name="message"):
-    """What agent j sends its neighbours besides x1: ``v = F^1 + G^1 x^2 +
-    Dhat^1``.  Inputs ``x1``, ``x2``, ``Dhat1``; output ``v``."""
+    """What agent j sends its neighbours besides x1, ``v``.
+
+    ``v = F^1 + G^1 x^2 + Dhat^1``.
+
+    Inputs ``x1``, ``x2``, ``Dhat1``; output ``v``."""
     from masndo.blocks.generated import standalone_block
     return standalone_block("corrected", compiled_model, "message", {},
                             name=name)
@@ -27,7 +30,7 @@ def corrected_first_law(compiled_model, C1, neighbours, h, name="law1"):
 
 
 def paper_first_law(compiled_model, C1, h, name="law1"):
-    """Level-1 law of the ``paper`` protocol (Eq. 11 as printed).
+    """Level-1 law of the ``paper`` protocol (paper equation 11, printed).
 
     Inputs ``x1``, ``Dhat1``, ``z1`` and, if ``h > 0``, ``yr``; outputs
     ``alpha1`` and ``c1``."""

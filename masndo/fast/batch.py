@@ -317,10 +317,10 @@ def metrics_from_accumulators(acc, run_of, runs, t, t_after):
     ----------
     acc : dict of array (N,)
         Per agent: ``e_max``, ``z_max``, ``u_max`` (max over components
-        and output times ``t >= t_after`` of |e|, |z1|, |u|),
+        and output times ``t >= t_after`` of ``|e|``, ``|z1|``, ``|u|``),
         ``sq`` (sum of (D - Dhat)^2 over those times), ``count`` (its
         number of terms) and ``last_out`` (int: the index of the last
-        output time at which some |e_il| exceeds
+        output time at which some ``|e_il|`` exceeds
         `masndo.loop.metrics.SETTLING_BAND`, -1 if none; over all times).
     run_of : array of int (N,)
         The run of each agent.

@@ -64,6 +64,9 @@ from masndo.loop.simulate import SimulationResult
 __all__ = ["FusedLoop", "FusedResult", "MetricsResult", "BACKENDS",
            "agent_outputs"]
 
+#: The values of the ``backend`` argument of `FusedLoop`: ``"numba"``
+#: (the compiled kernels), ``"numpy"`` (vectorised numpy) and ``"auto"``
+#: (numba when it imports).
 BACKENDS = ("auto", "numba", "numpy")
 STATUS_OK = "The solver successfully reached the end of the integration " \
     "interval."
@@ -295,11 +298,13 @@ def _failed(what, t, message):
 
 
 def agent_outputs(n, m, s, protocol="corrected"):
-    """One agent's outputs, ``[(label, size)]``: the protocol's one layout
-    (`masndo.protocols.Protocol.outputs`; ``y``, ``x1``..``xn``, ``u``,
-    ``Dhat1``.., ``D1``.., ``z1``, ``e``, ``alpha1``..``alpha{n-1}``,
-    ``z2``..``zn`` for the shipped ones).  `FusedLoop.output_labels`, its
-    output positions and the batch metrics all follow it."""
+    """One agent's outputs as ``[(label, size)]``, the protocol's layout.
+
+    The layout is `masndo.protocols.Protocol.outputs`: ``y``, ``x1`` to
+    ``xn``, ``u``, ``Dhat1`` to ``Dhatn``, ``D1`` to ``Dn``, ``z1``,
+    ``e``, ``alpha1`` to ``alpha{n-1}`` and ``z2`` to ``zn`` for the
+    shipped protocols.  `FusedLoop.output_labels`, its output positions
+    and the batch metrics all follow it."""
     from masndo.protocols import get_protocol
     return [(label, size) for label, _, size in
             get_protocol(protocol).outputs(n, m, s)]
@@ -991,12 +996,14 @@ class FusedLoop:
 
 
 class FusedResult(SimulationResult):
-    """A `SimulationResult` of the fused loop: its `metrics` reduced from
-    the outputs by index (rows of `masndo.fast.compiled.metric_rows`),
-    vectorised over the agents rather than read agent by agent by label,
-    through the per-agent accumulators `simulate_metrics` and the
-    ensembles reduce (`masndo.loop.metrics.accumulate`, `masndo.fast.
-    batch.metrics_from_accumulators`); the same values."""
+    """A `SimulationResult` of the fused loop.
+
+    Its `metrics` are reduced from the outputs by index (rows of
+    `masndo.fast.compiled.metric_rows`), vectorised over the agents
+    rather than read agent by agent by label, through the per-agent
+    accumulators `simulate_metrics` and the ensembles reduce
+    (`masndo.loop.metrics.accumulate`,
+    `masndo.fast.batch.metrics_from_accumulators`); the same values."""
 
     @functools.cached_property
     def metrics(self):

@@ -55,7 +55,7 @@ def gc_paused():
     """Python's cyclic garbage collector off for the ``with`` block (and
     back as it was after): building a network of 10^5 agents allocates
     millions of small objects, none of them garbage, and each collection
-    would walk all of them again (docs/performance.md, "Large
+    would walk all of them again (docs/guide/performance.md, "Large
     networks")."""
     was = gc.isenabled()
     gc.disable()
@@ -254,7 +254,7 @@ class Network:
     names : sequence of str, optional
         Agent names (``A1 .. AN``; not with a `Topology` or `Schedule`).
     protocol : {'corrected', 'paper'}
-        The control protocol (protocols.md); ``corrected`` by default.
+        The control protocol (docs/theory.md); ``corrected`` by default.
     use_ndo : bool
         If False, every observer is replaced by one that estimates zero.
     plants : dict, optional

@@ -43,7 +43,7 @@ Imperfect communication.  ``communication=Communication(...)``
 (`masndo.loop.communication`) delays, loses, corrupts with noise or
 event-triggers the messages between agents: sender and channel blocks of
 step h are added between the senders' message signals and the receivers'
-neighbour inputs (docs/communication.md).  Every sampled run counts the
+neighbour inputs (docs/guide/communication.md).  Every sampled run counts the
 messages (`SimulationResult.messages`).
 
 Engines.  `masndo.simulate` runs a sampled loop by its ``engine``

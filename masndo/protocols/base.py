@@ -48,7 +48,7 @@ What an agent may read (the symbols of `AgentSymbols`):
     ``(G^q)^{-1} r`` (``(G^n)^+ r`` at q = n).
 
 A protocol is registered by name (`register`, `get_protocol`); the
-shipped ones are ``corrected`` and ``paper`` (``../shared/design/protocols.md``).
+shipped ones are ``corrected`` and ``paper`` (``docs/theory.md``).
 """
 
 import dataclasses

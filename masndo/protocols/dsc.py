@@ -1,6 +1,6 @@
 """The blocks both shipped protocols share: NDOs, DSC filters, the
 backstepping levels q >= 2, the consensus error and the tracking monitor
-(``../shared/design/protocols.md``, "Blocks common to both protocols").
+(``docs/theory.md``, "Blocks common to both protocols").
 
 `DSCProtocol` assembles an agent's controller from one method per block;
 a protocol that differs in one law overrides that method only (the two

@@ -1,6 +1,6 @@
 """The ``leader_observer`` protocol: a distributed observer of the
 leader's exosystem, then DSC tracking of the agent's own estimate
-(docs/protocols.md, "The leader observer").
+(docs/guide/defining-protocols.md, "The leader observer").
 
 The leader's y_r is a sum of sinusoids, the output of a linear exosystem
 ``v' = S v, y_r = Q v`` (`masndo.blocks.sources.exosystem`).  Only pinned
@@ -49,7 +49,7 @@ class LeaderObserver(DSCProtocol):
     messages = ("vhat",)
     description = ("distributed observer of the leader's exosystem, local "
                    "DSC tracking of the estimate (only pinned agents read "
-                   "the leader; protocols.md)")
+                   "the leader; docs/guide/defining-protocols.md)")
 
     def __init__(self, S=None, Q=None):
         if (S is None) != (Q is None):
@@ -136,13 +136,15 @@ class LeaderObserver(DSCProtocol):
         return Block("exo", [nbr, v0],
                      {"vhat": vhat, "yhat": Q * vhat, "dyhat": Q * S * vhat},
                      states={"vhat": (vhat, dv)},
-                     equations="protocols.md (leader observer)")
+                     equations="leader observer "
+                     "(docs/guide/defining-protocols.md)")
 
     def consensus(self, a):
         """``z1 = x1 - yhat``: the local tracking error of the estimate."""
         x1, yhat = a.x(1), a.signal("yhat")
         return Block("consensus", [x1, yhat], {"z1": x1 - yhat},
-                     equations="protocols.md (leader observer)")
+                     equations="leader observer "
+                     "(docs/guide/defining-protocols.md)")
 
     def first_level(self, a):
         """::
@@ -155,7 +157,8 @@ class LeaderObserver(DSCProtocol):
         alpha = a.solve_G(1, -a.F(1) - Dhat + dyhat - C * z1)
         return Block("law1", [a.x(1), Dhat, z1, dyhat],
                      {"alpha1": alpha, "c1": a.G(1).T * z1},
-                     equations="protocols.md (leader observer)")
+                     equations="leader observer "
+                     "(docs/guide/defining-protocols.md)")
 
     def outputs(self, n, m, s):
         """`Protocol.outputs` and ``yhat``, the agent's estimate of

@@ -1,4 +1,4 @@
-"""The two shipped protocols (``../shared/design/protocols.md``).
+"""The two shipped protocols (``docs/theory.md``).
 
 ``corrected`` (the default): distributed DSC with neighbour feed-forward;
 each agent reads its neighbours' ``x1`` and estimated output velocity
@@ -13,12 +13,12 @@ __all__ = ["Corrected", "Paper"]
 
 
 class Corrected(DSCProtocol):
-    """Distributed DSC with neighbour feed-forward (protocols.md)."""
+    """Distributed DSC with neighbour feed-forward (docs/theory.md)."""
 
     name = "corrected"
     messages = ("x1", "v")
     description = ("distributed DSC with neighbour feed-forward "
-                   "(the default; protocols.md)")
+                   "(the default; docs/theory.md)")
 
     def message(self, a):
         """``v = F^1 + G^1 x^2 + Dhat^1``, the agent's estimated output
@@ -40,7 +40,7 @@ class Corrected(DSCProtocol):
                           / a.b)
         return Block("law1", [a.x(1), Dhat, z1, nbr, dyr],
                      {"alpha1": alpha, "c1": a.b * a.G(1).T * z1},
-                     equations="protocols.md (corrects Eq. (11))")
+                     equations="docs/theory.md (corrects Eq. (11))")
 
 
 class Paper(DSCProtocol):

@@ -349,7 +349,7 @@ def _report(sc, runs, figures, scenario, workers, t_sim):
 
 
 def _claims(design, metrics, ratios, paper_lambda):
-    """Each claim of protocols.md: the paper's value, the measured values
+    """Each claim of docs/theory.md: the paper's value, the measured values
     and a verdict per protocol, all computed from the numbers."""
     R, NR, INC = "reproduced", "not reproduced", "the paper is inconsistent"
     out = []
@@ -400,7 +400,7 @@ def _claims(design, metrics, ratios, paper_lambda):
         "measured": m2, "verdict": v2,
         "command": "masndo simulate paper --out DIR --protocol P",
         "note": ("the printed protocol drives every y_i to 0, not y_r "
-                 "(protocols.md), so its tracking error stays near 1"
+                 "(docs/theory.md), so its tracking error stays near 1"
                  if v2["paper"] == NR else ""),
     })
 

@@ -19,7 +19,7 @@ The kernels read and write the states agent by agent: agent j's S rows
 (plant, then controller) contiguous at ``off + j S + r`` in its group's
 block, and the messages ``msg[i, :]``, so an agent's evaluation touches
 a few contiguous streams where the fused layout's rows made about 30
-(`docs/performance.md`, "Kernels").  The module's entry points
+(`docs/guide/performance.md`, "Kernels").  The module's entry points
 (``rhs``, ``outputs``, ``outputs_at``, ``integrate``,
 ``integrate_metrics``) take and give the fused layout
 (`masndo.fast.fused.FusedLoop`: row r of a group's agents contiguous) and

@@ -176,7 +176,7 @@ def _interpolant_at(K, Q, i):
 #: the threaded module's vector work runs on numba's threads from this
 #: many elements: the first size measured at which two threads beat one on the
 #: project's 2-core machine (`benchmarks/bench_kernel.py --vector`, a
-#: step's vector work both ways side by side; `docs/performance.md`)
+#: step's vector work both ways side by side; `docs/guide/performance.md`)
 THREADED_FROM = 10_000
 
 
