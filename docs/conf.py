@@ -34,6 +34,7 @@ extensions = [
     "myst_parser",
     "sphinx_gallery.gen_gallery",
     "sphinxarg.ext",
+    "error_table",
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}

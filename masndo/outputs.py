@@ -37,14 +37,19 @@ __all__ = ["OutputDirectoryError", "OutputNotWritableError", "OutputDirectory",
 
 class OutputDirectoryError(MasndoError, ValueError):
     """An output path that cannot be used (exists with other content, is
-    not a folder, or cannot be written)."""
+    not a folder, or cannot be written).
+
+    What to do: name a new or empty folder, or one the same command wrote
+    before."""
 
 
 class OutputNotWritableError(OutputDirectoryError, InputFileError):
     """An output path that cannot be written (read-only folder, missing
     permission, a parent that is a regular file).  Also an
     `masndo.errors.InputFileError` and so an `OSError`, the builtin it
-    replaces; ``path`` is the output path, ``reason`` why."""
+    replaces; ``path`` is the output path, ``reason`` why.
+
+    What to do: choose a folder you can write, or fix its permissions."""
 
 
 # -- the umask ----------------------------------------------------------------
