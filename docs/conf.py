@@ -35,6 +35,7 @@ extensions = [
     "sphinx_gallery.gen_gallery",
     "sphinxarg.ext",
     "error_table",
+    "scenario_keys_table",
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}

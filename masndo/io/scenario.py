@@ -53,33 +53,32 @@ from masndo.loop.closed_loop import check_interconnect_memory
 from masndo.loop.graph import NAME_RULE, Topology, is_agent_name
 from masndo.loop.network import Agent, Network
 from masndo.loop.simulate import settings_problems
+from masndo.io.scenario_keys import defaults_of, keys_of
 
 __all__ = ["Scenario", "load_scenario", "parse_scenario", "shipped_scenario",
            "SHIPPED"]
 
 SHIPPED = ("paper", "coulomb_arms")
 
-_TOP = {"name", "description", "protocol", "ndo", "graph", "leader",
-        "simulation", "sampling", "communication", "defaults", "agents"}
-_AGENT = {"name", "model", "params", "x0", "C", "tau", "ndo", "disturbance",
-          "fmu",
-          "Dhat0", "u_max", "gains"}
-_DEFAULTS = _AGENT - {"name", "x0"}
-_GRAPH = {"adjacency", "pinning", "names", "directed", "schedule", "period",
-          "window"}
-_SCHEDULE = {"start", "adjacency", "pinning"}
-_SIMULATION = {"horizon": 20.0, "dt": 0.01, "method": "RK45", "rtol": 1e-6,
-               "atol": 1e-8, "t_after": 3.0}
+# the keys each table accepts and the defaults the validator fills in: the
+# one table of what a scenario file holds (`masndo.io.scenario_keys`)
+_TOP = set(keys_of(""))
+_AGENT = set(keys_of("agents"))
+_DEFAULTS = set(keys_of("defaults"))
+_GRAPH = set(keys_of("graph"))
+_SCHEDULE = set(keys_of("graph.schedule"))
+_SIMULATION = defaults_of("simulation")
 #: [simulation] keys kept only where the file sets them (the defaults are
 #: `masndo.loop.simulate.SIMULATION_DEFAULTS`): the blow-up threshold and
 #: the watchdog's step budget.
-_SIMULATION_OPTIONAL = ("max_state", "max_steps")
-_SAMPLING = {"step", "substeps"}
+_SIMULATION_OPTIONAL = tuple(k for k in keys_of("simulation")
+                             if k not in _SIMULATION)
+_SAMPLING = set(keys_of("sampling"))
 #: [communication] keys: the fields of `masndo.loop.communication.Communication`
-_COMMUNICATION = ("delay", "loss", "noise", "noise_bandwidth", "trigger",
-                  "trigger_rel", "seed")
-_FMU = {"path", "interface", "start_values"}
-_TERM = {"amplitude", "frequency", "phase", "basis"}
+_COMMUNICATION = keys_of("communication")
+_FMU = set(keys_of("fmu"))
+_TERM = set(keys_of("term"))
+_TAU = defaults_of("agents")["tau"]
 FMU_INTERFACES = ("model-exchange", "co-simulation")
 
 
@@ -370,7 +369,7 @@ def _leader(p, data):
     if "leader" not in data:
         return p.add("leader", "is required (a table with `components`)")
     leader = p.table(data, "leader")
-    p.keys(leader, "leader", {"components"})
+    p.keys(leader, "leader", set(keys_of("leader")))
     comps = leader.get("components", MISSING)
     if not isinstance(comps, list) or not comps:
         return p.add("leader.components", "must be a non-empty list, one "
@@ -569,7 +568,7 @@ def _agent(p, raw, defaults, key, base_dir, sampling):
         else:
             for q, c in enumerate(C):
                 _dims(p, as_matrix, c, m, f"{where('C')}[{q}]")
-    tau = get("tau", 0.02)
+    tau = get("tau", _TAU)
     if p.numbers(where("tau"), tau) and model is not None:
         if isinstance(tau, list) and len(tau) != n - 1:
             p.add(where("tau"), f"must be a number or a list of n-1 = "
@@ -722,7 +721,7 @@ def _ndo(p, ndo, where, model, for_model):
             p.add(w, "must be a table {L = ..., p = ...} (P = L x^q + p; p "
                   "optional)", g)
             continue
-        p.keys(g, w, {"L", "p"})
+        p.keys(g, w, set(keys_of("ndo")))
         ok = p.numbers(f"{w}.L", g["L"])
         ok = p.numbers(f"{w}.p", g.get("p", 0.0)) and ok
         if ok and model is not None:
@@ -938,7 +937,7 @@ def _signal(p, c, key):
     ``{offset, terms}``."""
     offset, terms = 0.0, c
     if isinstance(c, dict):
-        p.keys(c, key, {"offset", "terms"})
+        p.keys(c, key, set(keys_of("signal")))
         offset, terms = c.get("offset", 0.0), c.get("terms", [])
         offset = p.number(f"{key}.offset", offset)
     if not isinstance(terms, list):

@@ -1,0 +1,58 @@
+"""The ``scenario-keys`` directive: every key of a scenario file.
+
+Printed from `masndo.io.scenario_keys.KEYS`, the table the validator takes
+its keys and defaults from, so the page and the validator cannot drift:
+one table per section of the file, each key with its type, its default
+and its rule.
+"""
+
+from sphinx.util.docutils import SphinxDirective
+
+from masndo.io.scenario_keys import KEYS, TABLES, Described
+
+
+def _toml(value):
+    """A default as TOML writes it."""
+    if isinstance(value, Described):
+        return f"*{value.text}*"
+    if isinstance(value, bool):
+        return "``true``" if value else "``false``"
+    if isinstance(value, str):
+        return f'``"{value}"``'
+    return f"``{value!r}``"
+
+
+def _text(s):
+    return s.replace("|", "\\|").replace("*", "\\*")
+
+
+class ScenarioKeys(SphinxDirective):
+    has_content = False
+
+    def run(self):
+        lines = []
+        for table, what in TABLES.items():
+            keys = [k for k in KEYS if k.table == table]
+            if table == "defaults":
+                keys = [k for k in KEYS if k.table == "agents"
+                        and k.name not in ("name", "x0")]
+                lines += [f".. rubric:: {what}", ""]
+                lines += ["Keys: " + ", ".join(f"``{k.name}``"
+                                               for k in keys), ""]
+                continue
+            lines += [f".. rubric:: {what}", "",
+                      ".. list-table::", "   :header-rows: 1",
+                      "   :widths: 14 22 18 46", "",
+                      "   * - key", "     - type", "     - default",
+                      "     - rule"]
+            for k in keys:
+                lines += [f"   * - ``{k.name}``", f"     - {_text(k.type)}",
+                          f"     - {_toml(k.default)}",
+                          f"     - {_text(k.rule)}"]
+            lines.append("")
+        return self.parse_text_to_nodes("\n".join(lines))
+
+
+def setup(app):
+    app.add_directive("scenario-keys", ScenarioKeys)
+    return {"parallel_read_safe": True, "version": "1"}
