@@ -47,8 +47,8 @@ print("first outputs:", loop.system.output_labels[:6])
 # Simulate it (`control.input_output_response` underneath) and read the
 # metrics and any agent's signals.
 result = masndo.simulate(loop, horizon=10.0, dt=0.01, rtol=1e-6)
-for key, value in result.metrics.items():
-    print(f"{key:32s} {value:.4g}")
+for key, value in result.metrics.items():      # None: never settled
+    print(f"{key:32s} {value if value is None else format(value, '.4g')}")
 print("A3 output at t = 10 s:", result.agent_signal("A3", "y")[:, -1])
 
 # %%

@@ -30,6 +30,18 @@ __all__ = [
     "Protocol", "DSCProtocol", "get_protocol", "register_protocol",
 ]
 
+#: The modules of the public API, in the reference's order: the API
+#: reference prints a page for each (docs/_ext/api_pages.py) and
+#: tests/test_public_api.py checks that every function and class each
+#: exports (its ``__all__``) has type hints and a numpydoc docstring whose
+#: example runs.
+PUBLIC_MODULES = (
+    "masndo", "masndo.blocks", "masndo.models", "masndo.protocols",
+    "masndo.fmu", "masndo.fast.fused", "masndo.fast.batch",
+    "masndo.analysis.linearize", "masndo.analysis.design",
+    "masndo.studies.sweeps", "masndo.errors",
+)
+
 #: The module each public name is imported from on first use.
 _SOURCES = {
     "MasndoError": "masndo.errors", "ModelError": "masndo.errors",

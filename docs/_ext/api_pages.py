@@ -11,21 +11,11 @@ module it is defined under, and linked from the others.
 import importlib
 from pathlib import Path
 
-#: the public modules, in the reference's order, each with a line saying
-#: what it holds
-MODULES = (
-    ("masndo", "Networks, closed loops, simulation, scenarios"),
-    ("masndo.blocks", "The python-control blocks of one agent"),
-    ("masndo.models", "Follower models"),
-    ("masndo.protocols", "Control protocols, each defined once"),
-    ("masndo.fmu", "FMU export, import and checks"),
-    ("masndo.fast.fused", "The fused fast path"),
-    ("masndo.fast.batch", "Batches, ensembles and Monte Carlo"),
-    ("masndo.analysis.linearize", "Linearisation along trajectories"),
-    ("masndo.analysis.design", "Design checks (Theorem 1)"),
-    ("masndo.studies.sweeps", "Parameter sweeps on Dask"),
-    ("masndo.errors", "Error classes"),
-)
+import masndo
+
+
+#: the public modules, in the reference's order
+MODULES = masndo.PUBLIC_MODULES
 
 
 def home(obj, n, exporter):
@@ -33,13 +23,13 @@ def home(obj, n, exporter):
     `n`): the longest one that ``obj.__module__`` lies under and that
     exports it; `exporter` if none does."""
     where = getattr(obj, "__module__", None) or ""
-    found = [name for name, _ in MODULES
+    found = [name for name in MODULES
              if (where == name or where.startswith(name + "."))
              and n in getattr(importlib.import_module(name), "__all__", ())]
     return max(found, key=len) if found else exporter
 
 
-def page(name, what):
+def page(name):
     mod = importlib.import_module(name)
     own, elsewhere = [], []
     for n in sorted(mod.__all__, key=str.lower):
@@ -49,7 +39,7 @@ def page(name, what):
     title = f"``{name}``"
     lines = [title, "=" * len(title), "", f".. automodule:: {name}",
              "   :no-members:", "", f".. currentmodule:: {name}", "",
-             what + ":", "", ".. autosummary::", "   :toctree: generated",
+             ".. autosummary::", "   :toctree: generated",
              ""]
     lines += [f"   {n}" for n, _ in own]
     if elsewhere:
@@ -62,8 +52,8 @@ def page(name, what):
 def write(folder):
     folder = Path(folder)
     folder.mkdir(exist_ok=True)
-    for name, what in MODULES:
+    for name in MODULES:
         path = folder / f"{name}.rst"
-        text = page(name, what)
+        text = page(name)
         if not path.exists() or path.read_text() != text:
             path.write_text(text)
