@@ -6,6 +6,7 @@ before it is broadcast, so no NaN appears that the caller never wrote).
 """
 
 import numpy as np
+import numpy.typing as npt
 
 from masndo.errors import DimensionError
 
@@ -38,7 +39,8 @@ def _floats(value, name, what):
     return a
 
 
-def as_matrix(value, m, name, positive_definite=True):
+def as_matrix(value: npt.ArrayLike, m: int, name: str,
+              positive_definite: bool = True) -> np.ndarray:
     """A scalar (times I), a length-m vector (a diagonal) or an (m, m)
     matrix, returned as an (m, m) float array."""
     what = f"a scalar, a length-{m} vector or a ({m}, {m}) matrix"
@@ -61,7 +63,8 @@ def as_matrix(value, m, name, positive_definite=True):
     return M
 
 
-def as_vector(value, m, name, positive=False):
+def as_vector(value: npt.ArrayLike, m: int, name: str,
+              positive: bool = False) -> np.ndarray:
     """A scalar (broadcast) or a length-m vector, as an (m,) float array."""
     what = f"a scalar or a length-{m} vector"
     a = _floats(value, name, what)

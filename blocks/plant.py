@@ -11,11 +11,16 @@ form of `masndo.models.events`), and the event protocol of
 `masndo.events`, so that the hybrid drivers locate every switching.
 """
 
+from __future__ import annotations
+
 import copy as _copy
 import math
 import warnings
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 import control as ct
 
 from masndo import control_adapter as _ct
@@ -24,18 +29,33 @@ from masndo.blocks.signals import vec
 from masndo.errors import EventsIgnoredWarning, SettingsTypeError
 from masndo.models.events import reported_indicators, switched_modes
 
+if TYPE_CHECKING:
+    from masndo.models.base import StrictFeedbackModel
+
 __all__ = ["plant_block", "EventPlant"]
 
 
-def plant_block(model, name="plant", params=None, x0=None, agent=None):
+def plant_block(model: StrictFeedbackModel, name: str = "plant",
+                params: Mapping[str, float] | None = None,
+                x0: npt.ArrayLike | None = None, agent: str | None = None
+                ) -> ct.NonlinearIOSystem:
     """The plant of `model` (a `StrictFeedbackModel`) at parameter values
     ``params`` (defaults otherwise).
+
+    Inputs ``u[k]`` and the external disturbances ``d1[l] .. dn[l]``;
+    states ``x1[l] .. xn[l]``; outputs every state and the compound
+    disturbances ``D1[l] .. Dn[l]`` (module docstring).  Its exact
+    Jacobian comes from the model's SymPy definition.
 
     Parameters
     ----------
     model : StrictFeedbackModel
+        The agent's model.
     name : str
-    params : dict, optional
+        The system's name.
+    params : mapping of str to float, optional
+        Values of some of the model's parameters (the defaults
+        otherwise).
     x0 : array_like, optional
         The plant's initial state, (n*m,), from which a model with events
         sets its modes (zeros if None); not used by a model without events.
@@ -49,6 +69,41 @@ def plant_block(model, name="plant", params=None, x0=None, agent=None):
     -------
     control.NonlinearIOSystem
         An `EventPlant` if ``model.has_events``.
+
+    Raises
+    ------
+    masndo.errors.ModelError
+        If `params` names a parameter the model does not have or a value
+        is not finite (`StrictFeedbackModel.parameter_values`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from masndo.blocks import plant_block
+    >>> from masndo.models import get_model
+    >>> plant = plant_block(get_model("paper"))
+    >>> plant.input_labels
+    ['u[0]', 'u[1]', 'd1[0]', 'd1[1]', 'd2[0]', 'd2[1]']
+    >>> plant.output_labels
+    ['x1[0]', 'x1[1]', 'x2[0]', 'x2[1]', 'D1[0]', 'D1[1]', 'D2[0]', 'D2[1]']
+    >>> x = np.array([0.5, 1.0, 0.2, 0.3])
+    >>> print(np.round(plant.dynamics(0.0, x, np.zeros(6)), 4))
+    [0.4397 1.3    0.008  0.0523]
+
+    With an agent's name, the model's parameters are python-control
+    parameters of the block:
+
+    >>> a1 = plant_block(get_model("paper"), params={"c": 0.5}, agent="A1")
+    >>> a1.params
+    {'A1_c': 0.5}
+    >>> print(np.round(a1.dynamics(0.0, x, np.zeros(6), {"c": 0.1}), 4))
+    [0.4397 1.3    0.008  0.0523]
+
+    A model with events gives an `EventPlant`:
+
+    >>> stop = plant_block(get_model("hard_stop"), x0=[0.6, 0.0])
+    >>> type(stop).__name__, stop.modes
+    ('EventPlant', array([ 1., -1.]))
     """
     if model.has_events:
         return EventPlant(model, name, params, x0, agent=agent)
@@ -171,10 +226,13 @@ class EventPlant(ct.NonlinearIOSystem):
     model : StrictFeedbackModel
         A model with ``has_events``.
     name : str
-    params : dict, optional
+        The system's name.
+    params : mapping of str to float, optional
         Parameter values (defaults otherwise).
     x0 : array_like, optional
         The initial state the modes are set from (zeros if None).
+    agent : str, optional
+        The agent's name, as for `plant_block`.
 
     Attributes
     ----------
@@ -185,6 +243,8 @@ class EventPlant(ct.NonlinearIOSystem):
     ------
     masndo.errors.SettingsTypeError
         If `model` has no events (`plant_block` gives its plant).
+    masndo.errors.ModelError
+        If `params` is refused (as by `plant_block`).
 
     Warns
     -----
@@ -212,8 +272,10 @@ class EventPlant(ct.NonlinearIOSystem):
     discrete_inputs = ()
     jacobian_method = "exact"
 
-    def __init__(self, model, name="plant", params=None, x0=None,
-                 agent=None):
+    def __init__(self, model: StrictFeedbackModel, name: str = "plant",
+                 params: Mapping[str, float] | None = None,
+                 x0: npt.ArrayLike | None = None,
+                 agent: str | None = None) -> None:
         cm = model.compile(params)
         if not cm.has_events:
             raise SettingsTypeError(
@@ -224,7 +286,7 @@ class EventPlant(ct.NonlinearIOSystem):
                 f"for a model with events")
         self._model, self._cm = model, cm
         self._resolve = _ParamsResolver(model, agent, cm)
-        n, m, s = model.n, model.m, model.s
+        n, m, s = cm.n, cm.m, cm.s          # the model's, as ints
         self._s, self._nx = s, n * m
         states, inputs, outputs = _plant_signals(n, m, s)
         defaults = {} if agent is None else {

@@ -19,40 +19,40 @@ __all__ = ["vec", "block_name", "closed_loop_label", "dotted", "undotted",
            "neighbour_signal", "LEADER_SIGNALS"]
 
 #: Signals published by the leader block.
-LEADER_SIGNALS = ("yr", "dyr", "ddyr")
+LEADER_SIGNALS: tuple[str, ...] = ("yr", "dyr", "ddyr")
 
 _LABEL = re.compile(r"^(?P<agent>.+)_(?P<sig>[A-Za-z][A-Za-z0-9]*\[\d+\])$")
 
 
-def vec(name, size):
+def vec(name: str, size: int) -> list[str]:
     """``['name[0]', ..., 'name[size-1]']``."""
     return [f"{name}[{i}]" for i in range(size)]
 
 
-def block_name(agent, block):
+def block_name(agent: str, block: str) -> str:
     """The python-control system name of an agent's block: ``A1_plant``."""
     return f"{agent}_{block}"
 
 
-def closed_loop_label(agent, signal):
+def closed_loop_label(agent: str, signal: str) -> str:
     """The closed-loop label of an agent's signal: ``A1_y[0]``."""
     return f"{agent}_{signal}"
 
 
-def neighbour_signal(agent, signal):
+def neighbour_signal(agent: str, signal: str) -> str:
     """The input name a block uses to read a neighbour's signal:
     ``A2__x1[0]``."""
     return f"{agent}__{signal}"
 
 
-def dotted(label):
+def dotted(label: str) -> str:
     """``'A1_y[0]'`` -> ``'A1.y[0]'``; labels without an agent (``yr[0]``,
     ``t``) are returned unchanged."""
     m = _LABEL.match(label)
     return f"{m['agent']}.{m['sig']}" if m else label
 
 
-def undotted(name):
+def undotted(name: str) -> str:
     """Inverse of `dotted`: ``'A1.y[0]'`` -> ``'A1_y[0]'``."""
     agent, dot, sig = name.rpartition(".")
     return f"{agent}_{sig}" if dot else name

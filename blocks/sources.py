@@ -7,9 +7,13 @@ Signals are sums of sinusoids written as data (never code to evaluate)::
 with frequency in rad/s.  Their time derivatives are exact.
 """
 
+from __future__ import annotations
+
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 import control as ct
@@ -28,26 +32,81 @@ EXOSYSTEM_SIGNAL = "v0"
 
 @dataclass(frozen=True)
 class Sinusoid:
-    """``amplitude * sin(frequency * t + phase)``."""
+    """``amplitude * sin(frequency * t + phase)``.
+
+    One term of a `SumOfSinusoids` (which checks that the values are
+    finite numbers; a `Sinusoid` on its own checks nothing).
+
+    Parameters
+    ----------
+    amplitude : float
+        The amplitude.
+    frequency : float
+        The angular frequency (rad/s).
+    phase : float, optional
+        The phase (rad).
+
+    Examples
+    --------
+    >>> from masndo.blocks import Sinusoid
+    >>> Sinusoid(1.0, 2.0)
+    Sinusoid(amplitude=1.0, frequency=2.0, phase=0.0)
+    >>> c = Sinusoid.cos(2.0, 0.5)          # phase pi/2
+    >>> print(f"{c.phase:.4f}")
+    1.5708
+    """
 
     amplitude: float
     frequency: float
     phase: float = 0.0
 
     @classmethod
-    def cos(cls, amplitude, frequency):
+    def cos(cls, amplitude: float, frequency: float) -> Sinusoid:
         """``amplitude * cos(frequency * t)``."""
         return cls(amplitude, frequency, np.pi / 2)
 
 
 @dataclass(frozen=True)
 class SumOfSinusoids:
-    """``offset + sum of terms``; the zero signal by default."""
+    """``offset + sum of terms``; the zero signal by default.
 
-    terms: tuple = field(default_factory=tuple)
+    Calling it (or `derivative`) at time ``t`` gives the signal or its
+    exact k-th time derivative.
+
+    Parameters
+    ----------
+    terms : sequence of Sinusoid, optional
+        The terms (kept as a tuple).
+    offset : float, optional
+        The constant term.
+
+    Raises
+    ------
+    masndo.errors.DimensionError
+        If an amplitude, frequency, phase or the offset is not a finite
+        number.
+
+    Examples
+    --------
+    ``0.1 + sin(2 t) + 0.5 cos(t)``:
+
+    >>> from masndo.blocks import Sinusoid, SumOfSinusoids
+    >>> y = SumOfSinusoids([Sinusoid(1.0, 2.0), Sinusoid.cos(0.5, 1.0)],
+    ...                    offset=0.1)
+    >>> len(y.terms)
+    2
+    >>> print(f"{y(0.0):.3g} {y.derivative(0.0, 1):.3g}")
+    0.6 2
+    >>> print(f"{y.derivative(0.0, 2):.3g}")
+    -0.5
+    >>> print(SumOfSinusoids()(3.0))        # the zero signal
+    0.0
+    """
+
+    terms: Sequence[Sinusoid] = field(default_factory=tuple)
     offset: float = 0.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         terms = tuple(self.terms)
         object.__setattr__(self, "terms", terms)
         try:        # per value, not an array per signal (10^5 agents)
@@ -66,8 +125,20 @@ class SumOfSinusoids:
         return np.array([[t.amplitude, t.frequency, t.phase]
                          for t in self.terms], dtype=float).reshape(-1, 3)
 
-    def derivative(self, t, k=0):
-        """The k-th time derivative at time ``t`` (scalar)."""
+    def derivative(self, t: float, k: int = 0) -> float:
+        """The k-th time derivative at time ``t`` (scalar).
+
+        Parameters
+        ----------
+        t : float
+            The time (s).
+        k : int, optional
+            The order of the derivative (0: the signal itself).
+
+        Returns
+        -------
+        float
+        """
         A, w, ph = self._a.T
         val = np.sum(A * w ** k * np.sin(w * t + ph + k * np.pi / 2))
         return val + (self.offset if k == 0 else 0.0)
@@ -99,11 +170,43 @@ def _vector_source(signals, names, name):
     return ct.nlsys(None, outfcn, inputs=0, outputs=names, name=name)
 
 
-def leader_block(components, name="leader", exosystem=False):
+def leader_block(components: Sequence[SumOfSinusoids], name: str = "leader",
+                 exosystem: bool = False) -> ct.NonlinearIOSystem:
     """The virtual leader: outputs ``yr[l]``, ``dyr[l]`` and ``ddyr[l]``
     for ``components`` (one `SumOfSinusoids` per output channel); with
     `exosystem`, also its exosystem state ``v0[k]`` (`exosystem_states`,
-    the closed form of ``v' = S v``)."""
+    the closed form of ``v' = S v``).
+
+    A static block (no inputs, no states); the derivatives are exact.
+
+    Parameters
+    ----------
+    components : sequence of SumOfSinusoids
+        The leader's ``y_r``, one per output channel (m of them).
+    name : str, optional
+        The system's name.
+    exosystem : bool, optional
+        Also publish the exosystem state (read by agents as
+        ``leader__v0[k]``).
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from masndo.blocks import Sinusoid, SumOfSinusoids, leader_block
+    >>> leader = leader_block([SumOfSinusoids([Sinusoid(1.0, 0.5)]),
+    ...                        SumOfSinusoids(offset=2.0)])
+    >>> leader.output_labels
+    ['yr[0]', 'yr[1]', 'dyr[0]', 'dyr[1]', 'ddyr[0]', 'ddyr[1]']
+    >>> print(np.round(leader.output(np.pi, [], []), 3))    # at t = pi
+    [ 1.    2.    0.    0.   -0.25  0.  ]
+    >>> leader_block([SumOfSinusoids([Sinusoid(1.0, 0.5)])],
+    ...              exosystem=True).output_labels
+    ['yr[0]', 'dyr[0]', 'ddyr[0]', 'v0[0]', 'v0[1]']
+    """
     m = len(components)
     sigs = [(c, k) for k in range(3) for c in components]
     names = [v for s in LEADER_SIGNALS for v in vec(s, m)]
@@ -114,12 +217,13 @@ def leader_block(components, name="leader", exosystem=False):
     return _vector_source(sigs, names, name)
 
 
-def exosystem_layout(components):
+def exosystem_layout(components: Sequence[SumOfSinusoids]
+                     ) -> list[tuple[int, str, int | None]]:
     """The exosystem's states, in order: ``(l, kind, term)`` with kind
     ``"sin"`` / ``"cos"`` (the two states of term ``term`` of component
     l, frequency w != 0) or ``"const"`` (component l's constant: its offset
     plus its w = 0 terms; present when either is non-zero)."""
-    rows = []
+    rows: list[tuple[int, str, int | None]] = []
     for l, c in enumerate(components):
         for k, t in enumerate(c.terms):
             if t.frequency != 0.0:
@@ -130,7 +234,8 @@ def exosystem_layout(components):
     return rows
 
 
-def exosystem(components):
+def exosystem(components: Sequence[SumOfSinusoids]
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The leader's linear exosystem ``v' = S v, y_r = Q v``.
 
     Each term ``A sin(w t + phi)`` (w != 0) of component l is one
@@ -162,7 +267,7 @@ def exosystem(components):
             v0[r] = c.offset + sum(t.amplitude * np.sin(t.phase)
                                    for t in c.terms if t.frequency == 0.0)
             continue
-        t = c.terms[j]
+        t = c.terms[cast(int, j)]          # an oscillator's term: an int
         if kind == "sin":
             Q[l, r] = 1.0
             S[r, r + 1] = t.frequency
@@ -173,7 +278,8 @@ def exosystem(components):
     return S, Q, v0
 
 
-def exosystem_states(components):
+def exosystem_states(components: Sequence[SumOfSinusoids]
+                     ) -> list[SumOfSinusoids]:
     """The exosystem's state ``v(t) = e^{S t} v0`` of `exosystem`, in
     closed form from its ``(S, v0)``: one `SumOfSinusoids` per state.  An
     oscillator's pair ``(a, b)`` of v0 with ``S`` block ``[[0, w], [-w,
@@ -194,11 +300,41 @@ def exosystem_states(components):
     return out
 
 
-def disturbance_block(levels, name="disturbance"):
+def disturbance_block(levels: Sequence[Sequence[SumOfSinusoids]],
+                      name: str = "disturbance") -> ct.NonlinearIOSystem:
     """External disturbances ``d1[l]`` to ``dn[l]``.
 
     ``levels[q-1][l]`` is the `SumOfSinusoids` of component l at level
-    q."""
+    q.  A static block (no inputs, no states) whose outputs feed the
+    plant's disturbance inputs.
+
+    Parameters
+    ----------
+    levels : sequence of sequences of SumOfSinusoids
+        One sequence per level (n of them), each of m components.
+    name : str, optional
+        The system's name.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+
+    Raises
+    ------
+    masndo.errors.DimensionError
+        If the levels do not all have the same number of components.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from masndo.blocks import Sinusoid, SumOfSinusoids, disturbance_block
+    >>> d = disturbance_block([[SumOfSinusoids([Sinusoid(0.2, 3.0)])],
+    ...                        [SumOfSinusoids(offset=0.1)]])
+    >>> d.output_labels
+    ['d1[0]', 'd2[0]']
+    >>> print(np.round(d.output(0.5, [], []), 4))
+    [0.1995 0.1   ]
+    """
     m = len(levels[0])
     if any(len(lv) != m for lv in levels):
         raise DimensionError("every disturbance level must have the same "

@@ -146,7 +146,8 @@ class _LogBook:
 # instance's log book by the componentEnvironment pointer; messages of other
 # fmpy instances (no book) are printed as fmpy does by default.  The registry
 # holds weak references only: a book lives as long as its block's instance.
-_BOOKS = weakref.WeakValueDictionary()
+_BOOKS: weakref.WeakValueDictionary[int, _LogBook] = \
+    weakref.WeakValueDictionary()
 
 
 def _route(env, instance_name, status, category, message):
@@ -261,7 +262,7 @@ def _vector(a):
 
 #: The open instances of FMUs that can be instantiated only once per
 #: process, by ``(interface, GUID)``: the instance name.
-_ONCE_PER_PROCESS = {}
+_ONCE_PER_PROCESS: dict[tuple[str | None, str], str] = {}
 
 
 class FMUInstance:
@@ -280,7 +281,7 @@ class FMUInstance:
 
     fmu_class = None
     fmu_class3 = None
-    interface = None
+    interface: str | None = None
     fmi3 = False
 
     def __init__(self, folder, debug_logging=False):

@@ -21,9 +21,10 @@ import tempfile
 import zipfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Literal
 
 import fmpy
-from fmpy.model_description import read_model_description
+from fmpy.model_description import ModelDescription, read_model_description
 
 from masndo.errors import FMUError, SettingsError
 
@@ -48,10 +49,13 @@ UNZIP_PREFIX = "masndo-fmu-"
 _KINDS = {"ModelExchange": "Model Exchange", "CoSimulation": "Co-Simulation"}
 
 
-def check_fmu(path, kind="ModelExchange"):
+def check_fmu(path: str | os.PathLike[str],
+              kind: Literal["ModelExchange", "CoSimulation"] = "ModelExchange",
+              ) -> ModelDescription:
     """Check the FMU file at `path` and read its model description.
 
-    Nothing is extracted and no binary is loaded.
+    Nothing is extracted and no binary is loaded.  The import blocks
+    (`FMUPlant`, `FMUSlave`) call it before anything else.
 
     Parameters
     ----------
@@ -63,6 +67,8 @@ def check_fmu(path, kind="ModelExchange"):
     Returns
     -------
     fmpy.model_description.ModelDescription
+        The description, as ``fmpy.read_model_description`` reads it
+        (validated).
 
     Raises
     ------
@@ -72,6 +78,23 @@ def check_fmu(path, kind="ModelExchange"):
         interface or a binary for this platform.  Each message names the
         file, the problem and the fix; the description, interface and
         binary problems are reported together.
+    SettingsError
+        `kind` is neither ``'ModelExchange'`` nor ``'CoSimulation'``.
+
+    Examples
+    --------
+    >>> from masndo.fmu import check_fmu, export_fmu
+    >>> path = export_fmu("paper", "paper.fmu")
+    >>> md = check_fmu(path)
+    >>> md.fmiVersion, md.modelName, md.numberOfContinuousStates
+    ('2.0', 'masndo.paper', 4)
+    >>> check_fmu(path, "CoSimulation").coSimulation.modelIdentifier
+    'masndo_paper'
+    >>> check_fmu("missing.fmu")
+    Traceback (most recent call last):
+    ...
+    masndo.errors.FMUError: FMU file 'missing.fmu': no such file (working
+    directory '...'). Give the path of an existing .fmu file.
     """
     if kind not in _KINDS:
         raise SettingsError(f"`kind` must be one of {sorted(_KINDS)}, "

@@ -114,8 +114,10 @@ block is created.  FMI 3.0 messages come through a plain ctypes callback
 """
 
 import math
+import os
 import warnings
 import weakref
+from collections.abc import Mapping
 from ctypes import c_double, c_uint
 from pathlib import Path
 
@@ -212,6 +214,20 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
     terminated : bool
         True once the FMU asked to terminate (``terminateSimulation``).
 
+    Raises
+    ------
+    FMUError
+        Before anything is extracted: a file that cannot be used (not an
+        FMI 2.0 or 3.0 Model Exchange FMU with a binary for this
+        platform, `check_fmu`), variables that cannot be signals (module
+        docstring), `start_values` naming no settable variable or not
+        converting to its type (every problem listed).  At
+        initialization: the FMU asks to terminate, or its event iteration
+        does not settle.
+    FMICallError
+        An FMI call of the initialization fails (the instance and its
+        folder are released first).
+
     Notes
     -----
     Callbacks follow python-control: ``updfcn(t, x, u, params) -> dx`` and
@@ -236,12 +252,35 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
 
     Examples
     --------
-    >>> with FMUPlant("oscillator.fmu", name="osc") as osc:   # doctest: +SKIP
-    ...     resp = ct.input_output_response(osc, T, U, osc.initial_state())
+    The exported ``paper`` model as a plant, started at ``x1[0] = 0.5``
+    and run for 0.1 s with zero inputs:
+
+    >>> import control as ct
+    >>> import numpy as np
+    >>> from masndo.fmu import FMUPlant, export_fmu
+    >>> path = export_fmu("paper", "paper.fmu")
+    >>> with FMUPlant(path, name="plant",
+    ...               start_values={"x1[0]": 0.5}) as plant:
+    ...     print(plant.fmi_version, plant.has_events)
+    ...     print(plant.input_labels)
+    ...     print(plant.state_labels)
+    ...     x0 = plant.initial_state()
+    ...     T = np.linspace(0.0, 0.1, 11)
+    ...     resp = ct.input_output_response(plant, T, 0.0, x0)
+    2.0 False
+    ['u[0]', 'u[1]', 'd1[0]', 'd1[1]', 'd2[0]', 'd2[1]']
+    ['x1[0]', 'x1[1]', 'x2[0]', 'x2[1]']
+    >>> print(f"{resp.outputs[0, -1]:.4f}")
+    0.5251
+    >>> plant.closed
+    True
     """
 
-    def __init__(self, path, name=None, *, start_values=None, start_time=0.0,
-                 tempdir=None, debug_logging=False):
+    def __init__(self, path: str | os.PathLike[str], name: str | None = None,
+                 *, start_values: Mapping[str, float | str] | None = None,
+                 start_time: float = 0.0,
+                 tempdir: str | os.PathLike[str] | None = None,
+                 debug_logging: bool = False) -> None:
         md = check_fmu(path, "ModelExchange")
         states, inputs, outputs = signal_variables(md, path, "FMUPlant")
         start = _start_value_plan(md, start_values or {}, path)

@@ -119,10 +119,13 @@ router.
 """
 
 import math
+import os
 import weakref
 import warnings
+from collections.abc import Mapping
 from ctypes import byref, c_bool, c_double
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import control as ct
@@ -225,14 +228,32 @@ class FMUSlave(FMUBlockLifecycle, ct.NonlinearIOSystem):
 
     Examples
     --------
-    >>> with FMUSlave("plant.fmu", dt=0.005, name="p") as p:  # doctest: +SKIP
-    ...     T = np.arange(201) * p.dt
-    ...     resp = ct.input_output_response(p, T, U, p.initial_state())
+    The exported ``paper`` model's Co-Simulation interface, sampled at
+    h = 0.01 s for 0.1 s with zero inputs:
+
+    >>> import control as ct
+    >>> import numpy as np
+    >>> from masndo.fmu import FMUSlave, export_fmu
+    >>> path = export_fmu("paper", "paper.fmu")
+    >>> with FMUSlave(path, dt=0.01, name="p",
+    ...               start_values={"x1[0]": 0.5}) as p:
+    ...     print(p.dt, p.reset_method)
+    ...     print(p.output_labels[:4])
+    ...     T = np.arange(11) * p.dt
+    ...     resp = ct.input_output_response(p, T, 0.0, p.initial_state())
+    0.01 state
+    ['x1[0]', 'x1[1]', 'x2[0]', 'x2[1]']
+    >>> print(f"{resp.outputs[0, -1]:.4f}")
+    0.5251
     """
 
-    def __init__(self, path, dt, name=None, *, start_values=None,
-                 start_time=0.0, tempdir=None, reset="auto",
-                 debug_logging=False):
+    def __init__(self, path: str | os.PathLike[str], dt: float,
+                 name: str | None = None, *,
+                 start_values: Mapping[str, float | str] | None = None,
+                 start_time: float = 0.0,
+                 tempdir: str | os.PathLike[str] | None = None,
+                 reset: Literal["auto", "state", "instantiate"] = "auto",
+                 debug_logging: bool = False) -> None:
         md = _check_cosimulation_fmu(path)
         inputs, outputs = _signal_variables(md, path)
         h = _check_dt(dt, path)
@@ -270,7 +291,8 @@ class FMUSlave(FMUBlockLifecycle, ct.NonlinearIOSystem):
         self._buffers(md, inputs, outputs)
         self._k = 0                 # doSteps since the initial state
         self._last = None           # (k, x bytes, u bytes) of the last step
-        self.events, self.terminated = [], None
+        self.events: list[Event] = []
+        self.terminated: Event | None = None
         self._warned = False
         self.n_steps = self.n_resets = 0
         folder = extract_fmu(self.path, tempdir)

@@ -57,6 +57,8 @@ same ``model.c``, ``modelDescription.xml`` (but for the GUID, which tracks
 the runtime) and results as before events existed.
 """
 
+from __future__ import annotations
+
 import hashlib
 import html
 import os
@@ -66,7 +68,9 @@ import tempfile
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
+from collections.abc import Mapping
 from importlib import resources
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -76,6 +80,9 @@ from masndo.events import CHATTER_EVENTS, CHATTER_GAP
 from masndo.models.events import EVENT_HYSTERESIS
 from masndo.outputs import (OutputDirectoryError, atomic_file,
                               check_writable)
+
+if TYPE_CHECKING:                                   # pragma: no cover
+    from masndo.models.base import StrictFeedbackModel
 
 __all__ = ["export_fmu", "model_description_xml", "fmu_variables",
            "DEFAULT_CS_STEP", "RUNTIME_FILES", "EVENT_TIME_TOL"]
@@ -103,13 +110,21 @@ _CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
 _FIXED_ZIP_TIME = (2000, 1, 1, 0, 0, 0)      # reproducible archives
 
 
-def export_fmu(model, path, params=None, cs_step=DEFAULT_CS_STEP, *,
-               cc=None, options=None):
+def export_fmu(model: StrictFeedbackModel | type[StrictFeedbackModel] | str,
+               path: str | os.PathLike[str],
+               params: Mapping[str, float] | None = None,
+               cs_step: float = DEFAULT_CS_STEP, *,
+               cc: str | None = None,
+               options: Mapping[str, str] | None = None) -> str:
     """Export `model` as an FMI 2.0 FMU (Model Exchange and Co-Simulation).
+
+    The C code is generated from the model's symbolic definition and
+    compiled; the FMU passes ``fmpy.validate_fmu`` (module docstring:
+    variables, events).
 
     Parameters
     ----------
-    model : StrictFeedbackModel or str
+    model : StrictFeedbackModel, its class, or str
         The model, or the name of a shipped model (``masndo models``).
     path : str or os.PathLike
         The ``.fmu`` file to write; its directory must exist.  The file is
@@ -140,6 +155,23 @@ def export_fmu(model, path, params=None, cs_step=DEFAULT_CS_STEP, *,
         compiler, or a compiler that fails (its stderr is in the message);
         a model whose discontinuities cannot be turned into events
         (`masndo.models.events.hybrid_form`'s problems, all of them).
+
+    Examples
+    --------
+    >>> import os
+    >>> from masndo.fmu import check_fmu, export_fmu
+    >>> path = export_fmu("paper", "paper.fmu", params={"c": 0.5})
+    >>> os.path.basename(path)
+    'paper.fmu'
+    >>> md = check_fmu(path)
+    >>> [(v.name, v.start) for v in md.modelVariables
+    ...  if v.causality == "parameter"]
+    [('c', '0.5'), ('cs_step', '0.001')]
+    >>> export_fmu("paper", "paper.zip")
+    Traceback (most recent call last):
+    ...
+    masndo.errors.FMUError: `path` '.../paper.zip' must end in .fmu (FMI
+    requires the extension); e.g. export_fmu('paper', 'paper.fmu')
     """
     names = _names(options)
     spec = _Spec(model, params, cs_step, names)

@@ -80,10 +80,14 @@ Refused (one `FMUError` listing every problem): FMU or python-control
 plants, nonlinear NDO gains (user callables), models with events.
 """
 
+from __future__ import annotations
+
 import html
 import os
 import tempfile
 import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import sympy as sp
@@ -98,6 +102,12 @@ from masndo.blocks.signals import (block_name, closed_loop_label,
                                    neighbour_signal, vec)
 from masndo.protocols.base import LEADER_SIGNALS, parameter_entries
 
+if TYPE_CHECKING:                                   # pragma: no cover
+    import numpy.typing as npt
+
+    from masndo.io.scenario import Scenario
+    from masndo.loop.network import Network
+
 __all__ = ["export_network_fmu", "export_controller_fmu",
            "network_fmu_problems", "RUNTIME_FILES"]
 
@@ -109,7 +119,8 @@ SOURCE_FILES = ("ode.c", "masndo_ode_fmu.c")
 
 # -- what can be exported ----------------------------------------------------
 
-def _network(obj, continuous=False, option="continuous=True"):
+def _network(obj: Any, continuous: bool = False,
+             option: str = "continuous=True") -> Network:
     """A `Network` from a Network or a `Scenario` (its ``network``); this
     package reads no scenario file itself (the command line does).  A
     scenario with ``[sampling]`` is refused unless `continuous` (the FMU
@@ -986,10 +997,18 @@ def _build(V, ode_c, path, identifier, name, cs_step, description, cc):
     return path
 
 
-def export_network_fmu(network, path, cs_step=_ex.DEFAULT_CS_STEP,
-                       params=None, *, cc=None, name=None, options=None,
-                       continuous=False):
+def export_network_fmu(network: Network | Scenario,
+                       path: str | os.PathLike[str],
+                       cs_step: float = _ex.DEFAULT_CS_STEP,
+                       params: Mapping[str, npt.ArrayLike] | None = None, *,
+                       cc: str | None = None, name: str | None = None,
+                       options: Mapping[str, str] | None = None,
+                       continuous: bool = False) -> str:
     """Export the whole closed loop of `network` as one FMI 2.0 FMU.
+
+    Every plant and controller, the graph, the leader and the
+    disturbances, on the generic ODE runtime, with Model Exchange and
+    Co-Simulation (module docstring: the variables and their names).
 
     Parameters
     ----------
@@ -1027,6 +1046,27 @@ def export_network_fmu(network, path, cs_step=_ex.DEFAULT_CS_STEP,
         A network the FMU cannot represent (every problem listed), a
         scenario with ``[sampling]`` (unless `continuous`), a bad path or
         ``cs_step``, no compiler.
+    SettingsError
+        `params` names no parameter of the loop, gives a bare and a
+        per-agent name for one gain, or a value its gain refuses
+        (`masndo.protocols.params`).
+
+    Examples
+    --------
+    The shipped ``paper`` scenario (four agents) as one FMU:
+
+    >>> from masndo.fmu import check_fmu, export_network_fmu
+    >>> scenario = masndo.load_scenario("paper")
+    >>> path = export_network_fmu(scenario, "loop.fmu")
+    >>> md = check_fmu(path)
+    >>> md.modelName, md.numberOfContinuousStates
+    ('masndo.network', 40)
+    >>> names = {c: [v.name for v in md.modelVariables if v.causality == c]
+    ...          for c in ("input", "output", "parameter")}
+    >>> names["input"][:3], names["output"][-2:]
+    (['A1_d1[0]', 'A1_d1[1]', 'A1_d2[0]'], ['yr[0]', 'yr[1]'])
+    >>> names["parameter"][:2]
+    ['A1_C1[0,0]', 'A1_C1[0,1]']
     """
     network = _network(network, continuous,
                        (options or {}).get("continuous", "continuous=True"))
@@ -1224,14 +1264,24 @@ void ode_eval(double t, const double *x, const double *u, const double *p,
     return V, "".join(text)
 
 
-def export_controller_fmu(network, agent, path, cs_step=_ex.DEFAULT_CS_STEP,
-                          params=None, *, cc=None, options=None,
-                          continuous=False):
+def export_controller_fmu(network: Network | Scenario, agent: str,
+                          path: str | os.PathLike[str],
+                          cs_step: float = _ex.DEFAULT_CS_STEP,
+                          params: Mapping[str, npt.ArrayLike] | None = None,
+                          *, cc: str | None = None,
+                          options: Mapping[str, str] | None = None,
+                          continuous: bool = False) -> str:
     """Export agent `agent`'s controller as an FMI 2.0 FMU (ME + CS).
+
+    Its inputs are the agent's plant states, its neighbours' messages and
+    the leader's signals it reads; its outputs ``u``, its messages and
+    its diagnostic signals (module docstring: the variables and their
+    names).
 
     Parameters
     ----------
     network : Network or Scenario
+        The network the agent belongs to (a scenario: its network).
     agent : str
         The agent's name (``A2``).
     path : str or os.PathLike
@@ -1259,6 +1309,35 @@ def export_controller_fmu(network, agent, path, cs_step=_ex.DEFAULT_CS_STEP,
     FMUError
         Unknown agent, an agent the FMU cannot represent, a scenario with
         ``[sampling]`` (unless `continuous`), bad path, no compiler.
+    SettingsError
+        `params` names no parameter of the loop, gives a bare and a
+        per-agent name for one gain, or a value its gain refuses
+        (`masndo.protocols.params`).
+
+    Examples
+    --------
+    Agent A2 of the shipped ``paper`` scenario, with ``C1 = 5 I``:
+
+    >>> from masndo.fmu import check_fmu, export_controller_fmu
+    >>> scenario = masndo.load_scenario("paper")
+    >>> path = export_controller_fmu(scenario, "A2", "A2.fmu",
+    ...                              params={"A2_C1": 5.0})
+    >>> md = check_fmu(path)
+    >>> md.modelName, md.numberOfContinuousStates
+    ('masndo.controller_A2', 6)
+    >>> [v.name for v in md.modelVariables if v.causality == "input"]
+    ['x1[0]', 'x1[1]', 'x2[0]', 'x2[1]', 'A1__x1[0]', 'A1__x1[1]',
+     'A1__v[0]', 'A1__v[1]', 'A3__x1[0]', 'A3__x1[1]', 'A3__v[0]',
+     'A3__v[1]', 'yr[0]', 'yr[1]', 'dyr[0]', 'dyr[1]']
+    >>> [(v.name, v.start) for v in md.modelVariables
+    ...  if v.name.startswith("C1[")]
+    [('C1[0,0]', '5.0'), ('C1[0,1]', '0.0'), ('C1[1,0]', '0.0'),
+     ('C1[1,1]', '5.0')]
+    >>> export_controller_fmu(scenario, "A9", "A9.fmu")
+    Traceback (most recent call last):
+    ...
+    masndo.errors.FMUError: no agent 'A9'; the agents are ['A1', 'A2',
+    'A3', 'A4']
     """
     network = _network(network, continuous,
                        (options or {}).get("continuous", "continuous=True"))

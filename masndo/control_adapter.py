@@ -147,7 +147,9 @@ def evaluated_by(system, update, output):
 
 # -- per-block facts --------------------------------------------------------
 
-_FACTS = weakref.WeakKeyDictionary()
+#: per python-control block, what masndo has learnt of it (`facts`)
+_FACTS: "weakref.WeakKeyDictionary[object, dict]" = \
+    weakref.WeakKeyDictionary()
 
 
 def facts(sys):

@@ -3,6 +3,10 @@
 `MODELS` maps a model's name to its class; `get_model` returns an instance.
 """
 
+from __future__ import annotations
+
+from typing import TypeVar, cast
+
 from masndo.errors import ModelError
 from masndo.models.base import CompiledModel, StrictFeedbackModel
 from masndo.models.arm import TwoLinkArmWithMotors
@@ -17,22 +21,100 @@ __all__ = ["StrictFeedbackModel", "CompiledModel", "MODELS", "get_model",
            "FlexibleJoints", "ThreeThrusterVehicle", "TwoLinkArmCoulomb",
            "JointWithHardStops"]
 
-MODELS = {}
+#: The registered models: name -> `StrictFeedbackModel` subclass.
+MODELS: dict[str, type[StrictFeedbackModel]] = {}
+
+_ModelClass = TypeVar("_ModelClass", bound=type[StrictFeedbackModel])
 
 
-def register_model(cls):
+def register_model(cls: _ModelClass) -> _ModelClass:
     """Add a `StrictFeedbackModel` subclass to `MODELS` (usable as a
-    decorator); returns the class."""
+    decorator); returns the class.
+
+    The class is registered under its ``name``, replacing any class
+    registered under that name before.  The class is not instantiated
+    (nor checked) here: `get_model` does that.
+
+    Parameters
+    ----------
+    cls : type
+        A subclass of `StrictFeedbackModel`.
+
+    Returns
+    -------
+    type
+        `cls` itself.
+
+    Raises
+    ------
+    masndo.errors.ModelError
+        If `cls` is not a `StrictFeedbackModel` subclass.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> from masndo.models import (
+    ...     MODELS, StrictFeedbackModel, get_model, register_model)
+    >>> @register_model
+    ... class Integrators(StrictFeedbackModel):
+    ...     name = "integrators"
+    ...     n, m, s = 2, 1, 1
+    ...     def equations(self, x, p):
+    ...         return [sp.zeros(1, 1)] * 2, [sp.eye(1)] * 2, None
+    >>> MODELS["integrators"] is Integrators
+    True
+    >>> get_model("integrators")
+    <Integrators 'integrators': n=2, m=1, s=1>
+    >>> del MODELS["integrators"]      # leave the registry as it was
+    >>> register_model(int)
+    Traceback (most recent call last):
+        ...
+    masndo.errors.ModelError: register_model expects a ... got <class 'int'>
+    """
     if not (isinstance(cls, type) and issubclass(cls, StrictFeedbackModel)):
         raise ModelError(f"register_model expects a StrictFeedbackModel "
                          f"subclass, got {cls!r}")
-    MODELS[cls.name] = cls
+    # the name of a class that `get_model` can instantiate is a str
+    MODELS[cast(str, cls.name)] = cls
     return cls
 
 
-def get_model(name):
+def get_model(name: str | StrictFeedbackModel) -> StrictFeedbackModel:
     """The model registered as ``name`` (an instance), or a ModelError that
-    lists the known names."""
+    lists the known names.
+
+    One instance per registered class is kept, so that its compiled
+    functions are shared.
+
+    Parameters
+    ----------
+    name : str or StrictFeedbackModel
+        A key of `MODELS`; a model instance is returned as it is.
+
+    Returns
+    -------
+    StrictFeedbackModel
+        The instance of the registered class.
+
+    Raises
+    ------
+    masndo.errors.ModelError
+        If `name` is not a registered model's name (the message lists the
+        known names), or if the registered class does not validate.
+
+    Examples
+    --------
+    >>> from masndo.models import get_model
+    >>> model = get_model("arm")
+    >>> model
+    <TwoLinkArmWithMotors 'arm': n=3, m=2, s=2>
+    >>> get_model("arm") is model
+    True
+    >>> get_model("robot")
+    Traceback (most recent call last):
+        ...
+    masndo.errors.ModelError: unknown model 'robot'; known models are ...
+    """
     if isinstance(name, StrictFeedbackModel):
         return name
     try:
@@ -43,10 +125,10 @@ def get_model(name):
     return _instance(cls)
 
 
-_INSTANCES = {}
+_INSTANCES: dict[type[StrictFeedbackModel], StrictFeedbackModel] = {}
 
 
-def _instance(cls):
+def _instance(cls: type[StrictFeedbackModel]) -> StrictFeedbackModel:
     # One instance per class, so that compiled functions are shared.
     if cls not in _INSTANCES:
         _INSTANCES[cls] = cls()

@@ -49,7 +49,30 @@ __all__ = ["TwoLinkArmWithMotors"]
 
 
 class TwoLinkArmWithMotors(StrictFeedbackModel):
-    """Two-link planar arm with armature dynamics: n = 3, m = s = 2."""
+    """Two-link planar arm with armature dynamics: n = 3, m = s = 2.
+
+    ``x = (q, qdot, i)`` (joint angles, joint rates, armature currents);
+    ``G^2 = M(q)^{-1} Kt`` depends on the state, and the plant's viscous
+    joint friction ``fv qdot`` is the model's uncertainty ``DeltaF^2``
+    (the module docstring has the equations and the defaults).
+    Registered as ``"arm"`` (`masndo.models.get_model`).
+
+    Examples
+    --------
+    At rest with both links horizontal, gravity accelerates the joints:
+
+    >>> import numpy as np
+    >>> from masndo.models import TwoLinkArmWithMotors
+    >>> model = TwoLinkArmWithMotors()
+    >>> model
+    <TwoLinkArmWithMotors 'arm': n=3, m=2, s=2>
+    >>> cm = model.compile()
+    >>> print(np.round(cm.rhs(np.zeros(6), np.zeros(2), np.zeros(6)), 3))
+    [  0.      0.    -12.613  16.817   0.      0.   ]
+    >>> print(np.round(cm.G(2, np.zeros(4)), 3))
+    [[ 1.714 -4.286]
+     [-4.286 13.714]]
+    """
 
     name = "arm"
     n, m, s = 3, 2, 2

@@ -62,7 +62,32 @@ __all__ = ["TwoLinkArmCoulomb"]
 
 class TwoLinkArmCoulomb(TwoLinkArmWithMotors):
     """Two-link arm with armature dynamics and Coulomb joint friction:
-    n = 3, m = s = 2, two event indicators ``qdot_l``."""
+    n = 3, m = s = 2, two event indicators ``qdot_l``.
+
+    The plant of `TwoLinkArmWithMotors` with ``fc sign(qdot)`` added to
+    its viscous friction in ``DeltaF^2``; parameters: the arm's and
+    ``fc`` (default 0.05 N m).  A run must keep every joint moving: a
+    joint that would stick makes the event-aware drivers refuse the run
+    (the module docstring explains why and gives a rule of thumb for
+    ``fc``).  Registered as ``"arm_coulomb"``
+    (`masndo.models.get_model`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from masndo.models import TwoLinkArmCoulomb
+    >>> model = TwoLinkArmCoulomb()
+    >>> model.has_events, model.parameters["fc"]
+    (True, 0.05)
+    >>> cm = model.compile()
+    >>> cm.n_indicators
+    2
+    >>> xbar = np.array([0.0, 0.0, 1.0, -1.0])     # (q, qdot)
+    >>> print(cm.modes_at(np.r_[xbar, 0.0, 0.0]))
+    [ 1. -1.]
+    >>> print(np.round(cm.DeltaF(2, xbar), 3))
+    [-3.3  9.9]
+    """
 
     name = "arm_coulomb"
     description = ("two-link planar arm with DC-motor armature dynamics "

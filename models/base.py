@@ -23,9 +23,14 @@ To define a model, subclass `StrictFeedbackModel`, set the class attributes and
 implement `equations`.
 """
 
+from __future__ import annotations
+
 import functools
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any, cast
 
 import numpy as np
+import numpy.typing as npt
 import sympy as sp
 
 from masndo.errors import ModelError
@@ -43,17 +48,66 @@ class StrictFeedbackModel:
 
     The state vector is ordered level by level:
     ``x = (x^1[0], ..., x^1[m-1], x^2[0], ..., x^n[m-1])``.
+
+    A model is instantiated without arguments; `compile` gives its numeric
+    functions at given parameter values.
+
+    Attributes
+    ----------
+    name : str
+        The registry key (`masndo.models.MODELS`); None in this base class.
+    n : int
+        The order (number of levels), >= 2.
+    m : int
+        The number of outputs (components per level).
+    s : int
+        The number of inputs, >= m.
+    description : str
+        One line.
+    citation : str
+        Where the model comes from.
+    parameters : dict of str to float
+        The model's constants and their default values.
+
+    Raises
+    ------
+    masndo.errors.ModelError
+        On instantiation, listing every problem, if ``n``, ``m`` or ``s``
+        is not a positive int, ``n < 2``, ``s < m`` or ``name`` is not a
+        non-empty string.
+
+    Examples
+    --------
+    A model with one level of velocity damping, ``dx^1/dt = x^2``,
+    ``dx^2/dt = -b x^2 + u``:
+
+    >>> import sympy as sp
+    >>> from masndo.models import StrictFeedbackModel
+    >>> class DampedMass(StrictFeedbackModel):
+    ...     name = "damped_mass"
+    ...     n, m, s = 2, 1, 1
+    ...     parameters = {"b": 0.5}
+    ...     def equations(self, x, p):
+    ...         F = [sp.zeros(1, 1), -p["b"] * x[1]]
+    ...         return F, [sp.eye(1), sp.eye(1)], None
+    >>> model = DampedMass()
+    >>> model
+    <DampedMass 'damped_mass': n=2, m=1, s=1>
+    >>> model.compile({"b": 2.0}).rhs([0.0, 1.0], [0.5], [0.0, 0.0])
+    array([ 1. , -1.5])
     """
 
-    name = None
-    n = None
-    m = None
-    s = None
-    description = ""
-    citation = ""
-    parameters = {}
+    name: str | None = None
+    n: int | None = None
+    m: int | None = None
+    s: int | None = None
+    description: str = ""
+    citation: str = ""
+    parameters: dict[str, float] = {}
 
-    def equations(self, x, p):
+    def equations(self, x: list[Any], p: dict[str, Any]
+                  ) -> tuple[Sequence[Any], Sequence[Any],
+                             Sequence[Any] | None]:
         """Return ``(F, G, DeltaF)`` for symbolic states and parameters.
 
         Parameters
@@ -75,10 +129,10 @@ class StrictFeedbackModel:
 
     # -- derived ---------------------------------------------------------
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._validate_class()
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return (f"<{type(self).__name__} {self.name!r}: n={self.n}, "
                 f"m={self.m}, s={self.s}>")
 
@@ -121,19 +175,58 @@ class StrictFeedbackModel:
         return hybrid_form(self)
 
     @property
-    def has_events(self):
+    def has_events(self) -> bool:
         """True if the model's definition has discontinuities (``sign``,
         ``Abs``, ``Min``, ``Max``, ``Piecewise``), handled as events."""
         return self.hybrid is not None
 
-    def compile(self, params=None):
+    def compile(self, params: Mapping[str, float] | None = None
+                ) -> CompiledModel:
         """Numeric functions for the given parameter values (defaults
-        otherwise), as a `CompiledModel`."""
+        otherwise), as a `CompiledModel`.
+
+        One `CompiledModel` per model instance and parameter values is
+        kept (a cache), so compiling again is cheap.
+
+        Parameters
+        ----------
+        params : mapping of str to float, optional
+            Values of some of the model's parameters (`parameters`).
+
+        Returns
+        -------
+        CompiledModel
+
+        Raises
+        ------
+        masndo.errors.ModelError
+            If `params` names an unknown parameter or a value is not
+            finite (`parameter_values`), or if `equations` does not give
+            a valid strict-feedback definition.
+        """
         values = self.parameter_values(params)
         return _compile(self, tuple(sorted(values.items())))
 
-    def parameter_values(self, params=None):
-        """Defaults updated with ``params``; unknown names are refused."""
+    def parameter_values(self, params: Mapping[str, float] | None = None
+                         ) -> dict[str, float]:
+        """Defaults updated with ``params``; unknown names are refused.
+
+        Parameters
+        ----------
+        params : mapping of str to float, optional
+            Values of some of the model's parameters.
+
+        Returns
+        -------
+        dict of str to float
+            Every parameter of the model, as a float.
+
+        Raises
+        ------
+        masndo.errors.ModelError
+            If `params` names a parameter the model does not have, or a
+            value is not finite.
+        """
         params = dict(params or {})
         unknown = sorted(set(params) - set(self.parameters))
         if unknown:
@@ -214,12 +307,63 @@ class CompiledModel:
     (``sign`` of the indicators there), which equals the original
     definition away from the switching surfaces.  ``F`` and ``G`` are
     smooth for every model.
+
+    `StrictFeedbackModel.compile` is the usual way to get one: it checks
+    the values and keeps one instance per model and values.
+
+    Parameters
+    ----------
+    model : StrictFeedbackModel
+        The model (an instance).
+    values : mapping of str to float, or iterable of (str, float) pairs
+        A value for every parameter of `model`, used as given (not
+        checked; a missing one raises `KeyError`).
+
+    Attributes
+    ----------
+    model : StrictFeedbackModel
+        The model.
+    params : dict of str to float
+        The parameter values.
+    n, m, s : int
+        The model's order, number of outputs and number of inputs.
+    has_events : bool
+        Whether the model has events (`StrictFeedbackModel.has_events`).
+    n_indicators : int
+        The number of event indicators (0 without events).
+
+    Raises
+    ------
+    masndo.errors.ModelError
+        If the model's `StrictFeedbackModel.equations` do not give a
+        valid strict-feedback definition (wrong number of levels or
+        shapes, or a dependence that is not in strict-feedback form).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from masndo.models import CompiledModel, get_model
+    >>> cm = CompiledModel(get_model("paper"), {"c": 0.1})
+    >>> cm.n, cm.m, cm.s, cm.has_events
+    (2, 2, 2, False)
+    >>> x = np.array([0.5, 1.0, 0.2, 0.3])
+    >>> print(np.round(cm.F(1, x[:2]), 4))
+    [0.2397 1.    ]
+    >>> cm.G(2, x)
+    array([[1., 0.],
+           [0., 1.]])
+    >>> print(np.round(cm.rhs(x, np.zeros(2), np.zeros(4)), 4))
+    [0.4397 1.3    0.008  0.0523]
     """
 
-    def __init__(self, model, values):
+    def __init__(self, model: StrictFeedbackModel,
+                 values: Mapping[str, float] | Iterable[tuple[str, float]]
+                 ) -> None:
         self.model = model
-        self.params = dict(values)
-        self.n, self.m, self.s = model.n, model.m, model.s
+        self.params: dict[str, float] = dict(values)
+        # a model instance is validated: n, m and s are ints
+        self.n, self.m, self.s = cast(
+            "tuple[int, int, int]", (model.n, model.m, model.s))
         fns = _functions(model)
         self.has_events = fns.has_events
         self.n_indicators = fns.n_indicators
@@ -242,14 +386,14 @@ class CompiledModel:
 
     # -- events ----------------------------------------------------------
 
-    def indicators(self, x):
+    def indicators(self, x: npt.ArrayLike) -> np.ndarray:
         """The event indicators ``z(x)``, shape (`n_indicators`,); empty
         for a model without events."""
         if not self.has_events:
             return np.zeros(0)
         return self._z(x).reshape(-1)
 
-    def modes_at(self, x):
+    def modes_at(self, x: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """The modes the mode rule gives at state `x`: ``sign(z(x))`` in
         {-1.0, 0.0, 1.0}, shape (`n_indicators`,)."""
         return _sign(self.indicators(x))
@@ -261,15 +405,16 @@ class CompiledModel:
 
     # -- the model's functions -------------------------------------------
 
-    def F(self, q, xbar):
+    def F(self, q: int, xbar: npt.ArrayLike) -> np.ndarray:
         """``F^q(xbar^q)``, shape (m,); ``q`` is 1-based."""
         return self._F[q - 1](xbar).reshape(-1)
 
-    def G(self, q, xbar):
+    def G(self, q: int, xbar: npt.ArrayLike) -> np.ndarray:
         """``G^q(xbar^q)``, shape (m, m) for q < n, (m, s) for q = n."""
         return self._G[q - 1](xbar)
 
-    def solve_G(self, q, xbar, rhs):
+    def solve_G(self, q: int, xbar: npt.ArrayLike,
+                rhs: np.ndarray) -> np.ndarray:
         """``(G^q)^{-1} rhs`` for q < n, ``(G^n)^+ rhs`` for q = n, with
         ``G^+ = G^T (G G^T)^{-1}``; shape (m,) or (s,)."""
         Ginv = self._Ginv[q - 1]
@@ -280,7 +425,8 @@ class CompiledModel:
             return np.linalg.solve(G, rhs)
         return G.T @ np.linalg.solve(G @ G.T, rhs)
 
-    def DeltaF(self, q, xbar, modes=None):
+    def DeltaF(self, q: int, xbar: npt.ArrayLike,
+               modes: npt.ArrayLike | None = None) -> np.ndarray:
         """The uncertainty ``DeltaF^q(xbar^q)``, shape (m,); for a model
         with events at ``modes`` (those at ``xbar`` if None)."""
         if not self.has_events:
@@ -289,21 +435,26 @@ class CompiledModel:
             modes = _sign(self._level_modes[q - 1](xbar).reshape(-1))
         return self._dF[q - 1](xbar, modes).reshape(-1)
 
-    def rhs(self, x, u, d, modes=None):
+    def rhs(self, x: npt.ArrayLike, u: npt.ArrayLike, d: npt.ArrayLike,
+            modes: npt.ArrayLike | None = None) -> np.ndarray:
         """The plant's right-hand side, shape (n*m,); for a model with
         events at ``modes`` (those at ``x`` if None)."""
         if not self.has_events:
             return self._rhs(x, u, d).reshape(-1)
         return self._rhs(x, u, d, self._modes(x, modes)).reshape(-1)
 
-    def DeltaF_jacobian(self, x, modes=None):
+    def DeltaF_jacobian(self, x: npt.ArrayLike,
+                        modes: npt.ArrayLike | None = None
+                        ) -> np.ndarray:
         """Exact ``d(DeltaF^1, ..., DeltaF^n)/dx``, shape (n*m, n*m) (at
         fixed ``modes`` for a model with events)."""
         if not self.has_events:
             return self._dF_jac(x)
         return self._dF_jac(x, self._modes(x, modes))
 
-    def jacobians(self, x, u, modes=None):
+    def jacobians(self, x: npt.ArrayLike, u: npt.ArrayLike,
+                  modes: npt.ArrayLike | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
         """Exact ``(df/dx, df/du)``; ``df/dd`` is the identity (at fixed
         ``modes`` for a model with events)."""
         if not self.has_events:

@@ -48,7 +48,29 @@ _DEFAULTS = ({"Il": 1.0, "Jm": 0.5, "K": 20.0, "Bm": 0.5, "MgL": 5.0,
 
 
 class FlexibleJoints(StrictFeedbackModel):
-    """Two Spong flexible-joint links, one per channel: n = 4, m = s = 2."""
+    """Two Spong flexible-joint links, one per channel: n = 4, m = s = 2.
+
+    Per channel ``x = (q1, q1dot, q2, q2dot)`` (link angle and rate,
+    motor angle and rate); the channels are not coupled, and their
+    parameters carry the channel as a suffix (``K_0``, ``K_1``, ...).
+    The unmodelled link friction ``bl q1dot`` is the model's uncertainty
+    ``DeltaF^2`` (the module docstring has the equations).  Registered
+    as ``"flexible_joint"`` (`masndo.models.get_model`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from masndo.models import FlexibleJoints
+    >>> model = FlexibleJoints()
+    >>> model
+    <FlexibleJoints 'flexible_joint': n=4, m=2, s=2>
+    >>> model.parameters["K_0"], model.parameters["K_1"]
+    (20.0, 25.0)
+    >>> cm = model.compile()
+    >>> x = np.array([0.1, 0.2, 0.0, 0.0, 0.3, 0.3, 0.0, 0.0])
+    >>> print(np.round(cm.rhs(x, np.zeros(2), np.zeros(8)), 3))
+    [ 0.     0.     3.501  2.132  0.     0.    -8.    -6.25 ]
+    """
 
     name = "flexible_joint"
     n, m, s = 4, 2, 2

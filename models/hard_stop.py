@@ -40,7 +40,32 @@ __all__ = ["JointWithHardStops"]
 
 class JointWithHardStops(StrictFeedbackModel):
     """One revolute joint with damped end stops: n = 2, m = s = 1, two
-    event indicators (``q - q_max``, ``q_min - q``)."""
+    event indicators (``q - q_max``, ``q_min - q``).
+
+    ``x = (q, qdot)``; the contact torque of the stops (a Kelvin-Voigt
+    spring and damper, only in contact) is the model's uncertainty
+    ``DeltaF^2``, which the controller's nominal model does not know
+    (the module docstring has the equations and the defaults).
+    Registered as ``"hard_stop"`` (`masndo.models.get_model`).
+
+    Examples
+    --------
+    0.1 rad past the upper stop (at 0.5 rad), at rest:
+
+    >>> import numpy as np
+    >>> from masndo.models import JointWithHardStops
+    >>> model = JointWithHardStops()
+    >>> model
+    <JointWithHardStops 'hard_stop': n=2, m=1, s=1>
+    >>> cm = model.compile()
+    >>> x = np.array([0.6, 0.0])
+    >>> print(np.round(cm.indicators(x), 3))
+    [ 0.1 -1.1]
+    >>> print(np.round(cm.DeltaF(2, x), 3))
+    [-200.]
+    >>> print(cm.DeltaF(2, np.array([0.0, 0.0])))
+    [0.]
+    """
 
     name = "hard_stop"
     n, m, s = 2, 1, 1

@@ -42,7 +42,33 @@ __all__ = ["ThreeThrusterVehicle"]
 
 
 class ThreeThrusterVehicle(StrictFeedbackModel):
-    """Planar point vehicle with three thrusters: n = 2, m = 2, s = 3."""
+    """Planar point vehicle with three thrusters: n = 2, m = 2, s = 3.
+
+    ``x = (p, v)`` (position, velocity); ``G^2 = T K / mv`` is 2 x 3, so
+    the final law uses its right inverse ``G^T (G G^T)^{-1}``
+    (`CompiledModel.solve_G`).  The unmodelled cubic damping is the
+    model's uncertainty ``DeltaF^2`` (the module docstring has the
+    equations and the defaults).  Registered as ``"overactuated"``
+    (`masndo.models.get_model`).
+
+    Examples
+    --------
+    The thruster commands that give a unit acceleration along the first
+    axis:
+
+    >>> import numpy as np
+    >>> from masndo.models import ThreeThrusterVehicle
+    >>> model = ThreeThrusterVehicle()
+    >>> model
+    <ThreeThrusterVehicle 'overactuated': n=2, m=2, s=3>
+    >>> cm = model.compile()
+    >>> print(np.round(cm.G(2, np.zeros(4)), 3))
+    [[ 0.    -0.139  0.208]
+     [ 0.2   -0.08  -0.12 ]]
+    >>> u = cm.solve_G(2, np.zeros(4), np.array([1.0, 0.0]))
+    >>> print(np.round(u, 3))
+    [ 0.769 -2.647  3.047]
+    """
 
     name = "overactuated"
     n, m, s = 2, 2, 3

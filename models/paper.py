@@ -23,7 +23,27 @@ __all__ = ["PaperFollower"]
 
 
 class PaperFollower(StrictFeedbackModel):
-    """The paper's second-order MIMO follower (Section 3)."""
+    """The paper's second-order MIMO follower (Section 3).
+
+    n = 2, m = s = 2, ``G^1 = G^2 = I``, one parameter ``c`` (default
+    0.1), no model uncertainty (``DeltaF = 0``): the paper's compound
+    disturbances enter as external disturbances ``d^q(t)``.  The
+    equations are in the module docstring.  Registered as ``"paper"``
+    (`masndo.models.get_model`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from masndo.models import PaperFollower
+    >>> model = PaperFollower()
+    >>> model
+    <PaperFollower 'paper': n=2, m=2, s=2>
+    >>> model.parameters
+    {'c': 0.1}
+    >>> cm = model.compile()
+    >>> print(np.round(cm.F(2, np.array([0.5, 1.0, 0.2, 0.3])), 4))
+    [0.008  0.0523]
+    """
 
     name = "paper"
     n, m, s = 2, 2, 2

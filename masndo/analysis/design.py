@@ -48,13 +48,25 @@ schedule, uses the largest ``lambda_max(Delta)`` over the scheduled graphs
 (a condition on each graph held alone, not a proof for switching).
 """
 
+from __future__ import annotations
+
 import textwrap
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from masndo.blocks.gains import as_matrix
 from masndo.blocks.ndo import LinearGain
 from masndo.errors import SettingsError
+
+if TYPE_CHECKING:
+    import scipy.sparse as sps
+
+    from masndo.loop.graph import Topology
+    from masndo.loop.network import Network
+    from masndo.loop.simulate import SimulationResult
 
 __all__ = ["check_design", "DesignReport", "PAPER_LAMBDA_MAX_DELTA",
            "graph_numbers", "lyapunov_certificate"]
@@ -69,7 +81,13 @@ _BOX_SAMPLES = 2000
 class DesignReport:
     """The outcome of `check_design`.
 
-    Attributes
+    `check_design` makes it; each parameter is kept as the attribute of
+    the same name (`graphs` as a list of dicts).  ``report.holds`` is True
+    when every condition holds (those not applicable aside), `failed`
+    lists those that do not; `to_text` (``str(report)``) is a readable
+    table, `to_dict` a JSON-serialisable dict.
+
+    Parameters
     ----------
     conditions : list of dict
         One per inequality, with keys ``name`` (the inequality, in words),
@@ -88,13 +106,6 @@ class DesignReport:
     eigenvalues_Ltilde : list of float or None
         The eigenvalues of ``L + H``, ascending (None for a directed graph
         or a schedule; see `graphs`).
-    graphs : list of dict
-        `graph_numbers` of the graph, or of every scheduled graph and then
-        their union, each with a ``label``; empty for a fixed undirected
-        graph (whose numbers are the ones above).
-    applies : str
-        Which of Theorem 1's conditions apply to this graph (empty for a
-        fixed undirected graph: all of them).
     explanation : str
         Why the two numbers above differ.
     kappa : float
@@ -103,11 +114,44 @@ class DesignReport:
         The ``k_i`` used, one per agent.
     lambda_bar : list of dict
         ``lambda_bar_i^q`` per agent and level, with ``method``.
+    protocol : str or None, optional
+        The network's protocol.
+    use_ndo : bool, optional
+        Whether the network's agents run the NDO.
+    graphs : sequence of dict, optional
+        `graph_numbers` of the graph, or of every scheduled graph and then
+        their union, each with a ``label``; empty for a fixed undirected
+        graph (whose numbers are the ones above).
+    applies : str, optional
+        Which of Theorem 1's conditions apply to this graph (empty for a
+        fixed undirected graph: all of them).
+
+    Examples
+    --------
+    >>> import masndo
+    >>> from masndo.analysis.design import check_design
+    >>> report = check_design(masndo.load_scenario("paper").network)
+    >>> report
+    <DesignReport holds=False kappa=-0.2 lambda_max_delta=5.7834>
+    >>> len(report.conditions), len(report.failed())
+    (25, 9)
+    >>> report.failed()[0]["name"], report.failed()[0]["value"]
+    ('Thm1: lmin(L^q) > 1 (NDO)', 0.8)
+    >>> report.to_dict()["holds"]
+    False
+    >>> print(str(report).splitlines()[-1])
+    kappa = -0.2; 9 of 25 conditions do NOT hold.
     """
 
-    def __init__(self, conditions, lambda_max_delta, lambda_max_L_plus_I,
-                 eigenvalues_Ltilde, explanation, kappa, k, lambda_bar,
-                 protocol=None, use_ndo=True, graphs=(), applies=""):
+    def __init__(self, conditions: list[dict[str, Any]],
+                 lambda_max_delta: float | None,
+                 lambda_max_L_plus_I: float | None,
+                 eigenvalues_Ltilde: list[float] | None, explanation: str,
+                 kappa: float, k: list[float],
+                 lambda_bar: list[dict[str, Any]],
+                 protocol: str | None = None, use_ndo: bool = True,
+                 graphs: Sequence[Mapping[str, Any]] = (),
+                 applies: str = "") -> None:
         self.conditions = conditions
         self.graphs = [dict(g) for g in graphs]
         self.applies = applies
@@ -122,15 +166,15 @@ class DesignReport:
         self.use_ndo = use_ndo
 
     @property
-    def holds(self):
+    def holds(self) -> bool:
         """True when every condition holds (those not applicable aside)."""
         return all(c["holds"] is not False for c in self.conditions)
 
-    def failed(self):
+    def failed(self) -> list[dict[str, Any]]:
         """The conditions that do not hold (not those not applicable)."""
         return [c for c in self.conditions if c["holds"] is False]
 
-    def to_dict(self):
+    def to_dict(self) -> dict[str, Any]:
         """A JSON-serialisable dict of everything in the report."""
         return {
             "holds": self.holds,
@@ -150,7 +194,7 @@ class DesignReport:
             "applies": self.applies,
         }
 
-    def to_text(self):
+    def to_text(self) -> str:
         """A readable table of the report."""
         lines = [
             "Design check (Eq. 11 and Theorem 1, kappa > 0 in Eq. 39)",
@@ -211,25 +255,27 @@ class DesignReport:
             f"hold."))
         return "\n".join(lines)
 
-    def __str__(self):
+    def __str__(self) -> str:
         return self.to_text()
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         lmd = "-" if self.lambda_max_delta is None \
             else f"{self.lambda_max_delta:.4f}"
         return (f"<DesignReport holds={self.holds} kappa={self.kappa:.4g} "
                 f"lambda_max_delta={lmd}>")
 
 
-def check_design(network, k=2.0, result=None, box=1.0, samples=_BOX_SAMPLES,
-                 seed=0):
+def check_design(network: Network, k: float | Sequence[float] = 2.0,
+                 result: SimulationResult | None = None, box: float = 1.0,
+                 samples: int = _BOX_SAMPLES, seed: int | None = 0
+                 ) -> DesignReport:
     """Check the gain condition of Eq. (11) and the conditions of Theorem 1.
 
     Parameters
     ----------
     network : Network
         The network to check (its graph, agents' gains, filters and NDOs).
-    k : float or sequence of float
+    k : float or sequence of float, optional
         The ``k_i`` of Eq. (11), one for all agents or one per agent;
         the paper uses ``k_i = 2``.
     result : SimulationResult, optional
@@ -237,24 +283,57 @@ def check_design(network, k=2.0, result=None, box=1.0, samples=_BOX_SAMPLES,
         state-dependent ``G_i^q`` is the maximum of ``lambda_max(G G^T)`` over
         the run's states; otherwise over `samples` points drawn uniformly in
         the box ``x0 +- box`` (plus ``x0`` itself).
-    box : float
+    box : float, optional
         Half-width of that box, in the units of each state.
-    samples : int
+    samples : int, optional
         Number of points sampled in the box.
-    seed : int
+    seed : int or None, optional
         Seed of the sampling (the check is deterministic).
 
     Returns
     -------
     DesignReport
+        Every condition with its value, threshold and whether it holds.
+
+    Raises
+    ------
+    SettingsError
+        Listing every bad setting: `k` neither a number nor one finite
+        value per agent, `box` not finite or negative, `samples` negative.
 
     Notes
     -----
     For a `NonlinearGain` observer, ``L = dP/dx`` is evaluated at ``x0``.
     Without the NDO (``use_ndo=False``) every estimate is zero, which is the
     observer of Eq. (28) with ``L = 0``; the NDO conditions then fail.
+
+    Examples
+    --------
+    >>> import masndo
+    >>> from masndo.analysis.design import check_design
+    >>> report = check_design(masndo.load_scenario("paper").network)
+    >>> print(f"{report.lambda_max_delta:.4f} {report.kappa:.3g}")
+    5.7834 -0.2
+    >>> eq11 = report.conditions[0]
+    >>> eq11["name"], eq11["value"], eq11["holds"]
+    ('Eq.11: lmin(C^1) >= k/2 lmax(Delta) + (lbar^1+1)/2', 100.0, True)
+    >>> print(f"{eq11['threshold']:.4g}")
+    6.783
+
+    One ``k_i`` per agent, and a bad setting:
+
+    >>> network = masndo.load_scenario("paper").network
+    >>> report = check_design(network, k=[1.0, 2.0, 3.0, 4.0])
+    >>> [f"{c['threshold']:.4g}" for c in report.conditions
+    ...  if c["name"].startswith("Eq.11")]
+    ['3.892', '6.783', '9.675', '12.57']
+    >>> check_design(network, box=-1.0)
+    Traceback (most recent call last):
+    ...
+    masndo.errors.SettingsError: `box` must be a finite number >= 0, got -1.0
     """
-    top = network.topology
+    # (``Ltilde`` and ``laplacian`` are scipy sparse when ``top.sparse``)
+    top: Any = network.topology
     N = top.N
     k_arr = np.broadcast_to(np.asarray(k, dtype=float), (N,)) \
         if np.ndim(k) == 0 else np.asarray(k, dtype=float)
@@ -350,6 +429,7 @@ def check_design(network, k=2.0, result=None, box=1.0, samples=_BOX_SAMPLES,
                 "a nonsingular M-matrix)"))
 
     rng = np.random.default_rng(seed)
+    ag: Any                         # a resolved `Agent`: a model, arrays
     for i, (name, ag) in enumerate(zip(top.names, network.agents)):
         model = ag.model
         n, m = model.n, model.m
@@ -459,7 +539,9 @@ _EQ11_NA = ("not applicable: the protocol {protocol!r} does not couple z1 "
             "only")
 
 
-def lyapunov_certificate(M):
+def lyapunov_certificate(M: npt.NDArray[np.float64] | sps.sparray |
+                         sps.spmatrix
+                         ) -> tuple[npt.NDArray[np.float64], float] | None:
     """A positive diagonal P with ``P M + M^T P`` positive definite, for a
     nonsingular M-matrix `M` (such as ``L + H`` of a graph in which every
     agent is reached from the leader).
@@ -470,7 +552,7 @@ def lyapunov_certificate(M):
 
     Parameters
     ----------
-    M : array_like (N, N) or scipy sparse array
+    M : ndarray (N, N) or scipy sparse array
         A Z-matrix (off-diagonal entries <= 0).
 
     Returns
@@ -480,6 +562,17 @@ def lyapunov_certificate(M):
         eigenvalue of ``P M + M^T P`` (> 0 when P is a certificate); None
         when `M` is singular or q or p has an entry <= 0 (no certificate
         of this form: M is not a nonsingular M-matrix).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from masndo.analysis.design import lyapunov_certificate
+    >>> P, min_eig = lyapunov_certificate(np.array([[2.0, -1.0],
+    ...                                             [-1.0, 2.0]]))
+    >>> P, min_eig
+    (array([1., 1.]), 2.0)
+    >>> print(lyapunov_certificate(np.array([[1.0, -1.0], [-1.0, 1.0]])))
+    None
     """
     import scipy.sparse as sps
     ones = np.ones(M.shape[0])
@@ -515,12 +608,13 @@ def lyapunov_certificate(M):
 _LIST_EIGENVALUES = 20
 
 
-def graph_numbers(topology):
+def graph_numbers(topology: Topology) -> dict[str, Any]:
     """What the design check reports of a graph, directed or not.
 
     Parameters
     ----------
     topology : Topology
+        The graph (adjacency and pinning, ``L + H`` as its ``Ltilde``).
 
     Returns
     -------
@@ -533,9 +627,23 @@ def graph_numbers(topology):
         lambda_min(L + H)``, else None), ``lyapunov_P`` (the diagonal of
         the certificate P, or None) and ``lyapunov_min_eig`` (the smallest
         eigenvalue of ``P (L + H) + (L + H)^T P``, or None).
+
+    Examples
+    --------
+    >>> import masndo
+    >>> from masndo.analysis.design import graph_numbers
+    >>> g = graph_numbers(masndo.load_scenario("paper").network.topology)
+    >>> g["directed"], g["N"], g["unreached"], g["nonsingular"]
+    (False, 4, [], True)
+    >>> print(f"{g['min_re_eig']:.4f} {g['lambda_max_delta']:.4f}")
+    0.1729 5.7834
+    >>> g["lyapunov_P"]
+    [1.0, 1.0, 1.0, 1.0]
     """
-    M = topology.Ltilde
+    M: Any = topology.Ltilde           # scipy sparse if topology.sparse
     N = topology.N
+    min_re: float | None
+    max_re: float | None
     if topology.sparse:
         from scipy.sparse.linalg import eigs
         try:

@@ -35,9 +35,14 @@ diagonal), internal inputs ``u_i = M y_i + N w`` (python-control's
     D = P1 D_b S N + P2 S N
 """
 
-from collections.abc import Sequence
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, cast, overload
 
 import numpy as np
+import numpy.typing as npt
 import control as ct
 from scipy.integrate import solve_ivp
 
@@ -48,11 +53,23 @@ from masndo.errors import (DimensionError, SettingsError, SimulationError,
 from masndo import control_adapter as _ct
 from masndo.fast.threads import blas_threads
 
+if TYPE_CHECKING:
+    from masndo.fast.compiled.jacobian import FusedJacobian
+    from masndo.fast.fused import FusedLoop
+    from masndo.loop.closed_loop import ClosedLoop
+    from masndo.loop.simulate import SimulationResult
+
 __all__ = ["linearize_along", "linearize_at", "Linearization",
            "loop_jacobian"]
 
 
-def loop_jacobian(system, t, x, w, method="auto", params=None):
+def loop_jacobian(system: ct.InterconnectedSystem, t: float,
+                  x: npt.ArrayLike, w: npt.ArrayLike, method: str = "auto",
+                  params: Mapping[str, npt.ArrayLike] | None = None
+                  ) -> tuple[npt.NDArray[np.float64],
+                             npt.NDArray[np.float64],
+                             npt.NDArray[np.float64],
+                             npt.NDArray[np.float64], dict[str, str]]:
     """``(A, B, C, D, methods)`` of an interconnected system at ``(t, x,
     w)``, assembled from its blocks (module docstring); ``methods`` maps
     each block's name to how it was linearised.
@@ -60,7 +77,52 @@ def loop_jacobian(system, t, x, w, method="auto", params=None):
     The blocks are evaluated at their current python-control parameters
     (those of the last run); `params` (python-control's names, ``C1``,
     ``A1_C1``) sets them first, as a run with `params` does (the blocks
-    keep them)."""
+    keep them).
+
+    Parameters
+    ----------
+    system : control.InterconnectedSystem
+        The closed loop's system (``ClosedLoop.system``) or an
+        interconnect of some of its blocks.
+    t : float
+        The time.
+    x : array_like (nstates,)
+        The system's state.
+    w : array_like (ninputs,)
+        The system's inputs.
+    method : {'auto', 'central-difference'}, optional
+        How each block is linearised
+        (`masndo.blocks.jacobian.block_jacobian`).
+    params : mapping of str to array_like, optional
+        python-control parameters to set first.
+
+    Returns
+    -------
+    A, B, C, D : ndarray
+        The system's Jacobians, (nstates, nstates), (nstates, ninputs),
+        (noutputs, nstates) and (noutputs, ninputs).
+    methods : dict of str to str
+        ``{block name: method}`` (``"exact"``, ``"complex-step"``, ...).
+
+    Raises
+    ------
+    SettingsError
+        If a name of `params` is not a parameter of `system`, or `method`
+        is not one of the methods.
+
+    Examples
+    --------
+    >>> import masndo
+    >>> import numpy as np
+    >>> from masndo.analysis.linearize import loop_jacobian
+    >>> sys = masndo.load_scenario("paper").network.closed_loop().system
+    >>> A, B, C, D, methods = loop_jacobian(
+    ...     sys, 0.0, np.zeros(sys.nstates), np.zeros(sys.ninputs))
+    >>> A.shape, B.shape, C.shape, D.shape
+    ((40, 40), (40, 16), (98, 40), (98, 16))
+    >>> methods["A1_ndo1"]
+    'exact'
+    """
     if params is not None:
         check_names(system.params, params, f"system {system.name!r}")
         _ct.update_params(system, params)
@@ -103,11 +165,55 @@ def _assemble(system, t, x, ulist, method="auto"):
     return A, B, C, D, methods
 
 
-def linearize_at(sys, t, x, u, method="auto", params=None):
+def linearize_at(sys: ct.InputOutputSystem, t: float, x: npt.ArrayLike,
+                 u: npt.ArrayLike, method: str = "auto",
+                 params: Mapping[str, npt.ArrayLike] | None = None
+                 ) -> ct.StateSpace:
     """The linearisation of `sys` at ``(t, x, u)`` as a named
     `control.StateSpace` (a block's own Jacobians, or the assembled ones of
     an interconnected system), at its current python-control parameters,
-    or at `params` (set first, as `loop_jacobian`)."""
+    or at `params` (set first, as `loop_jacobian`).
+
+    Parameters
+    ----------
+    sys : control.InputOutputSystem
+        A block of a closed loop, or an interconnected system.
+    t : float
+        The time.
+    x : array_like (nstates,)
+        The state.
+    u : array_like (ninputs,)
+        The inputs.
+    method : {'auto', 'central-difference'}, optional
+        As `masndo.blocks.jacobian.block_jacobian`.
+    params : mapping of str to array_like, optional
+        python-control parameters to set first (the system keeps them).
+
+    Returns
+    -------
+    control.StateSpace
+        With the system's name, signal and state names and time base.
+
+    Raises
+    ------
+    SettingsError
+        If a name of `params` is not a parameter of `sys`, or `method` is
+        not one of the methods.
+
+    Examples
+    --------
+    >>> import masndo
+    >>> import numpy as np
+    >>> from masndo.analysis.linearize import linearize_at
+    >>> loop = masndo.load_scenario("paper").network.closed_loop()
+    >>> ndo = loop.blocks["A1"]["ndo1"]
+    >>> ss = linearize_at(ndo, 0.0, np.zeros(ndo.nstates),
+    ...                   np.zeros(ndo.ninputs))
+    >>> ss.name, ss.nstates, ss.ninputs
+    ('A1_ndo1', 2, 4)
+    >>> print(np.diag(ss.A))
+    [-0.8 -0.8]
+    """
     if params is not None:
         check_names(sys.params, params, f"system {sys.name!r}")
         _ct.update_params(sys, params)
@@ -135,31 +241,70 @@ class Linearization(Sequence):
 
     A sequence of `control.StateSpace` (``lin[k]``; signal and state names
     are the system's), with the stacked matrices for numerical work.
+    `linearize_along` makes it; each parameter is kept as the attribute
+    of the same name (`times` and A to D as arrays).
 
-    Attributes
+    Parameters
     ----------
-    times : array (K,)
-    A, B, C, D : arrays (K, n, n), (K, n, p), (K, q, n), (K, q, p)
-    states, inputs, outputs : arrays (K, n), (K, p), (K, q)
+    system : control.InputOutputSystem or FusedSystem
+        The system linearised (for a fused loop, `FusedSystem`: the
+        interconnect's names).
+    times : array_like (K,)
+        The times t_k.
+    A, B, C, D : array_like (K, n, n), (K, n, p), (K, q, n), (K, q, p)
+        The matrices at each t_k.
+    states, inputs, outputs : ndarray (K, n), (K, p), (K, q)
         The operating points (outputs from the nonlinear system).
-    methods : dict
+    methods : dict of str to str
         ``{block name: method}`` (see `masndo.blocks.jacobian`).
-    system : control.InputOutputSystem
+
+    Examples
+    --------
+    >>> import masndo
+    >>> import numpy as np
+    >>> from masndo.analysis.linearize import linearize_along
+    >>> res = masndo.simulate(masndo.load_scenario("paper").network,
+    ...                       horizon=0.1, t_after=0.05)
+    >>> lin = linearize_along(res.loop, res, timepts=[0.0, 0.05, 0.1])
+    >>> len(lin), lin.A.shape, lin.states.shape
+    (3, (3, 40, 40), (3, 40))
+    >>> lin[0].name, lin.state_labels[0]
+    ('closed_loop', 'A1_plant_x1[0]')
+    >>> print(np.round(lin.eigenvalues().real.max(axis=1), 3))
+    [-0.8 -0.8 -0.8]
+    >>> A, = lin.matrices_at(0.025, "A")
+    >>> A.shape
+    (40, 40)
+    >>> lin.simulate(np.full(40, 1e-3)).outputs.shape
+    (98, 3)
     """
 
-    def __init__(self, system, times, A, B, C, D, states, inputs, outputs,
-                 methods):
+    def __init__(self, system: ct.InputOutputSystem | FusedSystem,
+                 times: npt.ArrayLike, A: npt.ArrayLike, B: npt.ArrayLike,
+                 C: npt.ArrayLike, D: npt.ArrayLike,
+                 states: npt.NDArray[np.float64],
+                 inputs: npt.NDArray[np.float64],
+                 outputs: npt.NDArray[np.float64],
+                 methods: dict[str, str]) -> None:
         self.system = system
         self.times = np.asarray(times, float)
         self.A, self.B, self.C, self.D = map(np.asarray, (A, B, C, D))
         self.states, self.inputs, self.outputs = states, inputs, outputs
         self.methods = methods
-        self._cache, self._slopes = {}, {}
+        self._cache: dict[int, ct.StateSpace] = {}
+        self._slopes: dict[str, npt.NDArray[np.float64]] = {}
 
-    def __len__(self):
+    def __len__(self) -> int:
         return len(self.times)
 
-    def __getitem__(self, k):
+    @overload
+    def __getitem__(self, k: int) -> ct.StateSpace: ...
+
+    @overload
+    def __getitem__(self, k: slice) -> list[ct.StateSpace]: ...
+
+    def __getitem__(self, k: int | slice
+                    ) -> ct.StateSpace | list[ct.StateSpace]:
         if isinstance(k, slice):
             return [self[i] for i in range(*k.indices(len(self)))]
         k = range(len(self))[k]
@@ -169,20 +314,36 @@ class Linearization(Sequence):
         return self._cache[k]
 
     @property
-    def state_labels(self):
+    def state_labels(self) -> list[str]:
+        """The system's state names."""
         return list(self.system.state_labels)
 
     @property
-    def input_labels(self):
+    def input_labels(self) -> list[str]:
+        """The system's input names."""
         return list(self.system.input_labels)
 
     @property
-    def output_labels(self):
+    def output_labels(self) -> list[str]:
+        """The system's output names."""
         return list(self.system.output_labels)
 
-    def save(self, path):
+    def save(self, path: str | os.PathLike[str]
+             ) -> str | os.PathLike[str]:
         """Write the stacked matrices, operating points, times, labels and
-        methods to an ``.npz`` file (`numpy.load` reads it back)."""
+        methods to an ``.npz`` file (`numpy.load` reads it back).
+
+        Parameters
+        ----------
+        path : str or path-like
+            The file (`numpy.savez_compressed` adds ``.npz`` to a name
+            without it).
+
+        Returns
+        -------
+        str or path-like
+            `path`, as given.
+        """
         np.savez_compressed(
             path, times=self.times, A=self.A, B=self.B, C=self.C, D=self.D,
             states=self.states, inputs=self.inputs, outputs=self.outputs,
@@ -193,14 +354,15 @@ class Linearization(Sequence):
             methods=np.array(list(self.methods.values())))
         return path
 
-    def eigenvalues(self):
+    def eigenvalues(self) -> npt.NDArray[np.complex128]:
         """Frozen-time eigenvalues of A(t_k), shape (K, n), each row
         sorted by decreasing real part."""
         ev = np.linalg.eigvals(self.A)
         order = np.argsort(-ev.real, axis=1)
         return np.take_along_axis(ev, order, axis=1)
 
-    def matrices_at(self, t, which="ABCD"):
+    def matrices_at(self, t: float, which: str = "ABCD"
+                    ) -> tuple[npt.NDArray[np.float64], ...]:
         """The matrices `which` at time `t`, linear in t between the t_k
         (the linear time-varying model `simulate` integrates):
         ``M_k + (t - t_k) dM_k``, the slopes ``dM_k`` of each interval
@@ -242,7 +404,10 @@ class Linearization(Sequence):
                 (slice(None),) + (None,) * (M.ndim - 1)]
         return self._slopes[m]
 
-    def simulate(self, dx0, du=None, timepts=None, rtol=1e-9, atol=1e-12):
+    def simulate(self, dx0: npt.ArrayLike,
+                 du: Callable[[float], npt.ArrayLike] | None = None,
+                 timepts: npt.ArrayLike | None = None, rtol: float = 1e-9,
+                 atol: float = 1e-12) -> ct.TimeResponseData:
         """Propagate a perturbation through the linear time-varying model
         ``d(dx)/dt = A(t) dx + B(t) du(t)``, ``dy = C(t) dx + D(t) du``,
         with A..D linear in t between the t_k.
@@ -300,8 +465,13 @@ class Linearization(Sequence):
 
 
 @blas_threads(1)        # small dense matrices at each point: one BLAS thread
-def linearize_along(sys, response, timepts=None, method="auto",
-                    params=None):
+def linearize_along(sys: ClosedLoop | ct.InputOutputSystem | str |
+                    FusedLoop | FusedSystem,
+                    response: SimulationResult | ct.TimeResponseData,
+                    timepts: npt.ArrayLike | None = None,
+                    method: str = "auto",
+                    params: Mapping[str, npt.ArrayLike] | None = None
+                    ) -> Linearization:
     """Linearise `sys` at the times `timepts` of a simulated `response`.
 
     Parameters
@@ -332,20 +502,62 @@ def linearize_along(sys, response, timepts=None, method="auto",
     Returns
     -------
     Linearization
+        The linearisations at the times t_k, with the operating points.
+
+    Raises
+    ------
+    SettingsError
+        If a time of `timepts` is outside the response (or there is
+        none), `method` is not one of the methods, a block given by name
+        has no closed-loop response, `sys` is not part of the response's
+        loop, the system is discrete (a sampled loop), a block of a fused
+        run is given, the dense matrices of a fused loop would be too
+        large, or a name of `params` is not a parameter of the system.
+    UnknownNameError
+        If no block of the loop has the name `sys`.
+    DimensionError
+        If a standalone system's response does not have its states and
+        inputs, or a fused loop's response is not a run of its network.
 
     Notes
     -----
     A switching network's blocks are linearised at each t_k with the
     graph active at t_k (`masndo.loop.schedule.Schedule.index_at`; at a
     switch instant, the new graph), as the run evaluated them.
+
+    Examples
+    --------
+    >>> import masndo
+    >>> from masndo.analysis.linearize import linearize_along
+    >>> res = masndo.simulate(masndo.load_scenario("paper").network,
+    ...                       horizon=0.1, t_after=0.05)
+    >>> lin = linearize_along(res.loop, res, timepts=[0.0, 0.1])
+    >>> lin.A.shape, lin.B.shape, lin.methods["A1_plant"]
+    ((2, 40, 40), (2, 40, 16), 'exact')
+    >>> ndo = linearize_along("A1_ndo1", res, timepts=[0.0, 0.1])
+    >>> ndo.system.name, ndo.A.shape
+    ('A1_ndo1', (2, 2, 2))
+
+    A fused run is linearised by the fused loop's exact Jacobian, with
+    the interconnect's names and order:
+
+    >>> from masndo.fast.fused import FusedLoop
+    >>> fused = FusedLoop(masndo.load_scenario("paper").network)
+    >>> run = fused.simulate(horizon=0.1, t_after=0.05)
+    >>> lf = linearize_along(run.loop, run, timepts=[0.0, 0.1])
+    >>> lf.methods, lf.state_labels == lin.state_labels
+    ({'closed_loop': 'exact'}, True)
     """
     fused = _fused_of(sys, response)
     if fused is not None:
         return _linearize_fused(fused, response, timepts, method, params)
+    # the block path: `sys` is a loop, a system, a block or its name, and
+    # `top` the response's loop or None, told apart below at run time
+    sys = cast(Any, sys)
     loop, data = _loop_and_data(response)
     if params is None and loop is not None:
         params = getattr(response, "params", None) or {}
-    top = loop.system if loop is not None else None
+    top: Any = loop.system if loop is not None else None
     if hasattr(sys, "system") and hasattr(sys, "blocks"):     # ClosedLoop
         sys = sys.system
     if isinstance(sys, str):
@@ -442,11 +654,13 @@ def linearize_along(sys, response, timepts=None, method="auto",
     for (b, _), modes in zip(modal, saved):
         b.modes = modes
     A, B, C, D = (np.array([m[i] for m in mats]) for i in range(4))
-    xs, us, ys = (np.array([o[i] for o in ops]) for i in range(3))
-    return Linearization(sys, timepts, A, B, C, D, xs, us, ys, methods)
+    x_op, u_op, y_op = (np.array([o[i] for o in ops]) for i in range(3))
+    return Linearization(sys, timepts, A, B, C, D, x_op, u_op, y_op,
+                         methods)
 
 
-def _times(t_all, timepts):
+def _times(t_all: npt.NDArray[np.float64], timepts: npt.ArrayLike | None
+           ) -> npt.NDArray[np.float64]:
     """The linearisation times (`timepts`, the response's `t_all` by
     default), checked within the response."""
     timepts = t_all if timepts is None else np.atleast_1d(
@@ -477,7 +691,7 @@ class FusedSystem:
     name = "closed_loop"
     dt = 0
 
-    def __init__(self, fused, jac):
+    def __init__(self, fused: FusedLoop, jac: FusedJacobian) -> None:
         self.fused = fused
         self.state_labels = list(jac.state_labels)
         self.input_labels = list(jac.input_labels)

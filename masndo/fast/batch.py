@@ -22,15 +22,24 @@ run's metrics are its network's alone and a failed run is reported on its
 own; it falls back to `simulate_batch` where an ensemble does not apply.
 """
 
+from __future__ import annotations
+
 import copy
 import time as _time
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 import scipy.sparse as sps
 
 from masndo.blocks import Sinusoid, SumOfSinusoids
 from masndo.errors import SettingsError
 from masndo.loop.metrics import METRIC_KEYS
+
+if TYPE_CHECKING:
+    from masndo.io.scenario import Scenario
+    from masndo.loop.network import Network
 
 __all__ = ["simulate_batch", "monte_carlo", "run_monte_carlo", "batch_params",
            "metrics_from_accumulators", "BatchResult"]
@@ -39,31 +48,54 @@ __all__ = ["simulate_batch", "monte_carlo", "run_monte_carlo", "batch_params",
 class BatchResult:
     """Per-run metrics of a batch.
 
-    Attributes
+    `simulate_batch`, `run_monte_carlo` and the ensembles
+    (`masndo.fast.compiled.ensemble`) make it.  Each parameter is kept as
+    the attribute of the same name (`status` and `errors` as lists, their
+    defaults filled in).
+
+    Parameters
     ----------
     metrics : list of dict
-        One dict per run, with the `masndo.loop.metrics` keys (None for a
-        run that failed).
+        One dict per run, with the `masndo.loop.metrics` keys (their
+        values None for a run that failed).
     settings : dict
         Solver settings, wall time, right-hand-side evaluations.
-    draws : list of dict or None
+    draws : list of dict or None, optional
         What `monte_carlo` drew for each run.
-    status : list of str
-        Per run ``"done"`` or ``"failed"``.
-    errors : list
+    status : sequence of str, optional
+        Per run ``"done"`` or ``"failed"`` (default: every run done).
+    errors : sequence of Exception or None, optional
         Per run the `masndo.errors.SimulationError` that stopped it (its
-        message and ``time``: what the run alone raises), None if done.
-    final_states : array (runs, nstates) or None
+        message and ``time``: what the run alone raises), None if done
+        (default: None for every run).
+    final_states : array (runs, nstates), list of array, or None, optional
         Each run's state at its end (`masndo.fast.compiled.ensemble`;
         None for a fused batch).
-    t_stop, nfev, steps : array (runs,) or None
+    t_stop, nfev, steps : array (runs,) or None, optional
         Each run's end time, right-hand-side evaluations and steps (an
         ensemble's; None for a fused batch, whose runs share them).
+
+    Examples
+    --------
+    >>> from masndo.fast.batch import BatchResult
+    >>> res = BatchResult([{"u_max_after": 1.5}, {"u_max_after": None}],
+    ...                   {"runs": 2}, status=["done", "failed"])
+    >>> len(res), res.failed(), res.errors
+    (2, [1], [None, None])
+    >>> res.column("u_max_after")
+    array([1.5, nan])
     """
 
-    def __init__(self, metrics, settings, draws=None, status=None,
-                 errors=None, final_states=None, t_stop=None, nfev=None,
-                 steps=None):
+    def __init__(self, metrics: list[dict[str, Any]],
+                 settings: dict[str, Any],
+                 draws: list[dict[str, Any]] | None = None,
+                 status: Sequence[str] | None = None,
+                 errors: Sequence[Exception | None] | None = None,
+                 final_states: npt.NDArray[np.float64] |
+                 Sequence[npt.NDArray[np.float64] | None] | None = None,
+                 t_stop: npt.NDArray[np.float64] | None = None,
+                 nfev: npt.NDArray[np.int64] | None = None,
+                 steps: npt.NDArray[np.int64] | None = None) -> None:
         self.metrics, self.settings, self.draws = metrics, settings, draws
         R = len(metrics)
         self.status = list(status) if status is not None else ["done"] * R
@@ -71,27 +103,30 @@ class BatchResult:
         self.final_states = final_states
         self.t_stop, self.nfev, self.steps = t_stop, nfev, steps
 
-    def __len__(self):
+    def __len__(self) -> int:
         return len(self.metrics)
 
-    def column(self, key):
+    def column(self, key: str) -> npt.NDArray[np.float64]:
         """One metric over the runs, as an array (NaN where None)."""
         return np.array([np.nan if m[key] is None else m[key]
                          for m in self.metrics], dtype=float)
 
-    def failed(self):
+    def failed(self) -> list[int]:
         """The indices of the runs that failed."""
         return [r for r, st in enumerate(self.status) if st != "done"]
 
     @classmethod
-    def join(cls, parts, runs):
+    def join(cls, parts: Sequence[tuple[Sequence[int], BatchResult]],
+             runs: int) -> BatchResult:
         """One result of `runs` runs from ``[(run indices, BatchResult)]``
         (ensembles of the structures of a set of runs); the settings are
         the first part's with the counts and times summed."""
-        metrics, status, errors = [None] * runs, [None] * runs, [None] * runs
+        metrics: list[Any] = [None] * runs
+        status: list[Any] = [None] * runs
+        errors: list[Any] = [None] * runs
         arrays = {"t_stop": np.zeros(runs), "nfev": np.zeros(runs, int),
                   "steps": np.zeros(runs, int)}
-        finals = [None] * runs
+        finals: list[Any] = [None] * runs
         settings = dict(parts[0][1].settings)
         settings["timing"] = dict(settings.get("timing", {}))
         for k, (idx, res) in enumerate(parts):
@@ -122,7 +157,7 @@ class BatchResult:
                    else finals, **arrays)
 
 
-def union_network(networks):
+def union_network(networks: Sequence[Network]) -> Network:
     """The disjoint union of `networks` (same leader, same protocol and
     NDO setting) as one `Network`; agents of run r named ``R<r>A<i>``."""
     from masndo.loop.network import Network
@@ -157,7 +192,9 @@ def union_network(networks):
                        directed=any(net.topology.directed
                                     for net in networks))
     from masndo.loop.schedule import Schedule
-    graphs = [_block_diagonal([net.schedule.graphs[k] for net in networks])
+    # every network has a schedule here (`_schedule_problems`)
+    schedules: list[Any] = [net.schedule for net in networks]
+    graphs = [_block_diagonal([s.graphs[k] for s in schedules])
               for k in range(len(schedule.graphs))]
     union = Schedule.from_graphs(
         schedule.times, [A for A, _ in graphs], pinning=[h for _, h in graphs],
@@ -201,13 +238,43 @@ def _schedule_problems(networks):
     return out
 
 
-def batch_params(networks, params):
+def batch_params(networks: Sequence[Network],
+                 params: Sequence[Mapping[str, npt.ArrayLike] | None]
+                 ) -> dict[str, Any]:
     """One `params` dict for `simulate_batch(networks, params=...)` from
-    one dict per run (`params[r]`, python-control's names for network r
-    alone, `masndo.protocols.params`; None for none): each name of run r
-    under its per-run names, ``R<r>A<i>_<name>`` (a bare name for every
-    agent of run r that has it).  Every name no agent has is listed in
-    one `SettingsError`."""
+    one dict per run.
+
+    Each name of run r is put under its per-run names, ``R<r>A<i>_<name>``
+    (a bare name for every agent of run r that has it).
+
+    Parameters
+    ----------
+    networks : sequence of Network
+        The runs' networks, in the batch's order.
+    params : sequence of mapping or None
+        `params[r]`: python-control's names for network r alone
+        (``C1``, ``A1_C1``, `masndo.protocols.params`); None for none.
+
+    Returns
+    -------
+    dict
+        ``{R<r>A<i>_<name>: value}`` for `simulate_batch`.
+
+    Raises
+    ------
+    SettingsError
+        Listing every name that no agent of its run has.
+
+    Examples
+    --------
+    >>> import masndo
+    >>> from masndo.fast.batch import batch_params, monte_carlo
+    >>> nets, _ = monte_carlo(masndo.load_scenario("paper"), 2)
+    >>> batch_params(nets, [{"C1": 30.0}, {"A2_C1": 40.0}])
+    ... # doctest: +NORMALIZE_WHITESPACE
+    {'R0A1_C1': 30.0, 'R0A2_C1': 30.0, 'R0A3_C1': 30.0, 'R0A4_C1': 30.0,
+     'R1A2_C1': 40.0}
+    """
     from masndo.protocols.params import check_params
     out, problems = {}, []
     for r, (net, given) in enumerate(zip(networks, params)):
@@ -238,21 +305,75 @@ def batch_params(networks, params):
     return out
 
 
-def simulate_batch(networks, horizon=20.0, dt=0.01, method="RK45",
-                   rtol=1e-6, atol=1e-8, t_after=3.0, X0=None, U=None,
-                   max_state=1e6, max_steps=None, progress=False,
-                   draws=None, per_run_tolerance=True, params=None):
+def simulate_batch(networks: Sequence[Network], horizon: float = 20.0,
+                   dt: float = 0.01, method: str = "RK45",
+                   rtol: float = 1e-6, atol: float = 1e-8,
+                   t_after: float = 3.0, X0: npt.ArrayLike | None = None,
+                   U: npt.ArrayLike | None = None, max_state: float = 1e6,
+                   max_steps: int | None = None, progress: bool = False,
+                   draws: list[dict[str, Any]] | None = None,
+                   per_run_tolerance: bool = True,
+                   params: Mapping[str, npt.ArrayLike] | None = None
+                   ) -> BatchResult:
     """Simulate independent runs together; returns a `BatchResult`.
 
-    The simulation keywords are `masndo.loop.simulate.simulate`'s
-    (checked by its `check_settings`); each run starts from its network's
-    initial state and has no inputs, so `X0` and a non-zero `U` are
-    refused.  With `per_run_tolerance` the solver's `rtol` and `atol` are
-    divided by sqrt(runs), so that each run's RMS error is held to the
-    tolerance it would have alone (module docstring).  `params` sets
-    gains and model parameters by python-control's names
-    (`masndo.protocols.params`): ``C1`` for every agent of every run,
-    ``R<r>A<i>_C1`` for one agent of run r."""
+    The networks are joined into one (agents of run r named
+    ``R<r>A<i>``) and simulated once on the fused path
+    (`masndo.fast.fused.FusedLoop`); each run's metrics are accumulated
+    over the output times without keeping the outputs.
+
+    Parameters
+    ----------
+    networks : sequence of Network
+        The runs: the same leader, protocol and NDO setting, and either
+        all on a fixed graph or all with schedules that switch at the
+        same instants.
+    horizon, dt, method, rtol, atol, t_after, max_state, max_steps, progress
+        The simulation keywords of `masndo.loop.simulate.simulate`
+        (checked by its `check_settings`).
+    X0, U : array_like or None, optional
+        Refused unless None (or, for `U`, zeros): each run starts from its
+        network's initial state and has no inputs.
+    draws : list of dict, optional
+        Kept as the result's `draws` (what `monte_carlo` drew).
+    per_run_tolerance : bool, optional
+        If True (the default), the solver's `rtol` and `atol` are divided
+        by sqrt(runs), so that each run's RMS error is held to the
+        tolerance it would have alone (module docstring).
+    params : mapping of str to array_like, optional
+        Gains and model parameters by python-control's names
+        (`masndo.protocols.params`): ``C1`` for every agent of every run,
+        ``R<r>A<i>_C1`` for one agent of run r (`batch_params` makes them
+        from one dict per run).
+
+    Returns
+    -------
+    BatchResult
+        The runs' metrics (a failure of the batch raises instead).
+
+    Raises
+    ------
+    SettingsError
+        If `X0` or a non-zero `U` is given, a setting is out of range,
+        `networks` is empty or its networks cannot share a batch,
+        `t_after` is beyond the horizon, a name of `params` is not a
+        parameter of the batch's loop, or a network is off the fused path.
+    ResourceError
+        If the output times would be too many (`check_settings`).
+    SimulationError
+        If the batch's solver fails or a state exceeds `max_state`.
+
+    Examples
+    --------
+    >>> import masndo
+    >>> from masndo.fast.batch import monte_carlo, simulate_batch
+    >>> nets, draws = monte_carlo(masndo.load_scenario("paper"), 2, seed=1)
+    >>> res = simulate_batch(nets, horizon=0.1, t_after=0.05, draws=draws)
+    >>> len(res), res.status, res.settings["engine"]
+    (2, ['done', 'done'], 'fused batch')
+    >>> [f"{v:.3g}" for v in res.column("tracking_error_max_after")]
+    ['0.71', '0.749']
+    """
     from masndo.fast.fused import FusedLoop
     from masndo.loop.simulate import check_settings, refuse_settings
     refuse_settings("simulate_batch", {"X0": X0, "U": U},
@@ -309,7 +430,10 @@ def _metrics(fused, sol, run_of, runs, t_after, chunk=64):
     return metrics_from_accumulators(acc, run_of, runs, t, t_after)
 
 
-def metrics_from_accumulators(acc, run_of, runs, t, t_after):
+def metrics_from_accumulators(acc: Mapping[str, npt.NDArray[Any]],
+                              run_of: npt.ArrayLike, runs: int,
+                              t: npt.ArrayLike, t_after: float
+                              ) -> list[dict[str, Any]]:
     """The metrics of each run (`masndo.loop.metrics.compute_metrics`'s
     keys) from per-agent accumulators over the output times.
 
@@ -325,14 +449,34 @@ def metrics_from_accumulators(acc, run_of, runs, t, t_after):
     run_of : array of int (N,)
         The run of each agent.
     runs : int
+        The number of runs (every run has an agent).
     t : array (K,)
         The output times.
     t_after : float
+        The start of the metrics' window (kept as ``t_after``).
 
     Returns
     -------
     list of dict
-        One dict per run: `METRIC_KEYS` and ``t_after``.
+        One dict per run: `METRIC_KEYS` and ``t_after``.  A run's settling
+        time is the output time after its last ``last_out`` (``t[0]`` if
+        none, None if that is the last output time).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from masndo.fast.batch import metrics_from_accumulators
+    >>> acc = {"e_max": np.array([0.1, 0.3]), "z_max": np.array([0.2, 0.1]),
+    ...        "u_max": np.array([5.0, 4.0]), "sq": np.array([0.5, 0.3]),
+    ...        "count": np.array([20, 20]), "last_out": np.array([2, -1])}
+    >>> t = np.arange(11) / 10
+    >>> m = metrics_from_accumulators(acc, [0, 1], 2, t, 0.5)
+    >>> m[0]["tracking_error_max_after"], m[0]["settling_time_1pct"]
+    (0.1, 0.3)
+    >>> m[1]["settling_time_1pct"], m[1]["t_after"]
+    (0.0, 0.5)
+    >>> print(f"{m[0]['ndo_error_rms_after']:.3g}")
+    0.158
     """
     t = np.asarray(t)
     run_of = np.asarray(run_of)
@@ -355,8 +499,10 @@ def metrics_from_accumulators(acc, run_of, runs, t, t_after):
     return out
 
 
-def monte_carlo(scenario, runs, seed=0, amplitude=0.2, phase=np.pi,
-                x0=0.05, gain=0.0):
+def monte_carlo(scenario: Scenario, runs: int, seed: int | None = 0,
+                amplitude: float = 0.2, phase: float = np.pi,
+                x0: float = 0.05, gain: float = 0.0
+                ) -> tuple[list[Network], list[dict[str, Any]]]:
     """`runs` networks drawn around `scenario`'s, and what was drawn.
 
     Every disturbance term's amplitude is scaled by ``1 + amplitude *
@@ -364,6 +510,24 @@ def monte_carlo(scenario, runs, seed=0, amplitude=0.2, phase=np.pi,
     state moved by ``x0 * N(0, 1)``; every gain C^q scaled by ``1 + gain *
     U(-1, 1)`` (one factor per agent and level).  `run_monte_carlo` runs
     the same draws without building the networks.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario whose network the draws perturb.
+    runs : int
+        The number of networks drawn.
+    seed : int or None, optional
+        The seed of the draws (`numpy.random.default_rng`); the same seed
+        draws the same numbers.
+    amplitude : float, optional
+        The relative spread of the disturbance amplitudes.
+    phase : float, optional
+        The spread of the disturbance phases, in rad.
+    x0 : float, optional
+        The standard deviation of the initial states' offsets.
+    gain : float, optional
+        The relative spread of the gains C^q (0: unchanged).
 
     Returns
     -------
@@ -373,6 +537,17 @@ def monte_carlo(scenario, runs, seed=0, amplitude=0.2, phase=np.pi,
         (the factors by the loop's parameter names,
         `masndo.protocols.params`: ``{"A1_C1": factor, ...}``; run r's
         ``C1`` of agent A1 is its scenario's times that factor).
+
+    Examples
+    --------
+    >>> import masndo
+    >>> from masndo.fast.batch import monte_carlo
+    >>> nets, draws = monte_carlo(masndo.load_scenario("paper"), 3, seed=1,
+    ...                           gain=0.1)
+    >>> len(nets), nets[0].names, sorted(draws[0])
+    (3, ['A1', 'A2', 'A3', 'A4'], ['gain', 'run', 'x0'])
+    >>> print(f"{draws[0]['gain']['A1_C1']:.3g}")
+    0.966
     """
     net = scenario.network
     drawn = _draw(net, runs, seed, amplitude, phase, x0, gain)
@@ -436,8 +611,11 @@ def _drawn_network(net, per, amplitude, phase):
                    net.leader, protocol=net.protocol, use_ndo=net.use_ndo)
 
 
-def run_monte_carlo(scenario, runs, seed=0, amplitude=0.2, phase=np.pi,
-                    x0=0.05, gain=0.0, threads=None, **settings):
+def run_monte_carlo(scenario: Scenario, runs: int, seed: int | None = 0,
+                    amplitude: float = 0.2, phase: float = np.pi,
+                    x0: float = 0.05, gain: float = 0.0,
+                    threads: int | None = None, **settings: Any
+                    ) -> BatchResult:
     """`monte_carlo`'s runs, simulated as an ensemble; returns a
     `BatchResult` with the draws.
 
@@ -453,20 +631,53 @@ def run_monte_carlo(scenario, runs, seed=0, amplitude=0.2, phase=np.pi,
     the fields `monte_carlo` scales) every run's loop is built from its
     network.
 
-    `settings` are `masndo.simulate`'s keywords over the scenario's
-    ``[simulation]`` (horizon, dt, rtol, atol, t_after, max_state,
-    max_steps) and ``params`` (gains and model parameters by
-    python-control's names for the scenario's loop alone,
-    `masndo.protocols.params`, set on each run's loop as
-    ``FusedLoop(network, params=...)`` sets them); `threads` numba's threads (default: the cores free,
-    `masndo.fast.threads.kernel_threads`).  What the ensemble cannot run
-    (a switching graph, a method other than RK45, numba absent) runs as
-    one fused batch (`simulate_batch`) instead, ``settings["engine"]``
-    saying which ran; a loop off the fused path (FMU plants, nonlinear
-    observer gains) is refused as `simulate_batch` refuses it, and so is
-    a scenario with ``[sampling]`` or ``[communication]`` (a
-    `SettingsError` before any run: the ensemble is the continuous
-    loop's).
+    What the ensemble cannot run (a switching graph, a method other than
+    RK45, numba absent) runs as one fused batch (`simulate_batch`)
+    instead, ``settings["engine"]`` of the result saying which ran.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario whose network the draws perturb (its
+        ``[simulation]`` gives the default settings).
+    runs, seed, amplitude, phase, x0, gain
+        The draws, as `monte_carlo`'s.
+    threads : int, optional
+        numba's threads (default: the cores free,
+        `masndo.fast.threads.kernel_threads`).
+    **settings
+        `masndo.simulate`'s keywords over the scenario's ``[simulation]``
+        (horizon, dt, rtol, atol, t_after, max_state, max_steps) and
+        ``params`` (gains and model parameters by python-control's names
+        for the scenario's loop alone, `masndo.protocols.params`, set on
+        each run's loop as ``FusedLoop(network, params=...)`` sets them).
+
+    Returns
+    -------
+    BatchResult
+        Each run's metrics and status (a failed run does not stop the
+        others), with `monte_carlo`'s draws; for an ensemble also each
+        run's final state, end time, evaluations and steps.
+
+    Raises
+    ------
+    SettingsError
+        Before any run: for a scenario with ``[sampling]`` or
+        ``[communication]`` (the ensemble is the continuous loop's), a
+        loop off the fused path (FMU plants, nonlinear observer gains), as
+        `simulate_batch` refuses it, a name of ``params`` that is not a
+        parameter of the loop, or a setting out of range.
+
+    Examples
+    --------
+    >>> import masndo
+    >>> from masndo.fast.batch import run_monte_carlo
+    >>> res = run_monte_carlo(masndo.load_scenario("paper"), 2, seed=1,
+    ...                       horizon=0.1, t_after=0.05)
+    >>> res.status, res.settings["engine"], res.final_states.shape
+    (['done', 'done'], 'fused ensemble', (2, 40))
+    >>> [f"{v:.3g}" for v in res.column("tracking_error_max_after")]
+    ['0.71', '0.749']
     """
     from masndo.fast.compiled import ensemble as _ens
     from masndo.fast.fused import FusedLoop

@@ -42,13 +42,18 @@ on numba's threads from `masndo.fast.compiled.PARALLEL_FROM_AGENTS`
 agents on.
 """
 
+from __future__ import annotations
+
 import contextlib
 import functools
 import time as _time
 import types
 import warnings
+from collections.abc import Iterator, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 import scipy.sparse as sps
 import sympy as sp
 import control as ct
@@ -60,6 +65,11 @@ from masndo.errors import DimensionError, SettingsError, SimulationError
 from masndo.progress import Progress
 from masndo.loop.schedule import switch_settings
 from masndo.loop.simulate import SimulationResult
+
+if TYPE_CHECKING:
+    from masndo.fast.compiled import CompiledLoop
+    from masndo.loop.network import Network
+    from masndo.protocols.base import Protocol
 
 __all__ = ["FusedLoop", "FusedResult", "MetricsResult", "BACKENDS",
            "agent_outputs"]
@@ -297,14 +307,50 @@ def _failed(what, t, message):
                            f"{message}", time=t)
 
 
-def agent_outputs(n, m, s, protocol="corrected"):
+def agent_outputs(n: int, m: int, s: int,
+                  protocol: str | Protocol | type[Protocol] = "corrected"
+                  ) -> list[tuple[str, int]]:
     """One agent's outputs as ``[(label, size)]``, the protocol's layout.
 
     The layout is `masndo.protocols.Protocol.outputs`: ``y``, ``x1`` to
     ``xn``, ``u``, ``Dhat1`` to ``Dhatn``, ``D1`` to ``Dn``, ``z1``,
     ``e``, ``alpha1`` to ``alpha{n-1}`` and ``z2`` to ``zn`` for the
     shipped protocols.  `FusedLoop.output_labels`, its output positions
-    and the batch metrics all follow it."""
+    and the batch metrics all follow it.
+
+    Parameters
+    ----------
+    n : int
+        The model's order (its number of levels, ``x1`` to ``xn``).
+    m : int
+        The size of each level's state (and of the output ``y``).
+    s : int
+        The model's number of inputs (the size of ``u``).
+    protocol : str, Protocol or Protocol subclass, optional
+        A registered protocol's name (`masndo.protocols.PROTOCOLS`) or a
+        protocol (`masndo.protocols.get_protocol`); ``"corrected"`` by
+        default.
+
+    Returns
+    -------
+    list of (str, int)
+        Each output signal's label and size, in the layout's order.
+
+    Raises
+    ------
+    ProtocolError
+        If `protocol` is neither a registered name nor a protocol.
+
+    Examples
+    --------
+    >>> from masndo.fast.fused import agent_outputs
+    >>> agent_outputs(2, 1, 1)[:5]
+    [('y', 1), ('x1', 1), ('x2', 1), ('u', 1), ('Dhat1', 1)]
+    >>> [label for label, _ in agent_outputs(2, 2, 2)]
+    ... # doctest: +NORMALIZE_WHITESPACE
+    ['y', 'x1', 'x2', 'u', 'Dhat1', 'Dhat2', 'D1', 'D2', 'z1', 'e',
+     'alpha1', 'z2']
+    """
     from masndo.protocols import get_protocol
     return [(label, size) for label, _, size in
             get_protocol(protocol).outputs(n, m, s)]
@@ -315,14 +361,20 @@ def agent_outputs(n, m, s, protocol="corrected"):
 class FusedLoop:
     """The closed loop of `network` as one generated right-hand side.
 
+    ``output_labels()`` gives the interconnect's output names in its order
+    (``A1_y[0]`` ...).
+
     Parameters
     ----------
     network : Network
-    backend : str
+        The network whose closed loop is fused (`Network.closed_loop`
+        interconnects the same loop): native plants with `LinearGain`
+        observers, models without events.
+    backend : str, optional
         ``"numba"`` or ``"numpy"`` (module docstring); ``"auto"`` (the
         default) is numba when it imports.  The compiled code is built on
         first use (`compiled`).
-    params : dict, optional
+    params : mapping of str to array_like, optional
         Gains and model parameters by python-control's names (``A1_C1``
         for one agent, ``C1`` for all; `masndo.protocols.params`),
         replacing the agents' values.
@@ -330,7 +382,13 @@ class FusedLoop:
     Attributes
     ----------
     network : Network
+        The network given.
+    backend : str
+        The backend in use, ``"numba"`` or ``"numpy"``.
+    N : int
+        The number of agents.
     nstates : int
+        The number of states of the fused loop.
     state_labels : list of str
         The fused layout's state names (``A1_plant_x1[0]`` ...), those of
         the interconnect in another order.
@@ -338,11 +396,33 @@ class FusedLoop:
         Every parameter of the loop, ``{A1_C1: value, ...}`` (the values
         in use).
 
-    ``output_labels()`` gives the interconnect's output names in its order
-    (``A1_y[0]`` ...).
+    Raises
+    ------
+    SettingsError
+        If `backend` is not one of `BACKENDS` or is ``"numba"`` where numba
+        does not import, if a name of `params` is not a parameter of the
+        loop, or if the network is off the fused path (an FMU or other
+        swapped plant, a nonlinear NDO gain, a model with events; the
+        message points to the interconnect).
+
+    Examples
+    --------
+    >>> import masndo
+    >>> from masndo.fast.fused import FusedLoop
+    >>> loop = FusedLoop(masndo.load_scenario("paper").network)
+    >>> loop.N, loop.nstates
+    (4, 40)
+    >>> loop.state_labels[:2]
+    ['A1_plant_x1[0]', 'A2_plant_x1[0]']
+    >>> loop.output_labels()[:3]
+    ['A1_y[0]', 'A1_y[1]', 'A1_x1[0]']
+    >>> result = loop.simulate(horizon=0.1, t_after=0.05)
+    >>> print(f"{result.metrics['tracking_error_max_after']:.3g}")
+    0.713
     """
 
-    def __init__(self, network, backend="auto", params=None):
+    def __init__(self, network: Network, backend: str = "auto",
+                 params: Mapping[str, npt.ArrayLike] | None = None) -> None:
         from masndo.loop.sampled import is_sampled_plant
         from masndo.fast import compiled as _compiled
         from masndo.protocols.params import check_params
@@ -356,18 +436,19 @@ class FusedLoop:
                                 "not import here; install it (pip install "
                                 "numba) or use backend='numpy'")
         self.backend = backend
-        self._compiled = None
+        self._compiled: CompiledLoop | None = None
         if params:                  # (no definition list per agent else)
             check_params(network.names, [network.definition(i) for i in
                                          range(len(network.agents))], params)
         problems = []
+        ag: Any                    # a resolved `Agent`: a model, gains
         for nm, ag in zip(network.names, network.agents):
             if ag.plant is not None or is_sampled_plant(ag.plant):
                 problems.append(f"agent {nm} has a swapped plant")
             if network.use_ndo and not all(isinstance(g, LinearGain)
                                            for g in ag.ndo):
                 problems.append(f"agent {nm} has a nonlinear NDO gain")
-        events = {}
+        events: dict[str, list[str]] = {}
         for nm, ag in zip(network.names, network.agents):
             if ag.plant is None and ag.model.has_events:
                 events.setdefault(ag.model.name, []).append(nm)
@@ -398,13 +479,14 @@ class FusedLoop:
         #: `A` holds the union's edges, the weights, `deg` and `h` those of
         #: the graph in use (`use_graph`)
         self.schedule = getattr(network, "schedule", None)
-        self._graph, self._pinned = None, None
+        self._graph: int | None = None
+        self._pinned: int | None = None
         if self.schedule is not None:
             self._graphs = [self._graph_arrays(g)
                             for g in self.schedule.graphs]
             self.use_graph(self.schedule.index_at(0.0))
-        groups = {}
-        keys = {}
+        groups: dict[tuple[Any, ...], list[int]] = {}
+        keys: dict[int, tuple[Any, ...]] = {}
         for i, ag in enumerate(network.agents):
             key = keys.get(id(ag.model))
             if key is None:      # one group per distinct definition
@@ -432,7 +514,7 @@ class FusedLoop:
         self._leader_arrays()
 
     @property
-    def params(self):
+    def params(self) -> dict[str, Any]:
         """``{<agent>_<name>: value}`` of every gain and model parameter
         (python-control's names, `masndo.protocols.params`), the values in
         use."""
@@ -456,7 +538,7 @@ class FusedLoop:
         deg = np.bincount(rows, weights=data, minlength=self.N)
         return data, deg, np.asarray(graph.h, dtype=float)
 
-    def use_graph(self, index):
+    def use_graph(self, index: int) -> None:
         """Use graph `index` of the schedule (the weights of `A`, `deg`,
         `h`, and the compiled code's arguments) from now on."""
         if index == self._graph:
@@ -478,7 +560,7 @@ class FusedLoop:
                            else self.schedule.index_at(t))
 
     @contextlib.contextmanager
-    def segment(self, index):
+    def segment(self, index: int) -> Iterator[FusedLoop]:
         """Pin graph `index` for the duration of the ``with`` block (as
         `masndo.blocks.generated.ActiveGraph.segment`)."""
         old, self._pinned = self._pinned, int(index)
@@ -515,7 +597,7 @@ class FusedLoop:
                     self._lp[j, l, k] = t.phase + j * np.pi / 2
                 self._lw[l, k] = t.frequency
 
-    def leader_signals(self, t):
+    def leader_signals(self, t: float) -> npt.NDArray[np.float64]:
         """``(yr, dyr, ddyr)``, (3, m); with an exosystem state (an agent
         reads it), (3, m + k), v0 in row 0 after y_r (`_leader_arrays`)."""
         out = np.sum(self._lr * np.sin(self._lw * t + self._lp), axis=-1)
@@ -547,7 +629,7 @@ class FusedLoop:
         return out, lead
 
     @property
-    def compiled(self):
+    def compiled(self) -> CompiledLoop | None:
         """The `masndo.fast.compiled.CompiledLoop` of this loop (numba
         backend), built on first use; None on the numpy backend."""
         if self.backend != "numba":
@@ -557,15 +639,18 @@ class FusedLoop:
             self._compiled = CompiledLoop(self)
         return self._compiled
 
-    def rhs(self, t, X):
+    def rhs(self, t: float, X: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """``dX/dt`` at ``(t, X)`` (on the backend; a switching loop with
         the graph active at `t`)."""
         self._select(t)
-        if self.backend == "numba":
-            return self.compiled.rhs(t, X)
+        comp = self.compiled               # None on the numpy backend
+        if comp is not None:
+            return comp.rhs(t, X)
         return self._numpy_eval(t, X)[0]
 
-    def jacobian(self, t, X, sparse=None):
+    def jacobian(self, t: float, X: npt.ArrayLike,
+                 sparse: bool | None = None
+                 ) -> npt.NDArray[np.float64] | sps.csr_matrix:
         """The exact ``d rhs / dX`` at ``(t, X)``, (nstates, nstates) in
         the fused layout (`state_labels`), generated from the same
         programs as `rhs` (`masndo.fast.compiled.jacobian`; a switching
@@ -576,7 +661,9 @@ class FusedLoop:
         return fused_jacobian(self).matrices(t, X, sparse=sparse,
                                              which="A")[0][0]
 
-    def output_jacobian(self, t, X, sparse=None):
+    def output_jacobian(self, t: float, X: npt.ArrayLike,
+                        sparse: bool | None = None
+                        ) -> npt.NDArray[np.float64] | sps.csr_matrix:
         """The exact ``d outputs / dX`` at ``(t, X)``, (outputs, nstates):
         rows in `output_labels` order, columns in the fused layout (as
         `jacobian`)."""
@@ -587,8 +674,10 @@ class FusedLoop:
     # -- states and outputs in the interconnect's names ---------------------
 
     @property
-    def state_labels(self):
-        labels = [None] * self.nstates
+    def state_labels(self) -> list[str]:
+        """The fused layout's state names (``A1_plant_x1[0]`` ...), group
+        by group, row by row, agent by agent."""
+        labels: list[Any] = [None] * self.nstates
         for g, o in zip(self.groups, self._offsets):
             names = [self.network.names[i] for i in g.index]
             N = g.N
@@ -597,7 +686,8 @@ class FusedLoop:
                     labels[o + r * N + j] = f"{names[j]}_{row}"
         return labels
 
-    def initial_state(self, x0=None):
+    def initial_state(self, x0: Sequence[npt.ArrayLike] | None = None
+                      ) -> npt.NDArray[np.float64]:
         """The interconnect's consistent initial state, in this layout:
         plants at x0, every block state at its `Block.initial` value
         (``eta(0) = Dhat0 - P(x0)``, filters at ``abar^q(0) =
@@ -632,12 +722,12 @@ class FusedLoop:
             f"states (`Block.initial`) did not settle in {passes} passes; an "
             f"initial value may not depend on itself through other states")
 
-    def output_labels(self):
+    def output_labels(self) -> list[str]:
         """The interconnect's output labels (`ClosedLoop` order)."""
         net = self.network
         labels = []
         for i, name in enumerate(net.names):
-            model = net.agents[i].model
+            model: Any = net.agents[i].model     # resolved: n, m, s set
             base = [v for b, k in agent_outputs(model.n, model.m, model.s,
                                                 self.protocol_spec)
                     for v in vec(b, k)]
@@ -662,20 +752,24 @@ class FusedLoop:
         self._yr_position = int(start[-1])
         return self._positions
 
-    def outputs(self, t, X):
+    def outputs(self, t: float, X: npt.ArrayLike
+                ) -> npt.NDArray[np.float64]:
         """The interconnect's outputs at ``(t, X)``, in `output_labels`
         order (on the backend; a switching loop with the graph active at
         `t`)."""
         self._select(t)
-        if self.backend == "numba":
-            return self.compiled.outputs(t, X)
+        comp = self.compiled               # None on the numpy backend
+        if comp is not None:
+            return comp.outputs(t, X)
         self._output_positions()
         Y = np.empty(self._yr_position + self.m)
         _, lead = self._numpy_eval(t, X, Y)
         Y[self._yr_position:] = lead[0, :self.m]
         return Y
 
-    def outputs_at(self, ts, Xs, graph=None):
+    def outputs_at(self, ts: npt.ArrayLike, Xs: npt.NDArray[np.float64],
+                   graph: npt.ArrayLike | None = None
+                   ) -> npt.NDArray[np.float64]:
         """The outputs (`outputs`) at the times `ts` (T,) of the states `Xs`
         (nstates, T), shape (outputs, T); for a switching loop `graph`
         gives the graph of each time (the solution's ``segment``), the
@@ -734,9 +828,12 @@ class FusedLoop:
             rtol = 100 * np.finfo(float).eps
         return s, timepts, X0, rtol
 
-    def integrate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
-                  atol=1e-8, X0=None, max_state=1e6, max_steps=None,
-                  progress=False, what="the closed loop"):
+    def integrate(self, horizon: float = 20.0, dt: float = 0.01,
+                  method: str = "RK45", rtol: float = 1e-6,
+                  atol: float = 1e-8, X0: npt.ArrayLike | None = None,
+                  max_state: float = 1e6, max_steps: int | None = None,
+                  progress: bool = False, what: str = "the closed loop"
+                  ) -> tuple[Any, int, float]:
         """Integrate at the output times ``0, dt, ..., horizon``; returns
         ``(solution, rhs evaluations, seconds)``, the solution with
         ``t`` and ``y`` as `solve_ivp`'s.  RK45 on the numba backend is the
@@ -746,7 +843,42 @@ class FusedLoop:
         beyond `max_state`, a step size that collapses (the watchdog of
         `masndo.loop.simulate`) or a solver failure raises
         `SimulationError` with the time (`what` names the system).  The
-        compiled integrator draws its progress bar when it ends."""
+        compiled integrator draws its progress bar when it ends.
+
+        Parameters
+        ----------
+        horizon, dt, method, rtol, atol, max_state, max_steps, progress
+            As `masndo.loop.simulate.simulate`'s (checked by its
+            `check_settings`).
+        X0 : array_like (nstates,), optional
+            The initial state in the fused layout (default:
+            `initial_state`).
+        what : str, optional
+            How error messages name the system.
+
+        Returns
+        -------
+        solution : object
+            With ``t`` (K,) and ``y`` (nstates, K) as `solve_ivp`'s, and
+            ``steps`` (a switching loop's also ``segment``: the graph of
+            each output time).
+        evaluations : int
+            The right-hand side's evaluations.
+        seconds : float
+            The wall time of the integration.
+
+        Raises
+        ------
+        SettingsError
+            If a setting is out of range.
+        DimensionError
+            If `X0` is not `nstates` finite numbers.
+        ResourceError
+            If the output times would be too many (`check_settings`).
+        SimulationError
+            If the loop starts or goes beyond `max_state`, the step size
+            collapses or the solver fails.
+        """
         s, timepts, X0, rtol = self._run_settings(
             horizon, dt, method, rtol, atol, X0, max_state, max_steps,
             progress, what)
@@ -852,9 +984,14 @@ class FusedLoop:
                                     steps=nsteps)
         return sol, nfev, elapsed
 
-    def simulate(self, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
-                 atol=1e-8, t_after=3.0, X0=None, U=None, max_state=1e6,
-                 max_steps=None, progress=False, params=None):
+    def simulate(self, horizon: float = 20.0, dt: float = 0.01,
+                 method: str = "RK45", rtol: float = 1e-6,
+                 atol: float = 1e-8, t_after: float = 3.0,
+                 X0: npt.ArrayLike | None = None,
+                 U: npt.ArrayLike | None = None, max_state: float = 1e6,
+                 max_steps: int | None = None, progress: bool = False,
+                 params: Mapping[str, npt.ArrayLike] | None = None
+                 ) -> FusedResult:
         """Integrate (`integrate`) and return a
         `masndo.loop.simulate.SimulationResult` named as the interconnect's.
 
@@ -863,7 +1000,40 @@ class FusedLoop:
         non-zero `U` is refused (the disturbances are the agents').
         `params` (python-control's names, as the constructor's) runs this
         loop with those gains and model parameters instead of its own; the
-        compiled code is the same, only its arguments change."""
+        compiled code is the same, only its arguments change.
+
+        Parameters
+        ----------
+        horizon, dt, method, rtol, atol, t_after, max_state, max_steps
+            As `masndo.loop.simulate.simulate`'s.
+        X0 : array_like (nstates,), optional
+            The initial state in the fused layout (default:
+            `initial_state`).
+        U : array_like or None, optional
+            Refused unless None or zeros (the loop has no inputs).
+        progress : bool, optional
+            Whether to draw a progress bar.
+        params : mapping of str to array_like, optional
+            Gains and model parameters for this run.
+
+        Returns
+        -------
+        FusedResult
+            The run, its outputs named as the interconnect's.
+
+        Raises
+        ------
+        SettingsError
+            If a setting is out of range, a non-zero `U` is given or a
+            name of `params` is not a parameter of the loop.
+        DimensionError
+            If `X0` is not `nstates` finite numbers.
+        ResourceError
+            If the output times would be too many (`check_settings`).
+        SimulationError
+            If a state exceeds `max_state`, the step size collapses, the
+            solver fails or an output is not finite.
+        """
         from masndo.loop.simulate import check_settings, refuse_settings
         if params:
             merged = {**self._params, **params}
@@ -903,10 +1073,15 @@ class FusedLoop:
         return result
 
 
-    def simulate_metrics(self, horizon=20.0, dt=0.01, method="RK45",
-                         rtol=1e-6, atol=1e-8, t_after=3.0, X0=None,
-                         max_state=1e6, max_steps=None, progress=False,
-                         params=None):
+    def simulate_metrics(self, horizon: float = 20.0, dt: float = 0.01,
+                         method: str = "RK45", rtol: float = 1e-6,
+                         atol: float = 1e-8, t_after: float = 3.0,
+                         X0: npt.ArrayLike | None = None,
+                         max_state: float = 1e6,
+                         max_steps: int | None = None,
+                         progress: bool = False,
+                         params: Mapping[str, npt.ArrayLike] | None = None
+                         ) -> MetricsResult:
         """`simulate`'s run reduced to its metrics: a `MetricsResult`,
         without the states and outputs at the output times.
 
@@ -919,7 +1094,27 @@ class FusedLoop:
         metrics_from_accumulators` of the same maxima and sums).  Other
         runs (numpy backend, other methods, a switching graph) integrate
         as `integrate` does and reduce the solution in chunks of output
-        times (`masndo.fast.batch`), never holding the outputs."""
+        times (`masndo.fast.batch`), never holding the outputs.
+
+        Parameters
+        ----------
+        horizon, dt, method, rtol, atol, t_after, X0, max_state, max_steps
+            As `simulate`'s.
+        progress : bool, optional
+            Whether to draw a progress bar.
+        params : mapping of str to array_like, optional
+            Gains and model parameters for this run.
+
+        Returns
+        -------
+        MetricsResult
+            The run's metrics and final state.
+
+        Raises
+        ------
+        SettingsError, DimensionError, ResourceError, SimulationError
+            As `simulate` (a non-finite metric raises `SimulationError`).
+        """
         from masndo.fast import batch
         if params:
             merged = {**self._params, **params}
@@ -1003,10 +1198,49 @@ class FusedResult(SimulationResult):
     rather than read agent by agent by label, through the per-agent
     accumulators `simulate_metrics` and the ensembles reduce
     (`masndo.loop.metrics.accumulate`,
-    `masndo.fast.batch.metrics_from_accumulators`); the same values."""
+    `masndo.fast.batch.metrics_from_accumulators`); the same values.
+    `FusedLoop.simulate` makes it; its constructor is
+    `SimulationResult`'s.
+
+    Parameters
+    ----------
+    response : control.TimeResponseData
+        The run's output times, outputs and states, with the
+        interconnect's output labels and the fused layout's state labels.
+    loop : FusedLoop
+        The fused loop that ran.
+    t_after : float, optional
+        The start of the metrics' window (3.0 s by default).
+    settings : mapping, optional
+        The run's settings (horizon, output step, method, tolerances,
+        engine, backend, wall time).
+    events : iterable of masndo.events.Event, optional
+        The run's events (none on the fused path).
+    terminated : masndo.events.Event or None, optional
+        The event that ended the run (None on the fused path).
+    params : mapping or None, optional
+        The python-control ``params`` of the run (None: the defaults).
+    messages : dict or None, optional
+        A sampled run's message counts (None for a continuous run).
+
+    Examples
+    --------
+    >>> import masndo
+    >>> from masndo.fast.fused import FusedLoop, FusedResult
+    >>> loop = FusedLoop(masndo.load_scenario("paper").network)
+    >>> result = loop.simulate(horizon=0.1, t_after=0.05)
+    >>> isinstance(result, FusedResult), result.settings["engine"]
+    (True, 'fused')
+    >>> result.signal("A1_y[0]").shape
+    (11,)
+    >>> print(f"{result.metrics['consensus_error_max_after']:.3g}")
+    0.364
+    """
+
+    loop: FusedLoop                # (the fused loop that ran)
 
     @functools.cached_property
-    def metrics(self):
+    def metrics(self) -> dict[str, Any]:
         """The metrics of `masndo.loop.metrics` for this run."""
         chunk = 64                     # output times reduced at a time
         from masndo.fast.batch import metrics_from_accumulators
@@ -1028,7 +1262,9 @@ class MetricsResult:
     """The metrics of a fused run without its time series
     (`FusedLoop.simulate_metrics`).
 
-    Attributes
+    Each parameter is kept as the attribute of the same name.
+
+    Parameters
     ----------
     metrics : dict
         `masndo.loop.metrics.METRIC_KEYS` and ``t_after``, as
@@ -1040,15 +1276,29 @@ class MetricsResult:
         The output times the metrics were taken at.
     settings : dict
         As `SimulationResult.settings`, with ``kept="metrics"``.
-    params : dict or None
+    params : dict or None, optional
         The ``params`` of the run.
+
+    Examples
+    --------
+    >>> import masndo
+    >>> from masndo.fast.fused import FusedLoop
+    >>> loop = FusedLoop(masndo.load_scenario("paper").network)
+    >>> res = loop.simulate_metrics(horizon=0.1, t_after=0.05)
+    >>> res.x_end.shape, res.time.size, res.settings["kept"]
+    ((40,), 11, 'metrics')
+    >>> print(f"{res.metrics['tracking_error_max_after']:.3g}")
+    0.713
     """
 
-    def __init__(self, metrics, x_end, time, settings, params=None):
+    def __init__(self, metrics: dict[str, Any],
+                 x_end: npt.NDArray[np.float64],
+                 time: npt.NDArray[np.float64], settings: dict[str, Any],
+                 params: dict[str, Any] | None = None) -> None:
         self.metrics, self.x_end, self.time = metrics, x_end, time
         self.settings, self.params = settings, params
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return (f"<MetricsResult {self.settings.get('horizon')} s, "
                 f"{self.x_end.size} states: {self.metrics}>")
 

@@ -31,6 +31,8 @@ import contextlib
 import os
 import threading
 import time
+from collections.abc import Iterator
+from typing import Any
 
 __all__ = ["free_cores", "usable_cores", "kernel_threads", "max_threads",
            "numba_threads", "blas_threads", "worker_environment", "limited",
@@ -53,13 +55,13 @@ THREAD_VARIABLES = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS",
                     "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS",
                     "BLIS_NUM_THREADS")
 
-_measured = {"at": -float("inf"), "free": None}
+_measured: dict[str, Any] = {"at": -float("inf"), "free": None}
 _measure_lock = threading.Lock()
 _local = threading.local()
-_blas = {"key": None, "controller": None}
+_blas: dict[str, Any] = {"key": None, "controller": None}
 
 
-def usable_cores():
+def usable_cores() -> int:
     """The cores this process may run on: its CPU affinity, at most its
     cgroup's CPU quota (rounded up); >= 1."""
     try:
@@ -72,7 +74,7 @@ def usable_cores():
     return max(1, n)
 
 
-def free_cores():
+def free_cores() -> int:
     """The cores usable by this process now: `usable_cores` minus the
     cores other processes keep busy.
 
@@ -96,7 +98,7 @@ def free_cores():
         return free
 
 
-def kernel_threads(work, serial_below):
+def kernel_threads(work: int, serial_below: int) -> int:
     """The threads for a run of size `work` (agents, runs, ...).
 
     Parameters
@@ -121,7 +123,7 @@ def kernel_threads(work, serial_below):
     return max(1, min(free_cores(), cap))
 
 
-def max_threads(work, serial_below):
+def max_threads(work: int, serial_below: int) -> int:
     """The most threads `kernel_threads` can answer for `work` (1 below
     `serial_below`, else the limit in force), without measuring the load:
     whether code for threads is worth building."""
@@ -129,7 +131,7 @@ def max_threads(work, serial_below):
 
 
 @contextlib.contextmanager
-def numba_threads(n):
+def numba_threads(n: int) -> Iterator[None]:
     """numba's threads set to `n` (at most numba's pool, at least 1) in
     this thread for the block, then put back.
 
@@ -138,7 +140,9 @@ def numba_threads(n):
     """
     import numba
     old = numba.get_num_threads()
-    n = max(1, min(int(n), numba.config.NUMBA_NUM_THREADS))
+    # (numba.config sets its settings at import, unseen by type checkers)
+    pool = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
+    n = max(1, min(int(n), pool))
     if n == old:                        # as set: nothing to put back
         yield
         return
@@ -150,7 +154,7 @@ def numba_threads(n):
 
 
 @contextlib.contextmanager
-def blas_threads(n=1):
+def blas_threads(n: int = 1) -> Iterator[None]:
     """The BLAS libraries numpy and scipy loaded limited to `n` threads
     for the block (threadpoolctl's ``threadpool_limits``); without
     threadpoolctl, nothing is limited.
@@ -169,7 +173,7 @@ def blas_threads(n=1):
         yield
 
 
-def worker_environment():
+def worker_environment() -> dict[str, str]:
     """The environment of a worker process that must use one thread:
     ``{variable: "1"}`` for numba, OpenMP and the BLAS libraries
     (`THREAD_VARIABLES`), to be set before the worker starts."""
@@ -177,7 +181,7 @@ def worker_environment():
 
 
 @contextlib.contextmanager
-def limited(n):
+def limited(n: int) -> Iterator[None]:
     """At most `n` threads for `kernel_threads` in this thread for the
     block (a sweep's job on a worker of one thread); nested limits keep
     the smallest."""

@@ -33,12 +33,17 @@ it is first used; `Scenario.closed_loop` refuses a loop too large for
 python-control's interconnect from the sizes alone, before building it.
 """
 
+from __future__ import annotations
+
 import copy
 import math
+import os
 import tomllib
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -54,6 +59,11 @@ from masndo.loop.graph import NAME_RULE, Topology, is_agent_name
 from masndo.loop.network import Agent, Network
 from masndo.loop.simulate import settings_problems
 from masndo.io.scenario_keys import defaults_of, keys_of
+
+if TYPE_CHECKING:                                   # pragma: no cover
+    from masndo.loop.closed_loop import ClosedLoop
+    from masndo.loop.communication import Communication
+    from masndo.loop.simulate import SimulationResult
 
 __all__ = ["Scenario", "load_scenario", "parse_scenario", "shipped_scenario",
            "SHIPPED"]
@@ -90,21 +100,81 @@ class Scenario:
     (`parse_scenario` has checked everything it needs); `sizes` are the
     keywords of `masndo.loop.closed_loop.interconnect_bytes`, so that
     `closed_loop` refuses a loop too large before building anything.
+    `load_scenario` and `parse_scenario` make it; the constructor stores
+    its arguments unchecked.
+
+    Parameters
+    ----------
+    name : str
+        The scenario's name (the file's ``name``, else its stem).
+    network : Network, optional
+        The network; None (the default): `build` makes it on first use
+        of ``scenario.network``.
+    simulation : dict
+        The settings of `masndo.simulate` the scenario runs with
+        (``horizon``, ``dt``, ``method``, ``rtol``, ``atol``,
+        ``t_after``, and ``max_state``, ``max_steps`` where the file sets
+        them).
+    description : str
+        The file's ``description``.
+    source : dict
+        The parsed TOML the scenario was read from (`with_options`
+        modifies a copy of it).
+    base_dir : str
+        The folder relative FMU paths are taken from.
+    sampling : dict, optional
+        ``{"step": h, "substeps": k}`` of a ``[sampling]`` table (the
+        sampled loop); None: the continuous loop.
+    communication : Communication, optional
+        The ``[communication]`` table (needs `sampling`); None: ideal
+        messages.
+    sizes : dict, optional
+        The keywords of `masndo.loop.closed_loop.interconnect_bytes`
+        (None: not known, `closed_loop` does not check them).
+    build : callable, optional
+        ``build() -> Network``, called once on first use of `network`.
+
+    Examples
+    --------
+    >>> sc = masndo.load_scenario("paper")
+    >>> sc.name, sc.simulation["horizon"], sc.sampling
+    ('paper', 20.0, None)
+    >>> sc.network.names
+    ['A1', 'A2', 'A3', 'A4']
+    >>> sampled = sc.with_options(step=0.01, protocol="paper")
+    >>> sampled.sampling
+    {'step': 0.01, 'substeps': 1}
+    >>> result = sampled.run(horizon=0.1, dt=0.05, t_after=0.05)
+    >>> result.settings["method"], result.settings["h"]
+    ('sampled', 0.01)
+    >>> sc.run(horizon=0.1, engine="fast")
+    Traceback (most recent call last):
+    ...
+    masndo.errors.ScenarioError: Scenario.run: `engine` must be one of ...
     """
 
     name: str
-    network: Network = field(default=None, repr=False)
-    simulation: dict = field(default_factory=dict)
+    # None until built: the `network` property below builds it on first
+    # use, so that reading it gives a Network
+    network: Network = field(  # type: ignore[assignment]
+        default=None, repr=False)
+    simulation: dict[str, Any] = field(default_factory=dict)
     description: str = ""
-    source: dict = field(default_factory=dict, repr=False)
+    source: dict[str, Any] = field(default_factory=dict, repr=False)
     base_dir: str = "."
-    sampling: dict = None
-    communication: object = None
-    sizes: dict = field(default=None, repr=False, compare=False)
-    build: object = field(default=None, repr=False, compare=False)
+    sampling: dict[str, Any] | None = None
+    communication: Communication | None = None
+    sizes: dict[str, Any] | None = field(default=None, repr=False,
+                                         compare=False)
+    build: Callable[[], Network] | None = field(default=None, repr=False,
+                                                compare=False)
 
-    def with_options(self, protocol=None, use_ndo=None, step=None,
-                     substeps=None, communication=None):
+    def with_options(self, protocol: str | None = None,
+                     use_ndo: bool | None = None,
+                     step: float | Literal[False] | None = None,
+                     substeps: int | None = None,
+                     communication: Communication | Mapping[str, Any] |
+                     Literal[False] | None = None) -> Scenario:
         """The same scenario with another protocol, with/without NDO, or
         sampled at another step.
 
@@ -142,7 +212,7 @@ class Scenario:
         return parse_scenario(data, origin=f"{self.name} (modified)",
                               base_dir=self.base_dir)
 
-    def closed_loop(self):
+    def closed_loop(self) -> ClosedLoop:
         """The loop this scenario runs: ``network.sampled_loop(step,
         substeps)`` with ``[sampling]``, ``network.closed_loop()``
         without.  Close it after use (it may hold FMU plants).
@@ -161,7 +231,9 @@ class Scenario:
                 communication=self.communication)
         return self.network.closed_loop()
 
-    def run(self, progress=False, engine="auto", params=None, **settings):
+    def run(self, progress: bool = False, engine: str = "auto",
+            params: Mapping[str, Any] | None = None,
+            **settings: Any) -> SimulationResult:
         """Simulate the scenario's loop with its settings and release its
         FMU plants; returns the `SimulationResult`.
 
@@ -243,8 +315,8 @@ def _set_network(self, network):
 
 
 # built on first use (the dataclass's __init__ sets it through the setter)
-Scenario.network = property(_get_network, _set_network,
-                            doc="The `Network` (built on first use).")
+setattr(Scenario, "network", property(
+    _get_network, _set_network, doc="The `Network` (built on first use)."))
 
 
 def _fusable(network):
@@ -266,8 +338,45 @@ def shipped_scenario(name="paper"):
     return resources.files("masndo.scenarios") / f"{name}.toml"
 
 
-def load_scenario(path):
-    """Read and validate a scenario file (or a shipped scenario's name)."""
+def load_scenario(path: str | os.PathLike[str]) -> Scenario:
+    """Read and validate a scenario file (or a shipped scenario's name).
+
+    The file is checked whole (`parse_scenario`); its relative FMU paths
+    are taken from the file's folder.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A TOML scenario file, or the name of a shipped scenario
+        (`SHIPPED`: ``"paper"``, ``"coulomb_arms"``) where no file of
+        that name exists.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario; its `Network` is built on first use.
+
+    Raises
+    ------
+    ScenarioError
+        A missing or unreadable file, invalid TOML, or a scenario with
+        problems: one error listing every problem, each with its key.
+
+    Examples
+    --------
+    >>> sc = masndo.load_scenario("paper")
+    >>> sc.description
+    'Jin et al. (2023), Section 3: four followers on a path, A2 pinned'
+    >>> with open("bad.toml", "w") as f:
+    ...     _ = f.write('name = "bad"')
+    >>> masndo.load_scenario("bad.toml")
+    Traceback (most recent call last):
+    ...
+    masndo.errors.ScenarioError: bad.toml: invalid scenario (3 problems):
+      - `leader` is required (a table with `components`)
+      - `agents` must be a non-empty array of tables ([[agents]])
+      - `graph` is required (a table with adjacency and pinning)
+    """
     if isinstance(path, str) and path in SHIPPED and not Path(path).exists():
         path = shipped_scenario(path)
     return parse_scenario(read_toml(path), origin=str(path),
@@ -289,13 +398,55 @@ def read_toml(path, error=ScenarioError, what="file"):
                     f"({exc.strerror or exc}); give a TOML file") from None
 
 
-def parse_scenario(data, origin="<scenario>", base_dir="."):
+def parse_scenario(data: dict[str, Any], origin: str = "<scenario>",
+                   base_dir: str | os.PathLike[str] = ".") -> Scenario:
     """Validate a scenario given as a dict (the parsed TOML); relative FMU
     paths (an agent's ``fmu`` key) are taken from `base_dir`.
 
     Every section is checked on its own and every problem is listed in
     one `ScenarioError`; the `Network` is built on first use of
     ``Scenario.network``.
+
+    Parameters
+    ----------
+    data : dict
+        The scenario's tables, as `tomllib` reads a scenario file.
+    origin : str
+        What the messages name the scenario by (a file's path); its stem
+        is the scenario's name where `data` has no ``name``.
+    base_dir : str or path-like
+        The folder relative FMU paths are taken from.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario (`source` is `data`).
+
+    Raises
+    ------
+    ScenarioError
+        Listing every problem of `data`, each with its key (``agents[1]
+        (A2).x0``), the rule and what was found; `data` not a dict.
+
+    Examples
+    --------
+    >>> data = {
+    ...     "graph": {"adjacency": [[0, 1], [1, 0]], "pinning": [1, 0]},
+    ...     "leader": {"components": [
+    ...         [{"amplitude": 1.0, "frequency": 0.5}],
+    ...         [{"amplitude": 1.0, "frequency": 0.5, "basis": "cos"}]]},
+    ...     "defaults": {"model": "paper", "C": [100.0, 10.0]},
+    ...     "agents": [{"x0": [0.4, 0.0, 0.3, 0.0]},
+    ...                {"x0": [0.3, 0.2, 0.0, 0.0]}]}
+    >>> sc = masndo.parse_scenario(data, origin="two.toml")
+    >>> sc.name, sc.network.names, sc.simulation["dt"]
+    ('two', ['A1', 'A2'], 0.01)
+    >>> data["agents"][1]["x0"] = [0.3]
+    >>> masndo.parse_scenario(data, origin="two.toml")
+    Traceback (most recent call last):
+    ...
+    masndo.errors.ScenarioError: two.toml: invalid scenario (1 problem):
+      - `agents[1] (A2).x0` must have n*m = 4 entries for model 'paper' ...
     """
     if not isinstance(data, dict):
         raise ScenarioError(f"{origin}: a scenario must be a table")

@@ -7,10 +7,15 @@ sampled one (`masndo.loop.sampled.sampled_loop`) are `ClosedLoop` objects;
 this module imports neither, so neither imports the other's internals.
 """
 
+from __future__ import annotations
+
 import os
 import re
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
+import numpy.typing as npt
 import control as ct
 
 from masndo import control_adapter as _ct
@@ -18,6 +23,9 @@ from masndo.blocks.external_plant import plant_initial_state
 from masndo.errors import BlockError, UnknownNameError
 from masndo.blocks.signals import (
     LEADER_SIGNALS, block_name, closed_loop_label)
+
+if TYPE_CHECKING:                                   # pragma: no cover
+    from masndo.loop.network import Network
 
 __all__ = ["ClosedLoop", "check_interconnect_memory", "close_blocks",
            "set_params",
@@ -166,18 +174,77 @@ def set_params(system, params):
 class ClosedLoop:
     """The interconnected closed loop of a `Network`.
 
+    Built by `Network.closed_loop` (continuous) or `Network.sampled_loop`
+    (discrete), which give it the network's blocks; the blocks are
+    connected by signal name with `control.interconnect`.  Use it as a
+    context manager (or call `close`) to release the blocks that hold
+    resources (FMU plants).
+
+    Parameters
+    ----------
+    network : Network
+        The network the blocks are of.
+    blocks : dict
+        ``{'leader': system, agent name: {block name: system}, ...}``
+        (`Network.blocks`), the python-control systems to connect; every
+        agent's blocks include its ``plant``.
+    init : dict
+        ``{system name: initial state or None}`` of the blocks that
+        replace the network's own (``replace`` of `Network.closed_loop`):
+        `initial_state` starts them there (zeros for None; a replaced
+        plant given None starts at the agent's ``x0``) and computes no
+        consistent value for them.
+    dt : float, optional
+        Passed to `control.interconnect` (the blocks of a sampled loop all
+        have ``dt = h``); None: python-control's default.
+
     Attributes
     ----------
     system : control.InterconnectedSystem
         The python-control system (inputs, outputs, states named);
         discrete (``dt = h``) for `Network.sampled_loop`.
     network : Network
+        As given.
+    blocks : dict
+        As given.
 
-    `dt`, if given, is passed to `control.interconnect` (the blocks of a
-    sampled loop all have ``dt = h``).
+    Raises
+    ------
+    BlockError
+        Two blocks of an agent publish the same signal, or a block reads a
+        signal that no block publishes (or that is not of the form
+        ``name[i]``).
+
+    Examples
+    --------
+    >>> sc = masndo.load_scenario("paper")
+    >>> with sc.network.closed_loop() as loop:
+    ...     x0 = loop.initial_state()
+    ...     plant = loop.state_slice("A1", "plant")
+    ...     result = masndo.simulate(loop, horizon=0.1, dt=0.05,
+    ...                              params={"C1": 50.0})
+    >>> loop.system.nstates, loop.system.ninputs, loop.system.noutputs
+    (40, 16, 98)
+    >>> x0[plant]
+    array([0.4, 0. , 0.3, 0. ])
+    >>> loop.system.input_labels[:2]
+    ['A1_d1[0]', 'A1_d1[1]']
+    >>> loop.params["A1_C1"]
+    array([[100.,   0.],
+           [  0., 100.]])
+    >>> result.params
+    {'C1': 50.0}
     """
 
-    def __init__(self, network, blocks, init, dt=None):
+    #: The engine a sampled loop runs on
+    #: (`masndo.loop.sampled.sampled_engine`), where one is set
+    #: (`Scenario.run`); unset, the drivers read "auto".  A declaration
+    #: only: no class attribute.
+    engine: str
+
+    def __init__(self, network: Network, blocks: dict[str, Any],
+                 init: Mapping[str, npt.ArrayLike | None],
+                 dt: float | None = None) -> None:
         self.network = network
         self.blocks = blocks
         self._init = init
@@ -212,14 +279,14 @@ class ClosedLoop:
 
     # -- lifetime ----------------------------------------------------------
 
-    def close(self):
+    def close(self) -> None:
         """Release the blocks that hold resources (FMU plants)."""
         close_blocks(self.blocks)
 
-    def __enter__(self):
+    def __enter__(self) -> ClosedLoop:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> Literal[False]:
         self.close()
         return False
 
@@ -284,7 +351,7 @@ class ClosedLoop:
             outputs.append(f"yr[{k}]")
         return outlist, outputs
 
-    def agent_subsystem(self, agent):
+    def agent_subsystem(self, agent: str) -> ct.InterconnectedSystem:
         """Agent `agent`'s blocks interconnected on their own (a
         `control.InterconnectedSystem` named after the agent): what the
         agent reads from elsewhere (its neighbours' signals ``A2__v[0]``,
@@ -298,7 +365,8 @@ class ClosedLoop:
                                    f"{self.network.names}")
         blocks = list(self.blocks[agent].values())
         own = {b.name for b in blocks}
-        connections, external = [], {}
+        connections: list[Any] = []
+        external: dict[str, list[tuple[str, str]]] = {}
         for sys in blocks:
             for sig in sys.input_labels:
                 src = self._source(agent, sig, sys.name)
@@ -324,12 +392,12 @@ class ClosedLoop:
 
     # -- initial state -----------------------------------------------------
 
-    def state_slice(self, agent, block):
+    def state_slice(self, agent: str, block: str) -> slice:
         """The slice of the closed-loop state vector held by a block."""
         return self._slices[block_name(agent, block)]
 
     @property
-    def params(self):
+    def params(self) -> dict[str, Any]:
         """``{name: default value}`` of the loop's python-control
         parameters (what ``loop.system.params`` holds): every agent's gains
         and model parameters, ``<agent>_<name>`` (``A1_C1``, ``A2_tau1``,
@@ -337,7 +405,7 @@ class ClosedLoop:
         agent (`masndo.protocols.params`)."""
         return dict(self.system.params)
 
-    def check_params(self, params):
+    def check_params(self, params: Mapping[str, Any] | None) -> None:
         """Refuse (`SettingsError`, every problem at once) a ``params``
         dict with names this loop does not have."""
         from masndo.protocols.params import check_params
@@ -346,7 +414,9 @@ class ClosedLoop:
                                  for i in range(len(net.names))], params,
                      available=set(self.system.params))
 
-    def initial_state(self, t0=0.0, params=None):
+    def initial_state(self, t0: float = 0.0,
+                      params: Mapping[str, Any] | None = None
+                      ) -> npt.NDArray[np.float64]:
         """The consistent initial state of the whole loop.
 
         Plants at each agent's ``x0``; every generated block with states at
@@ -409,16 +479,16 @@ class ClosedLoop:
         set_params(sys, params)
         for _ in range(rounds):
             _, ylist = _ct.static_io(sys, t0, X, u0)
-            for agent, blk, init, p in work:
+            for agent, bname, init, p in work:
                 sig = []
                 for kind, signal, idx in init.signals:
                     if kind == "state":
-                        raise BlockError(f"agent {agent}, block {blk}: an "
+                        raise BlockError(f"agent {agent}, block {bname}: an "
                                          f"initial value may not read a "
                                          f"state")
                     owner = "leader" if kind == "leader" else \
-                        self._source(agent, f"{signal}[{idx}]", blk)[0]
+                        self._source(agent, f"{signal}[{idx}]", bname)[0]
                     off, labs = offsets[owner]
                     sig.append(ylist[off + labs[f"{signal}[{idx}]"]])
-                X[self.state_slice(agent, blk)] = init(sig, p)
+                X[self.state_slice(agent, bname)] = init(sig, p)
         return X

@@ -53,16 +53,24 @@ python-control may evaluate them any number of times at a sample.  With
 unchanged, so the samples are the same bit for bit.
 """
 
+from __future__ import annotations
+
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 import control as ct
 
 from masndo.blocks.signals import LEADER_SIGNALS, block_name
 from masndo.errors import SettingsError
 from masndo.loop.graph import nonzeros
 from masndo.problems import Found, Problems, is_number
+
+if TYPE_CHECKING:                                   # pragma: no cover
+    from masndo.loop.graph import Topology
+    from masndo.loop.network import Network
 
 __all__ = ["Communication", "checked_communication", "attach_channels",
            "communication_problems",
@@ -89,8 +97,8 @@ class Communication:
     delay : int, (N, N) array of int, or dict
         Samples of delay per edge, >= 0: one number for every edge, an
         (N, N) array (entry ij: the delay of what agent i receives from
-        agent j; 0 off the edges) or ``{(receiver, sender): d}`` (agent
-        names; unlisted edges 0).
+        agent j; 0 off the edges; held as a tuple of row tuples) or
+        ``{(receiver, sender): d}`` (agent names; unlisted edges 0).
     loss : float
         Probability in [0, 1) that one message on one edge is lost (the
         receiver holds the last value it received).
@@ -109,24 +117,54 @@ class Communication:
     seed : int
         The seed (>= 0) of the loss and noise draws.
 
+    Raises
+    ------
+    SettingsError
+        At construction, listing every problem of the values, each naming
+        the field and the rule; from `check`, what needs the network.
+
     Notes
     -----
-    The module docstring gives the rules.  Every problem of the values is
-    refused at construction (`SettingsError`, each naming the field and
-    the rule); `check` refuses, in addition, what needs the network: an
-    array of the wrong shape, delays on pairs that are not edges, unknown
-    agent names.
+    The module docstring gives the rules (`masndo.loop.communication`).
+    Every problem of the values is refused at construction; `check`
+    refuses, in addition, what needs the network: an array of the wrong
+    shape, delays on pairs that are not edges, unknown agent names.  A
+    loop uses it through ``Network.sampled_loop(h, communication=...)``
+    or a scenario's ``[communication]`` table.
+
+    Examples
+    --------
+    >>> c = masndo.Communication(delay=1, loss=0.1, seed=3)
+    >>> c.ideal, masndo.Communication().ideal
+    (False, True)
+    >>> top = masndo.Topology.from_graph([[0, 1], [1, 0]], pinning=[1, 0])
+    >>> c.delays(top)
+    array([[0, 1],
+           [1, 0]])
+    >>> masndo.Communication(loss=1.5)
+    Traceback (most recent call last):
+    ...
+    masndo.errors.SettingsError: Communication: invalid communication ...
+      - `loss` must be a probability in [0, 1) ...; found 1.5
+
+    The paper's scenario, sampled at 10 ms with these messages:
+
+    >>> sc = masndo.load_scenario("paper")
+    >>> run = sc.with_options(step=0.01, communication=c).run(
+    ...     horizon=0.1, dt=0.05, t_after=0.0)
+    >>> run.messages["sent"], run.messages["possible"]
+    (40, 40)
     """
 
-    delay: object = 0
+    delay: npt.ArrayLike | dict[tuple[str, str], int] = 0
     loss: float = 0.0
     noise: float = 0.0
-    noise_bandwidth: float = None
-    trigger: float = None
+    noise_bandwidth: float | None = None
+    trigger: float | None = None
     trigger_rel: float = 0.0
     seed: int = 0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         delay = self.delay
         if isinstance(delay, (list, tuple, np.ndarray)):
             arr = np.asarray(delay, dtype=object)
@@ -138,7 +176,7 @@ class Communication:
         p.raise_if_any()
 
     @property
-    def ideal(self):
+    def ideal(self) -> bool:
         """True for zero delay, no loss, no noise and no trigger."""
         d = self.delay
         zero_delay = (np.all(np.asarray(d, dtype=float) == 0)
@@ -147,7 +185,8 @@ class Communication:
         return bool(zero_delay and self.loss == 0 and self.noise == 0
                     and self.trigger is None)
 
-    def check(self, network, h=None, where=""):
+    def check(self, network: Network, h: float | None = None,
+              where: str = "") -> None:
         """Refuse (`SettingsError`, every problem at once, each naming the
         item and the rule) what `network` cannot use: an (N, N) delay of
         another shape, a delay on a pair that is not an edge (or on the
@@ -159,7 +198,7 @@ class Communication:
         communication_problems(p, self, network.topology, h, where)
         p.raise_if_any()
 
-    def delays(self, topology):
+    def delays(self, topology: Topology) -> npt.NDArray[np.int64]:
         """The (N, N) integer delays of `topology`'s edges (0 elsewhere);
         the values are checked (`check`).  A sparse topology (`Topology`
         ``sparse``) is read edge by edge."""

@@ -13,11 +13,19 @@ undirected graph, a pinned agent in every connected part, which makes
 that are not reached.
 """
 
+from __future__ import annotations
+
 import re
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+import numpy.typing as npt
 import scipy.sparse as sps
+
+if TYPE_CHECKING:                                   # pragma: no cover
+    import networkx
 
 from masndo.errors import GraphError
 from masndo.problems import Found, Problem, Problems, close_matches
@@ -31,12 +39,12 @@ _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9]*$")
 NAME_RULE = "a letter, then letters or digits, e.g. 'A1'"
 
 
-def is_agent_name(name):
+def is_agent_name(name: object) -> bool:
     """True for a valid agent name (a letter, then letters or digits)."""
     return isinstance(name, str) and _NAME.match(name) is not None
 
 
-def default_names(N):
+def default_names(N: int) -> list[str]:
     """``['A1', ..., 'AN']``."""
     return [f"A{i + 1}" for i in range(N)]
 
@@ -55,7 +63,8 @@ REACH_RULE = "a spanning tree rooted at the leader: a_ij > 0 means i " \
     "receives from j"
 
 
-def reached(A, h):
+def reached(A: npt.ArrayLike | sps.sparray,
+            h: npt.ArrayLike) -> npt.NDArray[np.bool_]:
     """A boolean mask of the agents reached from the leader through the
     adjacency `A` (dense or sparse; ``a_ij > 0``: i receives from j) and the
     pinning `h`: i is reached if ``h_i > 0`` or ``a_ij > 0`` for a reached
@@ -81,7 +90,9 @@ def _problem(key, rule, found, fix=None):
     return Problem(key, rule, Found(found), fix)
 
 
-def nonzeros(M):
+def nonzeros(M: npt.NDArray[Any] | sps.sparray
+             ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp],
+                        npt.NDArray[Any]]:
     """``(rows, cols, values)`` of the stored (sparse) or nonzero (dense,
     nan and inf included) entries of `M`."""
     if sps.issparse(M):
@@ -128,17 +139,59 @@ class Topology:
     """A validated graph.  Build it with `Topology.from_graph`.
 
     ``A[i, j] = a_ij > 0`` means agent i receives from agent j; `directed`
-    says whether `A` may be non-symmetric.
+    says whether `A` may be non-symmetric.  The constructor stores its
+    arguments as they are, unchecked; `from_graph` validates them and is
+    the way to build one.
+
+    Parameters
+    ----------
+    A : numpy.ndarray (N, N) or scipy.sparse.csr_array
+        The weighted adjacency matrix, ``A[i, j] = a_ij``; a scipy sparse
+        array for a large graph (`sparse`).
+    h : numpy.ndarray (N,)
+        The pinning weights ``h_i >= 0`` to the virtual leader.
+    names : tuple of str
+        The agents' names, in node order.
+    directed : bool
+        Whether `A` may be non-symmetric; False (default): an undirected
+        graph.
+
+    Raises
+    ------
+    GraphError
+        From `from_graph`, listing every problem of the graph, the
+        pinning or the names.
+
+    Examples
+    --------
+    >>> top = masndo.Topology.from_graph([[0, 1], [1, 0]], pinning=[1, 0])
+    >>> top.names
+    ('A1', 'A2')
+    >>> top.Ltilde
+    array([[ 2., -1.],
+           [-1.,  1.]])
+    >>> print(f"{top.lambda_max_delta:.3g}")
+    2.62
+    >>> masndo.Topology.from_graph([[0, 1], [1, 0]], pinning=[0, 0])
+    Traceback (most recent call last):
+    ...
+    masndo.errors.GraphError: invalid graph:
+      - `pinning` must pin at least one agent to the leader (h_i > 0); ...
     """
 
-    A: np.ndarray
-    h: np.ndarray
-    names: tuple
+    A: npt.NDArray[np.float64] | sps.csr_array
+    h: npt.NDArray[np.float64]
+    names: tuple[str, ...]
     directed: bool = False
 
     @classmethod
-    def from_graph(cls, graph, pinning=None, names=None, keys=None,
-                   directed=False, reachable=True):
+    def from_graph(cls, graph: npt.ArrayLike | networkx.Graph | sps.sparray,
+                   pinning: npt.ArrayLike | Mapping[Hashable, float] |
+                   None = None,
+                   names: Sequence[str] | None = None,
+                   keys: Mapping[str, str] | None = None,
+                   directed: bool = False,
+                   reachable: bool = True) -> Topology:
         """Validate and build.
 
         Parameters
@@ -216,7 +269,9 @@ class Topology:
             p.add(gkey, "must be a square (N, N) array with N >= 1 (one row "
                   "and column per agent)", Found(f"shape {A.shape}"))
         N = A.shape[0] if square else None
-        names = list(default_names(N) if names is None else names) \
+        # N is known where the names are defaulted (no names: N given)
+        names = list(default_names(cast(int, N)) if names is None
+                     else names) \
             if N is not None or names is not None else []
         if N is not None and len(names) != N:
             p.add(nkey, f"must name each of the N = {N} agents of the "
@@ -303,7 +358,7 @@ class Topology:
                   "give at least one h_i > 0")
         return h
 
-    def unreached(self):
+    def unreached(self) -> list[str]:
         """The names of the agents not reached from the leader: i is
         reached if ``h_i > 0`` or ``a_ij > 0`` for some reached j."""
         return [self.names[i] for i in np.flatnonzero(
@@ -312,16 +367,16 @@ class Topology:
     # -- derived matrices --------------------------------------------------
 
     @property
-    def N(self):
+    def N(self) -> int:
         return len(self.names)
 
     @property
-    def sparse(self):
+    def sparse(self) -> bool:
         """True if `A` is held as a scipy sparse array (large graphs)."""
         return sps.issparse(self.A)
 
     @property
-    def edge_count(self):
+    def edge_count(self) -> int:
         """The number of edges: the arcs (pairs with ``a_ij > 0``) of a
         directed graph, half of them for an undirected one (each edge is
         the two arcs ``a_ij = a_ji > 0``)."""
@@ -329,31 +384,31 @@ class Topology:
         return arcs if self.directed else arcs // 2
 
     @property
-    def degree(self):
+    def degree(self) -> npt.NDArray[np.float64]:
         """``d_i = sum_j a_ij``."""
         return np.asarray(self.A.sum(axis=1)).ravel()
 
     @property
-    def b(self):
+    def b(self) -> npt.NDArray[np.float64]:
         """``b_i = d_i + h_i``."""
         return self.degree + self.h
 
     @property
-    def laplacian(self):
+    def laplacian(self) -> npt.NDArray[np.float64] | sps.csr_array:
         """``L = diag(d) - A`` (sparse for a sparse graph)."""
         if self.sparse:
             return sps.csr_array(sps.diags_array(self.degree) - self.A)
         return np.diag(self.degree) - self.A
 
     @property
-    def Ltilde(self):
+    def Ltilde(self) -> npt.NDArray[np.float64] | sps.csr_array:
         """``L + H``."""
         if self.sparse:
             return sps.csr_array(self.laplacian + sps.diags_array(self.h))
         return self.laplacian + np.diag(self.h)
 
     @property
-    def lambda_max_delta(self):
+    def lambda_max_delta(self) -> float:
         """``lambda_max(Ltilde^{-1}) = 1 / lambda_min(L + H)`` (undirected
         graphs only)."""
         if self.directed:
@@ -364,15 +419,15 @@ class Topology:
                 "of L + H and a diagonal Lyapunov certificate)")
         if self.sparse:
             from scipy.sparse.linalg import eigsh
-            lam = eigsh(self.Ltilde.tocsc(), k=1, sigma=0.0, which="LM",
-                        return_eigenvectors=False)[0]
+            lam = eigsh(cast(Any, self.Ltilde).tocsc(), k=1, sigma=0.0,
+                        which="LM", return_eigenvectors=False)[0]
             return 1.0 / float(lam)
         return 1.0 / np.linalg.eigvalsh(self.Ltilde).min()
 
-    def neighbours(self, i):
+    def neighbours(self, i: int) -> dict[str, float]:
         """``{name_j: a_ij}`` for the neighbours of agent ``i`` (index)."""
         if self.sparse:
-            row = self.A[[i], :].tocsr()
+            row = cast(Any, self.A)[[i], :].tocsr()
             return {self.names[j]: float(v)
                     for j, v in zip(row.indices, row.data) if v > 0}
         return {self.names[j]: float(self.A[i, j])

@@ -81,9 +81,14 @@ where an output time or a crossing lies in it, and the locating of a state
 event evaluates the loop at each trial point.
 """
 
+from __future__ import annotations
+
 import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 import scipy.integrate as _si
 from scipy.optimize import brentq
 
@@ -97,6 +102,9 @@ from masndo.loop.schedule import graph_from, next_switch
 from masndo.loop.simulate import (SOLVER_METHODS, STEP_WINDOW,
                                   STEPS_PER_SECOND, _Stopped, _Watch,
                                   blown_error)
+
+if TYPE_CHECKING:                                   # pragma: no cover
+    from masndo.blocks.generated import ActiveGraph
 
 __all__ = ["hybrid_response", "HYBRID_METHODS"]
 
@@ -115,10 +123,18 @@ DISCRETE_INPUT_FIX = (
     "network.sampled_loop(h), which sets them at every sample")
 
 
-def hybrid_response(sys, T, U=0.0, X0=0.0, *, method="RK45", rtol=1e-6,
-                    atol=1e-8, max_state=1e6, max_steps=None,
-                    progress=False, agent_of=None, switching=None):
+def hybrid_response(sys: ct.NonlinearIOSystem, T: npt.ArrayLike,
+                    U: npt.ArrayLike = 0.0, X0: npt.ArrayLike = 0.0, *,
+                    method: str = "RK45", rtol: float = 1e-6,
+                    atol: float = 1e-8, max_state: float = 1e6,
+                    max_steps: float | None = None, progress: bool = False,
+                    agent_of: Callable[[str], str | None] | None = None,
+                    switching: ActiveGraph | None = None
+                    ) -> ct.TimeResponseData:
     """The response of a continuous system with event sources.
+
+    `masndo.simulate` runs a loop with event sources through it; the
+    module docstring (`masndo.loop.hybrid`) gives the algorithm.
 
     Parameters
     ----------
@@ -146,9 +162,10 @@ def hybrid_response(sys, T, U=0.0, X0=0.0, *, method="RK45", rtol=1e-6,
         The solver's tolerances.
     max_state : float
         A state beyond it in magnitude ends the run (`SimulationError`).
-    max_steps : int, optional
-        The watchdog's step budget (`masndo.loop.simulate`); by default
-        ``STEPS_PER_SECOND`` steps per simulated second.
+    max_steps : int or float, optional
+        The watchdog's step budget (`masndo.loop.simulate`; ``math.inf``
+        for none); by default ``STEPS_PER_SECOND`` steps per simulated
+        second.
     progress : bool
         Draw a progress bar on stderr.
     agent_of : callable, optional
@@ -178,9 +195,35 @@ def hybrid_response(sys, T, U=0.0, X0=0.0, *, method="RK45", rtol=1e-6,
         the event iteration did not settle, events chatter, a block
         scheduled a time event that is not ahead, or a discrete input
         changed between events; ``time`` says when.
-    SettingsError, DimensionError
-        A method, tolerance, time grid, input or initial state no run can
-        use.
+    SettingsError
+        An unknown `method`, a discrete system, or output times that are
+        not finite and increasing.
+    DimensionError
+        Inputs `U` or an initial state `X0` of a shape the system cannot
+        take.
+
+    Examples
+    --------
+    The plant of the ``hard_stop`` model (a joint with end stops at
+    ``q = +-0.5``, written with ``Piecewise``) alone, pushed by a
+    constant torque from ``q = 0.4``:
+
+    >>> import numpy as np
+    >>> from masndo.blocks import plant_block
+    >>> from masndo.models import get_model
+    >>> plant = plant_block(get_model("hard_stop"), "plant", {}, [0.4, 0.0])
+    >>> plant.input_labels
+    ['u[0]', 'd1[0]', 'd2[0]']
+    >>> r = masndo.hybrid_response(plant, np.linspace(0.0, 1.0, 11),
+    ...                            U=[2.0, 0.0, 0.0], X0=[0.4, 0.0])
+    >>> [(ev.kind, round(ev.time, 3)) for ev in r.events[:2]]
+    [('state', 0.293), ('state', 0.367)]
+    >>> r.outputs[0, :4].round(3), r.terminated
+    (array([0.4  , 0.412, 0.448, 0.505]), None)
+    >>> masndo.hybrid_response(plant, [0.0, 1.0], method="Euler")
+    Traceback (most recent call last):
+    ...
+    masndo.errors.SettingsError: `method` must be one of ...
     """
     if method not in HYBRID_METHODS:
         raise SettingsError(f"`method` must be one of {HYBRID_METHODS}, "
@@ -765,7 +808,8 @@ def _input_array(U, T, ninputs):
         f"{U.shape}")
 
 
-def _initial_state(X0, nstates):
+def _initial_state(X0: npt.ArrayLike,
+                   nstates: int) -> npt.NDArray[np.float64]:
     """`X0` as python-control reads it: a scalar for every state, or a
     vector (lists of vectors joined), padded with zeros."""
     if isinstance(X0, (list, tuple)):

@@ -15,7 +15,12 @@ Definitions (as the paper's figures read):
   and t >= t_after.
 """
 
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
 import numpy as np
+import numpy.typing as npt
 
 from masndo.errors import SettingsError
 __all__ = ["compute_metrics", "accumulators", "accumulate",
@@ -39,20 +44,61 @@ def _window(t, t_after):
     return after
 
 
-def compute_metrics(t, signals, agents, t_after=3.0):
+def compute_metrics(t: npt.ArrayLike,
+                    signals: Callable[[str, str], npt.NDArray[np.float64]],
+                    agents: Sequence[tuple[str, int]],
+                    t_after: float = 3.0) -> dict[str, float | None]:
     """Metrics of one run.
+
+    The definitions are those of `masndo.loop.metrics`
+    (`SimulationResult.metrics` computes them for a run).
 
     Parameters
     ----------
-    t : array (K,)
-        Output times.
+    t : array_like (K,)
+        Output times, increasing.
     signals : callable
         ``signals(agent, base) -> array (components, K)`` for ``base`` in
-        ``e``, ``z1``, ``u``, ``D{q}``, ``Dhat{q}``.
-    agents : sequence of (name, n)
-        Agent names and orders.
+        ``e``, ``z1``, ``u``, ``D{q}``, ``Dhat{q}`` (q = 1..n), such as
+        `SimulationResult.agent_signal`.
+    agents : sequence of (str, int)
+        Agent names and orders n.
     t_after : float
-        Start of the window of the ``*_after`` metrics.
+        Start of the window of the ``*_after`` metrics (s).
+
+    Returns
+    -------
+    dict
+        ``tracking_error_max_after``, ``consensus_error_max_after``,
+        ``settling_time_1pct`` (None if the run never settles),
+        ``u_max_after``, ``ndo_error_rms_after`` (the `METRIC_KEYS`) and
+        ``t_after``.
+
+    Raises
+    ------
+    SettingsError
+        If no output time is at or after `t_after`.
+
+    Examples
+    --------
+    One agent of order 1 whose error decays as ``exp(-5 t)``, every other
+    signal zero:
+
+    >>> import numpy as np
+    >>> t = np.linspace(0.0, 1.0, 11)
+    >>> def signals(agent, base):
+    ...     if base == "e":
+    ...         return np.exp(-5 * t)[None]     # one component
+    ...     return np.zeros((1, t.size))
+    >>> m = masndo.compute_metrics(t, signals, [("A1", 1)], t_after=0.5)
+    >>> print(f"{m['tracking_error_max_after']:.3g}")
+    0.0821
+    >>> m["settling_time_1pct"], m["u_max_after"]
+    (1.0, 0.0)
+    >>> masndo.compute_metrics(t, signals, [("A1", 1)], t_after=2.0)
+    Traceback (most recent call last):
+    ...
+    masndo.errors.SettingsError: `t_after` = 2.0 is beyond the horizon ...
     """
     after = _window(t, t_after)
     t = np.asarray(t)

@@ -23,12 +23,18 @@ rebuilding (``params=`` of `masndo.simulate`,
 ``control.input_output_response``, ``control.linearize``).
 """
 
+from __future__ import annotations
+
 import contextlib
 import functools
 import gc
+import os
+from collections.abc import Hashable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+import numpy.typing as npt
 
 from masndo.blocks import (
     LinearGain, disturbance_block, leader_block, plant_block)
@@ -47,11 +53,22 @@ from masndo.loop.graph import Topology
 from masndo.loop.sampled import sampled_loop
 from masndo.models import get_model
 
+if TYPE_CHECKING:                                   # pragma: no cover
+    import control
+    import networkx
+    import scipy.sparse
+    from masndo.blocks import NonlinearGain
+    from masndo.blocks.generated import ActiveGraph, SwitchingStructure
+    from masndo.loop.communication import Communication
+    from masndo.loop.schedule import Schedule
+    from masndo.models import StrictFeedbackModel
+    from masndo.protocols import AgentDefinition, Protocol
+
 __all__ = ["Agent", "Network", "ClosedLoop", "gc_paused"]
 
 
 @contextlib.contextmanager
-def gc_paused():
+def gc_paused() -> Iterator[None]:
     """Python's cyclic garbage collector off for the ``with`` block (and
     back as it was after): building a network of 10^5 agents allocates
     millions of small objects, none of them garbage, and each collection
@@ -141,24 +158,59 @@ class Agent:
         holds (``C{q}``, ``tau{q}``, ``L{q}``, ``p{q}``, ``Dhat0{q}``,
         ``umax``) is refused: set the field
         (`masndo.protocols.params.field_gain`).
+
+    Raises
+    ------
+    ModelError
+        From `resolved` (a `Network` calls it for each agent): an unknown
+        model name or parameter.
+    DimensionError
+        From `resolved`: an `x0`, gain, time constant, NDO design,
+        disturbance, `Dhat0` or `u_max` of the wrong size, or not finite.
+    SettingsError
+        From `resolved`: `gains` not a ``{name: value}`` dict.
+
+    Notes
+    -----
+    The constructor stores the fields as given; `resolved` (which
+    `Network` calls) looks the model up and checks and coerces every
+    field.
+
+    Examples
+    --------
+    >>> agent = masndo.Agent("paper", x0=[0.4, 0.0, 0.3, 0.0],
+    ...                      C=[100.0, 10.0])
+    >>> agent.tau
+    0.02
+    >>> checked = agent.resolved("A1")          # as a Network does
+    >>> checked.model.name, checked.x0.shape
+    ('paper', (4,))
+    >>> checked.C[0]
+    array([[100.,   0.],
+           [  0., 100.]])
+    >>> masndo.Agent("paper", x0=[0.4, 0.0], C=[100.0, 10.0]).resolved("A1")
+    Traceback (most recent call last):
+    ...
+    masndo.errors.DimensionError: agent A1: `x0` must have n*m = 4 entries ...
     """
 
-    model: object
-    x0: object
-    C: object
-    tau: object = 0.02
-    ndo: object = None
-    disturbance: object = None
-    params: dict = field(default_factory=dict)
-    Dhat0: object = None
-    plant: object = None
-    u_max: object = None
-    gains: dict = field(default_factory=dict)
+    model: str | StrictFeedbackModel
+    x0: npt.ArrayLike
+    C: Sequence[npt.ArrayLike]
+    tau: float | Sequence[npt.ArrayLike] = 0.02
+    ndo: Sequence[LinearGain | NonlinearGain] | None = None
+    disturbance: Sequence[Sequence[SumOfSinusoids]] | None = None
+    params: dict[str, float] = field(default_factory=dict)
+    Dhat0: npt.ArrayLike | None = None
+    plant: str | os.PathLike[str] | control.NonlinearIOSystem | None = None
+    u_max: float | Sequence[float] | None = None
+    gains: dict[str, npt.ArrayLike] = field(default_factory=dict)
 
-    def resolved(self, name):
+    def resolved(self, name: str) -> Agent:
         """A copy with the model looked up and every array checked."""
         model = get_model(self.model)
-        n, m = model.n, model.m
+        # a model instance has its sizes (None on the class only)
+        n, m = cast(int, model.n), cast(int, model.m)
         try:
             x0 = np.array(self.x0, dtype=float).reshape(-1)
         except (TypeError, ValueError):
@@ -182,8 +234,9 @@ class Agent:
                 f"({m}, {m}) matrix)")
         C = [_coerced(as_matrix, c, m, f"agent {name}: C^{q + 1}")
              for q, c in enumerate(C)]
-        tau = [self.tau] * (n - 1) if np.ndim(self.tau) == 0 \
-            else list(self.tau)
+        tau_in: Any = self.tau              # a scalar or a sequence
+        tau = [tau_in] * (n - 1) if np.ndim(tau_in) == 0 \
+            else list(tau_in)
         if len(tau) != n - 1:
             raise DimensionError(
                 f"agent {name}: `tau` must be a scalar or a list of n-1 = "
@@ -274,11 +327,74 @@ class Network:
         pinned).
     schedule : Schedule or None
         The switching topology, or None for a fixed graph.
+    agents : list of Agent
+        The agents, each checked (`Agent.resolved`: its model looked up).
+    leader : list of SumOfSinusoids
+        The leader's output components.
+    m : int
+        The number of outputs of every agent and of the leader.
+    protocol : str
+        The protocol's name; `protocol_spec` is the
+        `masndo.protocols.Protocol` itself.
+    use_ndo : bool
+        As given.
+
+    Raises
+    ------
+    GraphError
+        An invalid graph or pinning (`Topology.from_graph`), an agent not
+        reached from the leader, a number of agents other than the
+        graph's, or `plants` naming agents the graph does not have.
+    SettingsError
+        An unknown `protocol`; `pinning`, `names` or ``directed=True``
+        given with a `Topology` or `Schedule`; an agent's `gains` that the
+        protocol does not have.
+    DimensionError
+        Agents and leader with different numbers of outputs m, or an
+        agent's field of the wrong size (`Agent.resolved`).
+    ModelError
+        An agent's unknown model or model parameter.
+
+    Examples
+    --------
+    Two agents of the paper's model, A1 pinned, following
+    ``y_r = (sin 0.5t, cos 0.5t)``:
+
+    >>> from masndo.blocks import Sinusoid, SumOfSinusoids
+    >>> leader = [SumOfSinusoids([Sinusoid(1.0, 0.5)]),
+    ...           SumOfSinusoids([Sinusoid.cos(1.0, 0.5)])]
+    >>> agents = [masndo.Agent("paper", x0=[0.4, 0.0, 0.3, 0.0],
+    ...                        C=[100.0, 10.0]),
+    ...           masndo.Agent("paper", x0=[0.3, 0.2, 0.0, 0.0],
+    ...                        C=[100.0, 10.0])]
+    >>> net = masndo.Network([[0, 1], [1, 0]], agents, leader,
+    ...                      pinning=[1, 0])
+    >>> net.names, net.m, net.protocol
+    (['A1', 'A2'], 2, 'corrected')
+    >>> sorted(net.blocks()["A1"])
+    ['consensus', 'disturbance', 'filter1', 'law1', 'law2', 'message',
+     'monitor', 'ndo1', 'ndo2', 'plant']
+    >>> result = masndo.simulate(net, horizon=0.1, dt=0.05)
+    >>> result.signal("A1_e[0]").round(3)
+    array([0.4  , 0.236, 0.08 ])
+    >>> masndo.Network([[0, 1], [1, 0]], agents[:1], leader, pinning=[1, 0])
+    Traceback (most recent call last):
+    ...
+    masndo.errors.GraphError: `agents`: 1 agents given for a graph of 2 nodes
     """
 
-    def __init__(self, graph, agents, leader, pinning=None, names=None,
-                 protocol="corrected", use_ndo=True, plants=None,
-                 directed=False):
+    def __init__(self, graph: npt.ArrayLike | networkx.Graph |
+                 scipy.sparse.sparray | Topology | Schedule,
+                 agents: Sequence[Agent],
+                 leader: Sequence[SumOfSinusoids],
+                 pinning: npt.ArrayLike | Mapping[Hashable, float] |
+                 None = None,
+                 names: Sequence[str] | None = None,
+                 protocol: str | Protocol = "corrected",
+                 use_ndo: bool = True,
+                 plants: Mapping[str, str | os.PathLike[str] |
+                                 control.NonlinearIOSystem] | None = None,
+                 directed: bool = False) -> None:
         from masndo.protocols import PROTOCOLS as _REGISTERED, Protocol
         if not isinstance(protocol, Protocol) and \
                 protocol not in _REGISTERED:
@@ -304,7 +420,9 @@ class Network:
                     f"be used instead); give "
                     f"{'them' if len(ignored) > 1 else 'it'} to {build}, or "
                     f"pass the adjacency itself as `graph`")
-        self.schedule = graph if isinstance(graph, Schedule) else None
+        self.schedule: Schedule | None = \
+            graph if isinstance(graph, Schedule) else None
+        self.topology: Topology
         if self.schedule is not None:
             self.topology = self.schedule.union
         else:
@@ -334,7 +452,8 @@ class Network:
         for nm, plant in (plants or {}).items():
             self.agents[top.names.index(nm)].plant = plant
         self.leader = list(leader)
-        ms = {a.model.m for a in self.agents}
+        # resolved agents: each `model` a model instance, with its m
+        ms: set[int] = {cast(Any, a.model).m for a in self.agents}
         if len(ms) != 1 or ms != {len(self.leader)}:
             raise DimensionError(
                 f"every agent and the leader must have the same number of "
@@ -354,7 +473,7 @@ class Network:
             check_agent_gains(self)
 
     @property
-    def reads_exosystem(self):
+    def reads_exosystem(self) -> bool:
         """Whether some agent's controller reads the leader's exosystem
         state ``v0`` (the leader block then publishes it,
         `masndo.blocks.sources.exosystem_states`)."""
@@ -364,14 +483,16 @@ class Network:
                    for d in defs.values()
                    for info in d.symbols.info.values())
 
-    def definition(self, i):
+    def definition(self, i: int) -> AgentDefinition:
         """The `masndo.protocols.AgentDefinition` of agent ``i`` (index):
         the protocol's blocks for its model, symbolically."""
         return self.protocol_spec.definition(
-            self.agents[i].model, self.use_ndo,
+            cast("StrictFeedbackModel", self.agents[i].model), self.use_ndo,
             saturate=self.agents[i].u_max is not None)
 
-    def parameter_values(self, i, params=None):
+    def parameter_values(self, i: int,
+                         params: Mapping[str, Any] | None = None
+                         ) -> dict[str, Any]:
         """Agent ``i``'s gains and model parameters after `params`
         (python-control's names, `masndo.protocols.params`): ``{name:
         value}`` for every name its definition uses."""
@@ -383,17 +504,19 @@ class Network:
                                     params)
 
     @property
-    def names(self):
+    def names(self) -> list[str]:
         return list(self.topology.names)
 
-    def with_plants(self, plants):
+    def with_plants(self, plants: Mapping[
+            str, str | os.PathLike[str] | control.NonlinearIOSystem]
+            ) -> Network:
         """The same network with some agents' plants swapped:
         ``{agent name: FMU path or python-control system}``."""
         return Network(self.schedule or self.topology, self.agents,
                        self.leader, protocol=self.protocol_spec,
                        use_ndo=self.use_ndo, plants=plants)
 
-    def with_agents(self, agents):
+    def with_agents(self, agents: Sequence[Agent]) -> Network:
         """The same graph, leader and protocol with other `agents` (one per
         node, in order)."""
         return Network(self.schedule or self.topology, agents, self.leader,
@@ -401,13 +524,14 @@ class Network:
 
     # -- blocks ------------------------------------------------------------
 
-    def agent_blocks(self, i, sampled=False):
+    def agent_blocks(self, i: int, sampled: bool = False
+                     ) -> dict[str, control.NonlinearIOSystem]:
         """The blocks of agent ``i`` (index), as ``{block: system}`` with
         unprefixed block names (``plant``, ``ndo1``, ``filter1``, ...).
         ``sampled=True`` builds them for the sampled loop, which accepts an
         FMU plant with discrete inputs (it sets them at every sample)."""
         top, ag, name = self.topology, self.agents[i], self.topology.names[i]
-        model = ag.model
+        model = cast("StrictFeedbackModel", ag.model)       # resolved
         nb, h = top.neighbours(i), float(top.h[i])
         pre = lambda b: block_name(name, b)          # noqa: E731
         if ag.plant is None:
@@ -419,8 +543,9 @@ class Network:
             if not any(v.startswith("D") for v in out["plant"].output_labels):
                 out["compound"] = disturbance_passthrough(model,
                                                           pre("compound"))
-        out["disturbance"] = disturbance_block(ag.disturbance,
-                                               pre("disturbance"))
+        out["disturbance"] = disturbance_block(
+            cast(Sequence[Sequence[SumOfSinusoids]], ag.disturbance),
+            pre("disturbance"))                 # resolved: never None
         from masndo.blocks.generated import agent_controller
         from masndo.protocols import params as _params
         defaults = _params.default_values(self.protocol_spec, ag,
@@ -431,7 +556,7 @@ class Network:
         return out
 
     @property
-    def active_graph(self):
+    def active_graph(self) -> ActiveGraph | None:
         """The `masndo.blocks.generated.ActiveGraph` every block of a
         switching network reads its graph from (one per network, so a
         driver pins a segment for all of them); None for a fixed graph."""
@@ -442,7 +567,7 @@ class Network:
             self._active_graph = ActiveGraph(self.schedule)
         return self._active_graph
 
-    def structure(self, i):
+    def structure(self, i: int) -> SwitchingStructure | None:
         """Agent ``i``'s structural constants over time (a
         `masndo.blocks.generated.SwitchingStructure`) in a switching
         network; None for a fixed graph."""
@@ -451,7 +576,7 @@ class Network:
         from masndo.blocks.generated import SwitchingStructure
         return SwitchingStructure(self.active_graph, i)
 
-    def blocks(self, sampled=False):
+    def blocks(self, sampled: bool = False) -> dict[str, Any]:
         """Every block: ``{'leader': sys, 'A1': {block: sys}, ...}``
         (``sampled`` as in `agent_blocks`)."""
         out = {"leader": leader_block(self.leader, "leader",
@@ -464,13 +589,14 @@ class Network:
             raise
         return out
 
-    def interconnect_bytes(self):
+    def interconnect_bytes(self) -> int:
         """An estimate of the memory python-control's interconnect of this
         network needs (`masndo.loop.closed_loop.interconnect_bytes` of its
         sizes); no block is built."""
         return interconnect_bytes(**network_sizes(self))
 
-    def closed_loop(self, replace=None):
+    def closed_loop(self, replace: Mapping[Any, Any] | None = None
+                    ) -> ClosedLoop:
         """Interconnect the blocks.
 
         Refuses (`MemoryError`, before building anything) a network whose
@@ -494,7 +620,9 @@ class Network:
             close_blocks(blocks)
             raise
 
-    def sampled_loop(self, h, substeps=1, communication=None):
+    def sampled_loop(self, h: float, substeps: int = 1,
+                     communication: Communication | None = None
+                     ) -> ClosedLoop:
         """The loop as discrete-time blocks of step `h` (a `ClosedLoop`
         whose `system` has ``dt = h``); `substeps` RK4 steps per sample in
         the nonlinear blocks; `communication` (a

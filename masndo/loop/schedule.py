@@ -13,15 +13,23 @@ all the graphs (`Schedule.union`) is the network's structure: who may ever
 be a neighbour, who is ever pinned.
 """
 
+from __future__ import annotations
+
 import functools
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+import numpy.typing as npt
 import scipy.sparse as sps
 
 from masndo.errors import GraphError
 from masndo.loop.graph import REACH_RULE, Topology, default_names, reached
 from masndo.problems import Found, Problems, is_number
+
+if TYPE_CHECKING:                                   # pragma: no cover
+    import networkx
 
 __all__ = ["Schedule", "KEYS", "SWITCH_ULPS", "switch_tolerance",
            "next_switch", "switch_cuts", "switch_settings", "graph_from"]
@@ -70,9 +78,13 @@ def _union(graphs):
 @dataclass(frozen=True, eq=False)
 class Schedule:
     """A time-triggered schedule of graphs.  Build it with
-    `Schedule.from_graphs`.
+    `Schedule.from_graphs`, which validates its arguments; the constructor
+    only checks that every graph has the schedule's kind (`directed`).
 
-    Attributes
+    Graph ``s`` is active from ``times[s]`` on, until ``times[s + 1]``
+    (right-continuous); with a `period` the schedule repeats.
+
+    Parameters
     ----------
     times : tuple of float
         The switch instants: ``times[0] == 0``, strictly increasing.
@@ -87,15 +99,37 @@ class Schedule:
         Whether the graphs may be non-symmetric: the `directed` argument of
         `from_graphs`, or True if one of the graphs is directed.  The
         `union` has this kind.
+
+    Raises
+    ------
+    GraphError
+        If a graph's kind is not the schedule's `directed` (the
+        constructor); from `from_graphs`, listing every problem of the
+        times, graphs, pinning, period and window.
+
+    Examples
+    --------
+    A ring and a path of three agents, switching every second:
+
+    >>> ring = [[0, 1, 1], [1, 0, 1], [1, 1, 0]]
+    >>> path = [[0, 1, 0], [1, 0, 1], [0, 1, 0]]
+    >>> s = masndo.Schedule.from_graphs([0.0, 1.0], [ring, path],
+    ...                                 pinning=[1, 0, 0], period=2.0)
+    >>> s.index_at(0.5), s.index_at(1.0), s.index_at(2.5)
+    (0, 1, 0)
+    >>> s.switch_times(0.0, 4.0)
+    array([1., 2., 3.])
+    >>> s.union.edge_count
+    3
     """
 
-    times: tuple
-    graphs: tuple
-    period: object = None
-    window: object = None
+    times: tuple[float, ...]
+    graphs: tuple[Topology, ...]
+    period: float | None = None
+    window: float | None = None
     directed: bool = False
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         # `from_graphs` validates; a Schedule built directly must at least
         # not mislabel its graphs (the union's kind follows `directed`)
         kinds = {bool(getattr(g, "directed", False)) for g in self.graphs}
@@ -107,8 +141,14 @@ class Schedule:
                 f"Schedule.from_graphs(times, graphs, directed=...)")
 
     @classmethod
-    def from_graphs(cls, times, graphs, pinning=None, names=None,
-                    directed=False, period=None, window=None, keys=None):
+    def from_graphs(cls, times: Sequence[float],
+                    graphs: Sequence[npt.ArrayLike | networkx.Graph |
+                                     sps.sparray | Topology],
+                    pinning: Any = None,
+                    names: Sequence[str] | None = None,
+                    directed: bool = False, period: float | None = None,
+                    window: float | None = None,
+                    keys: Mapping[str, Any] | None = None) -> Schedule:
         """Validate and build.
 
         Parameters
@@ -159,7 +199,7 @@ class Schedule:
         graphs = list(graphs) if isinstance(graphs, (list, tuple)) \
             else [graphs] if graphs is not None else []
         times = list(times) if isinstance(times, (list, tuple, np.ndarray)) \
-            else [times]
+            else [cast(float, times)]           # one instant alone
         S = len(graphs)
         if S == 0:
             p.add(skey, "must have at least one graph", Found("none"))
@@ -167,7 +207,7 @@ class Schedule:
         if len(times) != S:
             p.add(f"{skey}.times", f"must give one switch instant per graph "
                   f"({S} graphs)", Found(f"{len(times)} times"))
-        good = []
+        good: list[float] | None = []
         for k, t in enumerate(times[:S]):
             if not is_number(t):
                 p.add(f"{skey}[{k}].start", "must be a finite number (the "
@@ -224,6 +264,8 @@ class Schedule:
             (n for n in sizes if n is not None), None)
         if names is None and N is not None:
             names = default_names(N)
+        # None only if no graph has a shape, each then a problem below
+        names = cast(Sequence[str], names)
         if isinstance(pinning, np.ndarray) and pinning.ndim == 2:
             pinning = list(pinning)             # one row per graph
         per_graph = isinstance(pinning, (list, tuple)) and len(pinning) == S \
@@ -264,12 +306,14 @@ class Schedule:
                 p.extend(exc.problems)
         p.raise_if_any(header="invalid schedule:")
 
-        out = cls(times=tuple(good), graphs=tuple(tops), period=period,
-                  window=window, directed=bool(directed) or any(
+        # `good` holds every time once the problems above are none
+        out = cls(times=tuple(cast(list[float], good)), graphs=tuple(tops),
+                  period=period, window=window, directed=bool(directed) or any(
                       g.directed for g in tops))
         for (ta, tb), idx in out._windows():
             A, h = _union([tops[s] for s in idx])
-            missed = [names[i] for i in np.flatnonzero(~reached(A, h))]
+            missed = [names[int(i)]
+                      for i in np.flatnonzero(~reached(A, h))]
             if not missed:
                 continue
             more = " ..." if len(missed) > 20 else ""
@@ -324,15 +368,15 @@ class Schedule:
     # -- structure ---------------------------------------------------------
 
     @property
-    def names(self):
+    def names(self) -> tuple[str, ...]:
         return self.graphs[0].names
 
     @property
-    def N(self):
+    def N(self) -> int:
         return self.graphs[0].N
 
     @functools.cached_property
-    def union(self):
+    def union(self) -> Topology:
         """The `Topology` of every edge and pinning weight the schedule ever
         uses (elementwise maxima; its structure, not a graph that is ever
         active)."""
@@ -352,7 +396,7 @@ class Schedule:
             k, tau = k + 1, tau - self.period
         return int(k), tau
 
-    def index_at(self, t):
+    def index_at(self, t: float) -> int:
         """The index of the graph active at `t` (right-continuous: from a
         switch instant on, the new graph; a time within rounding of a switch
         instant counts as at it).  Before 0, the first graph."""
@@ -363,11 +407,12 @@ class Schedule:
         s = int(np.searchsorted(self.times, tau + tol, side="right")) - 1
         return max(s, 0)
 
-    def topology_at(self, t):
+    def topology_at(self, t: float) -> Topology:
         """The `Topology` active at `t` (`index_at`)."""
         return self.graphs[self.index_at(t)]
 
-    def switch_times(self, t0, t1):
+    def switch_times(self, t0: float,
+                     t1: float) -> npt.NDArray[np.float64]:
         """The switch instants strictly inside ``(t0, t1)``, increasing (an
         array)."""
         times = np.array(self.times[1:] if self.period is None
@@ -381,7 +426,8 @@ class Schedule:
                      + times[None, :]).ravel()
         return times[(times > t0) & (times < t1)]
 
-    def segments(self, t0, t1):
+    def segments(self, t0: float,
+                 t1: float) -> list[tuple[float, float, int]]:
         """``[(ta, tb, index)]``: the pieces of ``[t0, t1]`` between switch
         instants, each with the index of its graph."""
         cuts = [float(t0)] + self.switch_times(t0, t1).tolist() + [float(t1)]
@@ -397,14 +443,15 @@ class Schedule:
 SWITCH_ULPS = 64
 
 
-def switch_tolerance(t0, t1):
+def switch_tolerance(t0: float, t1: float) -> float:
     """The rounding tolerance of a run over ``[t0, t1]``: `SWITCH_ULPS`
     ulps of ``max(1, |t0|, |t1|)``."""
     return SWITCH_ULPS * np.finfo(float).eps * max(1.0, abs(float(t0)),
                                                    abs(float(t1)))
 
 
-def next_switch(schedule, t, t0, t1):
+def next_switch(schedule: Schedule, t: float, t0: float,
+                t1: float) -> float:
     """The first switch instant of `schedule` after `t` in a run over
     ``[t0, t1]`` (``inf`` if none): one within `switch_tolerance` of `t`
     is passed, one within it of `t1` is `t1` (the run ends on the new
@@ -418,14 +465,16 @@ def next_switch(schedule, t, t0, t1):
     return np.inf
 
 
-def graph_from(schedule, t, t0, t1):
+def graph_from(schedule: Schedule, t: float, t0: float,
+               t1: float) -> int:
     """The graph of the piece of a run over ``[t0, t1]`` that starts at
     `t`: a switch within `switch_tolerance` after `t` counts as at `t`
     (`next_switch` passes it), so its graph is the piece's."""
     return schedule.index_at(float(t) + switch_tolerance(t0, t1))
 
 
-def switch_cuts(schedule, t0, t1):
+def switch_cuts(schedule: Schedule, t0: float,
+                t1: float) -> list[float]:
     """``[t0, s_1, .., t1]``: a run over ``[t0, t1]`` cut at the switch
     instants (`next_switch`; none within rounding of either end)."""
     cuts, t = [float(t0)], float(t0)
@@ -436,7 +485,9 @@ def switch_cuts(schedule, t0, t1):
         cuts.append(t)
 
 
-def switch_settings(schedule, timepts):
+def switch_settings(schedule: Schedule | None,
+                    timepts: npt.NDArray[np.float64]
+                    ) -> dict[str, list[float]]:
     """``{"switches": [t_s, ..]}``, the switch instants of `schedule`
     inside a run at output times `timepts`, for a result's settings;
     ``{}`` when `schedule` is None (a fixed graph)."""

@@ -58,14 +58,19 @@ is the same, bit for bit, as without them.  A sampled loop runs at its
 fixed step h and is checked at every sample against ``max_state``.
 """
 
+from __future__ import annotations
+
 import contextlib
 import functools
 import json
 import math
 import os
 import time as _time
+from collections.abc import Callable, Iterable, Mapping
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+import numpy.typing as npt
 import control as ct
 
 from masndo.blocks.discretize import _check_step, samples_per
@@ -80,6 +85,13 @@ from masndo.progress import Progress
 from masndo.loop.closed_loop import set_params
 from masndo.loop.schedule import graph_from, switch_cuts, \
     switch_settings, switch_tolerance
+
+if TYPE_CHECKING:                                   # pragma: no cover
+    from masndo.events import Event
+    from masndo.loop.closed_loop import ClosedLoop
+    from masndo.loop.network import Network
+    from masndo.fast.compiled.sampled import CompiledSampledLoop
+    from masndo.fast.fused import FusedLoop
 
 __all__ = ["simulate", "SimulationResult", "SOLVER_METHODS",
            "SIMULATION_DEFAULTS", "check_settings", "STEP_WINDOW",
@@ -103,10 +115,18 @@ SIMULATION_DEFAULTS = {
 }
 
 
-def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
-             atol=1e-8, t_after=3.0, X0=None, U=None, max_state=1e6,
-             max_steps=None, progress=False, params=None):
+def simulate(loop: ClosedLoop | Network, horizon: float = 20.0,
+             dt: float = 0.01, method: str = "RK45", rtol: float = 1e-6,
+             atol: float = 1e-8, t_after: float = 3.0,
+             X0: npt.ArrayLike | None = None,
+             U: npt.ArrayLike | None = None, max_state: float = 1e6,
+             max_steps: float | None = None, progress: bool = False,
+             params: Mapping[str, Any] | None = None) -> SimulationResult:
     """Simulate the closed loop.
+
+    A continuous loop runs through `control.input_output_response` (or,
+    with event sources, the hybrid driver, `hybrid_response`), a sampled
+    loop sample by sample; see `masndo.loop.simulate`.
 
     Parameters
     ----------
@@ -118,9 +138,11 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
         Output step (s): results at ``timepts = 0, dt, ..., horizon``.  For
         a sampled loop (``loop.system.dt = h``) `dt` must be a multiple of
         h; the loop is run at every sample and kept at `timepts`.
-    method, rtol, atol :
-        `scipy.integrate.solve_ivp` method and tolerances (unused by a
-        sampled loop).
+    method : str
+        The `scipy.integrate.solve_ivp` method, one of `SOLVER_METHODS`
+        (unused by a sampled loop).
+    rtol, atol : float
+        The solver's tolerances (unused by a sampled loop).
     t_after : float
         Start of the window of the ``*_after`` metrics.
     X0 : array_like, optional
@@ -134,10 +156,10 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
     max_state : float
         A state whose magnitude exceeds this ends the run with a
         `SimulationError` (the loop has blown up).
-    max_steps : int, optional
+    max_steps : int or float, optional
         The solver's step budget for the horizon (the watchdog, module
-        docstring); ``STEPS_PER_SECOND * horizon`` by default, ``math.inf``
-        for none.
+        docstring): a whole number >= 1; ``STEPS_PER_SECOND * horizon``
+        by default, ``math.inf`` for none.
     progress : bool
         Draw a progress bar on stderr (`masndo.progress.Progress`).
     params : dict, optional
@@ -158,8 +180,30 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
     SimulationError
         The solver failed, the loop blew up or its step size collapsed,
         or its events chatter; ``time`` says when.
-    SettingsError, DimensionError
-        Settings or an initial state no run can use.
+    SettingsError
+        Settings no run can use (each problem named), or `params` names
+        or values the loop does not have, before anything is run.
+    DimensionError
+        An `X0` that is not the full closed-loop state, or not finite.
+    ResourceError
+        A grid of more output times than `MAX_OUTPUT_TIMES`, or (a
+        `Network`) an interconnect larger than the memory available.
+
+    Examples
+    --------
+    >>> sc = masndo.load_scenario("paper")
+    >>> result = masndo.simulate(sc.network, horizon=0.1, dt=0.05,
+    ...                          t_after=0.05)
+    >>> result.time
+    array([0.  , 0.05, 0.1 ])
+    >>> result.signal("A1.y[0]").round(3)
+    array([0.4  , 0.309, 0.174])
+    >>> print(f"{result.metrics['tracking_error_max_after']:.3g}")
+    0.713
+    >>> masndo.simulate(sc.network, horizon=0.1, dt=0.03)
+    Traceback (most recent call last):
+    ...
+    masndo.errors.SettingsError: `dt` must divide `horizon` = 0.1 ...
     """
     s = check_settings(horizon=horizon, dt=dt, method=method, rtol=rtol,
                        atol=atol, t_after=t_after, max_state=max_state,
@@ -168,6 +212,7 @@ def simulate(loop, horizon=20.0, dt=0.01, method="RK45", rtol=1e-6,
     if not hasattr(loop, "system"):
         with loop.closed_loop() as closed:     # releases FMU plants after
             return simulate(closed, X0=X0, U=U, params=params, **s)
+    loop = cast("ClosedLoop", loop)         # it has a `system`: closed
     sysm = loop.system
     if ct.isdtime(sysm, strict=True):           # compiled, if it applies
         from masndo.loop.sampled import sampled_engine
@@ -926,40 +971,84 @@ class _Watch:
 class SimulationResult:
     """A closed-loop run.
 
-    Attributes
+    `simulate` (and every other simulation entry point) makes it; the
+    constructor stores its arguments (copies of `settings`, `params` and
+    `events`).  Its outputs are read by label (`signal`, `agent_signal`),
+    its `metrics` computed on first use, and `save` writes it.
+
+    Parameters
     ----------
     response : control.TimeResponseData
         As returned by `control.input_output_response`; ``time``,
         ``outputs``, ``states``, ``inputs`` with their labels.
-    loop : ClosedLoop
+    loop : ClosedLoop, FusedLoop or CompiledSampledLoop
+        The loop that ran (its ``network`` gives the agents of the
+        metrics).
     t_after : float
-    settings : dict
+        Start of the window of the ``*_after`` metrics (s).
+    settings : dict, optional
         Horizon, output step, method, tolerances and wall time (and, for
         a loop with events, their number and a ``terminated`` line if a
         block ended the run).
-    params : dict or None
-        The python-control ``params`` of the run (None: the defaults).
-    events : list of masndo.events.Event
+    events : sequence of masndo.events.Event
         Every event of the run in time order (time, block, agent, kind,
-        indicators); empty for a loop without event sources.
+        indicators); empty (the default) for a loop without event
+        sources.
     terminated : masndo.events.Event or None
         The 'terminate' event of a run a block stopped: the result ends
         at its time (the output times before it, then that time).
+    params : dict or None
+        The python-control ``params`` of the run (None: the defaults).
     messages : dict or None
         A sampled run's message counts
         (`masndo.loop.communication.message_counts`: ``sent``,
         ``possible``, ``delivered``, ``by_agent``, ...; ``sent ==
         possible`` without event-triggered sending); None for a continuous
         run.
+
+    Attributes
+    ----------
+    params : dict or None
+        A copy of `params`; None for an empty or no `params`.  The other
+        arguments are kept as attributes of their names (`settings` and
+        `events` copied).
+
+    Examples
+    --------
+    >>> import os
+    >>> sc = masndo.load_scenario("paper")
+    >>> result = sc.run(horizon=0.1, dt=0.05, t_after=0.05)
+    >>> result.labels[:3]
+    ['A1_y[0]', 'A1_y[1]', 'A1_x1[0]']
+    >>> result.agent_signal("A1", "e").round(3)
+    array([[ 0.4  ,  0.284,  0.124],
+           [-1.   , -0.712, -0.281]])
+    >>> print(f"{result.metrics['consensus_error_max_after']:.3g}")
+    0.364
+    >>> result.settings["engine"], result.events, result.terminated
+    ('interconnect', [], None)
+    >>> sorted(os.listdir(result.save("run")))
+    ['metrics.json', 'timeseries.csv']
+    >>> result.signal("A9_y[0]")
+    Traceback (most recent call last):
+    ...
+    masndo.errors.UnknownNameError: no output 'A9_y[0]'; outputs are ...
     """
 
-    def __init__(self, response, loop, t_after=3.0, settings=None,
-                 events=(), terminated=None, params=None, messages=None):
+    def __init__(self, response: ct.TimeResponseData,
+                 loop: ClosedLoop | FusedLoop | CompiledSampledLoop,
+                 t_after: float = 3.0,
+                 settings: Mapping[str, Any] | None = None,
+                 events: Iterable[Event] = (),
+                 terminated: Event | None = None,
+                 params: Mapping[str, Any] | None = None,
+                 messages: dict[str, Any] | None = None) -> None:
         self.response = response
         self.loop = loop
         #: the python-control ``params`` the run was made with (None: the
         #: loop's defaults); `linearize_along` linearises at them
-        self.params = dict(params) if params else None
+        self.params: dict[str, Any] | None = \
+            dict(params) if params else None
         self.t_after = t_after
         self.settings = dict(settings or {})
         self.events = list(events)
@@ -969,15 +1058,15 @@ class SimulationResult:
                        enumerate(response.output_labels)}
 
     @property
-    def time(self):
+    def time(self) -> npt.NDArray[np.float64]:
         return self.response.time
 
     @property
-    def labels(self):
+    def labels(self) -> list[str]:
         """Output labels as python-control names them (``A1_y[0]``)."""
         return list(self.response.output_labels)
 
-    def signal(self, label):
+    def signal(self, label: str) -> npt.NDArray[np.float64]:
         """One output over time, by label ``A1_y[0]`` or ``A1.y[0]``."""
         try:
             return self.response.outputs[self._index[undotted(label)]]
@@ -986,7 +1075,8 @@ class SimulationResult:
                                    f"named like {self.labels[:3]}") \
                 from None
 
-    def agent_signal(self, agent, base):
+    def agent_signal(self, agent: str,
+                     base: str) -> npt.NDArray[np.float64]:
         """All components of an agent's signal ``base`` (``e``, ``u``,
         ``x2``, ...), shape (components, K)."""
         rows = []
@@ -1001,10 +1091,11 @@ class SimulationResult:
         return self.response.outputs[rows]
 
     @functools.cached_property
-    def metrics(self):
+    def metrics(self) -> dict[str, Any]:
         """The metrics of `masndo.loop.metrics` for this run."""
         net = self.loop.network
-        agents = [(nm, a.model.n) for nm, a in zip(net.names, net.agents)]
+        agents = [(nm, cast(Any, a.model).n)      # a model: resolved
+                  for nm, a in zip(net.names, net.agents)]
         return compute_metrics(self.time, self.agent_signal, agents,
                                self.t_after)
 
@@ -1014,7 +1105,9 @@ class SimulationResult:
     #: folder whose ``metrics.json`` carries it is an earlier `save`.
     SAVE_GENERATOR = "masndo.SimulationResult.save"
 
-    def save(self, path, extra_metrics=None, writers=()):
+    def save(self, path: str | os.PathLike[str],
+             extra_metrics: Mapping[str, Any] | None = None,
+             writers: Iterable[Callable[[str], object]] = ()) -> str:
         """Write ``timeseries.csv`` and ``metrics.json`` into directory
         ``path`` (and ``events.csv``, one line per event: time, block,
         agent, kind, indicators, when the run had events).
@@ -1057,7 +1150,7 @@ class SimulationResult:
             np.savetxt(os.path.join(tmp, "timeseries.csv"), data,
                        delimiter=",", header=",".join(header), comments="",
                        fmt="%.10g")
-            metrics = {"generator": self.SAVE_GENERATOR}
+            metrics: dict[str, Any] = {"generator": self.SAVE_GENERATOR}
             metrics.update(self.metrics)
             metrics.update(extra_metrics or {})
             metrics["settings"] = self.settings

@@ -51,13 +51,25 @@ A protocol is registered by name (`register`, `get_protocol`); the
 shipped ones are ``corrected`` and ``paper`` (``docs/theory.md``).
 """
 
+from __future__ import annotations
+
 import dataclasses
 import functools
 import re
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any, Self, cast
 
 import sympy as sp
 
 from masndo.errors import ProtocolError
+
+if TYPE_CHECKING:                                   # pragma: no cover
+    import numpy as np
+    import numpy.typing as npt
+
+    from masndo.blocks.sources import SumOfSinusoids
+    from masndo.loop.network import Agent
+    from masndo.models.base import StrictFeedbackModel
 
 __all__ = ["AgentSymbols", "Block", "Protocol", "AgentDefinition",
            "LEADER_SIGNALS", "PLANT_SIGNALS", "register", "get_protocol",
@@ -118,22 +130,70 @@ class SymbolInfo:
 class AgentSymbols:
     """The symbols one agent's protocol is written in.
 
+    A protocol's `Protocol.blocks` receives one, ``a``, and writes every
+    expression in its symbols (the module docstring lists what an agent
+    may read).  Each symbol it hands out is recorded in `info`.
+
     Parameters
     ----------
     model : StrictFeedbackModel
         The agent's model (its ``n, m, s``, ``F``, ``G`` and parameters).
-    messages : sequence of str
+    messages : iterable of str
         The signals the protocol lets neighbours read.
+
+    Attributes
+    ----------
+    model : StrictFeedbackModel
+    n, m, s : int
+        The model's order, outputs and inputs.
+    messages : tuple of str
+    u : sympy.Matrix
+        The plant input's symbols, (s, 1).
+    deg, h : sympy.Symbol
+        The weighted degree ``d_i`` and the pinning ``h_i``.
+    b : sympy.Expr
+        ``deg + h``.
+    info : dict
+        ``{symbol: SymbolInfo}``: what each symbol handed out stands for
+        (its kind, signal or gain name and entry).
+
+    Examples
+    --------
+    >>> from masndo.models import get_model
+    >>> from masndo.protocols import AgentSymbols
+    >>> a = AgentSymbols(get_model("paper"), messages=("x1", "v"))
+    >>> a.n, a.m, a.s
+    (2, 2, 2)
+    >>> a.x(1).T
+    Matrix([[x1_0, x1_1]])
+    >>> a.neighbours("v").T
+    Matrix([[nbr_v_0, nbr_v_1]])
+    >>> a.gain("C1", (a.m, a.m), rule="spd")
+    Matrix([
+    [gain_C1_0_0, gain_C1_0_1],
+    [gain_C1_1_0, gain_C1_1_1]])
+    >>> a.b
+    graph_deg + graph_h
+    >>> a.info[a.x(2)[1]]
+    SymbolInfo(kind='plant', signal='x2', index=1)
+    >>> a.neighbours("w")
+    Traceback (most recent call last):
+    ...
+    masndo.errors.ProtocolError: `a.neighbours('w')`: 'w' is not one of the
+    protocol's messages ['x1', 'v']; add it to `messages`
     """
 
-    def __init__(self, model, messages=()):
+    def __init__(self, model: StrictFeedbackModel,
+                 messages: Iterable[str] = ()) -> None:
         self.model = model
-        self.n, self.m, self.s = model.n, model.m, model.s
+        # a model instance has its sizes (None on the class only)
+        self.n, self.m, self.s = (cast(int, model.n), cast(int, model.m),
+                                  cast(int, model.s))
         self.messages = tuple(messages)
-        self.info = {}                      # Symbol -> SymbolInfo
-        self._signals = {}
-        self._gains = {}
-        self._gain_rules = {}
+        self.info: dict[sp.Symbol, SymbolInfo] = {}
+        self._signals: dict[Any, sp.Matrix] = {}
+        self._gains: dict[str, sp.Matrix] = {}
+        self._gain_rules: dict[str, str | None] = {}
         x, u, _, p = model.symbols
         self._x = list(x)
         self.u = sp.Matrix(u)
@@ -154,24 +214,25 @@ class AgentSymbols:
 
     # -- signals -----------------------------------------------------------
 
-    def x(self, q):
+    def x(self, q: int) -> sp.Matrix:
         """The plant's level-q states x^q, an (m, 1) Matrix."""
         return self._x[q - 1]
 
-    def xbar(self, q):
+    def xbar(self, q: int) -> sp.Matrix:
         """x^1 .. x^q stacked, a (q m, 1) Matrix."""
         return sp.Matrix.vstack(*self._x[:q])
 
-    def signal(self, name, size=None):
+    def signal(self, name: str, size: int | None = None) -> sp.Matrix:
         """The symbols of the agent's own bus signal `name` (size m by
         default; ``u`` has s)."""
         return self._vec("own", name, name, size)
 
-    def state(self, name, size=None):
+    def state(self, name: str, size: int | None = None) -> sp.Matrix:
         """The symbols of a block state `name` (size m by default)."""
         return self._vec("state", name, f"state_{name}", size)
 
-    def neighbours(self, name, size=None):
+    def neighbours(self, name: str,
+                   size: int | None = None) -> sp.Matrix:
         """``sum_j a_ij name_j``: the weighted sum of the neighbours'
         message `name` (one of the protocol's `messages`)."""
         if name not in self.messages:
@@ -181,7 +242,7 @@ class AgentSymbols:
                 f"`messages`")
         return self._vec("neighbours", name, f"nbr_{name}", size)
 
-    def leader(self, name, size=None):
+    def leader(self, name: str, size: int | None = None) -> sp.Matrix:
         """The leader's ``yr``, ``dyr`` or ``ddyr``, an (m, 1) Matrix, or
         its exosystem state ``v0`` of `size` entries (the exosystem's
         order, which the protocol knows from `Protocol.for_leader`)."""
@@ -217,7 +278,8 @@ class AgentSymbols:
 
     # -- gains and the model ---------------------------------------------
 
-    def gain(self, name, shape, rule=None):
+    def gain(self, name: str, shape: Iterable[int],
+             rule: str | None = None) -> sp.Matrix:
         """A designed gain's symbols: ``shape`` ``(m, m)`` gives a Matrix
         of ``name_r_c``, ``(m,)`` a column of ``name_r``.  Its value per
         agent is the `Protocol.gain_values` entry of that name.  ``rule``
@@ -266,23 +328,23 @@ class AgentSymbols:
         return G
 
     @property
-    def gains(self):
+    def gains(self) -> dict[str, sp.Matrix]:
         """``{name: Matrix of symbols}`` of every gain used so far."""
         return dict(self._gains)
 
-    def gain_rule(self, name):
+    def gain_rule(self, name: str) -> str | None:
         """The rule gain `name` was declared with (`GAIN_RULES`)."""
         return self._gain_rules[name]
 
-    def F(self, q):
+    def F(self, q: int) -> sp.Matrix:
         """The model's nominal ``F^q(xbar^q)``, (m, 1)."""
         return self.model.symbolic["F"][q - 1]
 
-    def G(self, q):
+    def G(self, q: int) -> sp.Matrix:
         """The model's ``G^q(xbar^q)``, (m, m), or (m, s) at q = n."""
         return self.model.symbolic["G"][q - 1]
 
-    def solve_G(self, q, rhs):
+    def solve_G(self, q: int, rhs: Any) -> sp.Matrix:
         """``(G^q)^{-1} rhs`` (q < n) or ``(G^n)^+ rhs`` with ``G^+ = G^T
         (G G^T)^{-1}`` (q = n), symbolically (LU, for the small m of
         these models); a constant G gives exact numbers."""
@@ -295,7 +357,7 @@ class AgentSymbols:
         GGt = G * G.T
         return _simplify(G.T * GGt.LUsolve(rhs))
 
-    def D(self, q):
+    def D(self, q: int) -> sp.Matrix:
         """The plant's compound disturbance ``D^q`` (signal ``D{q}``)."""
         return self._vec("own", f"D{q}", f"D{q}", self.m)
 
@@ -331,24 +393,48 @@ class Block:
         alpha(0)``); zeros for a state not given.
     equations : str
         The paper's equation numbers (``"Eqs. (9)-(10)"``), for reports.
+
+    Examples
+    --------
+    The tracking monitor and a first-order filter, as `DSCProtocol`
+    writes them:
+
+    >>> from masndo.models import get_model
+    >>> from masndo.protocols import AgentSymbols, Block
+    >>> a = AgentSymbols(get_model("paper"))
+    >>> x1, yr = a.x(1), a.leader("yr")
+    >>> monitor = Block("monitor", [x1, yr], {"e": x1 - yr})
+    >>> monitor.outputs["e"].T
+    Matrix([[-leader_yr_0 + x1_0, -leader_yr_1 + x1_1]])
+    >>> monitor.input_symbols()
+    [x1_0, x1_1, leader_yr_0, leader_yr_1]
+    >>> alpha, abar = a.signal("alpha1"), a.state("abar1")
+    >>> dabar = (alpha - abar) / 0.02
+    >>> f = Block("filter1", [alpha], {"abar1": abar},
+    ...           states={"abar1": (abar, dabar)},
+    ...           initial={"abar1": alpha}, equations="Eq. (5)")
+    >>> f.state_names, f.state_symbols()
+    (['abar1'], [state_abar1_0, state_abar1_1])
     """
 
     name: str
-    inputs: list
-    outputs: dict
-    states: dict = dataclasses.field(default_factory=dict)
-    initial: dict = dataclasses.field(default_factory=dict)
+    inputs: list[sp.Matrix]
+    outputs: dict[str, sp.Matrix]
+    states: dict[str, tuple[sp.Matrix, sp.Matrix]] = dataclasses.field(
+        default_factory=dict)
+    initial: dict[str, sp.Matrix] = dataclasses.field(default_factory=dict)
     equations: str = ""
 
     @property
-    def state_names(self):
+    def state_names(self) -> list[str]:
+        """The names of the block's states, in order."""
         return list(self.states)
 
-    def state_symbols(self):
+    def state_symbols(self) -> list[sp.Symbol]:
         """Every state symbol of the block, in state order."""
         return [s for syms, _ in self.states.values() for s in syms]
 
-    def input_symbols(self):
+    def input_symbols(self) -> list[sp.Symbol]:
         """Every input symbol, in input order."""
         return [s for vec in self.inputs for s in vec]
 
@@ -357,6 +443,11 @@ class Protocol:
     """Abstract base of a protocol: subclass it, set `name`, `messages`,
     `description` and implement `blocks`.
 
+    Its class attributes say what it is; `register` and `get_protocol`
+    instantiate a protocol class with no arguments.  `register` makes it
+    known by its name, `definition` turns its blocks into the validated
+    `AgentDefinition` of one agent.
+
     Attributes
     ----------
     name : str
@@ -364,19 +455,60 @@ class Protocol:
     messages : tuple of str
         The own signals a neighbour reads (``("x1", "v")``).
     description : str
+        One line, for listings.
+
+    Examples
+    --------
+    A protocol of one block, a static consensus law with a gain ``k``
+    (``outputs`` is narrowed to the signals it publishes):
+
+    >>> import sympy as sp
+    >>> from masndo.models import get_model
+    >>> from masndo.protocols import Block, Protocol
+    >>> class Static(Protocol):
+    ...     name = "static"
+    ...     messages = ("x1",)
+    ...     description = "a static consensus law (an example)"
+    ...
+    ...     def blocks(self, a, use_ndo=True):
+    ...         x1, x2 = a.x(1), a.x(2)
+    ...         nbr, yr = a.neighbours("x1"), a.leader("yr")
+    ...         k = a.gain("k", (a.m,), rule="positive")
+    ...         z1 = a.b * x1 - nbr - a.h * yr
+    ...         u = sp.Matrix([-k[l] * z1[l] - x2[l] for l in range(a.m)])
+    ...         return [Block("law", [x1, x2, nbr, yr], {"u": u})]
+    ...
+    ...     def outputs(self, n, m, s):
+    ...         return [("y", "x1", m), ("u", "u", s)]
+    >>> d = Static().definition(get_model("paper"))
+    >>> d.protocol, d.publisher["u"]
+    (<Static 'static'>, 'law')
+    >>> d.order, sorted(d.gains())
+    ([('law', 'u')], ['k'])
+
+    The shipped protocols:
+
+    >>> from masndo.protocols import get_protocol
+    >>> p = get_protocol("corrected")
+    >>> p.name, p.messages
+    ('corrected', ('x1', 'v'))
+    >>> [label for label, _, _ in p.outputs(2, 2, 2)]
+    ['y', 'x1', 'x2', 'u', 'Dhat1', 'Dhat2', 'D1', 'D2', 'z1', 'e',
+     'alpha1', 'z2']
     """
 
-    name = None
-    messages = ()
-    description = ""
+    name: str | None = None
+    messages: tuple[str, ...] = ()
+    description: str = ""
 
-    def blocks(self, a, use_ndo=True):
+    def blocks(self, a: AgentSymbols, use_ndo: bool = True) -> list[Block]:
         """The agent's blocks, a list of `Block`, written in the symbols of
         ``a`` (an `AgentSymbols`).  With ``use_ndo=False`` the observers
         estimate zero (blocks ``ndo{q}`` publishing ``Dhat{q} = 0``)."""
         raise NotImplementedError
 
-    def outputs(self, n, m, s):
+    def outputs(self, n: int, m: int,
+                s: int) -> list[tuple[str, str, int]]:
         """The closed loop's outputs of one agent, in order: a list of
         ``(label, signal, size)`` (the closed-loop label ``A1_label[k]``
         reads the agent's bus signal ``signal``).  Every path (interconnect,
@@ -390,25 +522,28 @@ class Protocol:
                 [(f"alpha{q}", f"alpha{q}", m) for q in range(1, n)] +
                 [(f"z{q}", f"z{q}", m) for q in range(2, n + 1)])
 
-    def gain_values(self, agent):
+    def gain_values(self, agent: Agent) -> dict[str, npt.NDArray[np.float64]]:
         """``{gain name: array}`` for a resolved `masndo.Agent` (its
         ``C``, ``tau`` and linear NDO gains), the values of the gains the
         definition uses: ``C{q}`` (m, m), ``tau{q}`` (m,), ``L{q}`` (m, m),
         ``p{q}`` (m,).  A protocol with other gains overrides it."""
         import numpy as np
-        out = {}
-        n = agent.model.n
+        # resolved (`Agent.resolved`): a model instance; C, tau and ndo
+        # one entry per level
+        resolved: Any = agent
+        out: dict[str, npt.NDArray[np.float64]] = {}
+        n = resolved.model.n
         for q in range(1, n + 1):
-            out[f"C{q}"] = np.asarray(agent.C[q - 1], dtype=float)
+            out[f"C{q}"] = np.asarray(resolved.C[q - 1], dtype=float)
         for q in range(1, n):
-            out[f"tau{q}"] = np.asarray(agent.tau[q - 1], dtype=float)
-        for q, g in enumerate(agent.ndo or [], start=1):
+            out[f"tau{q}"] = np.asarray(resolved.tau[q - 1], dtype=float)
+        for q, g in enumerate(resolved.ndo or [], start=1):
             if hasattr(g, "L_matrix"):
                 out[f"L{q}"] = np.asarray(g.L_matrix, dtype=float)
                 out[f"p{q}"] = np.asarray(g.p, dtype=float)
         return out
 
-    def for_leader(self, leader):
+    def for_leader(self, leader: Iterable[SumOfSinusoids]) -> Self:
         """The protocol as run with `leader` (its m `SumOfSinusoids`); a
         `masndo.Network` calls it once.  This one is the same for every
         leader (returns itself); a protocol whose blocks depend on the
@@ -417,7 +552,8 @@ class Protocol:
         the same exosystem: the definitions' cache keys on the protocol."""
         return self
 
-    def definition(self, model, use_ndo=True, saturate=False):
+    def definition(self, model: StrictFeedbackModel, use_ndo: bool = True,
+                   saturate: bool = False) -> AgentDefinition:
         """The validated `AgentDefinition` of an agent of `model` (cached
         per protocol, model, `use_ndo` and `saturate`: the final ``u``
         saturated at the gain ``umax``, `masndo.protocols.saturation`)."""
@@ -436,9 +572,27 @@ class AgentDefinition:
     """One agent's controller: the `Block` list of a protocol for a model,
     validated, with its signals resolved.
 
+    `Protocol.definition` builds (and caches) it; every generated path
+    (python-control blocks, fused kernels, FMU C code) starts from it.
+
+    Parameters
+    ----------
+    protocol : Protocol
+        The protocol whose `Protocol.blocks` make the controller.
+    model : StrictFeedbackModel
+        The agent's model.
+    use_ndo : bool, optional
+        With the observers (True, the default), or with blocks ``ndo{q}``
+        that estimate zero.
+    saturate : bool, optional
+        Saturate the published ``u`` at the gain ``umax`` (an agent with
+        `masndo.Agent.u_max`); False by default.
+
     Attributes
     ----------
-    protocol, model, use_ndo
+    protocol : Protocol
+    model : StrictFeedbackModel
+    use_ndo : bool
     saturated : bool
         The block publishing ``u`` has it saturated entry by entry at the
         gain ``umax`` (``|u_k| <= umax_k``, `masndo.protocols.saturation`):
@@ -453,9 +607,43 @@ class AgentDefinition:
         The block outputs in an order in which each is computed after what
         it reads (the static part of the controller, for generated
         straight-line code).
+
+    Raises
+    ------
+    ProtocolError
+        The blocks are not a valid controller for `model`, with every
+        problem listed: a block name used twice, a signal published twice
+        or read but published by no block, an expression reading a signal
+        that is not among its block's inputs or states, sizes that
+        disagree (``u`` must have the model's s entries), a switching
+        function (``Abs``, ``Min``, ``Piecewise`` ...), a model parameter
+        with the name of a gain, a message that no block publishes; then
+        an algebraic loop among the blocks, or a message that depends on
+        the neighbours' messages.  With `saturate`, a gain or a model
+        parameter named ``umax``.  Also whatever `Protocol.blocks` raises
+        (the unbound ``leader_observer``).
+
+    Examples
+    --------
+    >>> from masndo.models import get_model
+    >>> from masndo.protocols import AgentDefinition, get_protocol
+    >>> d = AgentDefinition(get_protocol("paper"), get_model("paper"))
+    >>> [b.name for b in d.blocks]
+    ['consensus', 'monitor', 'ndo1', 'ndo2', 'law1', 'filter1', 'law2']
+    >>> d.order[:3]
+    [('consensus', 'z1'), ('monitor', 'e'), ('ndo1', 'Dhat1')]
+    >>> d.publisher["u"], d.publisher["x1"]
+    ('law2', 'plant')
+    >>> sorted(d.gains())
+    ['C1', 'C2', 'Dhat01', 'Dhat02', 'L1', 'L2', 'p1', 'p2', 'tau1']
+    >>> sat = AgentDefinition(get_protocol("paper"), get_model("paper"),
+    ...                       saturate=True)
+    >>> sat.saturated, sat.gain_rule("umax")
+    (True, 'bound')
     """
 
-    def __init__(self, protocol, model, use_ndo=True, saturate=False):
+    def __init__(self, protocol: Protocol, model: StrictFeedbackModel,
+                 use_ndo: bool = True, saturate: bool = False) -> None:
         self.protocol, self.model, self.use_ndo = protocol, model, use_ndo
         self.saturated = bool(saturate)
         a = AgentSymbols(model, protocol.messages)
@@ -497,24 +685,28 @@ class AgentDefinition:
         self.blocks[k] = dataclasses.replace(b, outputs=outputs)
 
     @property
-    def n(self):
-        return self.model.n
+    def n(self) -> int:
+        """The model's order n."""
+        return cast(int, self.model.n)
 
     @property
-    def m(self):
-        return self.model.m
+    def m(self) -> int:
+        """The model's number of outputs m."""
+        return cast(int, self.model.m)
 
     @property
-    def s(self):
-        return self.model.s
+    def s(self) -> int:
+        """The model's number of inputs s."""
+        return cast(int, self.model.s)
 
-    def block(self, name):
+    def block(self, name: str) -> Block:
+        """The block named `name` (`KeyError` if there is none)."""
         for b in self.blocks:
             if b.name == name:
                 return b
         raise KeyError(name)
 
-    def gains(self):
+    def gains(self) -> dict[str, sp.Matrix]:
         """``{gain name: Matrix of symbols}`` the blocks use."""
         return self.symbols.gains
 
@@ -665,16 +857,17 @@ class AgentDefinition:
                            f"{self._size(sig)}; make them agree")
         return out
 
-    def gain_rule(self, name):
+    def gain_rule(self, name: str) -> str | None:
         """The rule gain `name` was declared with (``"spd"``,
         ``"positive"``, ``"bound"`` or None; `AgentSymbols.gain`)."""
         return self.symbols.gain_rule(name)
 
     @functools.cached_property
-    def gain_users(self):
+    def gain_users(self) -> dict[str, set[str]]:
         """``{gain name: set of block names}``: the blocks whose outputs,
         derivatives or initial values read each gain."""
-        a, out = self.symbols, {name: set() for name in self.gains()}
+        a = self.symbols
+        out: dict[str, set[str]] = {name: set() for name in self.gains()}
         for b in self.blocks:
             exprs = (list(b.outputs.values()) +
                      [d for _, d in b.states.values()] +
@@ -686,7 +879,7 @@ class AgentDefinition:
                         out[info.signal].add(b.name)
         return out
 
-    def expression(self, signal):
+    def expression(self, signal: str) -> sp.Matrix:
         """The expression a block publishes as `signal`."""
         return self.block(self.publisher[signal]).outputs[signal]
 
@@ -721,7 +914,8 @@ class AgentDefinition:
             todo = [t for t in todo if t not in ready]
         return order
 
-    def depends_on(self, signal, seen=None):
+    def depends_on(self, signal: str,
+                   seen: set[str] | None = None) -> set[str]:
         """The kinds of symbols (``plant``, ``state``, ``neighbours``,
         ``leader``, ...) that own signal `signal` depends on, through every
         block it reads."""
@@ -732,7 +926,7 @@ class AgentDefinition:
         seen.add(signal)
         if self.publisher.get(signal) == "plant":
             return {"plant"}
-        kinds = set()
+        kinds: set[str] = set()
         for sym in sp.Matrix(self.expression(signal)).free_symbols:
             info = a.info[sym]
             if info.kind == "own":
@@ -742,12 +936,40 @@ class AgentDefinition:
         return kinds
 
 
-def parameter_entries(definition):
-    """``[(gain name, index, symbol)]`` of every gain entry, then
-    ``[("model", name, symbol)]`` of the model's parameters: the flat
-    parameter vector of the generated code, in a fixed order (gains sorted
-    by name, entries row-major; model parameters in sorted-name order)."""
-    out = []
+def parameter_entries(
+        definition: AgentDefinition,
+) -> list[tuple[str, int | tuple[int, int] | str, sp.Symbol]]:
+    """The flat parameter vector of the generated code, entry by entry.
+
+    The order is fixed: gains sorted by name, entries row-major; then
+    the model parameters in sorted-name order.
+
+    Parameters
+    ----------
+    definition : AgentDefinition
+        One agent's controller.
+
+    Returns
+    -------
+    list of tuple
+        ``[(gain name, index, symbol)]`` of every gain entry (index a
+        ``(row, col)`` pair for a matrix gain, an int for a vector gain),
+        then ``[("model", name, symbol)]`` of the model's parameters.
+
+    Examples
+    --------
+    >>> from masndo.protocols import parameter_entries
+    >>> d = masndo.get_protocol("paper").definition(
+    ...     masndo.models.get_model("paper"))
+    >>> entries = parameter_entries(d)
+    >>> len(entries)
+    27
+    >>> entries[:2]
+    [('C1', (0, 0), gain_C1_0_0), ('C1', (0, 1), gain_C1_0_1)]
+    >>> entries[-2:]
+    [('tau1', 1, gain_tau1_1), ('model', 'c', c)]
+    """
+    out: list[tuple[str, int | tuple[int, int] | str, sp.Symbol]] = []
     for name in sorted(definition.gains()):
         G = definition.gains()[name]
         for k, sym in enumerate(G):
@@ -761,12 +983,51 @@ def parameter_entries(definition):
 
 # -- the registry ---------------------------------------------------------
 
-PROTOCOLS = {}
+#: The registered protocols, ``{name: Protocol}`` (`register`).
+PROTOCOLS: dict[str, Protocol] = {}
 
 
-def register(protocol):
-    """Register a `Protocol` instance (or class) under its `name`; returns
-    it.  A name already registered is refused."""
+def register(protocol: Protocol | type[Protocol]) -> Protocol:
+    """Register a `Protocol` instance (or class) under its `name`.
+
+    A name already registered is refused, unless it is registered to an
+    instance of the same class (registering a class again replaces its
+    instance).  ``masndo.register_protocol`` is this function.
+
+    Parameters
+    ----------
+    protocol : Protocol or type of Protocol
+        The protocol, or its class (instantiated with no arguments).
+
+    Returns
+    -------
+    Protocol
+        The registered instance.
+
+    Raises
+    ------
+    ProtocolError
+        `protocol` is not a `Protocol` with a `name`, or its name is
+        registered to a protocol of another class.
+
+    Examples
+    --------
+    >>> from masndo.protocols import PROTOCOLS, Corrected, register
+    >>> class Variant(Corrected):
+    ...     name = "variant"
+    >>> register(Variant)
+    <Variant 'variant'>
+    >>> masndo.get_protocol("variant")
+    <Variant 'variant'>
+    >>> class Other(Corrected):
+    ...     name = "variant"
+    >>> register(Other)
+    Traceback (most recent call last):
+    ...
+    masndo.errors.ProtocolError: a protocol 'variant' is already
+    registered (<Variant 'variant'>)
+    >>> del PROTOCOLS["variant"]        # leave the registry as it was
+    """
     if isinstance(protocol, type):
         protocol = protocol()
     if not isinstance(protocol, Protocol) or not protocol.name:
@@ -779,8 +1040,38 @@ def register(protocol):
     return protocol
 
 
-def get_protocol(protocol):
-    """A `Protocol` from a registered name or an instance (or class)."""
+def get_protocol(protocol: str | Protocol | type[Protocol]) -> Protocol:
+    """A `Protocol` from a registered name or an instance (or class).
+
+    Parameters
+    ----------
+    protocol : str, Protocol or type of Protocol
+        A name in `PROTOCOLS` (``"corrected"``, ``"paper"``,
+        ``"leader_observer"``), a protocol (returned as it is) or a
+        protocol class (instantiated with no arguments).
+
+    Returns
+    -------
+    Protocol
+
+    Raises
+    ------
+    ProtocolError
+        `protocol` is neither a protocol nor a registered name.
+
+    Examples
+    --------
+    >>> from masndo.protocols import Corrected, get_protocol
+    >>> get_protocol("paper")
+    <Paper 'paper'>
+    >>> get_protocol(Corrected)
+    <Corrected 'corrected'>
+    >>> get_protocol("nope")
+    Traceback (most recent call last):
+    ...
+    masndo.errors.ProtocolError: unknown protocol 'nope'; the protocols
+    are ['corrected', ...] (or give a masndo.protocols.Protocol)
+    """
     if isinstance(protocol, Protocol):
         return protocol
     if isinstance(protocol, type) and issubclass(protocol, Protocol):

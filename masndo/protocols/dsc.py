@@ -7,10 +7,19 @@ a protocol that differs in one law overrides that method only (the two
 shipped protocols override `first_level` and `message`).
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 import sympy as sp
 
-from masndo.protocols.base import Block, Protocol
+from masndo.protocols.base import AgentSymbols, Block, Protocol
+
+if TYPE_CHECKING:                                   # pragma: no cover
+    import numpy.typing as npt
+
+    from masndo.loop.network import Agent
 
 __all__ = ["DSCProtocol"]
 
@@ -20,9 +29,41 @@ class DSCProtocol(Protocol):
 
     Subclasses implement `first_level` (the level-1 law, publishing
     ``alpha1`` and the cross term ``c1``) and may add a `message` block.
+    `blocks` assembles, in this order: `consensus`, `monitor`, one
+    `observer` per level, the `message` (if any), `first_level`, one
+    `dsc_filter` per level q < n and one `level` law per level q >= 2.
+    A subclass sets `name` and `messages` as for any `Protocol`;
+    `messages` must include ``x1``, which the `consensus` block reads
+    from the neighbours.
+
+    Examples
+    --------
+    A variant of the shipped ``paper`` protocol that differs in the
+    level-1 law only (the law of `Paper` without the leader term):
+
+    >>> from masndo.models import get_model
+    >>> from masndo.protocols import Block, DSCProtocol
+    >>> class Plain(DSCProtocol):
+    ...     name = "plain"
+    ...     messages = ("x1",)
+    ...
+    ...     def first_level(self, a):
+    ...         Dhat, z1 = a.signal("Dhat1"), a.signal("z1")
+    ...         C = a.gain("C1", (a.m, a.m), rule="spd")
+    ...         alpha = -a.solve_G(1, C * z1 + a.F(1) + Dhat)
+    ...         return Block("law1", [a.x(1), Dhat, z1],
+    ...                      {"alpha1": alpha, "c1": a.G(1).T * z1})
+    >>> d = Plain().definition(get_model("paper"))
+    >>> [b.name for b in d.blocks]
+    ['consensus', 'monitor', 'ndo1', 'ndo2', 'law1', 'filter1', 'law2']
+    >>> d.block("filter1").outputs["dabar1"].T
+    Matrix([[(alpha1_0 - state_abar1_0)/gain_tau1_0,
+             (alpha1_1 - state_abar1_1)/gain_tau1_1]])
+    >>> sorted(d.gains())
+    ['C1', 'C2', 'Dhat01', 'Dhat02', 'L1', 'L2', 'p1', 'p2', 'tau1']
     """
 
-    def blocks(self, a, use_ndo=True):
+    def blocks(self, a: AgentSymbols, use_ndo: bool = True) -> list[Block]:
         out = [self.consensus(a), self.monitor(a)]
         out += [self.observer(a, q, use_ndo) for q in range(1, a.n + 1)]
         msg = self.message(a)
@@ -35,19 +76,20 @@ class DSCProtocol(Protocol):
 
     # -- the blocks -------------------------------------------------------
 
-    def consensus(self, a):
+    def consensus(self, a: AgentSymbols) -> Block:
         """``z1 = sum_j a_ij (x1_i - x1_j) + h_i (x1_i - y_r)``, Eq. (2)."""
         x1, yr = a.x(1), a.leader("yr")
         nbr = a.neighbours("x1")
         return Block("consensus", [x1, nbr, yr],
                      {"z1": a.b * x1 - nbr - a.h * yr}, equations="Eq. (2)")
 
-    def monitor(self, a):
+    def monitor(self, a: AgentSymbols) -> Block:
         """``e = y - y_r``, the tracking error (a measurement tap)."""
         x1, yr = a.x(1), a.leader("yr")
         return Block("monitor", [x1, yr], {"e": x1 - yr})
 
-    def ndo_design(self, a, q):
+    def ndo_design(self, a: AgentSymbols,
+                   q: int) -> tuple[sp.Matrix, sp.Matrix]:
         """``(P^q, L^q)``: the observer's design function and its Jacobian
         ``dP/dx^q``; linear, ``P = L x^q + p``, with gains ``L{q}``,
         ``p{q}``."""
@@ -55,7 +97,8 @@ class DSCProtocol(Protocol):
         p = a.gain(f"p{q}", (a.m,))
         return L * a.x(q) + p, L
 
-    def observer(self, a, q, use_ndo=True):
+    def observer(self, a: AgentSymbols, q: int,
+                 use_ndo: bool = True) -> Block:
         """The level-q NDO, Eqs. (9)-(10) (and (14)-(15), (19)-(20),
         (24)-(25))::
 
@@ -79,7 +122,7 @@ class DSCProtocol(Protocol):
                      equations="Eqs. (9)-(10), (14)-(15), (19)-(20), "
                                "(24)-(25)")
 
-    def dsc_filter(self, a, q):
+    def dsc_filter(self, a: AgentSymbols, q: int) -> Block:
         """The level-q first-order filter, Eq. (5)::
 
             tau dabar^q/dt + abar^q = alpha^q,   abar^q(0) = alpha^q(0)
@@ -95,7 +138,7 @@ class DSCProtocol(Protocol):
                      states={f"abar{q}": (abar, dabar)},
                      initial={f"abar{q}": alpha}, equations="Eq. (5)")
 
-    def level(self, a, q):
+    def level(self, a: AgentSymbols, q: int) -> Block:
         """The level-q law, q >= 2, common to both protocols, Eqs. (16),
         (21), (26) (the last with ``(G^n)^T`` for ``G^n``)::
 
@@ -115,23 +158,26 @@ class DSCProtocol(Protocol):
         return Block(f"law{q}", [a.xbar(q), abar, dabar, Dhat, cprev],
                      outputs, equations="Eqs. (16), (21), (26)")
 
-    def message(self, a):
+    def message(self, a: AgentSymbols) -> Block | None:
         """The block publishing what neighbours read besides ``x1``, or
         None."""
         return None
 
-    def first_level(self, a):
+    def first_level(self, a: AgentSymbols) -> Block:
         """The level-1 law: publishes ``alpha1`` and ``c1``."""
         raise NotImplementedError
 
     # -- the gains' values ----------------------------------------------
 
-    def gain_values(self, agent):
+    def gain_values(self,
+                    agent: Agent) -> dict[str, npt.NDArray[np.float64]]:
         """`Protocol.gain_values` plus ``Dhat0{q}`` (the initial estimates,
         zero by default)."""
         out = super().gain_values(agent)
-        n, m = agent.model.n, agent.model.m
+        resolved: Any = agent       # `Agent.resolved`: a model instance
+        n, m = resolved.model.n, resolved.model.m
         for q in range(1, n + 1):
-            out[f"Dhat0{q}"] = (np.zeros(m) if agent.Dhat0 is None else
-                                np.asarray(agent.Dhat0[q - 1], dtype=float))
+            out[f"Dhat0{q}"] = (np.zeros(m) if resolved.Dhat0 is None else
+                                np.asarray(resolved.Dhat0[q - 1],
+                                           dtype=float))
         return out

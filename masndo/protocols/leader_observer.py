@@ -22,12 +22,23 @@ registered ``leader_observer`` is unbound: its definition is refused
 until bound.
 """
 
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Self
+
 import numpy as np
 import sympy as sp
 
 from masndo.errors import ProtocolError
-from masndo.protocols.base import Block, register
+from masndo.protocols.base import AgentSymbols, Block, register
 from masndo.protocols.dsc import DSCProtocol
+
+if TYPE_CHECKING:                                   # pragma: no cover
+    import numpy.typing as npt
+
+    from masndo.blocks.sources import SumOfSinusoids
+    from masndo.loop.network import Agent
 
 __all__ = ["LeaderObserver", "MU_DEFAULT"]
 
@@ -38,11 +49,55 @@ MU_DEFAULT = 10.0
 class LeaderObserver(DSCProtocol):
     """Distributed observer of the leader's exosystem + local DSC tracking.
 
+    Registered (unbound) as ``leader_observer``.  Every agent runs an
+    observer ``vhat`` of the leader's exosystem state (block ``exo``, the
+    `message` neighbours read) and tracks its own estimate ``yhat = Q
+    vhat`` (module docstring).  A bound protocol compares and hashes
+    equal to every protocol bound to the same (S, Q).
+
     Parameters
     ----------
     S, Q : array_like, optional
         The exosystem (``(k, k)`` and ``(m, k)``); None for the unbound,
         registered protocol (`for_leader` binds it).
+
+    Attributes
+    ----------
+    S, Q : numpy.ndarray or None
+        The exosystem's matrices (read-only copies), None if unbound.
+
+    Raises
+    ------
+    ProtocolError
+        Only one of `S` and `Q` is given, or they are not finite
+        ``(k, k)`` and ``(m, k)`` matrices with k >= 1.
+
+    Examples
+    --------
+    Bound to the exosystem of ``y_r = (sin t, cos t)``:
+
+    >>> from masndo.models import get_model
+    >>> from masndo.protocols import LeaderObserver
+    >>> p = LeaderObserver(S=[[0, 1], [-1, 0]], Q=[[1, 0], [0, 1]])
+    >>> p, p.order, p.messages
+    (<LeaderObserver 'leader_observer' (k=2)>, 2, ('vhat',))
+    >>> d = p.definition(get_model("paper"))
+    >>> [b.name for b in d.blocks]
+    ['consensus', 'monitor', 'ndo1', 'ndo2', 'exo', 'law1', 'filter1',
+     'law2']
+    >>> d.block("exo").outputs["yhat"].T
+    Matrix([[1.0*state_vhat_0, 1.0*state_vhat_1]])
+    >>> p == LeaderObserver(p.S, p.Q)
+    True
+
+    The registered protocol is unbound until `for_leader`:
+
+    >>> masndo.get_protocol("leader_observer")
+    <LeaderObserver 'leader_observer' (unbound)>
+    >>> LeaderObserver(S=[[0.0]])
+    Traceback (most recent call last):
+    ...
+    masndo.errors.ProtocolError: LeaderObserver(S, Q): give both or neither
     """
 
     name = "leader_observer"
@@ -51,7 +106,11 @@ class LeaderObserver(DSCProtocol):
                    "DSC tracking of the estimate (only pinned agents read "
                    "the leader; docs/guide/defining-protocols.md)")
 
-    def __init__(self, S=None, Q=None):
+    S: npt.NDArray[np.float64] | None
+    Q: npt.NDArray[np.float64] | None
+
+    def __init__(self, S: npt.ArrayLike | None = None,
+                 Q: npt.ArrayLike | None = None) -> None:
         if (S is None) != (Q is None):
             raise ProtocolError("LeaderObserver(S, Q): give both or neither")
         if S is None:
@@ -73,7 +132,7 @@ class LeaderObserver(DSCProtocol):
 
     # -- binding to the leader ----------------------------------------------
 
-    def for_leader(self, leader):
+    def for_leader(self, leader: Iterable[SumOfSinusoids]) -> Self:
         """The protocol bound to `leader`'s exosystem
         (`masndo.blocks.sources.exosystem`)."""
         from masndo.blocks.sources import exosystem
@@ -86,7 +145,7 @@ class LeaderObserver(DSCProtocol):
         return type(self)(S, Q)
 
     @property
-    def order(self):
+    def order(self) -> int | None:
         """The exosystem's order k (None if unbound)."""
         return None if self.S is None else self.S.shape[0]
 
@@ -102,8 +161,8 @@ class LeaderObserver(DSCProtocol):
 
     # -- the blocks ------------------------------------------------------
 
-    def blocks(self, a, use_ndo=True):
-        if self.S is None:
+    def blocks(self, a: AgentSymbols, use_ndo: bool = True) -> list[Block]:
+        if self.S is None or self.Q is None:            # both or neither
             raise ProtocolError(
                 "protocol 'leader_observer' is not bound to a leader: its "
                 "blocks hold the leader's exosystem (S, Q); build it through "
@@ -119,7 +178,7 @@ class LeaderObserver(DSCProtocol):
     def _matrices(self):
         return sp.Matrix(self.S), sp.Matrix(self.Q)
 
-    def message(self, a):
+    def message(self, a: AgentSymbols) -> Block:
         """The observer of the leader's exosystem (block ``exo``)::
 
             vhat' = S vhat + mu (sum_j a_ij vhat_j - b vhat + h v0)
@@ -139,14 +198,14 @@ class LeaderObserver(DSCProtocol):
                      equations="leader observer "
                      "(docs/guide/defining-protocols.md)")
 
-    def consensus(self, a):
+    def consensus(self, a: AgentSymbols) -> Block:
         """``z1 = x1 - yhat``: the local tracking error of the estimate."""
         x1, yhat = a.x(1), a.signal("yhat")
         return Block("consensus", [x1, yhat], {"z1": x1 - yhat},
                      equations="leader observer "
                      "(docs/guide/defining-protocols.md)")
 
-    def first_level(self, a):
+    def first_level(self, a: AgentSymbols) -> Block:
         """::
 
             alpha^1 = (G^1)^{-1} [-F^1 - Dhat^1 + dyhat - C^1 z^1]
@@ -160,12 +219,14 @@ class LeaderObserver(DSCProtocol):
                      equations="leader observer "
                      "(docs/guide/defining-protocols.md)")
 
-    def outputs(self, n, m, s):
+    def outputs(self, n: int, m: int,
+                s: int) -> list[tuple[str, str, int]]:
         """`Protocol.outputs` and ``yhat``, the agent's estimate of
         y_r."""
         return super().outputs(n, m, s) + [("yhat", "yhat", m)]
 
-    def gain_values(self, agent):
+    def gain_values(self,
+                    agent: Agent) -> dict[str, npt.NDArray[np.float64]]:
         """`DSCProtocol.gain_values` and ``mu`` (`MU_DEFAULT`; an agent's
         own in `Agent.gains`)."""
         out = super().gain_values(agent)

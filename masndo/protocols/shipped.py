@@ -6,28 +6,48 @@ each agent reads its neighbours' ``x1`` and estimated output velocity
 every output to 0 instead of y_r; kept to show that defect.
 """
 
-from masndo.protocols.base import Block, register
+from masndo.protocols.base import AgentSymbols, Block, register
 from masndo.protocols.dsc import DSCProtocol
 
 __all__ = ["Corrected", "Paper"]
 
 
 class Corrected(DSCProtocol):
-    """Distributed DSC with neighbour feed-forward (docs/theory.md)."""
+    """Distributed DSC with neighbour feed-forward (docs/theory.md).
+
+    The default protocol, registered as ``corrected``.  Each agent
+    publishes its estimated output velocity ``v`` (block ``message``) and
+    reads its neighbours' ``x1`` and ``v``; the level-1 law
+    (`first_level`) feeds ``sum_j a_ij v_j`` and ``h dy_r`` forward.
+
+    Examples
+    --------
+    >>> from masndo.models import get_model
+    >>> from masndo.protocols import Corrected
+    >>> p = Corrected()
+    >>> p.name, p.messages
+    ('corrected', ('x1', 'v'))
+    >>> d = p.definition(get_model("paper"))
+    >>> [b.name for b in d.blocks]
+    ['consensus', 'monitor', 'ndo1', 'ndo2', 'message', 'law1', 'filter1',
+     'law2']
+    >>> d.block("message").outputs["v"].T
+    Matrix([[Dhat1_0 + x1_0*sin(x1_0) + x2_0, Dhat1_1 + x1_1 + x2_1]])
+    """
 
     name = "corrected"
     messages = ("x1", "v")
     description = ("distributed DSC with neighbour feed-forward "
                    "(the default; docs/theory.md)")
 
-    def message(self, a):
+    def message(self, a: AgentSymbols) -> Block:
         """``v = F^1 + G^1 x^2 + Dhat^1``, the agent's estimated output
         velocity."""
         Dhat = a.signal("Dhat1")
         return Block("message", [a.x(1), a.x(2), Dhat],
                      {"v": a.F(1) + a.G(1) * a.x(2) + Dhat})
 
-    def first_level(self, a):
+    def first_level(self, a: AgentSymbols) -> Block:
         """With ``b = d_i + h_i``::
 
             alpha^1 = (G^1)^{-1} [-F^1 - Dhat^1
@@ -44,13 +64,29 @@ class Corrected(DSCProtocol):
 
 
 class Paper(DSCProtocol):
-    """The first-level law as printed, Eq. (11) (does not track)."""
+    """The first-level law as printed, Eq. (11) (does not track).
+
+    Registered as ``paper``.  Neighbours read ``x1`` only; the law
+    drives every output to 0 instead of y_r, and is kept to show that
+    defect (module docstring).
+
+    Examples
+    --------
+    >>> from masndo.models import get_model
+    >>> from masndo.protocols import Paper
+    >>> p = Paper()
+    >>> p.name, p.messages
+    ('paper', ('x1',))
+    >>> law1 = p.definition(get_model("paper")).block("law1")
+    >>> law1.equations, list(law1.outputs)
+    ('Eq. (11)', ['alpha1', 'c1'])
+    """
 
     name = "paper"
     messages = ("x1",)
     description = "the paper's law as printed (Eq. 11; does not track)"
 
-    def first_level(self, a):
+    def first_level(self, a: AgentSymbols) -> Block:
         """With ``varpi = h y_r``::
 
             alpha^1 = -(G^1)^{-1} [C^1 (z^1 + varpi) + F^1 + Dhat^1]

@@ -136,8 +136,8 @@ class Variant:
     protocol: str
     delay: int = 0
     loss: float = 0.0
-    trigger: float = None
-    u_max: float = None
+    trigger: float | None = None
+    u_max: float | None = None
 
     @property
     def communicates(self):

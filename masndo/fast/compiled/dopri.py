@@ -57,7 +57,9 @@ _P = np.array([
 TABLEAU = {"A": _A, "B": _B, "C": _C, "E": _E, "P": _P}
 
 
-@nb.njit(cache=True, _nrt=False)
+# (``_nrt=False``, numba's private option for kernels that allocate
+# nothing, is not in numba's type stubs: hence the ``type: ignore``)
+@nb.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
 def _rms(x):
     acc = 0.0
     for v in x:
@@ -65,7 +67,7 @@ def _rms(x):
     return np.sqrt(acc / x.size)
 
 
-@nb.njit(cache=True, _nrt=False)
+@nb.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
 def _dense(Q, y_old, h, x, out):
     """The quartic interpolant at ``x = (t - t_old)/h``: ``Q = (K^T P)^T``
     (4, n), `_interpolant`."""
@@ -79,7 +81,7 @@ def _dense(Q, y_old, h, x, out):
                                  Q[2, i] * p2 + Q[3, i] * p3)
 
 
-@nb.njit(cache=True, _nrt=False)
+@nb.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
 def _copy(a, out):
     """``out[:] = a`` for vectors of one size (no broadcasting code)."""
     for i in range(a.size):
@@ -180,7 +182,7 @@ def _interpolant_at(K, Q, i):
 THREADED_FROM = 10_000
 
 
-@nb.njit(cache=True, _nrt=False)
+@nb.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
 def _stage(s, K, y, h, out):
     """Stage s's argument (`_stage_at`) into `out`, in one thread."""
     n = y.size
@@ -204,13 +206,13 @@ def _stage(s, K, y, h, out):
             out[i] = _stage_at(6, K, y, h, i)
 
 
-@nb.njit(cache=True, _nrt=False)
+@nb.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
 def _scaled_error(K, y, ynew, h, atol, rtol, out):
     for i in range(y.size):
         out[i] = _error_at(K, y, ynew, h, atol, rtol, i)
 
 
-@nb.njit(cache=True, _nrt=False)
+@nb.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
 def _interpolant(K, Q):
     for i in range(K.shape[1]):
         _interpolant_at(K, Q, i)
@@ -258,7 +260,7 @@ def _interpolant_wide(K, Q):
         _interpolant(K, Q)
 
 
-@nb.njit(cache=True, _nrt=False)
+@nb.njit(cache=True, _nrt=False)  # type: ignore[call-overload]
 def _maxabs(y):
     m = 0.0
     for v in y:

@@ -31,6 +31,7 @@ and passed in, so a generated module holds only the printed programs
 """
 
 import weakref
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.sparse as sps
@@ -38,6 +39,9 @@ import sympy as sp
 
 from masndo.blocks.signals import closed_loop_label, vec
 from masndo.errors import DimensionError
+
+if TYPE_CHECKING:
+    from masndo.fast.fused import FusedLoop
 
 __all__ = ["JacobianProgram", "FusedJacobian", "fused_jacobian",
            "jacobian_program", "module_source", "SPARSE_FROM_AGENTS"]
@@ -234,7 +238,8 @@ def _loads(program, used, fmt, indent):
     return out
 
 
-_PROGRAMS = {}
+#: the `JacobianProgram` of each (definition, message layout)
+_PROGRAMS: "dict[tuple[Any, tuple[Any, ...]], JacobianProgram]" = {}
 
 
 def jacobian_program(program):
@@ -585,7 +590,9 @@ def _sparse(pieces, T, shape):
         shape=shape) for p in range(T)]
 
 
-_LOOPS = weakref.WeakKeyDictionary()
+#: the `FusedJacobian` of each fused loop, kept with it
+_LOOPS: "weakref.WeakKeyDictionary[FusedLoop, FusedJacobian]" = \
+    weakref.WeakKeyDictionary()
 
 
 def fused_jacobian(fused):

@@ -35,9 +35,13 @@ worker that ran it, or the scheduler went away) records nothing: the
 sweep ends with an error naming it, and re-running retries it.
 """
 
+from __future__ import annotations
+
 import hashlib
+import os
 import pickle
 import time
+from typing import TYPE_CHECKING, Any
 
 from masndo.errors import ClusterError
 from masndo.progress import Progress, say
@@ -45,12 +49,40 @@ from masndo.studies.parallel import Cluster, Job
 from masndo.studies.sweeps.spec import SweepError
 from masndo.studies.sweeps.store import ResultStore
 
+if TYPE_CHECKING:
+    from masndo.studies.sweeps.spec import Run, Sweep
+
 __all__ = ["run_sweep", "run_tasks", "plan_tasks"]
 
 
-def plan_tasks(sweep):
+def plan_tasks(sweep: Sweep) -> list[tuple[str, list[Run]]]:
     """``[(task id, [Run, ...])]``: the runs in consecutive groups of
-    ``sweep.batch``."""
+    ``sweep.batch``.
+
+    The groups follow the run list, so a task means the same runs on
+    every machine and on every re-run; its id is a hash of its runs' ids.
+
+    Parameters
+    ----------
+    sweep : Sweep
+        The sweep whose runs (`Sweep.runs`) are grouped.
+
+    Returns
+    -------
+    list of (str, list of Run)
+        Each task's id (16 hex digits) and runs, in run order.
+
+    Examples
+    --------
+    >>> from masndo.studies.sweeps import parse_sweep, plan_tasks
+    >>> sweep = parse_sweep({"sweep": {"scenario": "paper", "batch": 2},
+    ...                      "grid": {"params.C1": [20.0, 30.0, 40.0]}})
+    >>> tasks = plan_tasks(sweep)
+    >>> [[run.params["params.C1"] for run in runs] for _, runs in tasks]
+    [[20.0, 30.0], [40.0]]
+    >>> [len(tid) for tid, _ in tasks]
+    [16, 16]
+    """
     runs = sweep.runs()
     out = []
     for k in range(0, len(runs), sweep.batch):
@@ -163,7 +195,8 @@ def _as_batch(specs):
             for s, m in zip(specs, res.metrics)]
 
 
-def run_tasks(task_id, specs):
+def run_tasks(task_id: str, specs: list[dict[str, Any]]
+              ) -> tuple[str, list[dict[str, Any]], dict[str, Any]]:
     """One task, on a worker: ``(task id, rows, time series by run)``.
 
     Refuses (the task is lost, nothing recorded) on a worker whose
@@ -200,8 +233,10 @@ def _run_packed(task_id, packed):
     return run_tasks(task_id, pickle.loads(packed))
 
 
-def run_sweep(sweep, out, workers=2, scheduler=None, progress=True,
-              timeseries=False, connect_timeout=5.0, write_every=2.0):
+def run_sweep(sweep: Sweep, out: str | os.PathLike[str], workers: int = 2,
+              scheduler: str | None = None, progress: bool = True,
+              timeseries: bool = False, connect_timeout: float = 5.0,
+              write_every: float = 2.0) -> ResultStore:
     """Run `sweep` into folder `out`; returns the `ResultStore`.
 
     Runs already recorded in `out` are skipped.  `workers` local worker
@@ -210,6 +245,65 @@ def run_sweep(sweep, out, workers=2, scheduler=None, progress=True,
     `progress` draws a bar on stderr.  Interrupted (Ctrl-C), it closes
     the cluster quietly, says how many runs are recorded and re-raises
     `KeyboardInterrupt`; running it again resumes.
+
+    Parameters
+    ----------
+    sweep : Sweep
+        The sweep to run (`load_sweep`, `parse_sweep`).
+    out : str or path-like
+        The output folder (`ResultStore`): new, empty, or one of this
+        sweep's, whose recorded runs are skipped.
+    workers : int, optional
+        The embedded `LocalCluster`'s worker processes (one thread each).
+    scheduler : str or None, optional
+        The address of an existing Dask scheduler to run on instead.
+    progress : bool, optional
+        Whether to draw a progress bar on stderr.
+    timeseries : bool, optional
+        Whether to keep each run's outputs (``timeseries/<run>.npz``;
+        the runs then run one by one, not batched).
+    connect_timeout : float, optional
+        Seconds to wait for the scheduler and a worker to answer.
+    write_every : float, optional
+        The least seconds between two rewrites of ``results.csv`` while
+        the sweep runs (it is written again at the end).
+
+    Returns
+    -------
+    ResultStore
+        The output folder's records, every recorded run in `rows`.
+
+    Raises
+    ------
+    SettingsError
+        Before anything runs, if `workers` is not an integer >= 1 or
+        `scheduler` is not an address.
+    ClusterError
+        If no scheduler answers within `connect_timeout`, it has no
+        worker, or its workers do not run this masndo.
+    SweepError
+        If `out` is not a folder, holds another sweep's results or other
+        files, or (at the end) if tasks were lost; their runs are retried
+        by running the sweep again.
+    OutputNotWritableError
+        If `out` cannot be written.
+
+    Examples
+    --------
+    Two runs of 0.1 s on one local worker, then the same sweep again,
+    which finds them recorded:
+
+    >>> from masndo.studies.sweeps import parse_sweep, run_sweep
+    >>> sweep = parse_sweep({
+    ...     "sweep": {"scenario": "paper"},
+    ...     "simulation": {"horizon": 0.1, "t_after": 0.05},
+    ...     "grid": {"params.C1": [20.0, 40.0]}})
+    >>> store = run_sweep(sweep, "out", workers=1, progress=False)
+    >>> sorted(row["status"] for row in store.rows.values())
+    ['done', 'done']
+    >>> again = run_sweep(sweep, "out", workers=1, progress=False)
+    >>> len(again.done())
+    2
     """
     cluster = Cluster(workers, scheduler, connect_timeout)   # checked first
     store = ResultStore(out, sweep)

@@ -79,19 +79,27 @@ the order of ``[random]``, and draw k is the same at every grid point
 fair).
 """
 
+from __future__ import annotations
+
 import copy
 import dataclasses
 import hashlib
 import itertools
 import json
 import math
+import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from masndo.errors import MasndoError, ScenarioError
 from masndo.problems import MISSING, Problems, close_matches, is_number
+
+if TYPE_CHECKING:
+    from masndo.loop.network import Network
 
 __all__ = ["Sweep", "Run", "load_sweep", "parse_sweep", "SweepError"]
 
@@ -117,22 +125,63 @@ class Run:
     """One run of a sweep: ``run_id`` (a stable hash), ``point`` (index of
     its grid/zip combination), ``draw`` (its Monte Carlo draw, 0 without
     draws), ``params`` (grid and zip values by path) and ``seed`` (the
-    entropy its draws come from)."""
+    entropy its draws come from).
+
+    `Sweep.runs` makes them; each parameter is the attribute of the same
+    name.
+
+    Parameters
+    ----------
+    run_id : str
+        The run's identity: 16 hex digits of a hash of the base
+        scenario, the simulation overrides, the engine, its parameter
+        values and (with draws) the random table, seed and draw number.
+    point : int
+        The index of its grid/zip combination (`Sweep.points`).
+    draw : int
+        Its Monte Carlo draw (0 without ``[random]``).
+    params : dict
+        The grid and zip values by path (``{"params.C1": 20.0}``).
+    seed : tuple of int, optional
+        ``(sweep seed, draw)`` with ``[random]``, ``()`` without: with
+        each random path's hash, the entropy of that path's draws.
+
+    Examples
+    --------
+    >>> from masndo.studies.sweeps import parse_sweep
+    >>> sweep = parse_sweep({
+    ...     "sweep": {"scenario": "paper", "seed": 0, "draws": 2},
+    ...     "grid": {"params.C1": [20.0, 40.0]},
+    ...     "random": {"agents.*.x0.0": {"perturb": 0.05}}})
+    >>> run = sweep.runs()[1]
+    >>> run.point, run.draw, run.params, run.seed
+    (0, 1, {'params.C1': 20.0}, (0, 1))
+    >>> len(run.run_id)
+    16
+    >>> doc, drawn, params = run.inputs(sweep)
+    >>> params
+    {'C1': 20.0}
+    >>> [f"{v:.3g}" for v in drawn["agents.*.x0.0"]]
+    ['0.367', '0.141', '0.398', '0.29']
+    >>> [a["x0"][0] for a in doc["agents"]] == drawn["agents.*.x0.0"]
+    True
+    """
 
     run_id: str
     point: int
     draw: int
-    params: dict
-    seed: tuple = ()          # (sweep seed, draw): with each path's hash
+    params: dict[str, Any]
+    seed: tuple[int, ...] = ()    # (sweep seed, draw): with each path's hash
 
-    def _rng(self, path):
+    def _rng(self, path: str) -> np.random.Generator:
         # one stream per path: the draws do not depend on the order of
         # [random] or on the other paths; and not on the point, so every
         # grid point sees the same draws (common random numbers)
         return np.random.default_rng(np.random.SeedSequence(
             list(self.seed) + [int(_hash(path)[:12], 16)]))
 
-    def document(self, sweep):
+    def document(self, sweep: Sweep
+                 ) -> tuple[dict[str, Any], dict[str, list[Any]]]:
         """The run's scenario document, and what was drawn in it (path ->
         list of values); the ``params.`` paths are not the document's
         (`inputs`)."""
@@ -147,7 +196,9 @@ class Run:
                 drawn[path] = _draw(doc, path, dist, self._rng(path))
         return doc, drawn
 
-    def inputs(self, sweep):
+    def inputs(self, sweep: Sweep) -> tuple[dict[str, Any],
+                                            dict[str, list[Any]],
+                                            dict[str, Any]]:
         """``(document, drawn, params)``: `document` and its draws, with
         the ``params.`` paths' values and draws, and `params`, the
         python-control parameters of the run's loop (``{name: value}``,
@@ -189,15 +240,68 @@ class Run:
 
 @dataclass
 class Sweep:
-    """A parsed sweep file; `runs()` lists its runs."""
+    """A parsed sweep file; `runs()` lists its runs.
 
-    base: dict
+    `parse_sweep` and `load_sweep` make it (checked); each parameter is
+    the attribute of the same name.
+
+    Parameters
+    ----------
+    base : dict
+        The base scenario's document (its parsed TOML).
+    base_dir : Path
+        The folder the base scenario's relative paths are taken from.
+    scenario : str
+        The ``scenario`` of ``[sweep]``, as given.
+    simulation : dict, optional
+        The overrides of the scenario's ``[simulation]``.
+    grid : dict, optional
+        ``{path: [values]}``: every combination is run.
+    zipped : dict, optional
+        ``{path: [values]}`` of ``[zip]``: lists taken together.
+    random : dict, optional
+        ``{path: {distribution: argument}}`` of ``[random]``.
+    seed : int, optional
+        Seeds the random draws.
+    draws : int, optional
+        Monte Carlo draws per grid/zip point (with ``[random]``).
+    engine : str, optional
+        ``"auto"``, ``"interconnect"`` or ``"fused"``.
+    batch : int, optional
+        Runs per task (`masndo.studies.sweeps.plan_tasks`).
+    name : str, optional
+        The sweep's name in its report.
+    origin : str, optional
+        Where the sweep came from, for messages (the file's path).
+
+    Examples
+    --------
+    >>> from masndo.studies.sweeps import parse_sweep
+    >>> sweep = parse_sweep({
+    ...     "sweep": {"scenario": "paper", "name": "gains"},
+    ...     "simulation": {"horizon": 0.1, "t_after": 0.05},
+    ...     "grid": {"params.C1": [20.0, 40.0], "defaults.tau": [0.01, 0.02]},
+    ...     "zip": {"protocol": ["corrected", "paper"], "ndo": [True, False]}})
+    >>> sweep.name, sweep.scenario, sweep.engine, sweep.batch
+    ('gains', 'paper', 'auto', 10)
+    >>> len(sweep.points()), len(sweep.runs())
+    (8, 8)
+    >>> sweep.points()[1]
+    {'params.C1': 20.0, 'defaults.tau': 0.01, 'protocol': 'paper',
+     'ndo': False}
+    >>> sweep.parameter_names()
+    ['params.C1', 'defaults.tau', 'protocol', 'ndo']
+    >>> sweep.network(sweep.base).names
+    ['A1', 'A2', 'A3', 'A4']
+    """
+
+    base: dict[str, Any]
     base_dir: Path
     scenario: str
-    simulation: dict = field(default_factory=dict)
-    grid: dict = field(default_factory=dict)
-    zipped: dict = field(default_factory=dict)
-    random: dict = field(default_factory=dict)
+    simulation: dict[str, Any] = field(default_factory=dict)
+    grid: dict[str, list[Any]] = field(default_factory=dict)
+    zipped: dict[str, list[Any]] = field(default_factory=dict)
+    random: dict[str, dict[str, Any]] = field(default_factory=dict)
     seed: int = 0
     draws: int = 1
     engine: str = "auto"
@@ -206,7 +310,7 @@ class Sweep:
     origin: str = "<sweep>"
 
     @property
-    def key(self):
+    def key(self) -> str:
         """A hash of everything that defines the runs and their results
         (`batch` included: a fused batch's tolerances depend on its
         size, `masndo.fast.batch`)."""
@@ -216,7 +320,7 @@ class Sweep:
                       "draws": self.draws, "engine": self.engine,
                       "batch": self.batch})[:16]
 
-    def points(self):
+    def points(self) -> list[dict[str, Any]]:
         """The grid/zip combinations, each a dict path -> value."""
         names = list(self.grid)
         combos = list(itertools.product(*self.grid.values())) if names \
@@ -230,7 +334,7 @@ class Sweep:
                 out.append(p)
         return out
 
-    def runs(self):
+    def runs(self) -> list[Run]:
         """Every run, in order: points, then draws."""
         base = _hash({"base": self.base, "simulation": self.simulation,
                       "engine": self.engine})
@@ -239,17 +343,18 @@ class Sweep:
         for k, p in enumerate(self.points()):
             for d in range(self.draws if self.random else 1):
                 ident = {"base": base, "params": p}
-                seed = ()
+                seed: tuple[int, ...] = ()
                 if self.random:
                     ident.update(random=rand, seed=self.seed, draw=d)
                     seed = (self.seed, d)
                 out.append(Run(_hash(ident)[:16], k, d, p, seed))
         return out
 
-    def parameter_names(self):
+    def parameter_names(self) -> list[str]:
+        """The grid's and the zip's paths, in that order."""
         return list(self.grid) + list(self.zipped)
 
-    def network(self, doc):
+    def network(self, doc: dict[str, Any]) -> Network:
         """The `masndo.Network` of a run's document, for the scenario's
         values of the loop parameters (the last few cached, by what those
         values depend on: draws of initial states or disturbances parse
@@ -279,7 +384,7 @@ _VALUES = {"name", "model", "params", "C", "tau", "ndo", "Dhat0"}
 PARAMS = "params."
 
 
-def is_loop_param(path):
+def is_loop_param(path: str) -> bool:
     """True if sweep path `path` is a loop parameter (``params.C1``)."""
     return str(path).startswith(PARAMS)
 
@@ -332,20 +437,98 @@ def _jsonable(v):
     raise TypeError(f"not serialisable: {v!r}")
 
 
-def load_sweep(path):
+def load_sweep(path: str | os.PathLike[str]) -> Sweep:
     """Read and check a sweep file; refuses it with every problem listed
-    (before any run)."""
+    (before any run).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The sweep file (TOML, module docstring); its ``scenario`` path is
+        relative to the file's folder.
+
+    Returns
+    -------
+    Sweep
+        The checked sweep, its `origin` the path and its name the file's
+        stem unless ``[sweep]`` names it.
+
+    Raises
+    ------
+    SweepError
+        If the file is missing, unreadable or not valid TOML, or lists
+        every problem of its tables, paths and runs' scenarios
+        (`parse_sweep`).
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> from masndo.studies.sweeps import load_sweep
+    >>> _ = Path("taus.toml").write_text('''
+    ... [sweep]
+    ... scenario = "paper"
+    ... [grid]
+    ... "defaults.tau" = { start = 0.01, stop = 0.05, num = 3 }
+    ... ''')
+    >>> sweep = load_sweep("taus.toml")
+    >>> sweep.name, sweep.grid
+    ('taus', {'defaults.tau': [0.01, 0.03, 0.05]})
+    >>> load_sweep("missing.toml")
+    Traceback (most recent call last):
+    ...
+    masndo.studies.sweeps.spec.SweepError: missing.toml: no such sweep file
+    """
     from masndo.io.scenario import read_toml
     data = read_toml(path, SweepError, "sweep file")
     return parse_sweep(data, origin=str(path), base_dir=Path(path).parent)
 
 
-def parse_sweep(data, origin="<sweep>", base_dir="."):
+def parse_sweep(data: Mapping[str, Any], origin: str = "<sweep>",
+                base_dir: str | os.PathLike[str] = ".") -> Sweep:
     """A `Sweep` from a parsed sweep file's dict.
 
     Every problem of the file is listed in one `SweepError`: those of each
     table, of each path (once, however many runs it is in) and of the
-    runs' scenarios (each problem once, with the runs it is found in)."""
+    runs' scenarios (each problem once, with the runs it is found in;
+    the scenarios of the first `CHECK_POINTS` grid/zip points are
+    parsed).
+
+    Parameters
+    ----------
+    data : mapping
+        The sweep file's tables (``sweep``, ``simulation``, ``grid``,
+        ``zip``, ``random``; module docstring).
+    origin : str, optional
+        Where `data` came from, for messages; the sweep's name unless
+        ``[sweep]`` names it is its stem.
+    base_dir : str or path-like, optional
+        The folder a ``scenario`` path is relative to (a shipped
+        scenario's name is taken when no such file is there).
+
+    Returns
+    -------
+    Sweep
+        The checked sweep.
+
+    Raises
+    ------
+    SweepError
+        Listing every problem of the file.
+
+    Examples
+    --------
+    >>> from masndo.studies.sweeps import parse_sweep
+    >>> sweep = parse_sweep({"sweep": {"scenario": "paper"},
+    ...                      "grid": {"params.C1": [20.0, 40.0]}})
+    >>> [run.params for run in sweep.runs()]
+    [{'params.C1': 20.0}, {'params.C1': 40.0}]
+    >>> parse_sweep({"sweep": {"scenario": "paper"},
+    ...              "grid": {"defaults.CC": [1.0]}})
+    Traceback (most recent call last):
+    ...
+    masndo.studies.sweeps.spec.SweepError: <sweep>: invalid sweep file ...
+      - in the run with {"defaults.CC": 1.0}, draw 0, the scenario: ...
+    """
     from masndo.io.scenario import SHIPPED, read_toml, shipped_scenario
     p = Problems(origin, SweepError, "sweep file")
     for k in sorted(set(data) - _TOP):
@@ -354,7 +537,7 @@ def parse_sweep(data, origin="<sweep>", base_dir="."):
     p.keys(head, "sweep", _SWEEP)
     base_dir = Path(base_dir)
     scen = head.get("scenario")
-    base = None
+    base: Any = None              # a dict once read (else refused below)
     if not isinstance(scen, str) or not scen:
         p.add("sweep.scenario", "must name a shipped scenario or a scenario "
               "file", scen if scen is not None else MISSING,

@@ -14,14 +14,22 @@ the runs they hold and finishes the rest.  A folder holding another
 sweep's results is refused.
 """
 
+from __future__ import annotations
+
 import csv
 import json
 import math
+import os
+from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from masndo.outputs import atomic_file, check_writable
 from masndo.loop.metrics import METRIC_KEYS
 from masndo.studies.sweeps.spec import SweepError
+
+if TYPE_CHECKING:
+    from masndo.studies.sweeps.spec import Sweep
 
 __all__ = ["ResultStore", "COLUMNS", "read_results"]
 
@@ -41,9 +49,63 @@ def _cell(v):
 
 
 class ResultStore:
-    """The output folder of `sweep` (created if needed)."""
+    """The output folder of `sweep` (created if needed).
 
-    def __init__(self, out, sweep):
+    The folder's layout is the module docstring's; the rows already in
+    its ``batches/`` are read (`rows`), so a re-run skips their runs
+    (`done`).
+
+    Parameters
+    ----------
+    out : str or path-like
+        The folder: new, empty, or holding this sweep's results.
+    sweep : Sweep
+        The sweep whose results it holds (``sweep.json`` records its
+        `Sweep.key`).
+
+    Attributes
+    ----------
+    out : Path
+        The folder.
+    sweep : Sweep
+        The sweep.
+    columns : list of str
+        The columns of ``results.csv``: `COLUMNS`, ``param:<path>`` for
+        each grid and zip path, ``drawn``, then the metrics.
+    rows : dict
+        ``{run id: row}`` of every recorded run.
+
+    Raises
+    ------
+    SweepError
+        If `out` is not a folder, holds another sweep's results (another
+        `Sweep.key`), is a non-empty folder of something else, or one of
+        its records is unreadable.
+    OutputNotWritableError
+        If `out` cannot be written.
+
+    Examples
+    --------
+    >>> from masndo.studies.sweeps import ResultStore, parse_sweep
+    >>> sweep = parse_sweep({"sweep": {"scenario": "paper"},
+    ...                      "grid": {"params.C1": [20.0, 40.0]}})
+    >>> store = ResultStore("out", sweep)
+    >>> store.columns[:4], store.columns[8:10]
+    (['run_id', 'point', 'draw', 'status'], ['param:params.C1', 'drawn'])
+    >>> run = sweep.runs()[0]
+    >>> store.add("task0", [{"run_id": run.run_id, "point": 0, "draw": 0,
+    ...                      "status": "failed", "error": "a message",
+    ...                      "params": run.params, "metrics": {}}])
+    1
+    >>> store.done() == {run.run_id}
+    True
+    >>> store.write_csv().name
+    'results.csv'
+    >>> len(ResultStore("out", sweep).rows)
+    1
+    """
+
+    def __init__(self, out: str | os.PathLike[str], sweep: Sweep) -> None:
         self.out = Path(out)
         self.sweep = sweep
         self.params = sweep.parameter_names()
@@ -79,7 +141,7 @@ class ResultStore:
                            "runs": len(sweep.runs()),
                            "parameters": self.params}, fh, indent=2)
         (self.out / "batches").mkdir(exist_ok=True)
-        self.rows = {}
+        self.rows: dict[str, dict[str, Any]] = {}
         for f in sorted((self.out / "batches").glob("*.json")):
             try:
                 held = json.loads(f.read_text())
@@ -90,12 +152,16 @@ class ResultStore:
             for row in held:
                 self.rows.setdefault(row["run_id"], row)
 
-    def done(self):
+    def done(self) -> set[str]:
         """The run ids recorded (done or failed)."""
         return set(self.rows)
 
-    def add(self, batch_id, rows, timeseries=None):
-        """Record one task's rows (and time series), whole."""
+    def add(self, batch_id: str, rows: list[dict[str, Any]],
+            timeseries: Mapping[str, Mapping[str, Any]] | None = None
+            ) -> int:
+        """Record one task's rows (and time series), whole; returns the
+        number of rows new to the folder (those of runs not recorded
+        yet)."""
         for run_id, arrays in (timeseries or {}).items():
             import numpy as np
             ts = self.out / "timeseries"
@@ -116,7 +182,7 @@ class ResultStore:
             self.rows[r["run_id"]] = r
         return len(new)
 
-    def write_csv(self):
+    def write_csv(self) -> Path:
         """``results.csv``: every row so far, in the sweep's run order."""
         if getattr(self, "_order", None) is None:
             self._order = {r.run_id: k for k, r in
@@ -135,9 +201,50 @@ class ResultStore:
         return self.out / "results.csv"
 
 
-def read_results(out):
+def read_results(out: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """``results.csv`` of a sweep folder as a list of dicts (numbers as
-    floats), without pandas."""
+    floats), without pandas.
+
+    Parameters
+    ----------
+    out : str or path-like
+        The sweep's output folder.
+
+    Returns
+    -------
+    list of dict
+        One dict per row, by column name: the parameters, the metrics,
+        ``elapsed_s``, ``point`` and ``draw`` as floats (None where
+        empty); the other cells as the strings of the file.
+
+    Raises
+    ------
+    SweepError
+        If the folder has no ``results.csv``.
+
+    Examples
+    --------
+    >>> from masndo.studies.sweeps import (ResultStore, parse_sweep,
+    ...                                    read_results)
+    >>> sweep = parse_sweep({"sweep": {"scenario": "paper"},
+    ...                      "grid": {"params.C1": [20.0, 40.0]}})
+    >>> store = ResultStore("out", sweep)
+    >>> run = sweep.runs()[1]
+    >>> _ = store.add("task0", [{
+    ...     "run_id": run.run_id, "point": run.point, "draw": 0,
+    ...     "status": "done", "params": run.params,
+    ...     "metrics": {"u_max_after": 12.5}}])
+    >>> _ = store.write_csv()
+    >>> row, = read_results("out")
+    >>> row["status"], row["point"], row["param:params.C1"]
+    ('done', 1.0, 40.0)
+    >>> row["u_max_after"], row["tracking_error_max_after"]
+    (12.5, None)
+    >>> read_results("elsewhere")
+    Traceback (most recent call last):
+    ...
+    masndo.studies.sweeps.spec.SweepError: elsewhere: no results.csv ...
+    """
     path = Path(out) / "results.csv"
     if not path.exists():
         raise SweepError(f"{out}: no results.csv (not a sweep's folder, or "

@@ -1,0 +1,124 @@
+"""Every function and class of the public API has type hints and a numpydoc
+docstring whose example runs.
+
+The public API is what each module of `masndo.PUBLIC_MODULES` exports (its
+``__all__``), each object checked once, under the module it is defined
+in (``masndo.Protocol`` is checked as ``masndo.protocols.Protocol``);
+error classes are left to the troubleshooting page's table.  For each:
+
+- its signature (a class: its ``__init__``'s) annotates every parameter,
+  and a function its return;
+- numpydoc parses its docstring with no warning, with a ``Parameters``
+  section naming exactly the signature's parameters, a ``Returns`` (or
+  ``Yields``) section for a function that returns something, and an
+  ``Examples`` section;
+- the examples run as doctests (`doctest.ELLIPSIS` and
+  `doctest.NORMALIZE_WHITESPACE`), in a temporary folder: their printed
+  values are the oracle, written from the objects' documented behaviour.
+
+`mypy` checks the hints against the code (``.ci/typecheck``).
+"""
+
+import doctest
+import importlib
+import inspect
+import os
+import warnings
+
+import pytest
+
+import masndo
+
+
+def _public():
+    """``[(qualified name, object)]``, each object once."""
+    seen, out = set(), []
+    for modname in masndo.PUBLIC_MODULES:
+        mod = importlib.import_module(modname)
+        for name in mod.__all__:
+            obj = getattr(mod, name)
+            if not (inspect.isfunction(obj) or inspect.isclass(obj)):
+                continue
+            if inspect.isclass(obj) and issubclass(obj, BaseException):
+                continue
+            if id(obj) in seen:
+                continue
+            seen.add(id(obj))
+            home = obj.__module__
+            owner = max((m for m in masndo.PUBLIC_MODULES
+                         if (home == m or home.startswith(m + ".")) and
+                         name in importlib.import_module(m).__all__),
+                        key=len, default=modname)
+            out.append((f"{owner}.{name}", obj))
+    return sorted(out, key=lambda item: item[0])
+
+
+PUBLIC = _public()
+IDS = [name for name, _ in PUBLIC]
+
+
+def _signature(obj):
+    """The signature a user calls: a class's ``__init__``'s (without
+    ``self``); a dataclass's generated one counts."""
+    if inspect.isclass(obj):
+        init = obj.__dict__.get("__init__") or next(
+            (c.__dict__["__init__"] for c in obj.__mro__[1:]
+             if "__init__" in c.__dict__), None)
+        if init is None or init is object.__init__:
+            return inspect.Signature([])
+        sig = inspect.signature(init)
+        return sig.replace(parameters=list(sig.parameters.values())[1:])
+    return inspect.signature(obj)
+
+
+def _doc(obj):
+    from numpydoc.docscrape import ClassDoc, FunctionDoc
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        if inspect.isclass(obj):
+            return ClassDoc(obj, config={"show_class_members": False})
+        return FunctionDoc(obj)
+
+
+@pytest.mark.parametrize("name,obj", PUBLIC, ids=IDS)
+def test_signature_has_type_hints(name, obj):
+    sig = _signature(obj)
+    missing = [p.name for p in sig.parameters.values()
+               if p.annotation is inspect.Parameter.empty]
+    assert not missing, f"{name}: parameters without a type hint: {missing}"
+    if not inspect.isclass(obj):
+        assert sig.return_annotation is not inspect.Signature.empty, \
+            f"{name}: no return type hint"
+
+
+@pytest.mark.parametrize("name,obj", PUBLIC, ids=IDS)
+def test_docstring_has_numpydoc_sections(name, obj):
+    doc = _doc(obj)
+    sig = _signature(obj)
+    params = [p.name for p in sig.parameters.values()]
+    documented = [n.strip() for item in doc["Parameters"]
+                  for n in item.name.replace("*", "").split(",")]
+    assert sorted(documented) == sorted(params), \
+        f"{name}: Parameters documents {documented}, the signature has " \
+        f"{params}"
+    if not inspect.isclass(obj) and sig.return_annotation not in (
+            None, "None"):
+        assert doc["Returns"] or doc["Yields"], f"{name}: no Returns"
+    assert "".join(doc["Examples"]).strip(), f"{name}: no Examples"
+
+
+@pytest.mark.parametrize("name,obj", PUBLIC, ids=IDS)
+def test_examples_run(name, obj, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MPLBACKEND", "agg")
+    finder = doctest.DocTestFinder(recurse=False)
+    tests = [t for t in finder.find(obj, name, globs={"masndo": masndo})
+             if t.examples]
+    assert tests, f"{name}: its docstring has no doctest example"
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS |
+                                   doctest.NORMALIZE_WHITESPACE)
+    for t in tests:
+        runner.run(t, out=lambda s: print(s, end=""))
+    result = runner.summarize(verbose=False)
+    assert result.failed == 0, f"{name}: {result.failed} example(s) failed"
+    assert os.getcwd() == str(tmp_path)
