@@ -19,6 +19,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE / "_ext"))
 
 import api_pages  # noqa: E402  (docs/_ext)
+import measured  # noqa: E402
 
 project = "masndo"
 author = "the masndo developers"
@@ -36,6 +37,7 @@ extensions = [
     "sphinxarg.ext",
     "error_table",
     "scenario_keys_table",
+    "measured",
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
@@ -47,7 +49,10 @@ default_role = "py:obj"
 
 # MyST: $...$ and $$...$$ math, labelled equations, ::: fences
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence",
-                          "deflist"]
+                          "deflist", "substitution"]
+# the measured figures the pages quote, {{ name }}, from the recorded runs
+# of docs/measured/ (docs/_ext/measured.py)
+myst_substitutions = measured.figures(measured.load("bench"))
 myst_heading_anchors = 3
 
 # API reference: one page per public name, the members of each module's

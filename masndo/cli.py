@@ -374,6 +374,10 @@ def build_parser():
                    help="Monte Carlo runs (default 1000; 0 skips)")
     p.add_argument("--horizon", type=float, default=20.0,
                    help="simulated time of every case (default 20 s)")
+    p.add_argument("--record", metavar="FILE.json",
+                   help="also write the measurements, the command and the "
+                        "machine to FILE.json (the documentation's figures "
+                        "are read from docs/measured/bench.json)")
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser(
@@ -976,8 +980,14 @@ def _cmd_bench(args):
     if args.runs < 0 or not args.horizon > 3.0:
         raise SettingsError("--runs must be >= 0 and --horizon > 3 s (the "
                             "metrics start at t = 3 s)")
-    from masndo.studies.bench import run_bench
-    run_bench(sizes, args.runs, args.horizon)
+    if args.record:
+        _check_out(args.record, "--record")
+    from masndo.studies.bench import record, run_bench
+    results = run_bench(sizes, args.runs, args.horizon)
+    if args.record:
+        record(results, args.record, sizes=sizes, runs=args.runs,
+               horizon=args.horizon)
+        print(f"wrote {args.record}")
     return 0
 
 

@@ -231,17 +231,30 @@ def test_batch_refuses_different_leaders_and_protocols(paper_scenario):
         simulate_batch([], horizon=1.0)
 
 
-def test_cli_bench_runs_and_refuses_bad_input():
+def test_cli_bench_runs_and_refuses_bad_input(tmp_path):
+    import json
     import subprocess
     import sys
+    record = tmp_path / "new" / "bench.json"      # its folder is created
     r = subprocess.run([sys.executable, "-m", "masndo", "bench", "--sizes",
-                        "10,30", "--runs", "2", "--horizon", "3.5"],
+                        "10,30", "--runs", "2", "--horizon", "3.5",
+                        "--record", str(record)],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     for part in ("interconnect, python-control sweeps",
                  "fused (compiled) vs plain", "numpy + scipy solve_ivp",
                  "growth exponent", "2 runs as one fused batch"):
         assert part in r.stdout, part
+    # the record holds what the table printed, and the command that ran
+    data = json.loads(record.read_text())
+    assert data["command"] == ("masndo bench --sizes 10,30 --runs 2 "
+                               "--horizon 3.5")
+    assert data["machine"]["cpus"] >= 1
+    rows = {int(line.split()[0]): line.split() for line in
+            r.stdout.splitlines() if line.split()[:1] in (["10"], ["30"])}
+    for n, ring in data["results"]["rings"].items():
+        assert int(rows[int(n)][3]) == ring["evals"]
+        assert float(rows[int(n)][1]) == round(ring["simulate"], 2)
     r = subprocess.run([sys.executable, "-m", "masndo", "bench", "--sizes",
                         "ten"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--sizes 'ten'" in r.stderr

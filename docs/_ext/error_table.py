@@ -12,6 +12,8 @@ import inspect
 
 from sphinx.util.docutils import SphinxDirective
 
+from rst_text import parse_rst
+
 #: (module, names; None: the module's __all__)
 SOURCES = (("masndo.errors", None),
            ("masndo.outputs", ("OutputDirectoryError",
@@ -46,7 +48,7 @@ class ErrorTable(SphinxDirective):
                 lines += [f"   * - `{modname}.{name}`",
                           f"     - {_builtins(cls)}",
                           f"     - {_cell(doc, 7)}"]
-        return self.parse_text_to_nodes("\n".join(lines))
+        return parse_rst(self, "\n".join(lines))
 
 
 def setup(app):

@@ -8,6 +8,8 @@ and its rule.
 
 from sphinx.util.docutils import SphinxDirective
 
+from rst_text import parse_rst
+
 from masndo.io.scenario_keys import KEYS, TABLES, Described
 
 
@@ -50,7 +52,7 @@ class ScenarioKeys(SphinxDirective):
                           f"     - {_toml(k.default)}",
                           f"     - {_text(k.rule)}"]
             lines.append("")
-        return self.parse_text_to_nodes("\n".join(lines))
+        return parse_rst(self, "\n".join(lines))
 
 
 def setup(app):

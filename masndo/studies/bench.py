@@ -275,3 +275,29 @@ def run_bench(sizes=(10, 100, 1000, 10000), mc_runs=1000, horizon=20.0,
                 f"faster (each run with its own steps; the ensemble's code "
                 f"loaded in {e['compile']:.2f} s, not in its wall time)")
     return results
+
+
+def record(results, path, sizes, runs, horizon):
+    """Write `run_bench`'s `results` to the JSON file `path`, whole, with
+    the command that reproduces them, the date and the machine (its
+    processor count and platform): the documentation's measured figures
+    (``docs/measured/bench.json``) are such a file."""
+    import datetime
+    import json
+    import os
+    import platform
+    from masndo.outputs import atomic_file
+    command = (f"masndo bench --sizes {','.join(str(n) for n in sizes)} "
+               f"--runs {runs} --horizon {horizon:g}")
+    data = {"command": command,
+            "date": datetime.datetime.now(datetime.timezone.utc)
+            .strftime("%Y-%m-%d %H:%M UTC"),
+            "machine": {"cpus": os.cpu_count(),
+                        "platform": platform.platform(terse=True),
+                        "python": platform.python_version()},
+            "results": results}
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)        # `check_writable` allowed it
+    with atomic_file(path) as fh:
+        json.dump(data, fh, indent=1, sort_keys=True, default=float)
+        fh.write("\n")
