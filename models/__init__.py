@@ -5,7 +5,7 @@
 
 from __future__ import annotations
 
-from typing import TypeVar, cast
+from typing import TypeVar
 
 from masndo.errors import ModelError
 from masndo.models.base import CompiledModel, StrictFeedbackModel
@@ -74,8 +74,7 @@ def register_model(cls: _ModelClass) -> _ModelClass:
     if not (isinstance(cls, type) and issubclass(cls, StrictFeedbackModel)):
         raise ModelError(f"register_model expects a StrictFeedbackModel "
                          f"subclass, got {cls!r}")
-    # the name of a class that `get_model` can instantiate is a str
-    MODELS[cast(str, cls.name)] = cls
+    MODELS[cls.name] = cls
     return cls
 
 

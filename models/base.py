@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -97,10 +97,13 @@ class StrictFeedbackModel:
     array([ 1. , -1.5])
     """
 
-    name: str | None = None
-    n: int | None = None
-    m: int | None = None
-    s: int | None = None
+    # a subclass sets them; None on this class only (the instance's
+    # `_validate_class` refuses a model that leaves one unset), so an
+    # instance's are typed as set
+    name: str = None  # type: ignore[assignment]
+    n: int = None  # type: ignore[assignment]
+    m: int = None  # type: ignore[assignment]
+    s: int = None  # type: ignore[assignment]
     description: str = ""
     citation: str = ""
     parameters: dict[str, float] = {}
@@ -361,9 +364,7 @@ class CompiledModel:
                  ) -> None:
         self.model = model
         self.params: dict[str, float] = dict(values)
-        # a model instance is validated: n, m and s are ints
-        self.n, self.m, self.s = cast(
-            "tuple[int, int, int]", (model.n, model.m, model.s))
+        self.n, self.m, self.s = model.n, model.m, model.s
         fns = _functions(model)
         self.has_events = fns.has_events
         self.n_indicators = fns.n_indicators

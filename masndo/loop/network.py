@@ -209,8 +209,7 @@ class Agent:
     def resolved(self, name: str) -> Agent:
         """A copy with the model looked up and every array checked."""
         model = get_model(self.model)
-        # a model instance has its sizes (None on the class only)
-        n, m = cast(int, model.n), cast(int, model.m)
+        n, m = model.n, model.m
         try:
             x0 = np.array(self.x0, dtype=float).reshape(-1)
         except (TypeError, ValueError):

@@ -57,7 +57,7 @@ import dataclasses
 import functools
 import re
 from collections.abc import Iterable
-from typing import TYPE_CHECKING, Any, Self, cast
+from typing import TYPE_CHECKING, Any, Self
 
 import sympy as sp
 
@@ -186,9 +186,7 @@ class AgentSymbols:
     def __init__(self, model: StrictFeedbackModel,
                  messages: Iterable[str] = ()) -> None:
         self.model = model
-        # a model instance has its sizes (None on the class only)
-        self.n, self.m, self.s = (cast(int, model.n), cast(int, model.m),
-                                  cast(int, model.s))
+        self.n, self.m, self.s = model.n, model.m, model.s
         self.messages = tuple(messages)
         self.info: dict[sp.Symbol, SymbolInfo] = {}
         self._signals: dict[Any, sp.Matrix] = {}
@@ -687,17 +685,17 @@ class AgentDefinition:
     @property
     def n(self) -> int:
         """The model's order n."""
-        return cast(int, self.model.n)
+        return self.model.n
 
     @property
     def m(self) -> int:
         """The model's number of outputs m."""
-        return cast(int, self.model.m)
+        return self.model.m
 
     @property
     def s(self) -> int:
         """The model's number of inputs s."""
-        return cast(int, self.model.s)
+        return self.model.s
 
     def block(self, name: str) -> Block:
         """The block named `name` (`KeyError` if there is none)."""
