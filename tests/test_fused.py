@@ -249,6 +249,8 @@ def test_cli_bench_runs_and_refuses_bad_input(tmp_path):
     data = json.loads(record.read_text())
     assert data["command"] == ("masndo bench --sizes 10,30 --runs 2 "
                                "--horizon 3.5")
+    assert data["settings"] == {"sizes": [10, 30], "runs": 2,
+                                "horizon": 3.5}
     assert data["machine"]["cpus"] >= 1
     rows = {int(line.split()[0]): line.split() for line in
             r.stdout.splitlines() if line.split()[:1] in (["10"], ["30"])}

@@ -2,8 +2,9 @@
 docstring whose example runs.
 
 The public API is what each module of `masndo.PUBLIC_MODULES` exports (its
-``__all__``), each object checked once, under the module it is defined
-in (``masndo.Protocol`` is checked as ``masndo.protocols.Protocol``);
+``__all__``), each object checked once, under the module whose reference
+page documents it (``docs/_ext/api_pages.home``: ``masndo.Protocol`` is
+checked as ``masndo.protocols.Protocol``);
 error classes are left to the troubleshooting page's table.  For each:
 
 - its signature (a class: its ``__init__``'s) annotates every parameter,
@@ -25,9 +26,17 @@ import inspect
 import os
 import warnings
 
+import sys
+from pathlib import Path
+
 import pytest
 
 import masndo
+
+# the reference's rule for the module that documents a name (`home`)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "docs" / "_ext"))
+import api_pages  # noqa: E402
+sys.path.pop(0)
 
 
 def _public():
@@ -44,12 +53,7 @@ def _public():
             if id(obj) in seen:
                 continue
             seen.add(id(obj))
-            home = obj.__module__
-            owner = max((m for m in masndo.PUBLIC_MODULES
-                         if (home == m or home.startswith(m + ".")) and
-                         name in importlib.import_module(m).__all__),
-                        key=len, default=modname)
-            out.append((f"{owner}.{name}", obj))
+            out.append((f"{api_pages.home(obj, name, modname)}.{name}", obj))
     return sorted(out, key=lambda item: item[0])
 
 

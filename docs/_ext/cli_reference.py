@@ -10,23 +10,18 @@ escaped in every description and help text, the texts otherwise as
 import argparse
 
 from masndo.cli import build_parser
-
-
-def _escape(text):
-    if not isinstance(text, str):
-        return text
-    return text.replace("\\", "\\\\").replace("|", "\\|").replace("*", "\\*")
+from rst_text import escape
 
 
 def _walk(parser):
-    parser.description = _escape(parser.description)
-    parser.epilog = _escape(parser.epilog)
+    parser.description = escape(parser.description)
+    parser.epilog = escape(parser.epilog)
     for action in parser._actions:
         if action.help not in (None, argparse.SUPPRESS):
-            action.help = _escape(action.help)
+            action.help = escape(action.help)
         if isinstance(action, argparse._SubParsersAction):
             for choice in action._choices_actions:
-                choice.help = _escape(choice.help)
+                choice.help = escape(choice.help)
             for sub in action.choices.values():
                 _walk(sub)
 

@@ -67,7 +67,8 @@ def figures(data):
            "bench_date": data["date"],
            "bench_paper_compiled": _s(p["fused"]["wall"]),
            "bench_paper_plain": _s(p["plain"]["wall"]),
-           "bench_paper_speedup": f"{p['plain']['wall'] / p['fused']['wall']:,.0f}x",
+           "bench_paper_speedup":
+               f"{p['plain']['wall'] / p['fused']['wall']:,.0f}x",
            "bench_paper_numpy_speedup":
                f"{p['plain']['wall'] / p['fused_numpy']['wall']:.1f}x",
            "bench_paper_vs_scipy":
@@ -101,7 +102,7 @@ def bench_rows(data):
     """The rows of a ``masndo bench`` run: (case, time, evaluations, per
     evaluation, peak memory)."""
     r = data["results"]
-    p, horizon = r["paper"], data["command"].split("--horizon ")[-1]
+    p, horizon = r["paper"], f"{data['settings']['horizon']:g}"
     rows = []
     labels = (("plain", f"paper scenario, {horizon} s, RK45 rtol 1e-6: "
                         "interconnect, python-control's sweeps"),
@@ -128,7 +129,7 @@ def bench_rows(data):
                      _per(ring["solve"] / ring["evals"]),
                      _mb(ring["peak_mb"])))
     mc, ens = r.get("monte_carlo"), r.get("monte_carlo_ensemble")
-    runs = data["command"].split("--runs ")[-1].split()[0]
+    runs = data["settings"]["runs"]
     if mc and "error" not in mc:
         rows.append((f"{_n(runs)}-run Monte Carlo of the paper scenario, "
                      f"{horizon} s, one fused batch (one shared step)",

@@ -1,6 +1,8 @@
-"""Directives of this site that print reStructuredText they generate.
+"""reStructuredText this site generates from the code's text.
 
-`parse_rst` parses it in the directive's page: a MyST (Markdown) page
+`escape` makes plain text (a help text, a rule) literal in reST, where
+``max |dy|`` would be a substitution and ``*`` emphasis.  `parse_rst`
+parses generated reST in a directive's page: a MyST (Markdown) page
 parses text as Markdown, so there it is wrapped in an ``eval-rst`` block.
 """
 
@@ -13,3 +15,11 @@ def parse_rst(directive, text):
     if Path(env.doc2path(env.docname)).suffix == ".md":
         text = "```{eval-rst}\n" + text + "\n```"
     return directive.parse_text_to_nodes(text)
+
+
+def escape(text):
+    """`text` with reST's inline markup characters made literal (None and
+    other non-strings as they are)."""
+    if not isinstance(text, str):
+        return text
+    return text.replace("\\", "\\\\").replace("|", "\\|").replace("*", "\\*")

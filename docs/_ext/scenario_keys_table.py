@@ -8,9 +8,9 @@ and its rule.
 
 from sphinx.util.docutils import SphinxDirective
 
-from rst_text import parse_rst
+from rst_text import escape, parse_rst
 
-from masndo.io.scenario_keys import KEYS, TABLES, Described
+from masndo.io.scenario_keys import KEYS, TABLES, Described, keys_of
 
 
 def _toml(value):
@@ -24,33 +24,27 @@ def _toml(value):
     return f"``{value!r}``"
 
 
-def _text(s):
-    return s.replace("|", "\\|").replace("*", "\\*")
-
-
 class ScenarioKeys(SphinxDirective):
     has_content = False
 
     def run(self):
         lines = []
         for table, what in TABLES.items():
-            keys = [k for k in KEYS if k.table == table]
-            if table == "defaults":
-                keys = [k for k in KEYS if k.table == "agents"
-                        and k.name not in ("name", "x0")]
+            if table == "defaults":         # the agents' keys, listed
                 lines += [f".. rubric:: {what}", ""]
-                lines += ["Keys: " + ", ".join(f"``{k.name}``"
-                                               for k in keys), ""]
+                lines += ["Keys: " + ", ".join(f"``{name}``" for name in
+                                               keys_of(table)), ""]
                 continue
+            keys = [k for k in KEYS if k.table == table]
             lines += [f".. rubric:: {what}", "",
                       ".. list-table::", "   :header-rows: 1",
                       "   :widths: 14 22 18 46", "",
                       "   * - key", "     - type", "     - default",
                       "     - rule"]
             for k in keys:
-                lines += [f"   * - ``{k.name}``", f"     - {_text(k.type)}",
+                lines += [f"   * - ``{k.name}``", f"     - {escape(k.type)}",
                           f"     - {_toml(k.default)}",
-                          f"     - {_text(k.rule)}"]
+                          f"     - {escape(k.rule)}"]
             lines.append("")
         return parse_rst(self, "\n".join(lines))
 

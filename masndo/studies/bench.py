@@ -279,9 +279,9 @@ def run_bench(sizes=(10, 100, 1000, 10000), mc_runs=1000, horizon=20.0,
 
 def record(results, path, sizes, runs, horizon):
     """Write `run_bench`'s `results` to the JSON file `path`, whole, with
-    the command that reproduces them, the date and the machine (its
-    processor count and platform): the documentation's measured figures
-    (``docs/measured/bench.json``) are such a file."""
+    the command that reproduces them and its settings, the date and the
+    machine (its processor count and platform): the documentation's
+    measured figures (``docs/measured/bench.json``) are such a file."""
     import datetime
     import json
     import os
@@ -290,6 +290,8 @@ def record(results, path, sizes, runs, horizon):
     command = (f"masndo bench --sizes {','.join(str(n) for n in sizes)} "
                f"--runs {runs} --horizon {horizon:g}")
     data = {"command": command,
+            "settings": {"sizes": list(sizes), "runs": runs,
+                         "horizon": horizon},
             "date": datetime.datetime.now(datetime.timezone.utc)
             .strftime("%Y-%m-%d %H:%M UTC"),
             "machine": {"cpus": os.cpu_count(),
