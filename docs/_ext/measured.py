@@ -13,11 +13,31 @@ fails when that copy differs from the file, and
 
 rewrites it.  So a new run changes every figure at once, and none is left
 stale.
+
+The other benchmarks' figures are their output, recorded whole: the
+``measured-output`` directive prints ``docs/measured/<name>.out.json``, a
+benchmark's standard output with its command, date and machine.
+
+    python docs/_ext/measured.py --record NAME -- python benchmarks/X.py ...
+    python docs/_ext/measured.py --rerun NAME [NAME ...]
+
+records a command (or runs a recorded one again); the file is written only
+when the command succeeds, and paths of the machine it ran on are replaced
+by placeholders.  The pages describe what the output shows and do not copy
+its numbers.
 """
 
+import datetime
 import json
+import os
+import platform
+import shlex
+import subprocess
 import sys
+import time
 from pathlib import Path
+
+from docutils import nodes
 
 from sphinx.util.docutils import SphinxDirective
 
@@ -199,13 +219,138 @@ class MeasuredTable(SphinxDirective):
         return parse_rst(self, "\n".join(lines))
 
 
+ROOT = HERE.parents[1]
+
+
+def output_path(name):
+    """Where the recorded output `name` is kept."""
+    return MEASURED / f"{name}.out.json"
+
+
+def load_output(name):
+    """The output recorded as `name` (see `record_output`)."""
+    return json.loads(output_path(name).read_text())
+
+
+def recorded_outputs():
+    """The names of every recorded output."""
+    return sorted(p.name[:-len(".out.json")]
+                  for p in MEASURED.glob("*.out.json"))
+
+
+def _scrub(text):
+    """`text` without the paths of the machine it was written on."""
+    for path, mark in ((str(ROOT), "<repo>"), (sys.prefix, "<python>"),
+                       (str(Path.home()), "~")):
+        text = text.replace(path, mark)
+    return text
+
+
+def record_output(name, argv):
+    """Run `argv` in the repository's root and record its standard output
+    as `name`, with the command, the date, the machine, the load average
+    before the run and the run's wall time.  Nothing is written when the
+    command fails (its status is returned)."""
+    load = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    run = subprocess.run(argv, cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    seconds = time.perf_counter() - t0
+    sys.stdout.write(run.stdout)
+    if run.returncode != 0:
+        print(f"{shlex.join(argv)} failed (status {run.returncode}); "
+              f"{output_path(name)} left as it was", file=sys.stderr)
+        return run.returncode
+    command = list(argv)
+    if command[0] == sys.executable:
+        command[0] = "python"
+    data = {"command": shlex.join(command),
+            "date": datetime.datetime.now(datetime.timezone.utc)
+            .strftime("%Y-%m-%d %H:%M UTC"),
+            "machine": {"cpus": os.cpu_count(),
+                        "platform": platform.platform(terse=True),
+                        "python": platform.python_version()},
+            "load_average": round(load, 2),
+            "seconds": round(seconds, 1),
+            "output": _scrub(run.stdout)}
+    tmp = output_path(name).with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=1) + "\n")
+    tmp.replace(output_path(name))
+    print(f"recorded {os.path.relpath(output_path(name), ROOT)}",
+          file=sys.stderr)
+    return 0
+
+
+def rerun(name):
+    """Run the command recorded as `name` again and record its output."""
+    argv = shlex.split(load_output(name)["command"])
+    if argv[0] == "python":
+        argv[0] = sys.executable
+    return record_output(name, argv)
+
+
+def output_caption(data):
+    """The sentence printed above a recorded output."""
+    m = data["machine"]
+    return (f"Output of ``{data['command']}``, recorded {data['date']} on "
+            f"this project's {m['cpus']}-core machine (load average "
+            f"{data['load_average']:g} at the start; {data['seconds']:g} s "
+            f"in all):")
+
+
+class MeasuredOutput(SphinxDirective):
+    """``{measured-output} name``: a recorded benchmark output, with its
+    command, date and machine."""
+
+    required_arguments = 1
+
+    def run(self):
+        name = self.arguments[0]
+        path = output_path(name)
+        if not path.exists():
+            raise self.error(
+                f"no recorded output {name!r} ({path.relative_to(ROOT)}): "
+                f"record it with `python docs/_ext/measured.py --record "
+                f"{name} -- COMMAND`")
+        self.env.note_dependency(str(path))
+        data = load_output(name)
+        caption = parse_rst(self, output_caption(data))
+        block = nodes.literal_block(data["output"], data["output"])
+        block["language"] = "text"
+        return [*caption, block]
+
+
 def setup(app):
     app.add_directive("measured-table", MeasuredTable)
+    app.add_directive("measured-output", MeasuredOutput)
     return {"parallel_read_safe": True, "version": "1"}
 
 
+USAGE = """usage:
+  python docs/_ext/measured.py --write-readme
+  python docs/_ext/measured.py --record NAME -- COMMAND ...
+  python docs/_ext/measured.py --rerun NAME [NAME ...]"""
+
+
+def main(argv):
+    if argv == ["--write-readme"]:
+        README.write_text(readme_with_block(README.read_text(), load()))
+        print(f"rewrote the measured figures of {README}")
+        return 0
+    if len(argv) >= 4 and argv[0] == "--record" and argv[2] == "--":
+        command = argv[3:]
+        if command[0] == "python":
+            command[0] = sys.executable
+        return record_output(argv[1], command)
+    if len(argv) >= 2 and argv[0] == "--rerun":
+        missing = [n for n in argv[1:] if not output_path(n).exists()]
+        if missing:
+            print(f"no recorded output named {', '.join(missing)} (have: "
+                  f"{', '.join(recorded_outputs())})", file=sys.stderr)
+            return 2
+        return max(rerun(n) for n in argv[1:])
+    print(USAGE, file=sys.stderr)
+    return 2
+
+
 if __name__ == "__main__":
-    if sys.argv[1:] != ["--write-readme"]:
-        sys.exit("usage: python docs/_ext/measured.py --write-readme")
-    README.write_text(readme_with_block(README.read_text(), load()))
-    print(f"rewrote the measured figures of {README}")
+    sys.exit(main(sys.argv[1:]))

@@ -324,7 +324,7 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike[str], workers: int = 2,
         specs = {tid: [_spec(sweep, r, timeseries) for r in g]
                  for tid, g in todo}
         # packed, or Dask walks each run's scenario document looking for
-        # futures: 12 ms of this process's time per task of 10 runs
+        # futures, at a cost in this process that grows with the runs
         jobs = [Job(tid, _run_packed, (tid, pickle.dumps(specs[tid])),
                     key=f"masndo-sweep-{sweep.key}-{tid}") for tid in specs]
         last, wait = time.perf_counter(), write_every
