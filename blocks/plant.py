@@ -119,8 +119,8 @@ def plant_block(model: StrictFeedbackModel, name: str = "plant",
 
     def jacobian(t, x, u):
         """Exact, from the model's SymPy definition, at the block's
-        current parameter values (`masndo.control_adapter.
-        current_params`)."""
+        current parameter values
+        (`masndo.control_adapter.current_params`)."""
         return _plant_jacobian(resolve(_ct.current_params(sys)), x, u)
 
     states, inputs, outputs = _plant_signals(model.n, model.m, s)
@@ -260,11 +260,11 @@ class EventPlant(ct.NonlinearIOSystem):
 
     Notes
     -----
-    Run it through `masndo.simulate` (or `masndo.loop.hybrid.
-    hybrid_response`, or a sampled loop).  Evaluating it undriven is right
-    where its modes are those of the state: `masndo.analysis.linearize.
-    linearize_along` sets them (`set_modes_from`) at every time it
-    linearises at.
+    Run it through `masndo.simulate` (or
+    `masndo.loop.hybrid.hybrid_response`, or a sampled loop).  Evaluating
+    it undriven is right where its modes are those of the state:
+    `masndo.analysis.linearize.linearize_along` sets them
+    (`set_modes_from`) at every time it linearises at.
     """
 
     has_events = True

@@ -38,6 +38,7 @@ extensions = [
     "error_table",
     "scenario_keys_table",
     "measured",
+    "api_pages",
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}

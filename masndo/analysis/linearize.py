@@ -23,7 +23,7 @@ names and order (`FusedSystem`).
 The closed loop's Jacobian is assembled from its blocks' Jacobians
 (`masndo.blocks.jacobian.block_jacobian`: exact, directional derivative,
 complex step, or central difference, reported per block in
-`Linearization.methods`) and the interconnection, never by differencing
+``Linearization.methods``) and the interconnection, never by differencing
 the whole loop.  With block matrices ``A_b, B_b, C_b, D_b`` (block
 diagonal), internal inputs ``u_i = M y_i + N w`` (python-control's
 ``connect_map`` M and ``input_map`` N) and outputs ``y = P1 y_i + P2 u_i``

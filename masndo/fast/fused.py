@@ -6,7 +6,7 @@ all agents at once.  Agents are grouped by model; each group's code is
 generated from the protocol's definition (`Network.definition`, a
 `masndo.protocols.AgentDefinition`) as straight-line code per agent
 (`masndo.fast.compiled.program`): the controller's blocks in
-`AgentDefinition.order`, the plant's right-hand side (the model's
+``AgentDefinition.order``, the plant's right-hand side (the model's
 definition), the derivatives and the outputs in the `Protocol.outputs`
 layout.  One evaluation has two passes: every agent's messages
 (`Protocol.messages`, which may not read the neighbours), then each
@@ -574,9 +574,9 @@ class FusedLoop:
 
     def _leader_arrays(self):
         """The leader's sums of sinusoids as arrays (`leader_signals`); an
-        exosystem state v0 an agent reads (`masndo.blocks.sources.
-        exosystem_states`) rides along as k more components after y_r's
-        m, whose derivative rows are zero."""
+        exosystem state v0 an agent reads
+        (`masndo.blocks.sources.exosystem_states`) rides along as k more
+        components after y_r's m, whose derivative rows are zero."""
         comps = list(self.leader)
         ders = [3] * len(comps)
         if self.network.reads_exosystem:
@@ -1087,11 +1087,12 @@ class FusedLoop:
 
         The keywords are `simulate`'s.  On the numba backend with RK45 and
         a fixed graph the compiled integrator accumulates the metrics at
-        each output time (`masndo.fast.compiled.CompiledLoop.
-        integrate_metrics`: the steps and states of `integrate`), so the
-        memory is a few copies of the state, whatever the horizon; the
-        metrics are `simulate`'s (`masndo.fast.batch.
-        metrics_from_accumulators` of the same maxima and sums).  Other
+        each output time
+        (`masndo.fast.compiled.CompiledLoop.integrate_metrics`: the steps
+        and states of `integrate`), so the memory is a few copies of the
+        state, whatever the horizon; the metrics are `simulate`'s
+        (`masndo.fast.batch.metrics_from_accumulators` of the same maxima
+        and sums).  Other
         runs (numpy backend, other methods, a switching graph) integrate
         as `integrate` does and reduce the solution in chunks of output
         times (`masndo.fast.batch`), never holding the outputs.
@@ -1270,12 +1271,12 @@ class MetricsResult:
         `masndo.loop.metrics.METRIC_KEYS` and ``t_after``, as
         `SimulationResult.metrics` of the same run.
     x_end : ndarray (nstates,)
-        The state at the horizon, in the fused layout (`FusedLoop.
-        state_labels`).
+        The state at the horizon, in the fused layout
+        (`FusedLoop.state_labels`).
     time : ndarray (K,)
         The output times the metrics were taken at.
     settings : dict
-        As `SimulationResult.settings`, with ``kept="metrics"``.
+        As ``SimulationResult.settings``, with ``kept="metrics"``.
     params : dict or None, optional
         The ``params`` of the run.
 

@@ -76,8 +76,9 @@ __all__ = ["AgentSymbols", "Block", "Protocol", "AgentDefinition",
            "PROTOCOLS", "parameter_entries", "GAIN_RULES"]
 
 #: Signals published by the leader: y_r and its derivatives (m entries
-#: each), then its exosystem's state ``v0`` (`masndo.blocks.sources.
-#: exosystem`; published only when a protocol reads it).
+#: each), then its exosystem's state ``v0``
+#: (`masndo.blocks.sources.exosystem`; published only when a protocol reads
+#: it).
 LEADER_SIGNALS = ("yr", "dyr", "ddyr", "v0")
 
 #: The plant's published signals, as functions of (n): every level's

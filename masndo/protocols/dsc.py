@@ -139,13 +139,15 @@ class DSCProtocol(Protocol):
                      initial={f"abar{q}": alpha}, equations="Eq. (5)")
 
     def level(self, a: AgentSymbols, q: int) -> Block:
-        """The level-q law, q >= 2, common to both protocols, Eqs. (16),
-        (21), (26) (the last with ``(G^n)^T`` for ``G^n``)::
+        """The level-q law, q >= 2, common to both protocols.
+
+        Eqs. (16), (21), (26) (the last with ``(G^n)^T`` for ``G^n``)::
 
             z^q     = x^q - abar^{q-1}                          Eqs. (3), (4)
             alpha^q = (G^q)^{-1} [-C^q z^q - c^{q-1} - F^q - Dhat^q
                                   + dabar^{q-1}/dt]             (u at q = n)
-            c^q     = (G^q)^T z^q     (the next level's cross term)"""
+            c^q     = (G^q)^T z^q     (the next level's cross term)
+        """
         final = q == a.n
         abar, dabar = a.signal(f"abar{q - 1}"), a.signal(f"dabar{q - 1}")
         Dhat, cprev = a.signal(f"Dhat{q}"), a.signal(f"c{q - 1}")

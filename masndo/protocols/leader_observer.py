@@ -206,10 +206,13 @@ class LeaderObserver(DSCProtocol):
                      "(docs/guide/defining-protocols.md)")
 
     def first_level(self, a: AgentSymbols) -> Block:
-        """::
+        """The first-level law, tracking the leader's estimate.
+
+        ::
 
             alpha^1 = (G^1)^{-1} [-F^1 - Dhat^1 + dyhat - C^1 z^1]
-            c^1     = (G^1)^T z^1"""
+            c^1     = (G^1)^T z^1
+        """
         Dhat, z1, dyhat = a.signal("Dhat1"), a.signal("z1"), \
             a.signal("dyhat")
         C = a.gain("C1", (a.m, a.m), rule="spd")

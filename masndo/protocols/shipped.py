@@ -48,11 +48,14 @@ class Corrected(DSCProtocol):
                      {"v": a.F(1) + a.G(1) * a.x(2) + Dhat})
 
     def first_level(self, a: AgentSymbols) -> Block:
-        """With ``b = d_i + h_i``::
+        """The corrected first-level law, with ``b = d_i + h_i``.
+
+        ::
 
             alpha^1 = (G^1)^{-1} [-F^1 - Dhat^1
                                   + (sum_j a_ij v_j + h dy_r - C^1 z^1) / b]
-            c^1     = b (G^1)^T z^1"""
+            c^1     = b (G^1)^T z^1
+        """
         Dhat, z1 = a.signal("Dhat1"), a.signal("z1")
         nbr, dyr = a.neighbours("v"), a.leader("dyr")
         C = a.gain("C1", (a.m, a.m), rule="spd")
@@ -87,10 +90,13 @@ class Paper(DSCProtocol):
     description = "the paper's law as printed (Eq. 11; does not track)"
 
     def first_level(self, a: AgentSymbols) -> Block:
-        """With ``varpi = h y_r``::
+        """The first-level law as printed, with ``varpi = h y_r``.
+
+        ::
 
             alpha^1 = -(G^1)^{-1} [C^1 (z^1 + varpi) + F^1 + Dhat^1]
-            c^1     = (G^1)^T (z^1 + varpi)                   (Eq. 16)"""
+            c^1     = (G^1)^T (z^1 + varpi)                   (Eq. 16)
+        """
         Dhat, z1, yr = a.signal("Dhat1"), a.signal("z1"), a.leader("yr")
         C = a.gain("C1", (a.m, a.m), rule="spd")
         w = z1 + a.h * yr

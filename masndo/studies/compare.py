@@ -97,8 +97,8 @@ MAX_DELAY = 64
 LOG_RATIO = 1.25
 
 #: The metrics of each row: ``output_disagreement_max_after`` is the
-#: consensus column, max |y_i - y_j| (`masndo.loop.metrics.
-#: output_disagreement`, the same for every protocol);
+#: consensus column, max |y_i - y_j|
+#: (`masndo.loop.metrics.output_disagreement`, the same for every protocol);
 #: ``consensus_error_max_after`` the protocol's own consensus error z1.
 _METRICS = ("tracking_error_max_after", "output_disagreement_max_after",
             "consensus_error_max_after", "settling_time_1pct", "u_max_after")
@@ -410,8 +410,8 @@ def leader_peak(result):
 
 
 def disagreement(result):
-    """max |y_i - y_j| over t >= t_after (`masndo.loop.metrics.
-    output_disagreement`) of a run."""
+    """max |y_i - y_j| over t >= t_after
+    (`masndo.loop.metrics.output_disagreement`) of a run."""
     e = np.stack([result.agent_signal(a, "e")
                   for a in result.loop.network.names])
     return output_disagreement(result.time, e, result.metrics["t_after"])

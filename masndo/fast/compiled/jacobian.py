@@ -229,8 +229,8 @@ class JacobianProgram:
 
 
 def _loads(program, used, fmt, indent):
-    """Lines loading the input symbols `used` (`GroupProgram.
-    decode_inputs`), each kind by its format in `fmt`."""
+    """Lines loading the input symbols `used`
+    (`GroupProgram.decode_inputs`), each kind by its format in `fmt`."""
     out = []
     for name, kind, idx in program.decode_inputs(used):
         args = idx if isinstance(idx, tuple) else (idx,)
