@@ -22,8 +22,8 @@ runtime arguments:
   (pinned or not);
 * exact Jacobians ``(A, B, C, D)`` lambdified from the SymPy Jacobians and
   attached with `masndo.blocks.jacobian.set_jacobian` (evaluated at the
-  block's current parameter values, `masndo.control_adapter.
-  current_params`);
+  block's current parameter values,
+  `masndo.control_adapter.current_params`);
 * python-control ``params``: the block's defaults are its own agent-
   prefixed names (``A1_C1``); a value is resolved as the bare name
   (``C1``) if given, else the prefixed one (`masndo.protocols.params`),
@@ -582,11 +582,55 @@ def standalone_block(protocol, compiled_model, block, values,
     d = get_protocol(protocol).definition(model, True)
     defaults = dict(compiled_model.params)
     m = model.m
-    for gname, G in d.gains().items():      # unused gains: any value
+    gains = d.gains()
+    for gname, G in gains.items():          # unused gains: any value
         defaults[gname] = np.zeros(G.shape if G.cols > 1 else (m,))
-    defaults.update(values)
+    defaults.update(_checked_block_input(d, block, name or block, values,
+                                         neighbours, h, gains, m))
     return generate_block(d, block, "", dict(neighbours or {}), h, defaults,
                           name=name or block, ndo_gain=ndo_gain)
+
+
+def _checked_block_input(definition, block, name, values, neighbours, h,
+                         gains, m):
+    """`values` coerced to the gains' shapes, after checking `block`,
+    `values`, `neighbours` and `h` for `standalone_block`: every problem
+    is raised at once (`DimensionError`), each naming its argument."""
+    from masndo.blocks.gains import as_matrix, as_vector
+    from masndo.errors import DimensionError
+    from masndo.problems import Problems
+    p = Problems(f"block {name!r}", error=DimensionError, what="arguments")
+    blocks = [b.name for b in definition.blocks]
+    model = definition.model
+    if block not in blocks:
+        p.add("q" if block[-1:].isdigit() else "block",
+              f"the model {model.name!r} (n = {model.n}) has no block "
+              f"{block!r}; its blocks are {blocks}", block,
+              "a level between 1 and n (a filter: 1 to n - 1)")
+    out = {}
+    for gname, value in values.items():
+        G = gains.get(gname)
+        try:
+            if G is not None and G.cols > 1:
+                out[gname] = as_matrix(value, m, gname.lstrip("_"),
+                                       positive_definite=False)
+            elif G is not None:
+                out[gname] = as_vector(value, m, gname.lstrip("_"))
+            else:
+                out[gname] = value
+        except DimensionError as e:
+            p.add(None, str(e))
+    for j, (other, a) in enumerate(dict(neighbours or {}).items()):
+        if not isinstance(other, str) or not other:
+            p.add(f"neighbours (entry {j})", "a neighbour is named by its "
+                  "agent's name, a non-empty str", other)
+        p.number(f"neighbours[{other!r}]", a, positive=True,
+                 fix="a weight a_ij > 0 (leave out an agent it does not "
+                     "receive from)")
+    p.number("h", h, nonnegative=True,
+             fix="the pinning weight, >= 0 (0: not pinned)")
+    p.raise_if_any()
+    return out
 
 
 def linear_matrices(sys, params=None):

@@ -309,6 +309,47 @@ def test_a_random_path_typo_gets_did_you_mean(tmp_path):
     assert "did you mean `amplitude`?" in prob
 
 
+TWO_AGENTS = """
+[graph]
+adjacency = [[0, 1], [1, 0]]
+pinning = [1, 0]
+[leader]
+components = [[{ amplitude = 1.0, frequency = 0.5 }],
+              [{ amplitude = 1.0, frequency = 0.5, basis = "cos" }]]
+[defaults]
+model = "paper"
+C = [100.0, 10.0]
+tau = 0.02
+[[agents]]
+name = "A1"
+x0 = [0.4, 0.0, 0.3, 0.0]
+disturbance = [[[{ amplitude = 0.3, frequency = 0.5 }], []], [[], []]]
+[[agents]]
+name = "A2"
+x0 = [0.3, 0.2, 0.0, 0.0]
+"""
+
+
+def test_a_star_path_missing_in_some_entries_names_them(tmp_path):
+    """``agents.*.disturbance...`` when A2 has no disturbance: not
+    "selects nothing" (it selects A1's), but which entries lack the key,
+    since a `*` sweep must reach every agent it names."""
+    _write(tmp_path, TWO_AGENTS, "two.toml")
+    data = {"sweep": {"scenario": "two.toml", "draws": 2}, "random": {
+        "agents.*.disturbance.0.0.0.amplitude": {"scale": [0.8, 1.2]}}}
+    with pytest.raises(SweepError) as info:
+        parse_sweep(data, base_dir=tmp_path)
+    (prob,) = info.value.problems
+    assert "selects nothing" not in prob
+    assert "reaches only some of the 2 entries `agents.*` selects: no " \
+        "`disturbance` in agents.A2 (agents.A2 has ['name', 'x0'])" in prob
+    assert "give `disturbance` to each of them" in prob
+    # named instead of `*`, the path selects A1's disturbance
+    data["random"] = {"agents.A1.disturbance.0.0.0.amplitude":
+                      {"scale": [0.8, 1.2]}}
+    assert len(parse_sweep(data, base_dir=tmp_path).runs()) == 2
+
+
 def test_a_date_in_a_sweep_file_through_the_cli(tmp_path, capsys):
     from masndo.cli import main
     path = _write(tmp_path, '[sweep]\nscenario = "paper"\n[grid]\n'

@@ -539,8 +539,7 @@ _EQ11_NA = ("not applicable: the protocol {protocol!r} does not couple z1 "
             "only")
 
 
-def lyapunov_certificate(M: npt.NDArray[np.float64] | sps.sparray |
-                         sps.spmatrix
+def lyapunov_certificate(M: npt.ArrayLike | sps.sparray | sps.spmatrix
                          ) -> tuple[npt.NDArray[np.float64], float] | None:
     """A positive diagonal P with ``P M + M^T P`` positive definite, for a
     nonsingular M-matrix `M` (such as ``L + H`` of a graph in which every
@@ -552,7 +551,7 @@ def lyapunov_certificate(M: npt.NDArray[np.float64] | sps.sparray |
 
     Parameters
     ----------
-    M : ndarray (N, N) or scipy sparse array
+    M : array_like (N, N) or scipy sparse array
         A Z-matrix (off-diagonal entries <= 0).
 
     Returns
@@ -562,6 +561,11 @@ def lyapunov_certificate(M: npt.NDArray[np.float64] | sps.sparray |
         eigenvalue of ``P M + M^T P`` (> 0 when P is a certificate); None
         when `M` is singular or q or p has an entry <= 0 (no certificate
         of this form: M is not a nonsingular M-matrix).
+
+    Raises
+    ------
+    masndo.errors.DimensionError
+        If `M` is not a square matrix of numbers.
 
     Examples
     --------
@@ -575,15 +579,28 @@ def lyapunov_certificate(M: npt.NDArray[np.float64] | sps.sparray |
     None
     """
     import scipy.sparse as sps
-    ones = np.ones(M.shape[0])
+    from masndo.errors import DimensionError
+    if sps.issparse(M):
+        S = sps.csc_array(M)
+        shape: tuple[int, ...] = S.shape
+    else:
+        try:
+            A = np.asarray(M, dtype=float)
+        except (TypeError, ValueError):
+            raise DimensionError(f"`M` must be a square matrix of numbers "
+                                 f"(an array, nested lists or a scipy "
+                                 f"sparse array); found {M!r}") from None
+        shape = A.shape
+    if len(shape) != 2 or shape[0] != shape[1] or shape[0] == 0:
+        raise DimensionError(f"`M` must be a square (N, N) matrix, N >= 1; "
+                             f"found shape {shape}")
+    ones = np.ones(shape[0])
     try:
         if sps.issparse(M):
             from scipy.sparse.linalg import spsolve
-            M = sps.csc_array(M)
-            q, p = spsolve(M, ones), spsolve(sps.csc_array(M.T), ones)
+            q, p = spsolve(S, ones), spsolve(sps.csc_array(S.T), ones)
         else:
-            M = np.asarray(M, dtype=float)
-            q, p = np.linalg.solve(M, ones), np.linalg.solve(M.T, ones)
+            q, p = np.linalg.solve(A, ones), np.linalg.solve(A.T, ones)
     except (np.linalg.LinAlgError, RuntimeError):
         return None
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(p))
@@ -592,14 +609,14 @@ def lyapunov_certificate(M: npt.NDArray[np.float64] | sps.sparray |
     P = p / q
     if sps.issparse(M):
         from scipy.sparse.linalg import eigsh
-        PM = sps.diags_array(P) @ M
+        PS = sps.diags_array(P) @ S
         try:
-            lam = float(eigsh((PM + PM.T).tocsc(), k=1, which="SA",
+            lam = float(eigsh((PS + PS.T).tocsc(), k=1, which="SA",
                               return_eigenvectors=False)[0])
         except Exception:               # no convergence: not verified
             return None
     else:
-        PM = P[:, None] * M
+        PM = P[:, None] * A
         lam = float(np.linalg.eigvalsh(PM + PM.T).min())
     return P, lam
 

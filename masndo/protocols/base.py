@@ -1075,7 +1075,7 @@ def get_protocol(protocol: str | Protocol | type[Protocol]) -> Protocol:
         return protocol
     if isinstance(protocol, type) and issubclass(protocol, Protocol):
         return protocol()
-    if protocol in PROTOCOLS:
+    if isinstance(protocol, str) and protocol in PROTOCOLS:
         return PROTOCOLS[protocol]
     raise ProtocolError(f"unknown protocol {protocol!r}; the protocols are "
                         f"{sorted(PROTOCOLS)} (or give a "

@@ -1013,6 +1013,19 @@ def _split(path):
     return [p for p in str(path).split(".") if p != ""]
 
 
+def _where(doc, loc):
+    """The concrete location `loc` (keys and indices) as a path, an agent
+    by its name (``agents.A2``), as the scenario parser names it."""
+    parts = list(loc)
+    if len(parts) >= 2 and parts[0] == "agents" and isinstance(parts[1], int):
+        agents = doc.get("agents") if isinstance(doc, dict) else None
+        if isinstance(agents, list) and parts[1] < len(agents):
+            a = agents[parts[1]]
+            name = a.get("name") if isinstance(a, dict) else None
+            parts[1] = name if isinstance(name, str) else f"A{parts[1] + 1}"
+    return ".".join(map(str, parts))
+
+
 def _select(doc, path, create=False, full=False, make=False):
     """``[(container, key)]`` that `path` selects in `doc`; with
     `create`, a missing last key of a table is allowed (the scenario
@@ -1043,6 +1056,18 @@ def _select(doc, path, create=False, full=False, make=False):
                     nxt.append((node, part, table, loc + (part,)))
                 else:
                     sugg = close_matches(part, node)
+                    lacking = [_where(doc, lc) for _, _, nd, lc in level
+                               if not (isinstance(nd, dict) and part in nd)]
+                    if len(lacking) < len(level):     # a `*` met some
+                        raise SweepError(
+                            f"reaches only some of the {len(level)} "
+                            f"entries `{'.'.join(parts[:depth])}` selects: "
+                            f"no `{part}` in {', '.join(lacking[:10])}"
+                            + (" ..." if len(lacking) > 10 else "")
+                            + f" ({_where(doc, loc)} has {sorted(node)}); "
+                            f"a path with `*` must exist in every entry it "
+                            f"selects: give `{part}` to each of them, or "
+                            f"name the entries instead of `*`")
                     raise SweepError(
                         f"selects nothing: no `{part}` in "
                         f"{'.'.join(parts[:depth]) or 'the scenario'} (it "
