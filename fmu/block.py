@@ -120,8 +120,10 @@ import weakref
 from collections.abc import Mapping
 from ctypes import c_double, c_uint
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import control as ct
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
@@ -276,6 +278,11 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
     True
     """
 
+    # what the instance holds is still valid there (`_forget` clears them)
+    _dx_ok: bool
+    _y_ok: bool
+    _z_ok: bool
+
     def __init__(self, path: str | os.PathLike[str], name: str | None = None,
                  *, start_values: Mapping[str, float | str] | None = None,
                  start_time: float = 0.0,
@@ -288,9 +295,10 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
         self.model_description = md
         self.fmi_version = "3.0" if is_fmi3(md) else "2.0"
         self._fmi3 = is_fmi3(md)
-        self._options = dict(start_values=dict(start_values or {}),
-                             start_time=float(start_time), tempdir=tempdir,
-                             debug_logging=bool(debug_logging))
+        self._options: dict[str, Any] = dict(
+            start_values=dict(start_values or {}),
+            start_time=float(start_time), tempdir=tempdir,
+            debug_logging=bool(debug_logging))
 
         self.state_vrs = tuple(v.valueReference for v in states)
         self.derivative_vrs = tuple(u.variable.valueReference
@@ -415,24 +423,29 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
             f"(a loop) or masndo.hybrid_response (a system), which run "
             f"the FMI event iteration", EventsIgnoredWarning, stacklevel=4)
 
-    def dynamics(self, t, x, u, params=None):
+    def dynamics(self, t: float, x: npt.ArrayLike, u: npt.ArrayLike,
+                 params: Mapping[str, Any] | None = None
+                 ) -> npt.NDArray[np.float64]:
         """The derivatives dx/dt at ``(t, x, u)``, shape (nstates,)."""
         return self._updfcn(t, x, u)
 
-    def output(self, t, x, u, params=None):
+    def output(self, t: float, x: npt.ArrayLike, u: npt.ArrayLike,
+               params: Mapping[str, Any] | None = None
+               ) -> npt.NDArray[np.float64]:
         """The outputs y at ``(t, x, u)``, shape (noutputs,)."""
         return self._outfcn(t, x, u)
 
     # -- the event protocol (masndo.events) ----------------------------------
 
-    def event_indicators(self, t, x, u):
+    def event_indicators(self, t: float, x: npt.ArrayLike,
+                         u: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """The event indicators at ``(t, x, u)``, shape
         (n_event_indicators,) (``fmi2GetEventIndicators``)."""
-        x, u = _vector(x), _vector(u)
-        if self._z_ok and t == self._t and x.tobytes() == self._xb \
-                and u.tobytes() == self._ub:
+        xv, uv = _vector(x), _vector(u)
+        if self._z_ok and t == self._t and xv.tobytes() == self._xb \
+                and uv.tobytes() == self._ub:
             return self._z.copy()
-        self._load(t, x, u)
+        self._load(t, xv, uv)
         if not self._z_ok:
             if self._nz:
                 try:
@@ -442,12 +455,12 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
             self._z_ok = True
         return self._z.copy()
 
-    def next_event_time(self):
+    def next_event_time(self) -> float:
         """The time event the FMU has scheduled (``nextEventTime`` of the
         last event iteration), ``math.inf`` if none."""
         return self._next_time
 
-    def begin_events(self, t0, x0):
+    def begin_events(self, t0: float, x0: npt.ArrayLike) -> None:
         """Start a run of an event-aware driver (`masndo.events`).
 
         An instance that has moved on since its initialization (evaluated
@@ -474,7 +487,7 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
         self._forget()
         self._driven, self._watch = True, False
 
-    def end_events(self):
+    def end_events(self) -> None:
         """End the driver's run: the block is no longer driven.  A run that
         failed inside an event iteration leaves the instance in event
         mode: it is returned to continuous-time mode (the next run resets
@@ -489,7 +502,8 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
                 pass                # left for begin_events to reset
             self._forget()
 
-    def completed_step(self, t, x, u):
+    def completed_step(self, t: float, x: npt.ArrayLike,
+                       u: npt.ArrayLike) -> tuple[bool, bool]:
         """``fmi2CompletedIntegratorStep`` at the end point ``(t, x, u)`` of
         an accepted step (nothing if the FMU does not need it).
 
@@ -512,7 +526,8 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
             self._mode = _TERMINATED
         return bool(enter), bool(terminate)
 
-    def enter_event_mode(self, t, x, u):
+    def enter_event_mode(self, t: float, x: npt.ArrayLike,
+                         u: npt.ArrayLike) -> None:
         """Start an event at ``(t, x, u)``: set time, states and the
         continuous inputs, then ``fmi2EnterEventMode``."""
         x, u = _vector(x), _vector(u)
@@ -528,7 +543,8 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
         self._t = self._xb = None       # no cache in event mode
         self._dx_ok = self._y_ok = self._z_ok = False
 
-    def update_discrete(self, t, x, u):
+    def update_discrete(self, t: float, x: npt.ArrayLike,
+                        u: npt.ArrayLike) -> tuple[bool, bool]:
         """One round of the event iteration: set every input (the discrete
         inputs only here), then ``fmi2NewDiscreteStates``.
 
@@ -558,7 +574,7 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
             self._mode = _TERMINATED
         return bool(again), bool(terminate)
 
-    def leave_event_mode(self, t):
+    def leave_event_mode(self, t: float) -> npt.NDArray[np.float64] | None:
         """End the event (``fmi2EnterContinuousTimeMode``).
 
         Returns
@@ -584,13 +600,14 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
         return x
 
     @property
-    def terminated(self):
+    def terminated(self) -> bool:
         """True once the FMU asked to terminate the simulation."""
         return self._mode == _TERMINATED
 
     # -- initial state -----------------------------------------------------
 
-    def initial_state(self, values=None):
+    def initial_state(self, values: Mapping[str, float] | None = None
+                      ) -> npt.NDArray[np.float64]:
         """The default initial state, shape (nstates,).
 
         It is the FMU's continuous states after initialization (its start
@@ -608,7 +625,7 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
                 x0[i] = v
         return x0
 
-    def set_initial_state(self, values):
+    def set_initial_state(self, values: Mapping[str, float]) -> None:
         """Set entries of the default initial state from
         ``{state name: value}``."""
         for i, v in self._state_items(values, "set_initial_state"):
@@ -617,7 +634,7 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
     # -- exact Jacobians ---------------------------------------------------
 
     @property
-    def provides_directional_derivative(self):
+    def provides_directional_derivative(self) -> bool:
         """Whether `jacobians` can use the FMU's directional derivatives:
         an FMI 2.0 FMU that declares ``providesDirectionalDerivative``, with
         continuous real inputs and outputs only."""
@@ -627,7 +644,10 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
                     and not self.discrete_inputs
                     and not self.discrete_outputs)
 
-    def jacobians(self, t, x, u):
+    def jacobians(self, t: float, x: npt.ArrayLike, u: npt.ArrayLike
+                  ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64],
+                             npt.NDArray[np.float64],
+                             npt.NDArray[np.float64]] | None:
         """Exact Jacobians from ``fmi2GetDirectionalDerivative``.
 
         Returns
@@ -677,7 +697,8 @@ class FMUPlant(FMUBlockLifecycle, ct.NonlinearIOSystem):
     def _time_now(self):
         return self._t
 
-    def copy(self, name=None, use_prefix_suffix=True):
+    def copy(self, name: str | None = None,
+             use_prefix_suffix: bool = True) -> "FMUPlant":
         """An independent block of the same FMU (own instance and folder).
 
         Same start values and default initial state; the copy is closed on

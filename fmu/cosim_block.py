@@ -125,9 +125,10 @@ import warnings
 from collections.abc import Mapping
 from ctypes import byref, c_bool, c_double
 from pathlib import Path
-from typing import Literal
+from typing import Literal, NoReturn
 
 import numpy as np
+import numpy.typing as npt
 import control as ct
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
@@ -350,23 +351,23 @@ class FMUSlave(FMUBlockLifecycle, ct.NonlinearIOSystem):
 
     # -- the FMU's position ------------------------------------------------
 
-    def initial_state(self):
+    def initial_state(self) -> npt.NDArray[np.float64]:
         """The initial state, shape (noutputs,): the FMU's outputs right
         after initialization (pass it as ``X0``)."""
         return self._y0.copy()
 
     @property
-    def step_index(self):
+    def step_index(self) -> int | None:
         """Step calls since the initial state (None after a step the FMU
         declined)."""
         return self._k
 
     @property
-    def fmu_time(self):
+    def fmu_time(self) -> float | None:
         """The time the FMU is at (None after a step it declined)."""
         return None if self._k is None else self._time(self._k)
 
-    def read_outputs(self):
+    def read_outputs(self) -> npt.NDArray[np.float64]:
         """The FMU's outputs now (``fmi2GetReal`` and the getters of the
         other types), shape (noutputs,)."""
         self._check_open("read its outputs")
@@ -375,26 +376,26 @@ class FMUSlave(FMUBlockLifecycle, ct.NonlinearIOSystem):
         except FMICallException as exc:
             self._fail(exc, self.fmu_time)
 
-    def reset(self):
+    def reset(self) -> None:
         """Put the FMU back in its initial state now (`reset_method`)."""
         self._check_open("reset")
         self._restore()
 
     # -- termination ---------------------------------------------------------
 
-    def reset_events(self):
+    def reset_events(self) -> None:
         """Forget the termination and the events of the last run (a new
         run; the FMU itself is put back at its initial state by the
         update at ``t_0``)."""
         self.events, self.terminated = [], None
         self._warned = False
 
-    def begin_events(self, t0, x0):
+    def begin_events(self, t0: float, x0: npt.ArrayLike) -> None:
         """The start of a run of a sampled driver (as `masndo.events`):
         `reset_events`; the update at ``t_0`` resets the FMU itself."""
         self.reset_events()
 
-    def end_events(self):
+    def end_events(self) -> None:
         """The end of a run of a sampled driver (nothing to release)."""
 
     def _held(self, t):
@@ -426,7 +427,8 @@ class FMUSlave(FMUBlockLifecycle, ct.NonlinearIOSystem):
     def _time_now(self):
         return self.fmu_time
 
-    def copy(self, name=None, use_prefix_suffix=True):
+    def copy(self, name: str | None = None,
+             use_prefix_suffix: bool = True) -> "FMUSlave":
         """An independent block of the same FMU and options (its own
         instance and folder), closed on its own.  Naming as
         `InputOutputSystem.copy`."""
@@ -672,7 +674,8 @@ class FMUSlave(FMUBlockLifecycle, ct.NonlinearIOSystem):
         self._inst.failure = f"an error ({type(exc).__name__}: {exc})"
         self._unbind()
 
-    def _fail(self, exc, t, release=False):
+    def _fail(self, exc: FMICallException, t: float | None,
+              release: bool = False) -> NoReturn:
         """Turn fmpy's FMICallException into FMICallError; release the
         instance first unless the FMU returned Discard."""
         status = self._api.status_name(exc.status)

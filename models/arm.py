@@ -41,6 +41,9 @@ Defaults are SI values of a small direct-drive arm: 1 kg and 1 m links,
 ``fv = 0.5`` N m s/rad.
 """
 
+from collections.abc import Sequence
+from typing import Any
+
 import sympy as sp
 
 from masndo.models.base import StrictFeedbackModel
@@ -95,7 +98,9 @@ class TwoLinkArmWithMotors(StrictFeedbackModel):
         "fv": 0.5,    # unmodelled viscous joint friction (N m s/rad)
     }
 
-    def equations(self, x, p):
+    def equations(self, x: list[Any], p: dict[str, Any]
+                  ) -> tuple[Sequence[Any], Sequence[Any],
+                             Sequence[Any] | None]:
         """Return ``(F, G, DeltaF)`` of the arm (see the module docstring)."""
         q, qd, i = x
         M, Cqd, grav = _rigid_body_terms(q, qd, p)

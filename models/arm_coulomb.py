@@ -53,6 +53,9 @@ Parameters: those of `TwoLinkArmWithMotors` (same defaults) and ``fc``, the
 Coulomb friction torque, the same on both joints (default 0.05 N m).
 """
 
+from collections.abc import Sequence
+from typing import Any
+
 import sympy as sp
 
 from masndo.models.arm import TwoLinkArmWithMotors, _rigid_body_terms
@@ -99,7 +102,9 @@ class TwoLinkArmCoulomb(TwoLinkArmWithMotors):
     parameters = {**TwoLinkArmWithMotors.parameters,
                   "fc": 0.05}  # Coulomb joint friction torque (N m)
 
-    def equations(self, x, p):
+    def equations(self, x: list[Any], p: dict[str, Any]
+                  ) -> tuple[Sequence[Any], Sequence[Any],
+                             Sequence[Any] | None]:
         """Return ``(F, G, DeltaF)``: the arm's, with the Coulomb torque
         added to ``DeltaF^2`` (see the module docstring)."""
         F, G, _ = super().equations(x, p)

@@ -32,6 +32,9 @@ defaults (SI) are a light link on a moderately stiff joint; channel 1 is
 somewhat lighter and stiffer than channel 0 so that the channels differ.
 """
 
+from collections.abc import Sequence
+from typing import Any
+
 import sympy as sp
 
 from masndo.models.base import StrictFeedbackModel
@@ -81,7 +84,9 @@ class FlexibleJoints(StrictFeedbackModel):
     parameters = {f"{k}_{l}": v for l, d in enumerate(_DEFAULTS)
                   for k, v in d.items()}
 
-    def equations(self, x, p):
+    def equations(self, x: list[Any], p: dict[str, Any]
+                  ) -> tuple[Sequence[Any], Sequence[Any],
+                             Sequence[Any] | None]:
         """Return ``(F, G, DeltaF)`` of the two joints (see the module
         docstring)."""
         x1, x2, x3, x4 = x

@@ -31,6 +31,9 @@ stops at +-0.5 rad with ``k_s = 1000`` N m/rad and ``c_s = 5`` N m s/rad
 (a contact lasting about 0.07 s, restitution about 0.7).
 """
 
+from collections.abc import Sequence
+from typing import Any
+
 import sympy as sp
 
 from masndo.models.base import StrictFeedbackModel
@@ -84,7 +87,9 @@ class JointWithHardStops(StrictFeedbackModel):
         "c_s": 5.0,      # stop damping (N m s/rad)
     }
 
-    def equations(self, x, p):
+    def equations(self, x: list[Any], p: dict[str, Any]
+                  ) -> tuple[Sequence[Any], Sequence[Any],
+                             Sequence[Any] | None]:
         """Return ``(F, G, DeltaF)`` (see the module docstring)."""
         (q,), (qd,) = x[0], x[1]
         stop = sp.Piecewise(

@@ -33,6 +33,8 @@ force coefficients 1.0, 0.8 and 1.2 N per unit command.
 """
 
 import math
+from collections.abc import Sequence
+from typing import Any
 
 import sympy as sp
 
@@ -89,7 +91,9 @@ class ThreeThrusterVehicle(StrictFeedbackModel):
         "k3": 1.2,
     }
 
-    def equations(self, x, p):
+    def equations(self, x: list[Any], p: dict[str, Any]
+                  ) -> tuple[Sequence[Any], Sequence[Any],
+                             Sequence[Any] | None]:
         """Return ``(F, G, DeltaF)`` of the vehicle (see the module
         docstring)."""
         _, v = x

@@ -15,6 +15,9 @@ disturbances of Table 1 are functions of time only, so the model has no
 uncertainty (DeltaF = 0) and they enter as external disturbances d^q(t).
 """
 
+from collections.abc import Sequence
+from typing import Any
+
 import sympy as sp
 
 from masndo.models.base import StrictFeedbackModel
@@ -53,7 +56,9 @@ class PaperFollower(StrictFeedbackModel):
                 "(Sci.), 2023, Section 3")
     parameters = {"c": 0.1}
 
-    def equations(self, x, p):
+    def equations(self, x: list[Any], p: dict[str, Any]
+                  ) -> tuple[Sequence[Any], Sequence[Any],
+                             Sequence[Any] | None]:
         x1, x2 = x
         F1 = sp.Matrix([x1[0] * sp.sin(x1[0]), x1[1]])
         F2 = sp.Matrix([p["c"] * x1[0] * x2[0] / (x1[0] ** 2 + 1),

@@ -8,7 +8,8 @@ checked as ``masndo.protocols.Protocol``);
 error classes are left to the troubleshooting page's table.  For each:
 
 - its signature (a class: its ``__init__``'s) annotates every parameter,
-  and a function its return;
+  and a function its return; a class's own public methods and properties
+  annotate theirs;
 - numpydoc parses its docstring with no warning, with a ``Parameters``
   section naming exactly the signature's parameters, a ``Returns`` (or
   ``Yields``) section for a function that returns something, and an
@@ -93,6 +94,38 @@ def test_signature_has_type_hints(name, obj):
     if not inspect.isclass(obj):
         assert sig.return_annotation is not inspect.Signature.empty, \
             f"{name}: no return type hint"
+
+
+CLASSES = [(name, obj) for name, obj in PUBLIC if inspect.isclass(obj)]
+
+
+def _methods(cls):
+    """``{name: function}`` of the public methods and properties `cls`
+    defines itself (those it inherits are checked where defined)."""
+    out = {}
+    for key, value in cls.__dict__.items():
+        if key.startswith("_"):
+            continue
+        if isinstance(value, (staticmethod, classmethod)):
+            value = value.__func__
+        elif isinstance(value, property):
+            value = value.fget
+        if inspect.isfunction(value):
+            out[key] = value
+    return out
+
+
+@pytest.mark.parametrize("name,cls", CLASSES, ids=[n for n, _ in CLASSES])
+def test_public_methods_have_type_hints(name, cls):
+    missing = []
+    for key, fn in _methods(cls).items():
+        sig = inspect.signature(fn)
+        bare = [p.name for p in list(sig.parameters.values())
+                if p.name not in ("self", "cls")
+                and p.annotation is inspect.Parameter.empty]
+        if bare or sig.return_annotation is inspect.Signature.empty:
+            missing.append(f"{key} ({', '.join(bare) or 'return'})")
+    assert not missing, f"{name}: methods without type hints: {missing}"
 
 
 @pytest.mark.parametrize("name,obj", PUBLIC, ids=IDS)

@@ -303,14 +303,14 @@ ENGINES = ("auto", "interconnect", "fused")
 FUSED_FROM_AGENTS = 200
 
 
-def _get_network(self):
+def _get_network(self: Scenario) -> Network | None:
     net = self.__dict__.get("network")
     if net is None and self.build is not None:
         net = self.__dict__["network"] = self.build()
     return net
 
 
-def _set_network(self, network):
+def _set_network(self: Scenario, network: Network | None) -> None:
     self.__dict__["network"] = network
 
 
