@@ -124,6 +124,13 @@ class NonlinearGain:
     m : int
         The number of outputs.
 
+    Raises
+    ------
+    ValueError
+        `P`, `L`: if the callable's result cannot be reshaped to (m,)
+        (`P`) or (m, m) (`L`); so also when a block `ndo_block` made for
+        it is evaluated on a model whose m is not `m`.
+
     Examples
     --------
     A saturating design ``P = 5 tanh(x^q)``, per component:
@@ -200,6 +207,16 @@ def ndo_block(compiled_model: CompiledModel, q: int,
     Returns
     -------
     control.NonlinearIOSystem
+
+    Raises
+    ------
+    masndo.errors.DimensionError
+        If the model has no level `q` (q not in 1..n), or a `LinearGain`'s
+        ``L`` or ``p`` is not of the model's m (every problem at once).
+    masndo.errors.ProtocolError
+        If a parameter of the model has the name of a gain of the
+        protocol's definition (``C1``, ``L1``, ...; the definition is
+        refused).
 
     Examples
     --------

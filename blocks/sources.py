@@ -193,6 +193,13 @@ def leader_block(components: Sequence[SumOfSinusoids], name: str = "leader",
     -------
     control.NonlinearIOSystem
 
+    Raises
+    ------
+    masndo.errors.DimensionError
+        If there is no component, or a component is not a
+        `SumOfSinusoids` (a bare `Sinusoid` is ``SumOfSinusoids([term])``);
+        the components' values were checked when each was made.
+
     Examples
     --------
     >>> import numpy as np
@@ -207,6 +214,16 @@ def leader_block(components: Sequence[SumOfSinusoids], name: str = "leader",
     ...              exosystem=True).output_labels
     ['yr[0]', 'dyr[0]', 'ddyr[0]', 'v0[0]', 'v0[1]']
     """
+    components = list(components)
+    bad = [k for k, c in enumerate(components)
+           if not isinstance(c, SumOfSinusoids)]
+    if not components or bad:
+        raise DimensionError(
+            "`components` must be one SumOfSinusoids per output component"
+            + (f"; components {bad} are not (found "
+               f"{[type(components[k]).__name__ for k in bad]}; a single "
+               f"term is SumOfSinusoids([Sinusoid(...)]))" if bad
+               else "; found none"))
     m = len(components)
     sigs = [(c, k) for k in range(3) for c in components]
     names = [v for s in LEADER_SIGNALS for v in vec(s, m)]

@@ -60,6 +60,16 @@ class TwoLinkArmWithMotors(StrictFeedbackModel):
     (the module docstring has the equations and the defaults).
     Registered as ``"arm"`` (`masndo.models.get_model`).
 
+    Raises
+    ------
+    masndo.errors.ModelError
+        `compile`, `parameter_values`: if `params` names a parameter the
+        model does not have (its parameters are `parameters`) or gives a
+        value that is not finite.
+    ValueError
+        `compile`, `parameter_values`: if a value of `params` is not a
+        number (``{"fv": "x"}``).
+
     Examples
     --------
     At rest with both links horizontal, gravity accelerates the joints:

@@ -75,6 +75,16 @@ class TwoLinkArmCoulomb(TwoLinkArmWithMotors):
     ``fc``).  Registered as ``"arm_coulomb"``
     (`masndo.models.get_model`).
 
+    Raises
+    ------
+    masndo.errors.ModelError
+        `compile`, `parameter_values`: if `params` names a parameter the
+        model does not have (its parameters are `parameters`) or gives a
+        value that is not finite.
+    ValueError
+        `compile`, `parameter_values`: if a value of `params` is not a
+        number (``{"fc": "x"}``).
+
     Examples
     --------
     >>> import numpy as np

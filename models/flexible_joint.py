@@ -60,6 +60,16 @@ class FlexibleJoints(StrictFeedbackModel):
     ``DeltaF^2`` (the module docstring has the equations).  Registered
     as ``"flexible_joint"`` (`masndo.models.get_model`).
 
+    Raises
+    ------
+    masndo.errors.ModelError
+        `compile`, `parameter_values`: if `params` names a parameter the
+        model does not have (its parameters are `parameters`) or gives a
+        value that is not finite.
+    ValueError
+        `compile`, `parameter_values`: if a value of `params` is not a
+        number (``{"Il_0": "x"}``).
+
     Examples
     --------
     >>> import numpy as np

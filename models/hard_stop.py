@@ -51,6 +51,16 @@ class JointWithHardStops(StrictFeedbackModel):
     (the module docstring has the equations and the defaults).
     Registered as ``"hard_stop"`` (`masndo.models.get_model`).
 
+    Raises
+    ------
+    masndo.errors.ModelError
+        `compile`, `parameter_values`: if `params` names a parameter the
+        model does not have (its parameters are `parameters`) or gives a
+        value that is not finite.
+    ValueError
+        `compile`, `parameter_values`: if a value of `params` is not a
+        number (``{"q_min": "x"}``).
+
     Examples
     --------
     0.1 rad past the upper stop (at 0.5 rad), at rest:

@@ -53,6 +53,16 @@ class ThreeThrusterVehicle(StrictFeedbackModel):
     equations and the defaults).  Registered as ``"overactuated"``
     (`masndo.models.get_model`).
 
+    Raises
+    ------
+    masndo.errors.ModelError
+        `compile`, `parameter_values`: if `params` names a parameter the
+        model does not have (its parameters are `parameters`) or gives a
+        value that is not finite.
+    ValueError
+        `compile`, `parameter_values`: if a value of `params` is not a
+        number (``{"mv": "x"}``).
+
     Examples
     --------
     The thruster commands that give a unit acceleration along the first

@@ -34,6 +34,16 @@ class PaperFollower(StrictFeedbackModel):
     equations are in the module docstring.  Registered as ``"paper"``
     (`masndo.models.get_model`).
 
+    Raises
+    ------
+    masndo.errors.ModelError
+        `compile`, `parameter_values`: if `params` names a parameter the
+        model does not have (its parameters are `parameters`) or gives a
+        value that is not finite.
+    ValueError
+        `compile`, `parameter_values`: if a value of `params` is not a
+        number (``{"c": "x"}``).
+
     Examples
     --------
     >>> import numpy as np

@@ -1,7 +1,7 @@
 """Bad input to the public builders gets one clear error naming it.
 
 A user calling a block builder, a protocol lookup, the design check's
-certificate or a sweep path the wrong way gets a `masndo.errors` error
+certificate or graph numbers the wrong way gets a `masndo.errors` error
 (also the builtin it stands for) that names the argument, what it must be
 and what was found, every problem at once; never a bare KeyError,
 IndexError or TypeError from inside.  Oracle: the rules of each
@@ -13,8 +13,10 @@ import numpy as np
 import pytest
 
 from masndo.analysis.design import lyapunov_certificate
-from masndo.blocks import (LinearGain, backstepping_law, consensus_block,
-                           corrected_first_law, dsc_filter, ndo_block)
+from masndo.blocks import (LinearGain, Sinusoid, SumOfSinusoids,
+                           backstepping_law, consensus_block,
+                           corrected_first_law, dsc_filter, leader_block,
+                           ndo_block)
 from masndo.errors import DimensionError, ProtocolError
 from masndo.models import get_model
 from masndo.protocols import get_protocol
@@ -104,3 +106,25 @@ def test_lyapunov_certificate_of_a_non_square_matrix(bad, found):
 def test_lyapunov_certificate_of_strings():
     with pytest.raises(DimensionError, match="matrix of numbers"):
         lyapunov_certificate([["a", "b"], ["c", "d"]])
+
+
+def test_graph_numbers_of_a_network_names_its_topology():
+    import masndo
+    from masndo.analysis.design import graph_numbers
+    from masndo.errors import GraphError
+    net = masndo.load_scenario("paper").network
+    with pytest.raises(GraphError, match=r"network.topology.*found a "
+                                         r"Network"):
+        graph_numbers(net)
+    assert graph_numbers(net.topology)["N"] == 4
+
+
+@pytest.mark.parametrize("components, found", [
+    ([], "found none"),
+    ([SumOfSinusoids(), Sinusoid(1.0, 0.5)], "components [1] are not "
+                                             "(found ['Sinusoid']")])
+def test_leader_block_of_what_is_not_a_sum_of_sinusoids(components, found):
+    with pytest.raises(DimensionError) as info:
+        leader_block(components)
+    assert "one SumOfSinusoids per output component" in str(info.value)
+    assert found in str(info.value)

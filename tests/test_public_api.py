@@ -12,8 +12,11 @@ error classes are left to the troubleshooting page's table.  For each:
   annotate theirs;
 - numpydoc parses its docstring with no warning, with a ``Parameters``
   section naming exactly the signature's parameters, a ``Returns`` (or
-  ``Yields``) section for a function that returns something, and an
-  ``Examples`` section;
+  ``Yields``) section for a function that returns something, a
+  ``Raises`` section (the errors a call, or a class's construction and
+  public methods, can raise, each with when; `RAISE_NOTHING` lists the
+  few that raise nothing of their own, with why) and an ``Examples``
+  section;
 - the examples run as doctests (`doctest.ELLIPSIS` and
   `doctest.NORMALIZE_WHITESPACE`), in a temporary folder: their printed
   values are the oracle, written from the objects' documented behaviour.
@@ -128,6 +131,25 @@ def test_public_methods_have_type_hints(name, cls):
     assert not missing, f"{name}: methods without type hints: {missing}"
 
 
+#: Public objects with no Raises section, and why: what they are given is
+#: checked where it is made, and nothing of theirs raises.
+RAISE_NOTHING = {
+    "masndo.analysis.design.DesignReport": "made by check_design",
+    "masndo.blocks.Sinusoid": "its values are checked by SumOfSinusoids "
+                              "(per value, once, for 10^5 agents)",
+    "masndo.fast.batch.BatchResult": "made by simulate_batch and "
+                                     "run_monte_carlo",
+    "masndo.fast.batch.metrics_from_accumulators":
+        "reads the accumulators masndo.loop.metrics.accumulate fills",
+    "masndo.fast.fused.MetricsResult": "made by FusedLoop.simulate_metrics",
+    "masndo.protocols.Block": "checked by Protocol.definition, which "
+                              "raises for it",
+    "masndo.protocols.parameter_entries": "reads a definition "
+                                          "Protocol.definition made",
+    "masndo.studies.sweeps.plan_tasks": "reads a sweep parse_sweep checked",
+}
+
+
 @pytest.mark.parametrize("name,obj", PUBLIC, ids=IDS)
 def test_docstring_has_numpydoc_sections(name, obj):
     doc = _doc(obj)
@@ -141,6 +163,11 @@ def test_docstring_has_numpydoc_sections(name, obj):
     if not inspect.isclass(obj) and sig.return_annotation not in (
             None, "None"):
         assert doc["Returns"] or doc["Yields"], f"{name}: no Returns"
+    if name in RAISE_NOTHING:
+        assert not doc["Raises"], f"{name}: documents Raises; take it " \
+            f"out of RAISE_NOTHING"
+    else:
+        assert doc["Raises"], f"{name}: no Raises"
     assert "".join(doc["Examples"]).strip(), f"{name}: no Examples"
 
 

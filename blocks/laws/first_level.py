@@ -38,6 +38,12 @@ def velocity_message(compiled_model: CompiledModel, name: str = "message"
     -------
     control.NonlinearIOSystem
 
+    Raises
+    ------
+    masndo.errors.ProtocolError
+        If a parameter of the model has the name of a gain of the
+        ``corrected`` protocol's definition (``C1``, ``L1``, ...).
+
     Examples
     --------
     >>> import numpy as np
@@ -85,6 +91,17 @@ def corrected_first_law(compiled_model: CompiledModel, C1: npt.ArrayLike,
     -------
     control.NonlinearIOSystem
 
+    Raises
+    ------
+    masndo.errors.DimensionError
+        Listing every problem at once: `C1` not numeric or not a scalar,
+        a length-m vector or an (m, m) matrix; a neighbour's name not a
+        non-empty str or its weight not a finite number > 0; `h` not a
+        finite number >= 0.
+    masndo.errors.ProtocolError
+        If a parameter of the model has the name of a gain of the
+        ``corrected`` protocol's definition (``C1``, ``L1``, ...).
+
     Examples
     --------
     >>> import numpy as np
@@ -126,6 +143,16 @@ def paper_first_law(compiled_model: CompiledModel, C1: npt.ArrayLike,
     Returns
     -------
     control.NonlinearIOSystem
+
+    Raises
+    ------
+    masndo.errors.DimensionError
+        Listing every problem at once: `C1` not numeric or not a scalar,
+        a length-m vector or an (m, m) matrix; `h` not a finite number
+        >= 0.
+    masndo.errors.ProtocolError
+        If a parameter of the model has the name of a gain of the
+        ``paper`` protocol's definition (``C1``, ``L1``, ...).
 
     Examples
     --------

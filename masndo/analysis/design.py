@@ -645,6 +645,14 @@ def graph_numbers(topology: Topology) -> dict[str, Any]:
         the certificate P, or None) and ``lyapunov_min_eig`` (the smallest
         eigenvalue of ``P (L + H) + (L + H)^T P``, or None).
 
+    Raises
+    ------
+    GraphError
+        If `topology` is not a `masndo.Topology` (a network's is
+        ``network.topology``; an adjacency becomes one by
+        `masndo.Topology.from_graph`).  Any `Topology` gives its numbers,
+        one the leader does not reach included (``nonsingular`` False).
+
     Examples
     --------
     >>> import masndo
@@ -657,6 +665,13 @@ def graph_numbers(topology: Topology) -> dict[str, Any]:
     >>> g["lyapunov_P"]
     [1.0, 1.0, 1.0, 1.0]
     """
+    from masndo.errors import GraphError
+    from masndo.loop.graph import Topology as _Topology
+    if not isinstance(topology, _Topology):
+        raise GraphError(f"`topology` must be a masndo.Topology (a "
+                         f"network's is `network.topology`; an adjacency "
+                         f"becomes one by masndo.Topology.from_graph); "
+                         f"found a {type(topology).__name__}")
     M: Any = topology.Ltilde           # scipy sparse if topology.sparse
     N = topology.N
     min_re: float | None

@@ -258,6 +258,24 @@ class Linearization(Sequence):
     methods : dict of str to str
         ``{block name: method}`` (see `masndo.blocks.jacobian`).
 
+    Raises
+    ------
+    SettingsError
+        `matrices_at`: a `t` outside `times`, or a `which` that is empty
+        or names a matrix not among ``"ABCD"``; `simulate`: fewer than two
+        times, a discrete-time system, or `timepts` outside `times`.
+    SimulationError
+        `simulate`: if the integration of the linear time-varying model
+        fails.
+    IndexError
+        ``lin[k]``: a `k` out of range.
+    ValueError
+        `simulate`: a `dx0` that is not n numbers, or a `du` whose value
+        is not p numbers.
+    OSError
+        `save`: a `path` that cannot be written (e.g. in a folder that
+        does not exist).
+
     Examples
     --------
     >>> import masndo

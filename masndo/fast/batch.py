@@ -538,6 +538,20 @@ def monte_carlo(scenario: Scenario, runs: int, seed: int | None = 0,
         `masndo.protocols.params`: ``{"A1_C1": factor, ...}``; run r's
         ``C1`` of agent A1 is its scenario's times that factor).
 
+    Raises
+    ------
+    DimensionError
+        If a drawn network is refused: a disturbance term whose drawn
+        amplitude or phase is not finite (`amplitude` or `phase` not
+        finite), an initial state that is not finite (`x0` not finite),
+        or a gain C^q not finite or not positive definite (`gain` not
+        finite, or >= 1 so that a factor can be <= 0).
+    ScenarioError
+        If the scenario's `Network` cannot be built
+        (``scenario.network``).
+    ValueError
+        If `seed` is negative.
+
     Examples
     --------
     >>> import masndo

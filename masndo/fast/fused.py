@@ -1224,6 +1224,19 @@ class FusedResult(SimulationResult):
     messages : dict or None, optional
         A sampled run's message counts (None for a continuous run).
 
+    Raises
+    ------
+    UnknownNameError
+        `signal`: a label that is not an output; `agent_signal`: an agent
+        or signal that has no output (as `SimulationResult`'s).
+    SettingsError
+        `metrics`: if no output time is at or after `t_after`
+        (`FusedLoop.simulate` does not refuse a `t_after` beyond the
+        horizon).
+    masndo.outputs.OutputDirectoryError
+        `save`: as `SimulationResult.save` (a `path` that is a file, a
+        non-empty directory `save` did not write, or not writable).
+
     Examples
     --------
     >>> import masndo

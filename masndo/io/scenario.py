@@ -134,6 +134,31 @@ class Scenario:
     build : callable, optional
         ``build() -> Network``, called once on first use of `network`.
 
+    Raises
+    ------
+    ScenarioError
+        `with_options`: if the modified scenario is not valid
+        (`parse_scenario`: an unknown protocol, a bad step or substeps,
+        a ``[communication]`` without ``[sampling]`` ...); `network`
+        (and so `closed_loop`, `run`): if the `Network` cannot be built
+        (its error, naming the scenario); `run`: an `engine` not in
+        `ENGINES`, or with ``engine="fused"`` a loop or `params` the
+        fused path refuses.
+    SettingsError
+        `run`: an unknown setting, `X0` with ``engine="auto"``, settings
+        out of range or `params` the loop does not have (as
+        `masndo.simulate`), before anything is run.
+    DimensionError
+        `run`: an `X0` that is not the engine's full state, or not
+        finite.
+    ResourceError
+        `closed_loop` (and so `run`): an interconnect larger than the
+        memory available, from `sizes`; `run`: more output times than
+        `masndo.loop.simulate.MAX_OUTPUT_TIMES`.
+    SimulationError
+        `run`: the solver failed, the loop blew up or its step size
+        collapsed; ``time`` says when.
+
     Examples
     --------
     >>> sc = masndo.load_scenario("paper")

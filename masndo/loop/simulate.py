@@ -1013,6 +1013,21 @@ class SimulationResult:
         arguments are kept as attributes of their names (`settings` and
         `events` copied).
 
+    Raises
+    ------
+    UnknownNameError
+        `signal`: a label that is not an output; `agent_signal`: an agent
+        or signal that has no output.
+    SettingsError
+        `metrics`: if no output time is at or after `t_after` (a run that
+        ended before it; `simulate` does not refuse a `t_after` beyond
+        the horizon).
+    masndo.outputs.OutputDirectoryError
+        `save`: if `path` is a file, a non-empty directory that `save`
+        did not write, or in a folder that cannot be written.
+    TypeError
+        `save`: if `extra_metrics` holds a value JSON cannot write.
+
     Examples
     --------
     >>> import os

@@ -158,6 +158,24 @@ class AgentSymbols:
         ``{symbol: SymbolInfo}``: what each symbol handed out stands for
         (its kind, signal or gain name and entry).
 
+    Raises
+    ------
+    ProtocolError
+        `signal`, `state`, `neighbours`, `leader`: a name that is not
+        letters and digits starting with a letter, or a signal asked for
+        with two sizes; `neighbours`: a name not in `messages`; `leader`:
+        a name not in `LEADER_SIGNALS`, or ``"v0"`` without its size;
+        `gain`: a bad name, a rule not in `GAIN_RULES`, ``"spd"`` for a
+        shape that is not square, or a gain declared again with another
+        shape or rule.
+    ModelError
+        `F`, `G`, `solve_G`: if the model's `equations` do not give a
+        valid strict-feedback definition.
+    KeyError
+        `gain_rule`: for a gain not declared (by `gain`).
+    IndexError
+        `x`, `F`, `G`, `solve_G`: for a level q > n.
+
     Examples
     --------
     >>> from masndo.models import get_model
@@ -455,6 +473,22 @@ class Protocol:
         The own signals a neighbour reads (``("x1", "v")``).
     description : str
         One line, for listings.
+
+    Raises
+    ------
+    ProtocolError
+        `definition`: if the blocks are not a valid controller for the
+        model, with every problem listed (`AgentDefinition`; e.g. a model
+        parameter named as a gain, a switching function, or with
+        `saturate` a model parameter ``umax``), or if `blocks` reads a
+        signal the `AgentSymbols` refuse (a neighbours' message not in
+        `messages`).
+    ModelError
+        `definition`: if the model's `equations` do not give a valid
+        strict-feedback definition.
+    NotImplementedError
+        `blocks` (and so `definition`) of a subclass that does not
+        implement it.
 
     Examples
     --------

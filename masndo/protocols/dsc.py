@@ -36,6 +36,20 @@ class DSCProtocol(Protocol):
     `messages` must include ``x1``, which the `consensus` block reads
     from the neighbours.
 
+    Raises
+    ------
+    masndo.errors.ProtocolError
+        `consensus` (and so `blocks` and `definition`): if `messages`
+        does not include ``x1``; `definition`: as `Protocol.definition`
+        (a controller that is not valid for the model, every problem
+        listed).
+    masndo.errors.ModelError
+        `definition`: if the model's equations do not give a valid
+        strict-feedback definition.
+    NotImplementedError
+        `first_level` (and so `blocks` and `definition`) of a subclass
+        that does not implement it.
+
     Examples
     --------
     A variant of the shipped ``paper`` protocol that differs in the

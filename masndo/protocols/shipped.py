@@ -20,6 +20,19 @@ class Corrected(DSCProtocol):
     reads its neighbours' ``x1`` and ``v``; the level-1 law
     (`first_level`) feeds ``sum_j a_ij v_j`` and ``h dy_r`` forward.
 
+    Raises
+    ------
+    masndo.errors.ProtocolError
+        `definition`: for a model with a parameter named as one of the
+        protocol's gains (``C1``, ``tau1``, ``L1``, ...) or whose F^q or
+        G^q switch (``Abs``, ``sign``, ...), or, with ``saturate=True``,
+        a parameter ``umax``; `first_level`: an `AgentSymbols` whose
+        messages lack ``v``, `consensus` (and so `blocks`,
+        `DSCProtocol`): one whose messages lack ``x1``.
+    masndo.errors.ModelError
+        `definition`: if the model's equations do not give a valid
+        strict-feedback definition.
+
     Examples
     --------
     >>> from masndo.models import get_model
@@ -72,6 +85,18 @@ class Paper(DSCProtocol):
     Registered as ``paper``.  Neighbours read ``x1`` only; the law
     drives every output to 0 instead of y_r, and is kept to show that
     defect (module docstring).
+
+    Raises
+    ------
+    masndo.errors.ProtocolError
+        `definition`: for a model with a parameter named as one of the
+        protocol's gains (``C1``, ``tau1``, ``L1``, ...) or whose F^q or
+        G^q switch (``Abs``, ``sign``, ...), or, with ``saturate=True``,
+        a parameter ``umax``; `consensus` (and so `blocks`,
+        `DSCProtocol`): an `AgentSymbols` whose messages lack ``x1``.
+    masndo.errors.ModelError
+        `definition`: if the model's equations do not give a valid
+        strict-feedback definition.
 
     Examples
     --------

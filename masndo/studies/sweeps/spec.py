@@ -146,6 +146,17 @@ class Run:
         ``(sweep seed, draw)`` with ``[random]``, ``()`` without: with
         each random path's hash, the entropy of that path's draws.
 
+    Raises
+    ------
+    SweepError
+        `document`, `inputs`: if a path of `params` or of the sweep's
+        ``[random]`` selects nothing in the sweep's base document (a run
+        of another sweep; `parse_sweep` checks its own runs' paths).
+    ScenarioError
+        `inputs`: for a ``scale``, ``shift`` or ``perturb`` of a
+        ``params.`` path, if the run's document is not a valid scenario
+        (`Sweep.network`).
+
     Examples
     --------
     >>> from masndo.studies.sweeps import parse_sweep
@@ -273,6 +284,13 @@ class Sweep:
         The sweep's name in its report.
     origin : str, optional
         Where the sweep came from, for messages (the file's path).
+
+    Raises
+    ------
+    ScenarioError
+        `network`: if the document is not a valid scenario
+        (`masndo.parse_scenario`, every problem listed) or its `Network`
+        cannot be built.
 
     Examples
     --------
