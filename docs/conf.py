@@ -62,6 +62,10 @@ myst_heading_anchors = 3
 autosummary_generate = True
 autosummary_ignore_module_all = False
 autosummary_imported_members = True
+# a class page documents its own members and those it inherits from
+# masndo's internal bases (docs/_templates/autosummary/class.rst)
+autosummary_context = {
+    "internal_inherited": api_pages.internal_inherited(api_pages.public_names())}
 autodoc_default_options = {"members": False}
 autodoc_typehints = "none"          # numpydoc's sections give the types
 numpydoc_show_class_members = False

@@ -15,6 +15,8 @@ Boolean inputs (`input_problems`).
 import math
 import os
 import weakref
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 from collections import deque
 from ctypes import byref, c_uint, sizeof
 
@@ -60,22 +62,37 @@ class FMUBlockLifecycle:
     again, for messages) and ``_time_now`` (the FMU's time).
     """
 
+    if TYPE_CHECKING:          # the contract above, for the type checker
+        path: Path
+        name: str
+        _inst: Any
+        _finalizer: Any
+        _failed: bool
+
+        @property
+        def _reopen(self) -> str: ...
+
+        @property
+        def _time_now(self) -> float | None: ...
+
+        def _unbind(self) -> None: ...
+
     @property
-    def closed(self):
+    def closed(self) -> bool:
         """True once the instance and folder are released."""
         return self._inst.fmu is None
 
     @property
-    def unzipdir(self):
+    def unzipdir(self) -> str | None:
         """The unzip folder (None once released)."""
         return self._inst.folder
 
     @property
-    def log(self):
+    def log(self) -> list[str]:
         """The FMU's log messages, oldest first (the newest 1000)."""
         return list(self._inst.book.messages)
 
-    def close(self):
+    def close(self) -> None:
         """Terminate, free the instance and remove the unzip folder.
 
         Raises

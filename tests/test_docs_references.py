@@ -70,3 +70,15 @@ def test_short_class_names_map_to_the_documented_class(api, names):
                             if isinstance(getattr(masndo, n), type)
                             and not issubclass(getattr(masndo, n),
                                                BaseException)}
+
+
+def test_members_of_internal_bases_are_documented_with_the_class(api,
+                                                                  names):
+    """`FMUPlant.close` is defined on an internal base no page documents,
+    so FMUPlant's page does; a public base's members stay on its page."""
+    inherited = api.internal_inherited(names)
+    assert inherited["masndo.fmu.FMUPlant"] == ["close", "closed", "log",
+                                                "unzipdir"]
+    assert inherited["masndo.fmu.FMUSlave"] == ["close", "closed", "log",
+                                                "unzipdir"]
+    assert "masndo.protocols.Corrected" not in inherited   # DSCProtocol's

@@ -102,11 +102,20 @@ def test_signature_has_type_hints(name, obj):
 CLASSES = [(name, obj) for name, obj in PUBLIC if inspect.isclass(obj)]
 
 
-def _methods(cls):
+#: members public classes inherit from masndo's internal bases, which
+#: their pages document (the reference's rule)
+INHERITED = api_pages.internal_inherited(api_pages.public_names())
+
+
+def _methods(name, cls):
     """``{name: function}`` of the public methods and properties `cls`
-    defines itself (those it inherits are checked where defined)."""
+    defines itself or inherits from masndo's internal bases (those of a
+    public base are checked there)."""
     out = {}
-    for key, value in cls.__dict__.items():
+    members = dict(cls.__dict__)
+    members.update({k: inspect.getattr_static(cls, k)
+                    for k in INHERITED.get(name, ())})
+    for key, value in members.items():
         if key.startswith("_"):
             continue
         if isinstance(value, (staticmethod, classmethod)):
@@ -121,7 +130,7 @@ def _methods(cls):
 @pytest.mark.parametrize("name,cls", CLASSES, ids=[n for n, _ in CLASSES])
 def test_public_methods_have_type_hints(name, cls):
     missing = []
-    for key, fn in _methods(cls).items():
+    for key, fn in _methods(name, cls).items():
         sig = inspect.signature(fn)
         bare = [p.name for p in list(sig.parameters.values())
                 if p.name not in ("self", "cls")

@@ -127,6 +127,32 @@ def broken_public(target, names):
     return None                            # internal: stays text
 
 
+def internal_inherited(names):
+    """``{class's documented name: [member]}``: the public members a public
+    class inherits from masndo's internal bases (``FMUPlant.close`` from
+    ``masndo.fmu._support.FMUBlockLifecycle``), which no page documents
+    otherwise; the class template documents them with the class's own.
+    Members of public bases have their base's page; python-control's are
+    python-control's."""
+    public = {id(lookup(n)) for n in names}
+    out = {}
+    for n in names:
+        cls = lookup(n)
+        module, _, short = n.rpartition(".")
+        if not isinstance(cls, type) or home(cls, short, module) != module:
+            continue
+        extra = set()
+        for base in cls.__mro__[1:]:
+            if id(base) in public or not base.__module__.startswith(
+                    "masndo."):
+                continue
+            extra |= {k for k in vars(base) if not k.startswith("_")
+                      and k not in vars(cls)}
+        if extra:
+            out[n] = sorted(extra)
+    return out
+
+
 def setup(app):
     """References to members of public classes by the class's short name
     (```Network.closed_loop```) resolve to the documented member; a
