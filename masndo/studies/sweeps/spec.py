@@ -1031,16 +1031,24 @@ def _split(path):
     return [p for p in str(path).split(".") if p != ""]
 
 
+def _agent_name(entry, i):
+    """The name of the `i`-th ``[[agents]]`` entry: its ``name``, or
+    ``A<i+1>`` without one, as the scenario parser names it (None for an
+    entry that is not a table)."""
+    return entry.get("name", f"A{i + 1}") if isinstance(entry, dict) \
+        else None
+
+
 def _where(doc, loc):
     """The concrete location `loc` (keys and indices) as a path, an agent
-    by its name (``agents.A2``), as the scenario parser names it."""
+    by its name (``agents.A2``, `_agent_name`)."""
     parts = list(loc)
     if len(parts) >= 2 and parts[0] == "agents" and isinstance(parts[1], int):
         agents = doc.get("agents") if isinstance(doc, dict) else None
         if isinstance(agents, list) and parts[1] < len(agents):
-            a = agents[parts[1]]
-            name = a.get("name") if isinstance(a, dict) else None
-            parts[1] = name if isinstance(name, str) else f"A{parts[1] + 1}"
+            name = _agent_name(agents[parts[1]], parts[1])
+            parts[1] = name if isinstance(name, str) else \
+                _agent_name({}, parts[1])
     return ".".join(map(str, parts))
 
 
@@ -1098,10 +1106,7 @@ def _select(doc, path, create=False, full=False, make=False):
                             for i, v in enumerate(node)]
                 elif parts[depth - 1:depth] == ["agents"] and not \
                         part.lstrip("-").isdigit():
-                    # an agent without a name is A<k+1>, as the scenario
-                    # parser names it
-                    names = [v.get("name", f"A{i + 1}") if isinstance(
-                        v, dict) else None for i, v in enumerate(node)]
+                    names = [_agent_name(v, i) for i, v in enumerate(node)]
                     hits = [(node, i, v, loc + (i,)) for i, v in enumerate(node)
                             if names[i] == part]
                     if not hits:
