@@ -27,10 +27,8 @@ by placeholders.  The pages describe what the output shows and do not copy
 its numbers.
 """
 
-import datetime
 import json
 import os
-import platform
 import shlex
 import subprocess
 import sys
@@ -38,8 +36,10 @@ import time
 from pathlib import Path
 
 from docutils import nodes
-
 from sphinx.util.docutils import SphinxDirective
+
+from masndo.outputs import atomic_file
+from masndo.studies.bench import run_stamp
 
 from rst_text import parse_rst
 
@@ -261,18 +261,12 @@ def record_output(name, argv):
     command = list(argv)
     if command[0] == sys.executable:
         command[0] = "python"
-    data = {"command": shlex.join(command),
-            "date": datetime.datetime.now(datetime.timezone.utc)
-            .strftime("%Y-%m-%d %H:%M UTC"),
-            "machine": {"cpus": os.cpu_count(),
-                        "platform": platform.platform(terse=True),
-                        "python": platform.python_version()},
+    data = {"command": shlex.join(command), **run_stamp(),
             "load_average": round(load, 2),
             "seconds": round(seconds, 1),
             "output": _scrub(run.stdout)}
-    tmp = output_path(name).with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=1) + "\n")
-    tmp.replace(output_path(name))
+    with atomic_file(output_path(name)) as fh:
+        fh.write(json.dumps(data, indent=1) + "\n")
     print(f"recorded {os.path.relpath(output_path(name), ROOT)}",
           file=sys.stderr)
     return 0

@@ -277,26 +277,34 @@ def run_bench(sizes=(10, 100, 1000, 10000), mc_runs=1000, horizon=20.0,
     return results
 
 
+def run_stamp():
+    """``{"date": ..., "machine": ...}`` of a recorded run: now (UTC, to
+    the minute) and this machine's processor count, platform and Python,
+    as every record of measured figures says where it was taken."""
+    import datetime
+    import os
+    import platform
+    return {"date": datetime.datetime.now(datetime.timezone.utc)
+            .strftime("%Y-%m-%d %H:%M UTC"),
+            "machine": {"cpus": os.cpu_count(),
+                        "platform": platform.platform(terse=True),
+                        "python": platform.python_version()}}
+
+
 def record(results, path, sizes, runs, horizon):
     """Write `run_bench`'s `results` to the JSON file `path`, whole, with
     the command that reproduces them and its settings, the date and the
     machine (its processor count and platform): the documentation's
     measured figures (``docs/measured/bench.json``) are such a file."""
-    import datetime
     import json
     import os
-    import platform
     from masndo.outputs import atomic_file
     command = (f"masndo bench --sizes {','.join(str(n) for n in sizes)} "
                f"--runs {runs} --horizon {horizon:g}")
     data = {"command": command,
             "settings": {"sizes": list(sizes), "runs": runs,
                          "horizon": horizon},
-            "date": datetime.datetime.now(datetime.timezone.utc)
-            .strftime("%Y-%m-%d %H:%M UTC"),
-            "machine": {"cpus": os.cpu_count(),
-                        "platform": platform.platform(terse=True),
-                        "python": platform.python_version()},
+            **run_stamp(),
             "results": results}
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)        # `check_writable` allowed it
