@@ -8,6 +8,7 @@ name exported by several of the modules (``masndo.Protocol`` is
 module it is defined under, and linked from the others.
 """
 
+import functools
 import importlib
 from pathlib import Path
 
@@ -59,9 +60,11 @@ def write(folder):
             path.write_text(text)
 
 
+@functools.cache
 def public_names():
     """Every name the reference documents: each public module and each
-    name of its ``__all__``, under that module and under its home."""
+    name of its ``__all__``, under that module and under its home (read
+    once per process: ``conf.py`` and `setup` both ask)."""
     names = set()
     for modname in MODULES:
         mod = importlib.import_module(modname)
@@ -71,7 +74,7 @@ def public_names():
             obj = getattr(mod, n)
             if callable(obj):
                 names.add(f"{home(obj, n, modname)}.{n}")
-    return names
+    return frozenset(names)
 
 
 _MISSING = object()
